@@ -1,0 +1,152 @@
+"""The DSP core: the 20 kHz timer interrupt in virtual time.
+
+Each tick, in this order (thesis Ch. 4.1.2): sample-and-hold and read the 32-bit position word;
+check its valid bit (MSB); store it in the run buffer; write the next 8-bit DA code; advance the
+plant by one tick (50 us). Ticks are counted, not timed, so a run is fully deterministic; the
+I/O shell decides when to run them (as fast as the host reads, or paced to the wall clock).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from idmbench.model.bench import BenchModel
+from idmbench.model.constants import FS_HZ
+from idmbench.model.drive import WaveSpec, da_codes
+from idmbench.model.profile import DeviceProfile
+from idmbench.model.sensor import encode_words
+
+
+class SampleBuffer:
+    """Run buffer: absolute sample indices, released by the host's reads (streaming).
+
+    Holds at most ``capacity`` samples that the host has not yet acknowledged, so a run of any
+    length needs only this much memory: the tick loop waits (virtual time) when it is full.
+    """
+
+    def __init__(self, capacity: int):
+        self.capacity = int(capacity)
+        self.words = np.zeros(self.capacity, dtype=np.uint32)
+        self.codes = np.zeros(self.capacity, dtype=np.uint8)
+        self.clear()
+
+    def clear(self) -> None:
+        self.oldest = 0  # absolute index of the oldest sample still held
+        self.stored = 0  # absolute index one past the newest sample
+
+    @property
+    def free(self) -> int:
+        return self.capacity - (self.stored - self.oldest)
+
+    def append(self, words: np.ndarray, codes: np.ndarray) -> None:
+        n = len(words)
+        if n > self.free:
+            raise OverflowError("run buffer full")
+        idx = (self.stored + np.arange(n)) % self.capacity
+        self.words[idx] = words
+        self.codes[idx] = codes
+        self.stored += n
+
+    def release_before(self, index: int) -> None:
+        """The host has what precedes ``index``: free it."""
+        self.oldest = max(self.oldest, min(int(index), self.stored))
+
+    def read(self, start: int, max_count: int) -> tuple[np.ndarray, np.ndarray]:
+        """Samples start..start+max_count-1 that are stored (fewer if not yet there)."""
+        if start < self.oldest:
+            raise IndexError(f"sample {start} already released (oldest held is {self.oldest})")
+        end = min(self.stored, start + max(0, int(max_count)))
+        if end <= start:
+            return np.zeros(0, np.uint32), np.zeros(0, np.uint8)
+        idx = np.arange(start, end) % self.capacity
+        return self.words[idx].copy(), self.codes[idx].copy()
+
+
+@dataclass
+class RunState:
+    tick: int = 0
+    total_ticks: int = 0
+    fault_tick: int = -1
+    fault: str = ""  # "" | "laser_invalid" | "aborted" | "host_lost" | "overrun"
+
+
+class DspCore:
+    """One configured run on the emulated bench.
+
+    Parameters
+    ----------
+    profile : the device profile (plant, sensor, limits, faults)
+    substeps : plant sub-steps per tick (accuracy; see the plant's convergence benchmark)
+    """
+
+    def __init__(self, profile: DeviceProfile, substeps: int = 8):
+        self.profile = profile
+        self.substeps = substeps
+        self.fs_hz = FS_HZ
+        self.buffer = SampleBuffer(profile.device.buffer_capacity)
+        self.spec: WaveSpec | None = None
+        self.setup = "idm"
+        self._bench: BenchModel | None = None
+        self.run = RunState()
+        self.running = False
+        self.last_code = 0
+        block = profile.faults.beam_block_at_s
+        self._block_tick = None if block is None else int(round(block * self.fs_hz))
+
+    def configure(self, spec: WaveSpec, setup: str) -> None:
+        self.spec = spec
+        self.setup = setup
+        if self._bench is None or self._bench.setup != setup:
+            self._bench = BenchModel(self.profile, setup, self.substeps, self.fs_hz)
+
+    def start(self) -> None:
+        """Begin the configured run from rest: same configuration, same recording."""
+        assert self.spec is not None and self._bench is not None
+        self._bench.reset()
+        self.buffer.clear()
+        self.run = RunState(total_ticks=self.spec.total_ticks(self.fs_hz))
+        self.running = self.run.total_ticks > 0
+
+    def stop(self, reason: str = "aborted") -> None:
+        """End the run now; the drive goes to 0 V. Samples already stored stay readable."""
+        if self.running:
+            self.running = False
+            self.run.fault = reason
+            self.run.fault_tick = self.run.tick
+        self.last_code = 0
+
+    def advance(self, max_ticks: int) -> int:
+        """Run up to ``max_ticks`` ticks (fewer if the buffer is full or the run ends); return how many."""
+        if not self.running:
+            return 0
+        run = self.run
+        n = min(int(max_ticks), run.total_ticks - run.tick, self.buffer.free)
+        if n <= 0:
+            return 0
+        start = run.tick
+        codes = da_codes(self.spec, start, n, self.fs_hz)
+        counts = self._bench.step(codes)
+        valid = np.ones(n, dtype=bool)
+        if self._block_tick is not None and self._block_tick < start + n:
+            valid[max(0, self._block_tick - start):] = False
+        words = encode_words(counts, valid)
+        # the MSB check of the ISR: the first invalid word stops the run before it is stored
+        bad = np.flatnonzero((words >> np.uint32(31)) == 0)
+        if bad.size:
+            n_ok = int(bad[0])
+            self.buffer.append(words[:n_ok], codes[:n_ok])
+            run.tick = start + n_ok
+            self.running = False
+            run.fault = "laser_invalid"
+            run.fault_tick = run.tick
+            self.last_code = 0  # drive to 0 V
+            return n_ok
+        self.buffer.append(words, codes)
+        run.tick = start + n
+        self.last_code = int(codes[-1])
+        if run.tick >= run.total_ticks:
+            self.running = False
+            self.last_code = 0
+        return n

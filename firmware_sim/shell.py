@@ -1,0 +1,177 @@
+"""The emulator's I/O shell: a raw pty or a loopback TCP socket, and the event loop.
+
+The loop serves requests first and runs plant ticks in the gaps (virtual time: as fast as the
+host reads, waiting when the run buffer is full), or paced to the wall clock with --realtime.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import select
+import signal
+import socket
+import sys
+import time
+import tty
+
+import numpy as np
+
+from idmbench.model.bench import BenchModel
+from idmbench.model.profile import DeviceProfile
+from idmbench.protocol import DeviceConnection
+
+from firmware_sim.session import DeviceSession
+
+BATCH_TICKS = 2000  # ~1 ms of compute between looks at the link
+HOST_TIMEOUT_S = 2.0  # running without a request for this long: the host is gone -> 0 V, idle
+REALTIME_LAG_S = 0.002  # later than this behind the wall clock counts as an overrun
+
+
+class ShellError(Exception):
+    """The shell could not start (bad --serial, port in use)."""
+
+
+class HostGone(Exception):
+    pass
+
+
+def _warm_up(profile: DeviceProfile, substeps: int) -> None:
+    # compile (or load from cache) the numba kernels before READY, so the first request is fast
+    for setup in ("idm", "piezo"):
+        BenchModel(profile, setup, substeps).step(np.zeros(4, dtype=np.uint8))
+
+
+def serve(serial: str, profile: DeviceProfile, realtime: bool = False, substeps: int = 8) -> None:
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
+    session = DeviceSession(profile, substeps)
+    if serial == "pty":
+        _warm_up(profile, substeps)
+        master, slave = os.openpty()
+        tty.setraw(slave)  # a fresh pty echoes and maps newlines: raw bytes only
+        print(f"READY {os.ttyname(slave)}", flush=True)
+        # keep the slave open ourselves, so the master never reads EIO between host connections
+        _serve_fd(master, session, realtime)
+        return
+    if serial.startswith("tcp:"):
+        try:
+            port = int(serial[4:])
+        except ValueError:
+            raise ShellError(f"--serial {serial}: expected tcp:PORT") from None
+        srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            srv.bind(("127.0.0.1", port))  # loopback only, never beyond
+        except OSError as exc:
+            raise ShellError(f"cannot listen on 127.0.0.1:{port}: {exc.strerror}") from None
+        srv.listen(1)
+        _warm_up(profile, substeps)
+        print(f"READY socket://127.0.0.1:{srv.getsockname()[1]}", flush=True)
+        while True:
+            client, _ = srv.accept()
+            client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            try:
+                _serve_fd(client.fileno(), session, realtime, is_socket=True)
+            finally:
+                client.close()
+        return
+    raise ShellError(f"--serial {serial}: expected pty or tcp:PORT")
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    view = memoryview(data)
+    while view:
+        try:
+            n = os.write(fd, view)
+        except BlockingIOError:
+            select.select([], [fd], [], 1.0)
+            continue
+        except OSError as exc:
+            raise HostGone() from exc
+        view = view[n:]
+
+
+def _serve_fd(fd: int, session: DeviceSession, realtime: bool, is_socket: bool = False) -> None:
+    """Serve one host on ``fd`` until it disconnects (socket) or forever (pty)."""
+    conn = DeviceConnection()
+    pacer = _Pacer() if realtime else None
+    last_rx = time.monotonic()
+    while True:
+        busy = session.running and session.core.buffer.free > 0
+        timeout = 0.0 if busy else 0.05
+        if pacer and busy:
+            timeout = pacer.wait_s(session)
+        readable, _, _ = select.select([fd], [], [], timeout)
+        if readable:
+            try:
+                data = os.read(fd, 1 << 16)
+            except OSError as exc:
+                if exc.errno == errno.EIO:  # no host has the pty open (yet)
+                    time.sleep(0.01)
+                    continue
+                raise
+            if not data:
+                session.host_lost()
+                return  # socket closed by the host
+            last_rx = time.monotonic()
+            conn.receive_data(data)
+            try:
+                _answer(conn, session, fd)
+            except HostGone:
+                session.host_lost()
+                return
+        if session.running:
+            if pacer:
+                pacer.run(session)
+            else:
+                session.advance(BATCH_TICKS)
+            if time.monotonic() - last_rx > HOST_TIMEOUT_S:
+                session.host_lost()
+        elif pacer:
+            pacer.report()
+
+
+def _answer(conn: DeviceConnection, session: DeviceSession, fd: int) -> None:
+    out = bytearray()
+    while (ev := conn.next_event()) is not None:
+        out += conn.send_reply(ev.seq, session.handle(ev.message))
+    out += conn.pending_output()
+    if out:
+        _write_all(fd, bytes(out))
+
+
+class _Pacer:
+    """--realtime: ticks no faster than the wall clock; counts overruns (late by > 2 ms)."""
+
+    def __init__(self) -> None:
+        self.t0: float | None = None
+        self.run_id = None
+        self.overruns = 0
+        self.max_lag_s = 0.0
+        self.reported = True
+
+    def _due(self, session: DeviceSession) -> int:
+        run = session.core.run
+        if self.run_id is not run:
+            self.run_id, self.t0, self.overruns, self.max_lag_s, self.reported = run, time.monotonic(), 0, 0.0, False
+        return int((time.monotonic() - self.t0) * session.core.fs_hz) - run.tick
+
+    def wait_s(self, session: DeviceSession) -> float:
+        due = self._due(session)
+        return 0.0 if due > 0 else 1.0 / session.core.fs_hz
+
+    def run(self, session: DeviceSession) -> None:
+        due = self._due(session)
+        if due <= 0:
+            return
+        lag = due / session.core.fs_hz
+        self.max_lag_s = max(self.max_lag_s, lag)
+        if lag > REALTIME_LAG_S:
+            self.overruns += 1
+        session.advance(min(due, BATCH_TICKS))
+
+    def report(self) -> None:
+        if not self.reported and self.run_id is not None:
+            print(f"firmware-sim: realtime run of {self.run_id.tick} ticks: max lag {self.max_lag_s * 1e3:.2f} ms, "
+                  f"{self.overruns} overruns (> {REALTIME_LAG_S * 1e3:.0f} ms late)", file=sys.stderr, flush=True)
+            self.reported = True

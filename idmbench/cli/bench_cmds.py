@@ -1,0 +1,120 @@
+"""``idmbench run``, ``sim`` and ``info``: drive the bench (or its model) and summarise."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+import platform
+from pathlib import Path
+
+import click
+
+from idmbench import __version__
+from idmbench.cli import output
+from idmbench.errors import BenchFault, ConfigError, IdmbenchError
+from idmbench.experiment.bench import RunRequest, open_bench, simulate_request
+from idmbench.model.constants import FS_HZ
+from idmbench.model.drive import WAVES
+from idmbench.model.params import SETUPS
+
+
+def wave_options(f):
+    """Options shared by every command that drives the bench."""
+    opts = [
+        click.option("--wave", type=click.Choice(WAVES), default="sawtooth", show_default=True, help="Waveform generated on the device."),
+        click.option("--amp", "amp_v", type=float, default=100.0, show_default=True, help="Amplitude at the piezo, V (0..100)."),
+        click.option("--freq", "freq_hz", type=float, default=300.0, show_default=True, help="Frequency, Hz (<= 5000)."),
+        click.option("--duty", type=float, default=0.95, show_default=True, help="Rise fraction of the period (0.95 forward, 0.05 backward)."),
+        click.option("--cycles", type=int, default=40, show_default=True, help="Number of periods."),
+        click.option("--hold", "hold_s", type=float, default=0.005, show_default=True, help="Time at 0 V after the cycles, s."),
+        click.option("--table", "table_file", type=click.Path(dir_okay=False), default=None, help="DA codes (0..255, one per tick) for --wave table."),
+        click.option("--setup", type=click.Choice(SETUPS), default=None, help="idm (default): slider measured; piezo: identification rig."),
+        click.option("--device", "device_file", type=click.Path(dir_okay=False), default=None, help="Device profile TOML (emulator / model)."),
+        click.option("--out", "out_file", type=click.Path(dir_okay=False), default=None, help="Recording CSV (default: runs/<time>-<wave>.csv)."),
+        click.option("--plot", "plot_file", type=click.Path(dir_okay=False), default=None, help="Also write the time-position graph (.png/.svg/.pdf)."),
+        click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of the table."),
+    ]
+    for o in reversed(opts):
+        f = o(f)
+    return f
+
+
+def _request(kw: dict, command: str) -> RunRequest:
+    out = kw["out_file"] or default_out_path(kw["wave"], command)
+    return RunRequest.from_options(
+        wave=kw["wave"], amp_v=kw["amp_v"], freq_hz=kw["freq_hz"], duty=kw["duty"], cycles=kw["cycles"],
+        hold_s=kw["hold_s"], table_file=kw["table_file"], setup=kw["setup"], device_file=kw["device_file"],
+        out=out, plot=kw["plot_file"],
+    )
+
+
+def default_out_path(wave: str, command: str) -> str:
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S-%f")[:-3]
+    return os.path.join("runs", f"{stamp}-{command}-{wave}.csv")
+
+
+@click.command()
+@wave_options
+@click.option("--port", default=None, help="Device port: a path (/dev/ttyUSB0) or a pyserial URL (socket://host:port). Default: start the emulator.")
+@click.option("--realtime", is_flag=True, help="Auto-started emulator paces ticks to the wall clock.")
+def run(port, realtime, **kw):
+    """Run a waveform on the bench and record the laser position."""
+    req = _request(kw, "run")  # everything is validated before the bench is touched
+    with output.progress(enabled=not kw["as_json"]) as prog:
+        task = prog.add_task("running", total=req.total_ticks)
+        with open_bench(port=port, device_file=req.device_file, realtime=realtime) as bench:
+            try:
+                result = bench.run(req, progress=lambda done, total: prog.update(task, completed=done, total=total))
+            except BenchFault as fault:
+                _report(fault.result, kw["as_json"], title="run (faulted)")
+                raise
+    _report(result, kw["as_json"], title="run")
+
+
+@click.command()
+@wave_options
+@click.option("--drive", "drive_file", type=click.Path(dir_okay=False), default=None, help="Replay the drive_v column of this recording through the model.")
+def sim(drive_file, **kw):
+    """The same run on the host's own model of the bench (no link)."""
+    req = _request(kw, "sim")
+    result = simulate_request(req, drive_file=drive_file, setup_override=kw["setup"])
+    _report(result, kw["as_json"], title="sim")
+
+
+@click.command()
+@click.option("--port", default=None, help="Device port or pyserial URL. Default: start the emulator.")
+@click.option("--json", "as_json", is_flag=True)
+def info(port, as_json):
+    """Versions and the device's HELLO (for bug reports)."""
+    import can
+    import numba
+    import numpy
+    import serial
+
+    with open_bench(port=port) as bench:
+        dev = bench.device_info()
+    obj = {"idmbench": __version__, "python": platform.python_version(), "platform": platform.platform(),
+           "numpy": numpy.__version__, "numba": numba.__version__, "pyserial": serial.VERSION, "python-can": can.__version__,
+           "port": bench.url, "device": dev}
+    if as_json:
+        output.print_json(obj)
+        return
+    rows = [(k, str(v)) for k, v in obj.items() if k != "device"] + [(f"device.{k}", str(v)) for k, v in dev.items()]
+    output.out.print(output.summary_table("idmbench info", rows))
+
+
+def _report(result, as_json: bool, title: str) -> None:
+    if as_json:
+        output.print_json(result.as_json())
+        return
+    s = result.summary
+    rows = [
+        ("samples", f"{s.samples} ({s.duration_s:.4f} s)"),
+        ("net travel", output.fmt_m(s.net_travel_m)),
+        ("mean step / cycle", f"{output.fmt_m(s.mean_step_m)} +- {output.fmt_m(s.step_std_m)} (spread over {s.cycles} cycles)"),
+        ("faults", "; ".join(f"{f['what']} at tick {f['tick']} ({f['t_s']:.5f} s)" for f in result.faults) or "none"),
+        ("recording", str(result.out) if result.out else "-"),
+    ]
+    if result.plot:
+        rows.append(("plot", str(result.plot)))
+    output.out.print(output.summary_table(title, rows))

@@ -1,0 +1,60 @@
+"""``idmbench`` command line: thin click commands over the library.
+
+Every expected failure is an :class:`~idmbench.errors.IdmbenchError`; it is printed as one red
+line on stderr and the exit code is 1 (click's own usage errors exit 2). No tracebacks.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import click
+
+from idmbench import __version__
+from idmbench.cli import output
+from idmbench.errors import IdmbenchError
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="idmbench")
+def cli() -> None:
+    """Bench controller for piezoelectric stick-slip positioners (impact drive mechanisms)."""
+
+
+def _register() -> None:
+    from idmbench.cli import bench_cmds, plot_cmd
+
+    cli.add_command(bench_cmds.run)
+    cli.add_command(bench_cmds.sim)
+    cli.add_command(plot_cmd.plot)
+    cli.add_command(bench_cmds.info)
+
+
+_register()
+
+
+def main(argv: list[str] | None = None) -> None:
+    try:
+        cli.main(args=argv, prog_name="idmbench", standalone_mode=False)
+    except click.exceptions.Exit as exc:
+        sys.exit(exc.exit_code)
+    except click.ClickException as exc:
+        exc.show()
+        sys.exit(exc.exit_code)
+    except click.Abort:
+        output.error("aborted")
+        sys.exit(130)
+    except KeyboardInterrupt:
+        output.error("interrupted: drive set to 0 V, data recorded so far kept")
+        sys.exit(130)
+    except IdmbenchError as exc:
+        output.error(str(exc))
+        sys.exit(1)
+    except ValueError as exc:  # range checks of the model layer (already one sentence)
+        output.error(str(exc))
+        sys.exit(1)
+    sys.exit(0)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

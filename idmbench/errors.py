@@ -1,0 +1,69 @@
+"""The one exception hierarchy of idmbench.
+
+::
+
+    IdmbenchError                    every expected failure; the CLI prints it in one line, exit 1
+     +-- ConfigError                 bad option, profile or file content, refused before anything moves
+     +-- RecordingError              a recording that cannot be read or written
+     +-- LinkError                   the link to the device failed (port, timeout, peer gone)
+     |    +-- LinkTimeout            no valid answer within the deadline (after retries)
+     |    +-- DeviceGone             the device process or port vanished
+     +-- DeviceRefused               the device answered NAK (carries the error code)
+     +-- BenchFault                  the run stopped on a device fault (laser invalid, ...)
+
+Protocol-level errors live in :mod:`idmbench.protocol.errors` and derive from ``IdmbenchError``
+too (the protocol package must stay importable on its own, so the base class is defined there
+and re-exported here).
+"""
+
+from idmbench.protocol.errors import IdmbenchError, ProtocolError, LocalProtocolError, RemoteProtocolError
+
+__all__ = [
+    "IdmbenchError",
+    "ProtocolError",
+    "LocalProtocolError",
+    "RemoteProtocolError",
+    "ConfigError",
+    "RecordingError",
+    "LinkError",
+    "LinkTimeout",
+    "DeviceGone",
+    "DeviceRefused",
+    "BenchFault",
+]
+
+
+class ConfigError(IdmbenchError):
+    """Bad user input (option, profile, session file); refused before the bench moves."""
+
+
+class RecordingError(IdmbenchError):
+    """A recording cannot be read, parsed or written."""
+
+
+class LinkError(IdmbenchError):
+    """The link to the device failed."""
+
+
+class LinkTimeout(LinkError):
+    """No valid answer from the device within the deadline, retries included."""
+
+
+class DeviceGone(LinkError):
+    """The device process exited or its port closed."""
+
+
+class DeviceRefused(IdmbenchError):
+    """The device refused a request with a NAK."""
+
+    def __init__(self, message: str, code: int | None = None):
+        super().__init__(message)
+        self.code = code
+
+
+class BenchFault(IdmbenchError):
+    """The run stopped on a device fault; what was recorded before it is kept."""
+
+    def __init__(self, message: str, tick: int | None = None):
+        super().__init__(message)
+        self.tick = tick

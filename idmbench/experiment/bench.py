@@ -1,0 +1,234 @@
+"""The bench as the CLI and scripts use it: validated run requests, the link, results on disk.
+
+``open_bench()`` opens a port (a device path or a pyserial URL) or, without one, starts the
+emulator over a pty and stops it afterwards (the embedded default).
+"""
+
+from __future__ import annotations
+
+import os
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterator
+
+import numpy as np
+
+from idmbench.client import BenchClient
+from idmbench.errors import BenchFault, ConfigError, IdmbenchError, LinkError
+from idmbench.experiment.runner import RunOutcome, device_dict, run_on_bench
+from idmbench.experiment.simulate import simulate_drive, simulate_run
+from idmbench.experiment.summary import RunSummary, summarize
+from idmbench.model.constants import FS_HZ
+from idmbench.model.drive import WaveSpec, codes_to_volts
+from idmbench.model.profile import DeviceProfile, ProfileError, load_profile
+from idmbench.model.sensor import counts_to_m, encode_words
+from idmbench.plotting import check_plot_path, plot_recordings
+from idmbench.recording import Recording, RecordingWriter, read_recording, write_recording
+from idmbench.transport.serial_link import SerialTransport
+from idmbench.transport.spawn import EmulatorProcess
+
+
+@dataclass(frozen=True)
+class RunRequest:
+    """One run, fully validated: nothing moves until this exists."""
+
+    spec: WaveSpec
+    setup: str
+    device_file: str | None
+    profile: DeviceProfile
+    out: Path | None
+    plot: Path | None
+
+    @property
+    def total_ticks(self) -> int:
+        return self.spec.total_ticks(FS_HZ)
+
+    @classmethod
+    def from_options(cls, *, wave, amp_v, freq_hz, duty, cycles, hold_s, table_file, setup, device_file, out, plot) -> "RunRequest":
+        table = read_table(table_file) if table_file else b""
+        if wave == "table" and not table_file:
+            raise ConfigError("--wave table needs --table FILE")
+        try:
+            profile = load_profile(device_file)
+        except ProfileError as exc:
+            raise ConfigError(str(exc)) from None
+        spec = WaveSpec(wave=wave, amp_v=amp_v, freq_hz=freq_hz, duty=duty, cycles=cycles, hold_s=hold_s, table=table)
+        try:
+            spec.validate(profile.device.max_amp_v, profile.device.max_freq_hz)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
+        out_p = Path(out) if out else None
+        if out_p is not None:
+            check_writable(out_p)
+        plot_p = check_plot_path(plot) if plot else None
+        return cls(spec, setup or "idm", device_file, profile, out_p, plot_p)
+
+    def meta(self) -> dict:
+        s = self.spec
+        m = {"setup": self.setup, "fs_hz": int(FS_HZ), "optics_n": self.profile.sensor.optics_n, "wave": s.wave,
+             "amp_v": s.amp_v, "freq_hz": s.freq_hz, "duty": s.duty, "cycles": s.cycles, "hold_s": s.hold_s}
+        if s.wave == "table":
+            m["table_ticks"] = len(s.table)
+        return m
+
+
+def read_table(path: str) -> bytes:
+    """DA codes from a text file: integers 0..255 separated by commas, spaces or newlines."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"cannot read DA table {path}: {exc.strerror or exc}") from None
+    tokens = [t for t in text.replace(",", " ").split() if not t.startswith("#")]
+    try:
+        codes = [int(t) for t in tokens]
+    except ValueError:
+        raise ConfigError(f"DA table {path}: not a list of integers") from None
+    if not codes or min(codes) < 0 or max(codes) > 255:
+        raise ConfigError(f"DA table {path}: needs 1 or more codes in 0..255")
+    return bytes(codes)
+
+
+def check_writable(path: Path) -> None:
+    parent = path.parent if str(path.parent) else Path(".")
+    probe = parent
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if not probe.is_dir() or not os.access(probe, os.W_OK):
+        raise ConfigError(f"cannot write {path}: {probe} is not a writable folder")
+    if path.exists() and path.is_dir():
+        raise ConfigError(f"cannot write {path}: it is a folder")
+
+
+@dataclass
+class RunResult:
+    """A finished (or faulted) run: summary, faults, where the files went."""
+
+    summary: RunSummary
+    faults: list[dict]
+    out: Path | None
+    plot: Path | None
+    device: dict = field(default_factory=dict)
+    link: dict = field(default_factory=dict)
+    complete: bool = True
+
+    def as_json(self) -> dict:
+        return {**self.summary.as_dict(), "faults": self.faults, "out": str(self.out) if self.out else None,
+                "plot": str(self.plot) if self.plot else None, "complete": self.complete, "device": self.device,
+                "link": self.link}
+
+
+class Bench:
+    """A connected bench (real or emulated)."""
+
+    def __init__(self, client: BenchClient, url: str, emulator: EmulatorProcess | None = None):
+        self.client = client
+        self.url = url
+        self.emulator = emulator
+
+    def device_info(self) -> dict:
+        return device_dict(self.client.info or self.client.hello())
+
+    def run(self, req: RunRequest, progress: Callable[[int, int], None] | None = None) -> RunResult:
+        """Run ``req``; the recording is streamed to disk and finalised atomically when complete.
+
+        On a fault the partial recording is kept (``NAME.csv.partial``, ``complete: false``) and
+        :class:`BenchFault` is raised with ``.result`` describing what was kept.
+        """
+        info = self.client.info or self.client.hello()
+        meta = {**req.meta(), "optics_n": info.optics_n, "source": f"idmbench run ({info.device_name} {info.firmware_version})"}
+        writer = RecordingWriter(req.out, meta, ("da_code", "word"), fs_hz=info.fs_hz) if req.out else None
+        try:
+            outcome = run_on_bench(self.client, req.spec, req.setup, writer, progress)
+        except BenchFault as fault:
+            outcome = fault.outcome
+            kept = writer.abandon(fault.args[0]) if writer else None
+            fault.result = self._result(req, outcome, kept, complete=False)
+            raise
+        except BaseException as exc:
+            if writer:
+                kept = writer.abandon(str(exc) or type(exc).__name__)
+                if isinstance(exc, IdmbenchError):
+                    raise type(exc)(f"{exc}; the {writer.rows} samples received are kept in {kept}") from None
+            raise
+        path = writer.finalize(samples=len(outcome.words)) if writer else None
+        return self._result(req, outcome, path, complete=True)
+
+    def _result(self, req: RunRequest, outcome: RunOutcome, path: Path | None, complete: bool) -> RunResult:
+        summary = summarize(outcome.x_m, req.spec, FS_HZ)
+        plot = None
+        if req.plot and path is not None and len(outcome.x_m):
+            plot = plot_recordings([read_recording(path)], req.plot)
+        link = {"url": self.url, "requests": self.client.stats.requests, "retransmissions": self.client.stats.retransmissions}
+        return RunResult(summary, outcome.faults, path, plot, outcome.device, link, complete)
+
+    def close(self) -> None:
+        self.client.transport.close()
+
+
+@contextmanager
+def open_bench(port: str | None = None, device_file: str | None = None, realtime: bool = False,
+               timeout_s: float = 0.25, retries: int = 3) -> Iterator[Bench]:
+    """Connect to ``port``, or start the emulator (with ``device_file``) and connect to it."""
+    emulator = None
+    if port is None:
+        args = ["--serial", "pty"] + (["--device", str(device_file)] if device_file else []) + (["--realtime"] if realtime else [])
+        emulator = EmulatorProcess(args)
+        url = emulator.url
+    else:
+        url = port
+        if "://" not in url and not os.path.exists(url):
+            raise ConfigError(f"port {url}: no such device")
+    try:
+        transport = SerialTransport(url)
+    except BaseException:
+        if emulator:
+            emulator.stop()
+        raise
+    client = BenchClient(transport, timeout_s=timeout_s, retries=retries)
+    bench = Bench(client, url, emulator)
+    try:
+        client.hello()
+        yield bench
+    except LinkError as exc:
+        if emulator is not None and not emulator.alive:
+            tail = emulator.stderr_tail()
+            raise type(exc)(f"{exc} (emulator exited with code {emulator.proc.returncode}{': ' + tail if tail else ''})") from None
+        raise
+    finally:
+        bench.close()
+        if emulator:
+            emulator.stop()
+
+
+def simulate_request(req: RunRequest, drive_file: str | None = None, setup_override: str | None = None) -> RunResult:
+    """``idmbench sim``: the host's own model of the bench, same recording as the emulator's."""
+    if drive_file:
+        src = read_recording(drive_file)
+        if abs(src.fs_hz - FS_HZ) > 1e-6:
+            raise ConfigError(f"{drive_file}: fs_hz {src.fs_hz:g}, the model runs at {FS_HZ} Hz")
+        rec = simulate_drive(req.profile, src, setup=setup_override)
+        spec = _replay_spec(src, len(rec))
+    else:
+        codes, counts = simulate_run(req.profile, req.spec, req.setup)
+        n = req.profile.sensor.optics_n
+        meta = {**req.meta(), "source": "idmbench sim (host model)"}
+        rec = Recording(meta=meta, t_s=np.arange(len(codes)) / FS_HZ, drive_v=codes_to_volts(codes),
+                        x_m=counts_to_m(counts, n), extra={"da_code": codes, "word": encode_words(counts)})
+        spec = req.spec
+    path = write_recording(req.out, rec) if req.out else None
+    plot = plot_recordings([read_recording(path)], req.plot) if (req.plot and path) else None
+    return RunResult(summarize(rec.x_m, spec, FS_HZ), [], path, plot, {"name": "host model"}, {})
+
+
+def _replay_spec(src: Recording, n: int) -> WaveSpec:
+    """The replayed run's spec from its metadata (for the per-cycle summary), else one cycle."""
+    try:
+        spec = WaveSpec(wave=src.meta.get("wave", "sawtooth"), amp_v=float(src.meta.get("amp_v", 0)),
+                        freq_hz=float(src.meta["freq_hz"]), duty=float(src.meta.get("duty", 0.5)),
+                        cycles=int(float(src.meta["cycles"])))
+        if spec.wave != "table":
+            return spec
+    except (KeyError, ValueError):
+        pass
+    return WaveSpec(wave="table", cycles=1, table=bytes(max(1, n)))

@@ -1,0 +1,122 @@
+"""One run on the bench, PyMeasure style: startup, execute, shutdown (always runs).
+
+Samples are streamed while the device runs and handed to a sink (usually a RecordingWriter)
+as they arrive, so a fault, a crash or Ctrl-C never loses what was already taken.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Protocol
+
+import numpy as np
+
+from idmbench.client import BenchClient, data_arrays
+from idmbench.errors import BenchFault, IdmbenchError
+from idmbench.model.drive import WaveSpec, codes_to_volts
+from idmbench.model.sensor import counts_to_m, decode_words
+from idmbench.protocol import DeviceState, FaultCode
+
+READ_CHUNK = 1 << 16  # ask for as many as one reply can carry; the device caps it
+
+
+class SampleSink(Protocol):
+    def append(self, drive_v: np.ndarray, x_m: np.ndarray, **extra: np.ndarray) -> None: ...
+
+
+@dataclass
+class RunOutcome:
+    """What came back from the device: all samples taken, and the fault that ended the run, if any."""
+
+    words: np.ndarray
+    codes: np.ndarray
+    x_m: np.ndarray
+    drive_v: np.ndarray
+    faults: list[dict] = field(default_factory=list)
+    device: dict = field(default_factory=dict)
+
+
+FAULT_TEXT = {
+    FaultCode.LASER_INVALID: "laser position word invalid (MSB = 0)",
+    FaultCode.OVERRUN: "device buffer overrun",
+    FaultCode.HOST_LOST: "device lost the host",
+    FaultCode.ABORTED: "run aborted",
+}
+
+
+def run_on_bench(
+    client: BenchClient,
+    spec: WaveSpec,
+    setup: str,
+    sink: SampleSink | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> RunOutcome:
+    """Configure, start, stream every sample to ``sink``; stop the device on any exit.
+
+    Raises :class:`BenchFault` (after all samples before the fault are delivered) when the
+    device stopped the run on a fault.
+    """
+    info = client.info or client.hello()
+    fs = float(info.fs_hz)
+    optics_n = int(info.optics_n)
+    words_parts: list[np.ndarray] = []
+    codes_parts: list[np.ndarray] = []
+    total = spec.total_ticks(fs)
+    finished = False
+    # startup
+    st = client.status()
+    if st.state == DeviceState.RUNNING:
+        client.stop()
+    if st.state == DeviceState.FAULT:
+        client.clear_fault()
+    client.configure(spec, setup, fs)
+    client.start()
+    try:
+        # execute: stream
+        next_index = 0
+        while True:
+            data = client.read(next_index, READ_CHUNK)
+            words, codes = data_arrays(data)
+            if len(words):
+                next_index += len(words)
+                if sink is not None:
+                    counts, _ = decode_words(words)
+                    sink.append(codes_to_volts(codes), counts_to_m(counts, optics_n), da_code=codes, word=words)
+                words_parts.append(words)
+                codes_parts.append(codes)
+                if progress:
+                    progress(next_index, total)
+                continue
+            st = client.status()
+            if st.state in (DeviceState.DONE, DeviceState.FAULT, DeviceState.IDLE) and next_index >= st.samples_stored:
+                break
+        finished = True
+    finally:
+        # shutdown: whatever happened, leave the drive at 0 V
+        if not finished:
+            try:
+                client.stop()
+            except IdmbenchError:
+                pass
+    words = np.concatenate(words_parts) if words_parts else np.zeros(0, np.uint32)
+    codes = np.concatenate(codes_parts) if codes_parts else np.zeros(0, np.uint8)
+    counts, _ = decode_words(words)
+    outcome = RunOutcome(words, codes, counts_to_m(counts, optics_n), codes_to_volts(codes), device=device_dict(info))
+    if st.fault not in (FaultCode.NONE,) and st.fault_tick >= 0:
+        fault = {"code": st.fault.name.lower(), "tick": int(st.fault_tick), "t_s": st.fault_tick / fs,
+                 "what": FAULT_TEXT.get(st.fault, st.fault.name)}
+        outcome.faults.append(fault)
+        if st.fault != FaultCode.ABORTED:
+            err = BenchFault(f"{fault['what']} at tick {fault['tick']} (t = {fault['t_s']:.5f} s); "
+                             f"{len(words)} samples before it kept", tick=fault["tick"])
+            err.outcome = outcome
+            raise err
+    return outcome
+
+
+def device_dict(info) -> dict:
+    return {
+        "name": info.device_name, "firmware": info.firmware_version, "protocol": info.protocol_version,
+        "fs_hz": info.fs_hz, "optics_n": info.optics_n, "buffer_capacity": info.buffer_capacity,
+        "max_amp_v": info.max_amp_v, "max_freq_hz": info.max_freq_hz,
+    }

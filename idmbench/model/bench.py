@@ -1,0 +1,38 @@
+"""The bench as a model: DA codes in, position-register counts out (drive chain + plant + laser).
+
+Used by the emulator's DSP core and by the host's ``sim``, so both give the same recording for
+the same run, bit for bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from idmbench.model.constants import FS_HZ
+from idmbench.model.drive import codes_to_volts
+from idmbench.model.plant import Plant
+from idmbench.model.profile import DeviceProfile
+from idmbench.model.sensor import LaserSensor
+
+
+class BenchModel:
+    """Stateful: :meth:`reset` puts the plant at rest and restarts the noise stream."""
+
+    def __init__(self, profile: DeviceProfile, setup: str, substeps: int = 8, fs_hz: float = FS_HZ):
+        self.profile = profile
+        self.setup = setup
+        self.plant = Plant(profile.plant, setup, fs_hz=fs_hz, substeps=substeps)
+        s = profile.sensor
+        self.sensor = LaserSensor(s.optics_n, s.noise_m, s.seed)
+
+    def reset(self) -> None:
+        self.plant.reset()
+        self.sensor.reset()
+
+    def step(self, codes: np.ndarray) -> np.ndarray:
+        """Per tick: counts sampled at the tick's start, then the DA code held over the tick."""
+        return self.step_volts(codes_to_volts(codes))
+
+    def step_volts(self, drive_v: np.ndarray) -> np.ndarray:
+        """As :meth:`step`, for a drive given in volts at the piezo (any resolution)."""
+        return self.sensor.counts(self.plant.run(drive_v))

@@ -1,0 +1,151 @@
+"""Device profiles: TOML description of one (emulated) bench.
+
+Tables (every table and key optional; what is left out takes the nominal default):
+
+``[plant]``   the :class:`~idmbench.model.params.PlantParams` fields (SI units)
+``[sensor]``  ``optics_n`` (64/128/256), ``noise_m`` (rms position noise before quantisation, m),
+              ``seed`` (noise generator seed)
+``[device]``  ``name``, ``buffer_capacity`` (samples), ``max_amp_v``, ``max_freq_hz``
+``[faults]``  ``beam_block_at_s`` (laser word invalid from that time on, s)
+
+Parsing is strict: an unknown table or key, or a value of the wrong type, is refused with a
+message that names it (``[plant] k: must be > 0``), before anything runs.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+from idmbench.model.constants import DEFAULT_OPTICS_N, OPTICS_N, V_MAX
+from idmbench.model.drive import MAX_FREQ_HZ
+from idmbench.model.params import PlantParams
+
+
+class ProfileError(ValueError):
+    """A device profile that cannot be used; the message names the table and key."""
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """Interferometer: optics factor N, rms noise before quantisation (m), noise seed.
+
+    The default is the nominal bench: plane-mirror optics and 2 nm rms noise, seed 1.
+    """
+
+    optics_n: int = DEFAULT_OPTICS_N
+    noise_m: float = 2e-9
+    seed: int = 1
+
+
+@dataclass(frozen=True)
+class DeviceConfig:
+    """Device identity and limits: buffer in samples, maximum voltage (V) and frequency (Hz)."""
+
+    name: str = "firmware_sim"
+    buffer_capacity: int = 16384
+    max_amp_v: float = V_MAX
+    max_freq_hz: float = MAX_FREQ_HZ
+
+
+@dataclass(frozen=True)
+class FaultConfig:
+    """Injected faults for tests and demonstrations (times in s of bench time; None = never)."""
+
+    beam_block_at_s: float | None = None
+
+
+@dataclass(frozen=True)
+class DeviceProfile:
+    plant: PlantParams = field(default_factory=PlantParams)
+    sensor: SensorConfig = field(default_factory=SensorConfig)
+    device: DeviceConfig = field(default_factory=DeviceConfig)
+    faults: FaultConfig = field(default_factory=FaultConfig)
+    source: str = "<default>"
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _check_table(table_name: str, raw: Any, cls: type) -> dict[str, Any]:
+    if not isinstance(raw, dict):
+        raise ProfileError(f"[{table_name}] must be a table")
+    known = {f.name: f for f in fields(cls)}
+    out: dict[str, Any] = {}
+    for key, value in raw.items():
+        if key not in known:
+            raise ProfileError(f"[{table_name}] {key}: unknown key (known: {', '.join(known)})")
+        default = getattr(cls(), key)
+        if isinstance(default, str):
+            if not isinstance(value, str):
+                raise ProfileError(f"[{table_name}] {key}: must be a string")
+        elif isinstance(default, int) and not isinstance(default, bool) and key not in ("max_amp_v", "max_freq_hz"):
+            if not isinstance(value, int) or isinstance(value, bool):
+                raise ProfileError(f"[{table_name}] {key}: must be an integer, got {value!r}")
+        elif not _is_number(value) or not math.isfinite(value):
+            raise ProfileError(f"[{table_name}] {key}: must be a finite number, got {value!r}")
+        out[key] = value
+    return out
+
+
+_TABLES = {"plant": PlantParams, "sensor": SensorConfig, "device": DeviceConfig, "faults": FaultConfig}
+
+
+def parse_profile(text: str, source: str = "<string>") -> DeviceProfile:
+    """Parse profile TOML text; raises ProfileError naming the offending table and key."""
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ProfileError(f"not valid TOML: {exc}") from None
+    for table in doc:
+        if table not in _TABLES:
+            raise ProfileError(f"[{table}]: unknown table (known: {', '.join(_TABLES)})")
+    parts: dict[str, Any] = {}
+    for table, cls in _TABLES.items():
+        values = _check_table(table, doc.get(table, {}), cls)
+        try:
+            parts[table] = cls(**values)
+        except ValueError as exc:  # PlantParams range checks, message "plant.k must be > 0"
+            msg = str(exc)
+            if msg.startswith(f"{table}."):
+                key, _, rest = msg[len(table) + 1 :].partition(" ")
+                msg = f"[{table}] {key}: {rest}"
+            raise ProfileError(msg) from None
+    s, d, f = parts["sensor"], parts["device"], parts["faults"]
+    if s.optics_n not in OPTICS_N:
+        raise ProfileError(f"[sensor] optics_n: must be one of {OPTICS_N}, got {s.optics_n}")
+    if s.noise_m < 0:
+        raise ProfileError(f"[sensor] noise_m: must be >= 0, got {s.noise_m}")
+    if d.buffer_capacity < 256:
+        raise ProfileError(f"[device] buffer_capacity: must be >= 256 samples, got {d.buffer_capacity}")
+    if not 0 < d.max_amp_v <= V_MAX:
+        raise ProfileError(f"[device] max_amp_v: must be in (0, {V_MAX:g}] V, got {d.max_amp_v}")
+    if not 0 < d.max_freq_hz <= MAX_FREQ_HZ:
+        raise ProfileError(f"[device] max_freq_hz: must be in (0, {MAX_FREQ_HZ:g}] Hz, got {d.max_freq_hz}")
+    if f.beam_block_at_s is not None and f.beam_block_at_s < 0:
+        raise ProfileError(f"[faults] beam_block_at_s: must be >= 0, got {f.beam_block_at_s}")
+    return DeviceProfile(plant=parts["plant"], sensor=s, device=d, faults=f, source=source)
+
+
+def load_profile(path: str | Path | None) -> DeviceProfile:
+    """Load a profile file (None = the nominal bench)."""
+    if path is None:
+        return DeviceProfile()
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ProfileError(f"cannot read device profile {p}: {exc.strerror or exc}") from None
+    try:
+        return parse_profile(text, source=str(p))
+    except ProfileError as exc:
+        raise ProfileError(f"device profile {p}: {exc}") from None

@@ -1,0 +1,153 @@
+"""Wire protocol between the idmbench host and the device (DSP firmware or ``firmware_sim``).
+
+Sans-I/O in the style of h11: bytes in with ``receive_data()`` / ``next_event()``, bytes out of
+``send()`` / ``send_reply()``. Standard library only; no sockets, no serial port, no clock.
+The normative description is docs/protocol.md.
+
+Layers:
+
+* :mod:`~idmbench.protocol.framing`: COBS + CRC-32 frames, :class:`FrameDecoder` (never raises).
+* :mod:`~idmbench.protocol.messages`: frozen-dataclass messages, one declarative table of type
+  byte <-> class <-> payload layout, :func:`encode_message` / :func:`decode_message`.
+* :mod:`~idmbench.protocol.connection`: :class:`HostConnection` and :class:`DeviceConnection`
+  (sequence numbers, stop-and-wait, retransmission, duplicate detection).
+"""
+
+from idmbench.protocol.errors import IdmbenchError, LocalProtocolError, ProtocolError, RemoteProtocolError
+from idmbench.protocol.framing import (
+    CRC_SIZE,
+    FRAME_STAT_KEYS,
+    HEADER_SIZE,
+    MAX_BODY,
+    MAX_ENCODED,
+    MAX_PAYLOAD,
+    MAX_WIRE_FRAME,
+    PROTOCOL_VERSION,
+    Frame,
+    FrameDecoder,
+    cobs_decode,
+    cobs_encode,
+    crc32,
+    decode_body,
+    encode_body,
+    encode_frame,
+)
+from idmbench.protocol.messages import (
+    HOST_WATCHDOG_MS,
+    MAX_DATA_SAMPLES,
+    MAX_STRING_BYTES,
+    MAX_TABLE_CHUNK,
+    MESSAGE_SPECS,
+    REPLY_BIT,
+    Ack,
+    ClearFault,
+    Configure,
+    Data,
+    DeviceState,
+    ErrorCode,
+    FaultCode,
+    GetStatus,
+    Hello,
+    HelloReply,
+    MalformedMessage,
+    Message,
+    MessageSpec,
+    Nak,
+    Read,
+    ReplyMessage,
+    RequestMessage,
+    Reset,
+    Setup,
+    Start,
+    Status,
+    Stop,
+    UnknownMessage,
+    UploadTable,
+    Wave,
+    clip_utf8,
+    decode_message,
+    encode_message,
+    expected_reply,
+    is_known_type,
+    is_request_type,
+    message_type,
+)
+from idmbench.protocol.connection import (
+    DEVICE_STAT_KEYS,
+    HOST_STAT_KEYS,
+    DeviceConnection,
+    HostConnection,
+    Reply,
+    Request,
+)
+
+__all__ = [
+    # errors
+    "IdmbenchError",
+    "ProtocolError",
+    "LocalProtocolError",
+    "RemoteProtocolError",
+    # framing
+    "PROTOCOL_VERSION",
+    "HEADER_SIZE",
+    "CRC_SIZE",
+    "MAX_PAYLOAD",
+    "MAX_BODY",
+    "MAX_ENCODED",
+    "MAX_WIRE_FRAME",
+    "FRAME_STAT_KEYS",
+    "Frame",
+    "FrameDecoder",
+    "cobs_encode",
+    "cobs_decode",
+    "crc32",
+    "encode_body",
+    "decode_body",
+    "encode_frame",
+    # messages
+    "MAX_STRING_BYTES",
+    "MAX_DATA_SAMPLES",
+    "MAX_TABLE_CHUNK",
+    "HOST_WATCHDOG_MS",
+    "REPLY_BIT",
+    "Wave",
+    "Setup",
+    "ErrorCode",
+    "DeviceState",
+    "FaultCode",
+    "Message",
+    "RequestMessage",
+    "ReplyMessage",
+    "Hello",
+    "Configure",
+    "UploadTable",
+    "Start",
+    "Stop",
+    "GetStatus",
+    "ClearFault",
+    "Reset",
+    "Read",
+    "HelloReply",
+    "Ack",
+    "Nak",
+    "Status",
+    "Data",
+    "UnknownMessage",
+    "MalformedMessage",
+    "MessageSpec",
+    "MESSAGE_SPECS",
+    "encode_message",
+    "decode_message",
+    "message_type",
+    "is_request_type",
+    "is_known_type",
+    "expected_reply",
+    "clip_utf8",
+    # connection
+    "Request",
+    "Reply",
+    "HostConnection",
+    "DeviceConnection",
+    "HOST_STAT_KEYS",
+    "DEVICE_STAT_KEYS",
+]

@@ -1,0 +1,53 @@
+import numpy as np
+import pytest
+
+from idmbench.errors import RecordingError
+from idmbench.recording import RecordingWriter, read_recording
+
+
+def test_streamed_recording_roundtrips_and_finalises_atomically(tmp_path):
+    path = tmp_path / "r.csv"
+    w = RecordingWriter(path, {"setup": "piezo", "fs_hz": 20000, "optics_n": 128}, ("da_code", "word"))
+    assert w.partial_path.exists() and not path.exists()
+    x = np.arange(50) * 4.94e-9
+    w.append(np.full(50, 3.9216), x, da_code=np.full(50, 10, np.uint8), word=np.arange(50, dtype=np.uint32) | np.uint32(1 << 31))
+    w.append(np.zeros(10), np.zeros(10), da_code=np.zeros(10, np.uint8), word=np.zeros(10, np.uint32))
+    out = w.finalize(samples=60)
+    assert out == path and path.exists() and not w.partial_path.exists()
+    r = read_recording(path)
+    assert r.setup == "piezo" and r.fs_hz == 20000 and r.meta["complete"] == "true" and r.meta["samples"] == "60"
+    assert len(r) == 60 and np.allclose(r.x_m[:50], x, rtol=1e-6, atol=1e-15)
+    assert r.t_s[1] == pytest.approx(5e-5) and r.extra["word"][1] == (1 << 31) + 1
+
+
+def test_abandoned_recording_is_kept_and_readable(tmp_path):
+    w = RecordingWriter(tmp_path / "f.csv", {"setup": "idm"})
+    w.append(np.ones(5), np.arange(5) * 1e-9)
+    kept = w.abandon("laser invalid at tick 5")
+    r = read_recording(kept)
+    assert len(r) == 5 and r.meta["complete"] == "false" and "tick 5" in r.meta["incomplete"]
+
+
+def test_reader_accepts_foreign_files(tmp_path):
+    p = tmp_path / "other.csv"
+    p.write_text("# Setup: IDM\r\n# vendor: someone\r\n\r\nx_m,t_s,extra,drive_v\r\n1e-9,0,7,0\r\n2e-9,0.00005,7,1.5\r\n")
+    r = read_recording(p)
+    assert r.setup == "idm" and r.fs_hz == pytest.approx(20000) and r.x_m.tolist() == [1e-9, 2e-9]
+    assert r.drive_v.tolist() == [0, 1.5] and r.extra["extra"].tolist() == [7, 7]
+
+
+@pytest.mark.parametrize(
+    "text, msg",
+    [("t_s,drive_v\n0,0\n", "lacks column"), ("# only: meta\n", "no header"), ("t_s,drive_v,x_m\n0,a,0\n", "not numeric"),
+     ("t_s,drive_v,x_m\n0,0\n", "fields"), ("t_s,drive_v,x_m\n0,nan,0\n", "non-finite")],
+)
+def test_bad_files_give_one_clear_error(tmp_path, text, msg):
+    p = tmp_path / "bad.csv"
+    p.write_text(text)
+    with pytest.raises(RecordingError, match=msg):
+        read_recording(p)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(RecordingError, match="no such file"):
+        read_recording(tmp_path / "nope.csv")
