@@ -51,7 +51,7 @@ def serve(serial: str, profile: DeviceProfile, realtime: bool = False, substeps:
         tty.setraw(slave)  # a fresh pty echoes and maps newlines: raw bytes only
         print(f"READY {os.ttyname(slave)}", flush=True)
         # keep the slave open ourselves, so the master never reads EIO between host connections
-        _serve_fd(master, session, realtime)
+        serve_link(FdLink(master), session, realtime)
         return
     if serial.startswith("tcp:"):
         try:
@@ -71,28 +71,55 @@ def serve(serial: str, profile: DeviceProfile, realtime: bool = False, substeps:
             client, _ = srv.accept()
             client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             try:
-                _serve_fd(client.fileno(), session, realtime, is_socket=True)
+                serve_link(FdLink(client.fileno(), is_socket=True), session, realtime)
             finally:
                 client.close()
         return
     raise ShellError(f"--serial {serial}: expected pty or tcp:PORT")
 
 
-def _write_all(fd: int, data: bytes) -> None:
-    view = memoryview(data)
-    while view:
+class FdLink:
+    """The device's end of a byte link on a file descriptor (pty master or TCP socket).
+
+    Other links (SLCAN, fault injection) wrap or replace this: the loop needs only
+    ``fileno()``, ``recv()`` (protocol bytes, b"" for nothing yet, None when the host closed)
+    and ``send(protocol bytes)``.
+    """
+
+    def __init__(self, fd: int, is_socket: bool = False):
+        self.fd = fd
+        self.is_socket = is_socket
+
+    def fileno(self) -> int:
+        return self.fd
+
+    def recv(self) -> bytes | None:
         try:
-            n = os.write(fd, view)
-        except BlockingIOError:
-            select.select([], [fd], [], 1.0)
-            continue
+            data = os.read(self.fd, 1 << 16)
         except OSError as exc:
+            if exc.errno == errno.EIO:  # no host has the pty open (yet)
+                time.sleep(0.01)
+                return b""
             raise HostGone() from exc
-        view = view[n:]
+        if not data:
+            return None if self.is_socket else b""
+        return data
+
+    def send(self, data: bytes) -> None:
+        view = memoryview(data)
+        while view:
+            try:
+                n = os.write(self.fd, view)
+            except BlockingIOError:
+                select.select([], [self.fd], [], 1.0)
+                continue
+            except OSError as exc:
+                raise HostGone() from exc
+            view = view[n:]
 
 
-def _serve_fd(fd: int, session: DeviceSession, realtime: bool, is_socket: bool = False) -> None:
-    """Serve one host on ``fd`` until it disconnects (socket) or forever (pty)."""
+def serve_link(link, session: DeviceSession, realtime: bool) -> None:
+    """Serve one host on ``link`` until it disconnects (socket) or forever (pty)."""
     conn = DeviceConnection()
     pacer = _Pacer() if realtime else None
     last_rx = time.monotonic()
@@ -101,22 +128,17 @@ def _serve_fd(fd: int, session: DeviceSession, realtime: bool, is_socket: bool =
         timeout = 0.0 if busy else 0.05
         if pacer and busy:
             timeout = pacer.wait_s(session)
-        readable, _, _ = select.select([fd], [], [], timeout)
+        readable, _, _ = select.select([link], [], [], timeout)
         if readable:
             try:
-                data = os.read(fd, 1 << 16)
-            except OSError as exc:
-                if exc.errno == errno.EIO:  # no host has the pty open (yet)
-                    time.sleep(0.01)
-                    continue
-                raise
-            if not data:
-                session.host_lost()
-                return  # socket closed by the host
-            last_rx = time.monotonic()
-            conn.receive_data(data)
-            try:
-                _answer(conn, session, fd)
+                data = link.recv()
+                if data is None:
+                    session.host_lost()
+                    return
+                if data:
+                    last_rx = time.monotonic()
+                    conn.receive_data(data)
+                    _answer(conn, session, link)
             except HostGone:
                 session.host_lost()
                 return
@@ -131,13 +153,13 @@ def _serve_fd(fd: int, session: DeviceSession, realtime: bool, is_socket: bool =
             pacer.report()
 
 
-def _answer(conn: DeviceConnection, session: DeviceSession, fd: int) -> None:
+def _answer(conn: DeviceConnection, session: DeviceSession, link) -> None:
     out = bytearray()
     while (ev := conn.next_event()) is not None:
         out += conn.send_reply(ev.seq, session.handle(ev.message))
     out += conn.pending_output()
     if out:
-        _write_all(fd, bytes(out))
+        link.send(bytes(out))
 
 
 class _Pacer:

@@ -38,26 +38,29 @@ class RunSummary:
 
 
 def cycle_start_indices(spec: WaveSpec, n_samples: int, fs_hz: float) -> np.ndarray:
-    """Tick index of the start of each cycle 0..cycles (clipped to the recording)."""
+    """Tick index of the start of each cycle 0..cycles; the last one is clipped to the recording."""
     if spec.wave == "table":
-        period = len(spec.table)
-        idx = np.arange(spec.cycles + 1) * period
+        idx = np.arange(spec.cycles + 1) * len(spec.table)
     else:
         idx = np.rint(np.arange(spec.cycles + 1) * fs_hz / spec.freq_hz).astype(np.int64)
+    idx = idx[idx < n_samples] if n_samples < spec.total_ticks(fs_hz) else idx  # a cut-short run: whole cycles only
     return np.minimum(idx, max(0, n_samples - 1))
 
 
 def summarize(x_m: np.ndarray, spec: WaveSpec, fs_hz: float) -> RunSummary:
+    """Summary of a run's positions (m); a run cut short by a fault counts only its whole cycles."""
     x = np.asarray(x_m, dtype=np.float64)
     n = len(x)
     net = float(x[-1] - x[0]) if n else 0.0
-    steps = np.diff(x[cycle_start_indices(spec, n, fs_hz)]) if n else np.zeros(0)
+    starts = cycle_start_indices(spec, n, fs_hz) if n else np.zeros(1, np.int64)
+    steps = np.diff(x[starts]) if n else np.zeros(0)
+    cycles = int(spec.cycles) if n >= spec.total_ticks(fs_hz) else max(1, len(starts) - 1)
     return RunSummary(
         samples=n,
         duration_s=n / fs_hz,
         net_travel_m=net,
-        cycles=int(spec.cycles),
-        mean_step_m=net / spec.cycles,
+        cycles=cycles,
+        mean_step_m=net / cycles,
         step_std_m=float(np.std(steps)) if len(steps) else 0.0,
         steps_m=tuple(float(s) for s in steps),
     )

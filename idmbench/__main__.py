@@ -1,0 +1,3 @@
+from idmbench.cli.main import main
+
+main()
