@@ -17,7 +17,6 @@ import numpy as np
 from idmbench.client import BenchClient
 from idmbench.errors import BenchFault, ConfigError, IdmbenchError, LinkError
 from idmbench.experiment.runner import RunOutcome, device_dict, run_on_bench
-from idmbench.experiment.simulate import simulate_drive, simulate_run
 from idmbench.experiment.summary import RunSummary, summarize
 from idmbench.model.constants import FS_HZ
 from idmbench.model.drive import WaveSpec, codes_to_volts
@@ -203,6 +202,9 @@ def open_bench(port: str | None = None, device_file: str | None = None, realtime
 
 def simulate_request(req: RunRequest, drive_file: str | None = None, setup_override: str | None = None) -> RunResult:
     """``idmbench sim``: the host's own model of the bench, same recording as the emulator's."""
+    # imported here: the model pulls in numba, which `run` on a real port does not need
+    from idmbench.experiment.simulate import simulate_drive, simulate_run
+
     if drive_file:
         src = read_recording(drive_file)
         if abs(src.fs_hz - FS_HZ) > 1e-6:
