@@ -11,6 +11,8 @@ def build_parser() -> argparse.ArgumentParser:
     link = p.add_mutually_exclusive_group()
     link.add_argument("--serial", default="pty", metavar="pty|tcp:PORT",
                       help="pty: a raw pty, prints READY <path>; tcp:PORT: listen on 127.0.0.1 (PORT 0 = any), prints READY socket://127.0.0.1:<port>")
+    link.add_argument("--can", choices=["slcan-pty"], default=None,
+                      help="slcan-pty: act as an SLCAN (CANable) adapter on a raw pty, prints READY <path> and TAP <monitor path>")
     p.add_argument("--device", metavar="FILE", default=None, help="device profile (TOML)")
     p.add_argument("--realtime", action="store_true", help="pace ticks to the wall clock and report overruns")
     p.add_argument("--substeps", type=int, default=8, help="plant sub-steps per tick (accuracy)")
@@ -25,7 +27,7 @@ def main(argv: list[str] | None = None) -> None:
 
     try:
         profile = load_profile(args.device)
-        serve(args.serial, profile, realtime=args.realtime, substeps=args.substeps)
+        serve(args.serial, profile, realtime=args.realtime, substeps=args.substeps, can=args.can)
     except (ProfileError, ShellError) as exc:
         print(f"firmware-sim: error: {exc}", file=sys.stderr)
         sys.exit(1)

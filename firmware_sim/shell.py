@@ -21,6 +21,7 @@ from idmbench.model.bench import BenchModel
 from idmbench.model.profile import DeviceProfile
 from idmbench.protocol import DeviceConnection
 
+from firmware_sim.faults import FaultyLink, ProcessFaults
 from firmware_sim.session import DeviceSession
 
 BATCH_TICKS = 2000  # ~1 ms of compute between looks at the link
@@ -42,9 +43,17 @@ def _warm_up(profile: DeviceProfile, substeps: int) -> None:
         BenchModel(profile, setup, substeps).step(np.zeros(4, dtype=np.uint8))
 
 
-def serve(serial: str, profile: DeviceProfile, realtime: bool = False, substeps: int = 8) -> None:
+def serve(serial: str, profile: DeviceProfile, realtime: bool = False, substeps: int = 8, can: str | None = None) -> None:
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     session = DeviceSession(profile, substeps)
+    if can is not None:
+        from firmware_sim.slcan import open_slcan_pty  # the emulator as an SLCAN adapter (docs/can.md)
+
+        link, path, tap = open_slcan_pty(can)
+        _warm_up(profile, substeps)
+        print(f"READY {path}\nTAP {tap}", flush=True)
+        serve_link(link, session, realtime)
+        return
     if serial == "pty":
         _warm_up(profile, substeps)
         master, slave = os.openpty()
@@ -120,6 +129,10 @@ class FdLink:
 
 def serve_link(link, session: DeviceSession, realtime: bool) -> None:
     """Serve one host on ``link`` until it disconnects (socket) or forever (pty)."""
+    faults = session.profile.faults
+    if faults.link_faulty:
+        link = FaultyLink(link, faults)
+    process_faults = ProcessFaults(faults, session.core.fs_hz)
     conn = DeviceConnection()
     pacer = _Pacer() if realtime else None
     last_rx = time.monotonic()
@@ -143,10 +156,14 @@ def serve_link(link, session: DeviceSession, realtime: bool) -> None:
                 session.host_lost()
                 return
         if session.running:
+            tick = session.core.run.tick
+            batch = process_faults.limit(tick, BATCH_TICKS)
+            if batch == 0:
+                process_faults.check(tick)
             if pacer:
-                pacer.run(session)
+                pacer.run(session, batch)
             else:
-                session.advance(BATCH_TICKS)
+                session.advance(batch)
             if time.monotonic() - last_rx > HOST_TIMEOUT_S:
                 session.host_lost()
         elif pacer:
@@ -182,7 +199,7 @@ class _Pacer:
         due = self._due(session)
         return 0.0 if due > 0 else 1.0 / session.core.fs_hz
 
-    def run(self, session: DeviceSession) -> None:
+    def run(self, session: DeviceSession, max_ticks: int = BATCH_TICKS) -> None:
         due = self._due(session)
         if due <= 0:
             return
@@ -190,7 +207,7 @@ class _Pacer:
         self.max_lag_s = max(self.max_lag_s, lag)
         if lag > REALTIME_LAG_S:
             self.overruns += 1
-        session.advance(min(due, BATCH_TICKS))
+        session.advance(min(due, max_ticks))
 
     def report(self) -> None:
         if not self.reported and self.run_id is not None:

@@ -2,7 +2,7 @@
 
 Layers (enforced by tests/test_layering.py):
 
-* ``idmbench.protocol`` and ``idmbench.model`` are pure: numpy and the standard library only,
+* ``idmbench.protocol`` and ``idmbench.model`` are pure: numpy (numba, scipy for the plant) and the standard library,
   no clocks, no I/O.
 * ``firmware_sim`` (the device emulator) uses those two and nothing else of ``idmbench``.
 * the rest of ``idmbench`` (transport, client, experiment, cli) never imports ``firmware_sim``.

@@ -1,9 +1,11 @@
 """Blocking bench client: the protocol's host side over a transport, with retransmission.
 
-Every request is retransmitted (same sequence number, same bytes) when no valid reply arrives
-within ``timeout_s``; the device answers a duplicate from its reply cache without executing it
-again. After ``retries`` retransmissions the client gives up with :class:`LinkTimeout`, so a
-stalled device is noticed within ``timeout_s * (retries + 1)`` (1 s by default).
+A request is retransmitted (same sequence number, same bytes) when no valid reply arrives within
+the retransmission timeout (RTO, adapted to the measured round trip, doubled on each retry);
+the device answers a duplicate from its reply cache without executing it again. The client gives
+up with :class:`LinkTimeout` when the device sent nothing at all for ``stall_s`` (a crashed or
+hung device is noticed within 1 s by default), or after ``max_retransmissions`` for one request
+(a link too noisy to recover).
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from idmbench.errors import DeviceRefused, LinkTimeout
+from idmbench.errors import DeviceRefused, LinkNoisy, LinkTimeout
 from idmbench.model.drive import WaveSpec
 from idmbench.protocol import (
     Ack,
@@ -39,6 +41,10 @@ from idmbench.transport.base import Transport
 WAVE_CODES = {w.name.lower(): w for w in Wave}
 SETUP_CODES = {s.name.lower(): s for s in Setup}
 
+_GARBLED = object()
+RTO_MIN_S = 0.01
+RTO_MAX_S = 0.2
+
 
 @dataclass
 class LinkStats:
@@ -47,51 +53,96 @@ class LinkStats:
 
 
 class BenchClient:
-    """Talks to one device. ``info`` holds its HELLO reply once :meth:`hello` ran."""
+    """Talks to one device. ``info`` holds its HELLO reply once :meth:`hello` ran.
 
-    def __init__(self, transport: Transport, timeout_s: float = 0.25, retries: int = 3):
+    Parameters
+    ----------
+    transport : the byte link
+    stall_s : give up when the device sent no byte for this long while we wait, s
+    max_retransmissions : give up on one request after this many retransmissions
+    """
+
+    def __init__(self, transport: Transport, stall_s: float = 1.0, max_retransmissions: int = 200):
         self.transport = transport
-        self.timeout_s = timeout_s
-        self.retries = retries
+        self.stall_s = stall_s
+        self.max_retransmissions = max_retransmissions
         self.conn = HostConnection()
         self.info: HelloReply | None = None
         self.stats = LinkStats()
+        self.last_retransmissions = 0
+        self._srtt = 0.005
+
+    @property
+    def rto_s(self) -> float:
+        return min(RTO_MAX_S, max(RTO_MIN_S, 4 * self._srtt))
 
     # -- request/reply with retransmission -------------------------------------------------
-    def request(self, msg, timeout_s: float | None = None):
-        """Send one request and return the device's reply message; NAK raises DeviceRefused."""
-        timeout = self.timeout_s if timeout_s is None else timeout_s
+    def request(self, msg, max_retransmissions: int | None = None):
+        """Send one request and return the device's reply message; NAK raises DeviceRefused.
+
+        A garbled frame from the device while we wait is taken as the lost reply and answered
+        with an immediate retransmission (no timeout to sit out).
+        """
+        budget = self.max_retransmissions if max_retransmissions is None else max_retransmissions
         seq, wire = self.conn.send(msg)
         self.stats.requests += 1
+        t_sent = time.monotonic()
+        self._last_rx = t_sent
         self.transport.write(wire)
-        for attempt in range(self.retries + 1):
-            if attempt:
-                self.stats.retransmissions += 1
-                self.transport.write(self.conn.resend(seq))
-            reply = self._await(seq, timeout)
+        rto = self.rto_s
+        attempts = 0
+        while True:
+            reply = self._await(seq, rto)
+            now = time.monotonic()
+            if reply is _GARBLED:
+                reply = None
+                garbled = True
+            else:
+                garbled = False
             if reply is not None:
+                if attempts == 0:  # Karn: only unambiguous samples update the round-trip estimate
+                    self._srtt = 0.875 * self._srtt + 0.125 * (now - t_sent)
+                self.last_retransmissions = attempts
                 if isinstance(reply, Nak):
                     raise DeviceRefused(f"device refused {type(msg).__name__}: {reply.detail or reply.error.name}", int(reply.error))
                 return reply
-        self.conn.abandon(seq)
-        raise LinkTimeout(
-            f"no answer from the device on {self.transport.description} to {type(msg).__name__} "
-            f"within {timeout * (self.retries + 1):.1f} s"
-        )
+            if now - self._last_rx >= self.stall_s:
+                self.conn.abandon(seq)
+                raise LinkTimeout(f"no answer from the device on {self.transport.description} to "
+                                  f"{type(msg).__name__} for {self.stall_s:.1f} s (stalled or gone)")
+            if attempts >= budget:
+                self.conn.abandon(seq)
+                st = self.conn.stats
+                raise LinkNoisy(f"gave up on {type(msg).__name__} after {attempts} retransmissions: link too noisy "
+                                  f"({st.get('crc_errors', 0)} CRC errors, {st.get('cobs_errors', 0)} framing errors)")
+            attempts += 1
+            self.stats.retransmissions += 1
+            self.transport.write(self.conn.resend(seq))
+            if not garbled:
+                rto = min(RTO_MAX_S, rto * 2)
+
+    def _errors(self) -> int:
+        st = self.conn.stats
+        return st.get("crc_errors", 0) + st.get("cobs_errors", 0) + st.get("oversize", 0) + st.get("too_short", 0)
 
     def _await(self, seq: int, timeout_s: float):
+        """The reply to ``seq``; None on timeout; _GARBLED when a damaged frame arrived instead."""
         deadline = time.monotonic() + timeout_s
+        errors = self._errors()
         while True:
             ev = self.conn.next_event()
             while ev is not None:
                 if ev.seq == seq:
                     return ev.message
                 ev = self.conn.next_event()
+            if self._errors() > errors:
+                return _GARBLED
             left = deadline - time.monotonic()
             if left <= 0:
                 return None
             data = self.transport.read_some(left)
             if data:
+                self._last_rx = time.monotonic()  # even corrupted bytes prove the device is alive
                 self.conn.receive_data(data)
 
     # -- commands ------------------------------------------------------------------------------
@@ -128,8 +179,8 @@ class BenchClient:
     def reset(self) -> None:
         self.request(Reset())
 
-    def read(self, start: int, max_count: int) -> Data:
-        return self.request(Read(start=start, max_count=max_count))
+    def read(self, start: int, max_count: int, max_retransmissions: int | None = None) -> Data:
+        return self.request(Read(start=start, max_count=max_count), max_retransmissions)
 
 
 def data_arrays(data: Data) -> tuple[np.ndarray, np.ndarray]:

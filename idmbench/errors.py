@@ -7,6 +7,7 @@
      +-- RecordingError              a recording that cannot be read or written
      +-- LinkError                   the link to the device failed (port, timeout, peer gone)
      |    +-- LinkTimeout            no valid answer within the deadline (after retries)
+     |    |    +-- LinkNoisy         the device answers, but too garbled to recover
      |    +-- DeviceGone             the device process or port vanished
      +-- DeviceRefused               the device answered NAK (carries the error code)
      +-- BenchFault                  the run stopped on a device fault (laser invalid, ...)
@@ -27,6 +28,7 @@ __all__ = [
     "RecordingError",
     "LinkError",
     "LinkTimeout",
+    "LinkNoisy",
     "DeviceGone",
     "DeviceRefused",
     "BenchFault",
@@ -47,6 +49,10 @@ class LinkError(IdmbenchError):
 
 class LinkTimeout(LinkError):
     """No valid answer from the device within the deadline, retries included."""
+
+
+class LinkNoisy(LinkTimeout):
+    """Replies keep arriving corrupted: retransmission did not get one through."""
 
 
 class DeviceGone(LinkError):

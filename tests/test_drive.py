@@ -6,6 +6,8 @@ from idmbench.model.drive import WaveSpec, codes_to_volts, da_codes, volts_to_co
 
 def test_da_maps_0_to_100_volts_in_255_codes():
     assert volts_to_codes(np.array([0.0, 50.0, 100.0, 120.0, -5.0])).tolist() == [0, 128, 255, 255, 0]
+    half = 178.5 * 100 / 255  # an exact half-code tie, whichever way float rounding leans
+    assert volts_to_codes(np.array([half, np.nextafter(half, 0)]) ).tolist() == [179, 179]
     assert codes_to_volts(np.array([255]))[0] == pytest.approx(100.0)
     assert codes_to_volts(np.array([1]))[0] == pytest.approx(100 / 255)
 
@@ -13,12 +15,18 @@ def test_da_maps_0_to_100_volts_in_255_codes():
 def test_sawtooth_follows_phase_accumulator_formula():
     spec = WaveSpec("sawtooth", amp_v=100, freq_hz=300, duty=0.95, cycles=3)
     i = np.arange(200)
-    phase = np.mod(i * 300 / 20000, 1.0)
+    phase = (i * 300 % 20000) / 20000
     expect = np.where(phase < 0.95, 100 * phase / 0.95, 100 * (1 - phase) / 0.05)
     assert np.allclose(wave_volts(spec, 0, 200), expect)
     codes = da_codes(spec)
     assert len(codes) == round(3 * 20000 / 300)
-    assert np.array_equal(codes[:200], np.clip(np.rint(expect / 100 * 255), 0, 255))
+    assert np.array_equal(codes[:200], np.clip(np.floor(expect / 100 * 255 + 0.5 + 1e-9), 0, 255))
+
+
+def test_integer_frequency_drive_is_exactly_periodic():
+    """300 Hz = 66.67 ticks: the codes repeat every 3 cycles (200 ticks), half-code ties included."""
+    codes = da_codes(WaveSpec("sawtooth", 100, 300, 0.95, 300))
+    assert np.array_equal(codes[200:], codes[:-200])
 
 
 def test_forward_sawtooth_rises_slowly_and_falls_fast():

@@ -167,7 +167,7 @@ class Bench:
 
 @contextmanager
 def open_bench(port: str | None = None, device_file: str | None = None, realtime: bool = False,
-               timeout_s: float = 0.25, retries: int = 3) -> Iterator[Bench]:
+               stall_s: float = 1.0) -> Iterator[Bench]:
     """Connect to ``port``, or start the emulator (with ``device_file``) and connect to it."""
     emulator = None
     if port is None:
@@ -184,7 +184,7 @@ def open_bench(port: str | None = None, device_file: str | None = None, realtime
         if emulator:
             emulator.stop()
         raise
-    client = BenchClient(transport, timeout_s=timeout_s, retries=retries)
+    client = BenchClient(transport, stall_s=stall_s)
     bench = Bench(client, url, emulator)
     try:
         client.hello()

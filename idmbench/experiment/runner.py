@@ -12,12 +12,36 @@ from typing import Callable, Protocol
 import numpy as np
 
 from idmbench.client import BenchClient, data_arrays
-from idmbench.errors import BenchFault, IdmbenchError
+from idmbench.errors import BenchFault, IdmbenchError, LinkNoisy
 from idmbench.model.drive import WaveSpec, codes_to_volts
 from idmbench.model.sensor import counts_to_m, decode_words
 from idmbench.protocol import DeviceState, FaultCode
 
-READ_CHUNK = 1 << 16  # ask for as many as one reply can carry; the device caps it
+READ_CHUNK_MAX = 1600  # samples: what one Data reply carries (MAX_DATA_SAMPLES)
+READ_CHUNK_MIN = 4  # on a noisy link long replies rarely arrive whole: shrink down to this
+READ_RETRIES_BEFORE_SHRINK = 3
+
+
+class ReadChunk:
+    """Read size that halves when a reply needed retransmission and grows back on clean reads."""
+
+    def __init__(self) -> None:
+        self.size = READ_CHUNK_MAX
+        self._clean = 0
+
+    @property
+    def at_minimum(self) -> bool:
+        return self.size <= READ_CHUNK_MIN
+
+    def update(self, retransmissions: int) -> None:
+        if retransmissions:
+            self.size = max(READ_CHUNK_MIN, self.size // 2)
+            self._clean = 0
+        else:
+            self._clean += 1
+            if self._clean >= 8:
+                self.size = min(READ_CHUNK_MAX, self.size * 2)
+                self._clean = 0
 
 
 class SampleSink(Protocol):
@@ -74,8 +98,17 @@ def run_on_bench(
     try:
         # execute: stream
         next_index = 0
+        chunk = ReadChunk()
         while True:
-            data = client.read(next_index, READ_CHUNK)
+            try:
+                # a short retry budget while the chunk can still shrink; the full one after that
+                data = client.read(next_index, chunk.size, None if chunk.at_minimum else READ_RETRIES_BEFORE_SHRINK)
+            except LinkNoisy:
+                if chunk.at_minimum:
+                    raise
+                chunk.update(1)
+                continue
+            chunk.update(client.last_retransmissions)
             words, codes = data_arrays(data)
             if len(words):
                 next_index += len(words)

@@ -1,6 +1,10 @@
 """Numba tick loop of the stick-slip plant (exact piecewise-LTI propagation with in-tick events).
 
-The augmented state is ``z = [x1, v1, x2, v2, Va, Vc, Fc]`` (SI units: m, m/s, m, m/s, V, V, N).
+The augmented state is ``z = [x1, v1, r, v2, Va, Vc, Fc]`` (SI units: m, m/s, m, m/s, V, V, N)
+with ``r = x2 - x1``. Keeping the counter-mass relative to the slider makes the arithmetic
+exactly translation invariant: the stick/slip decisions never depend on how far the slider has
+travelled (with absolute x2 the rounding of x2 - x1 changes each time x1 crosses a power of
+two, and the grazing micro-slips of the sawtooth turn that into nm-level changes of the step).
 ``Vc`` (commanded piezo voltage, zero-order held over a tick) and ``Fc`` (the constant force of
 the current mode) have zero derivative, so every mode is homogeneous linear, ``z' = A z``, and
 ``z(t + s) = expm(A s) z(t)`` exactly. Sliding + and sliding - share one matrix (they differ
@@ -23,7 +27,7 @@ import numpy as np
 from numba import njit
 
 NZ = 7
-IX1, IV1, IX2, IV2, IVA, IVC, IFC = 0, 1, 2, 3, 4, 5, 6
+IX1, IV1, IR, IV2, IVA, IVC, IFC = 0, 1, 2, 3, 4, 5, 6
 
 # Mode codes kept in istate[0]: the slide direction, 0 when stuck.
 STUCK, SLIDE_POS, SLIDE_NEG = 0, 1, -1
@@ -61,7 +65,7 @@ def _dot(rows, cls, q, z):
 
 @_jit_inline
 def _propagate(phis, cls, j, z, tmp, r0):
-    # Only rows r0..Va evolve in the mode (stuck: x2, v2, Va; sliding: x1..Va); the others
+    # Only rows r0..Va evolve in the mode (stuck: r, v2, Va; sliding: x1..Va); the others
     # are constants of the mode and are left untouched, so a held x1 stays bitwise.
     for r in range(r0, IVA + 1):
         s = 0.0
@@ -74,35 +78,36 @@ def _propagate(phis, cls, j, z, tmp, r0):
 
 @_jit
 def _taylor(sliding, z, av, bv, g, terms, nterms):
-    """terms[n, :5] = n-th Taylor coefficient of (x1, v1, x2, v2, Va) about the current point.
+    """terms[n, :5] = n-th Taylor coefficient of (x1, v1, r, v2, Va) about the current point.
 
     Written out for the known sparsity of the mode matrices: this is the hot part of every
     switch. Vc and Fc are constant, so they only enter the first-order term.
     """
-    x1, v1, x2, v2, va, vc, fc = z[0], z[1], z[2], z[3], z[4], z[5], z[6]
-    terms[0, 0], terms[0, 1], terms[0, 2], terms[0, 3], terms[0, 4] = x1, v1, x2, v2, va
+    x1, v1, r, v2, va, vc, fc = z[0], z[1], z[2], z[3], z[4], z[5], z[6]
+    terms[0, 0], terms[0, 1], terms[0, 2], terms[0, 3], terms[0, 4] = x1, v1, r, v2, va
     b0, b1, b2, b3, b4 = bv[0], bv[1], bv[2], bv[3], bv[4]
-    terms[1, 2] = v2
     terms[1, 4] = g * (vc - va)
     if sliding:
         a0, a1, a2, a3, a4 = av[0], av[1], av[2], av[3], av[4]
         terms[1, 0] = v1
-        terms[1, 1] = a0 * x1 + a1 * v1 + a2 * x2 + a3 * v2 + a4 * va + av[5] * vc + av[6] * fc
-        terms[1, 3] = b0 * x1 + b1 * v1 + b2 * x2 + b3 * v2 + b4 * va + bv[5] * vc
+        terms[1, 1] = a0 * x1 + a1 * v1 + a2 * r + a3 * v2 + a4 * va + av[5] * vc + av[6] * fc
+        terms[1, 2] = v2 - v1
+        terms[1, 3] = b0 * x1 + b1 * v1 + b2 * r + b3 * v2 + b4 * va + bv[5] * vc
         for n in range(2, nterms + 1):
             inv = _INV[n]
             p0, p1, p2, p3, p4 = (terms[n - 1, 0], terms[n - 1, 1], terms[n - 1, 2],
                                   terms[n - 1, 3], terms[n - 1, 4])
             terms[n, 0] = p1 * inv
             terms[n, 1] = (a0 * p0 + a1 * p1 + a2 * p2 + a3 * p3 + a4 * p4) * inv
-            terms[n, 2] = p3 * inv
+            terms[n, 2] = (p3 - p1) * inv
             terms[n, 3] = (b0 * p0 + b1 * p1 + b2 * p2 + b3 * p3 + b4 * p4) * inv
             terms[n, 4] = -g * p4 * inv
     else:
         # Stuck: x1 held, v1 = 0 exactly.
         terms[1, 0] = 0.0
         terms[1, 1] = 0.0
-        terms[1, 3] = b0 * x1 + b2 * x2 + b3 * v2 + b4 * va + bv[5] * vc
+        terms[1, 2] = v2
+        terms[1, 3] = b0 * x1 + b2 * r + b3 * v2 + b4 * va + bv[5] * vc
         for n in range(2, nterms + 1):
             inv = _INV[n]
             p2, p3, p4 = terms[n - 1, 2], terms[n - 1, 3], terms[n - 1, 4]
@@ -229,7 +234,7 @@ def _resolve_cell(z, istate, length, av, bv, frow, fpar, nterms, terms, coef, co
     while True:
         mode = istate[0]
         sliding = mode != STUCK
-        r0 = IX1 if sliding else IX2
+        r0 = IX1 if sliding else IR
         _taylor(sliding, z, av, bv, g, terms, nterms)
         if rem <= tol or nsw >= MAX_SWITCHES_PER_TICK:
             # Leftover too short to matter, or chattering: finish without further switches.
@@ -242,9 +247,9 @@ def _resolve_cell(z, istate, length, av, bv, frow, fpar, nterms, terms, coef, co
         else:
             # phi = Fnet - Fs_pos (breakaway +) or -Fnet - Fs_neg (breakaway -), whichever is
             # beyond the band at the end of the stretch.
-            f2, f3, f4 = frow[IX2], frow[IV2], frow[IVA]
+            f2, f3, f4 = frow[IR], frow[IV2], frow[IVA]
             for n in range(nterms + 1):
-                coef[n] = f2 * terms[n, IX2] + f3 * terms[n, IV2] + f4 * terms[n, IVA]
+                coef[n] = f2 * terms[n, IR] + f3 * terms[n, IV2] + f4 * terms[n, IVA]
             coef[0] += frow[IX1] * z[IX1] + frow[IVC] * z[IVC] + fpar[P_F0]
         p_end, _ = _poly_eval(coef, nterms, rem)
         up = True  # breakaway direction, stuck mode only
@@ -296,7 +301,7 @@ def _resolve_coarse(z, istate, fphis, frows, av, bv, frow, fpar, nterms, terms, 
     while m < n_fine:
         mode = istate[0]
         cls = 0 if mode == STUCK else 1
-        r0 = IX2 if mode == STUCK else IX1
+        r0 = IR if mode == STUCK else IX1
         left = n_fine - m
         if nsw >= MAX_SWITCHES_PER_TICK or not _event_fn(mode, _dot(frows, cls, left, z), fpar):
             _propagate(fphis, cls, left, z, tmp, r0)
@@ -324,7 +329,7 @@ def run_ticks(drive, out, z, istate, counters, phis, rows, fphis, frows, av, bv,
 
     drive   : (n,) commanded piezo voltage per tick, V
     out     : (n,) measured coordinate at the start of each tick, m (written)
-    z       : (7,) augmented state, updated in place
+    z       : (7,) augmented state [x1, v1, r = x2 - x1, v2, Va, Vc, Fc], updated in place
     istate  : (2,) int64: [mode, tick]
     counters: (4,) int64: [stick, breakaway, reversal, capped ticks]
     phis    : (2, K+1, 7, 7) expm(A_cls j h), j = 0..K, h = tick / K; cls 0 stuck, 1 sliding
@@ -335,17 +340,18 @@ def run_ticks(drive, out, z, istate, counters, phis, rows, fphis, frows, av, bv,
     frow    : (7,) Fnet = frow . z in the stuck mode (frow[6] = 1 multiplies Fc = F0)
     fpar    : Fs_pos, Fs_neg, Fk_pos, Fk_neg, F0 (N), h (s), tol (s), 1/tau (1/s)
     nterms  : Taylor order used inside a fine cell
-    meas    : index of the measured coordinate in z
+    meas    : IX1 -> output x1, IR -> output x2 = x1 + r
     clamped : piezo rig, x1 held forever (stuck, no events)
     tmp, terms, coef : scratch, shapes (7,), (nterms + 1, 5), (nterms + 1,)
     """
     k_sub = phis.shape[1] - 1
     for i in range(drive.shape[0]):
-        out[i] = z[meas]
+        # meas: 0 -> x1; 2 -> x2 = x1 + r (the piezo rig, where x1 is exactly 0)
+        out[i] = z[IX1] + z[IR] if meas == IR else z[IX1]
         z[IVC] = drive[i]
         istate[1] += 1
         if clamped:
-            _propagate(phis, 0, k_sub, z, tmp, IX2)
+            _propagate(phis, 0, k_sub, z, tmp, IR)
             continue
         nsw = 0
         if istate[0] == STUCK:
@@ -363,7 +369,7 @@ def run_ticks(drive, out, z, istate, counters, phis, rows, fphis, frows, av, bv,
         while j < k_sub:
             mode = istate[0]
             cls = 0 if mode == STUCK else 1
-            r0 = IX2 if mode == STUCK else IX1
+            r0 = IR if mode == STUCK else IX1
             found = 0
             if nsw < MAX_SWITCHES_PER_TICK:
                 for q in range(1, k_sub - j + 1):

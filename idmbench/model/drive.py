@@ -18,9 +18,15 @@ WAVES = ("sawtooth", "triangle", "sine", "square", "hold", "table")
 MAX_FREQ_HZ = 5_000.0
 
 
+TIE_EPS = 1e-9
+"""Half-code ties are common (100 V sawtooths hit x.5 exactly); they round up, like a DSP's
+add-half-and-truncate, with a margin so float noise in V cannot flip them."""
+
+
 def volts_to_codes(v: np.ndarray) -> np.ndarray:
-    """Piezo voltage (V) -> 8-bit DA code, rounded and clipped to 0..255."""
-    return np.clip(np.rint(np.asarray(v, dtype=np.float64) / V_MAX * 255.0), 0, 255).astype(np.uint8)
+    """Piezo voltage (V) -> 8-bit DA code: round(V / 100 V x 255), ties up, clipped to 0..255."""
+    x = np.asarray(v, dtype=np.float64) / V_MAX * 255.0
+    return np.clip(np.floor(x + 0.5 + TIE_EPS), 0, 255).astype(np.uint8)
 
 
 def codes_to_volts(codes: np.ndarray) -> np.ndarray:
@@ -94,7 +100,9 @@ def wave_volts(spec: WaveSpec, start: int, n: int, fs_hz: float = FS_HZ) -> np.n
     i = np.arange(start, start + n, dtype=np.float64)
     if spec.wave == "table":
         raise ValueError("table waves are defined by codes, not volts")
-    phase = np.mod(i * spec.freq_hz / fs_hz, 1.0)
+    # i*f is exact for integer f (< 2^53), so the phase is the correctly rounded frac(i f / fs):
+    # cycles n and n+3 at 300 Hz get the same codes, as on a DSP's integer phase accumulator
+    phase = np.mod(i * spec.freq_hz, fs_hz) / fs_hz
     a, duty = spec.amp_v, spec.duty
     if spec.wave == "sawtooth":
         return np.where(phase < duty, a * phase / duty, a * (1.0 - phase) / (1.0 - duty))

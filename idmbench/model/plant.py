@@ -18,11 +18,17 @@ forever, i.e. stuck with infinite friction) and measures x2.
 
 Numerics: within a tick Vc is constant and each mode is linear time-invariant, so the state is
 propagated exactly with precomputed matrix exponentials of an augmented homogeneous system
-``z = [x1, v1, x2, v2, Va, Vc, Fc]`` (Fc: the mode's constant force). The event function (v1
-while sliding, Fnet while stuck) is monitored at ``substeps`` sub-points per tick; a sign change
-is located inside its sub-interval from the Taylor series of the exact solution (safeguarded
-Newton, ~1e-14 s), the mode is switched there and the rest of the tick continues in the new
-mode. The tick loop is compiled with numba (see :mod:`idmbench.model._kernel`).
+``z = [x1, v1, x2 - x1, v2, Va, Vc, Fc]`` (Fc: the mode's constant force; the counter-mass is
+kept relative to the slider so nothing depends on how far the slider has travelled). The event
+function (v1 while sliding, Fnet while stuck) is checked at ``substeps`` sub-points per tick;
+a sign change is narrowed by bisection over 16 fine points of its sub-interval and located in
+the fine cell from the Taylor series of the exact solution (safeguarded Newton, ~6e-15 s); the
+mode is switched there (v1 set exactly to 0) and the rest of the tick continues in the new
+mode, which may switch again (at most 64 switches per tick; past that the tick is finished
+without further switches and counted in ``event_counts["capped_ticks"]``). Excursions shorter
+than a sub-interval (dt / substeps) that start and end inside it are not seen; convergence in
+``substeps`` is shown by ``benchmarks/plant_convergence.py``. The tick loop is compiled with
+numba (see :mod:`idmbench.model._kernel`).
 """
 
 from __future__ import annotations
@@ -119,8 +125,9 @@ class Plant:
     fs_hz : tick rate, Hz (the drive is held constant over each 1/fs_hz tick)
     substeps : event-monitoring sub-points per tick (>= 1). Propagation is exact whatever the
         value; it only bounds how short a stick/slip excursion can be and still be seen. Raised
-        internally if a sub-interval would be too long for the in-interval Taylor series
-        (|lambda|max h > 2); the value used is :attr:`substeps`.
+        internally only if a fine cell would be too long for its Taylor series
+        (|lambda|max dt / (16 substeps) > 2, e.g. an amplifier corner near 1 MHz); the value
+        used is :attr:`substeps`.
     """
 
     def __init__(self, params: PlantParams, setup: str = "idm", *,
@@ -162,8 +169,9 @@ class Plant:
         b, kc = float(fo.viscous_n_s_per_m), float(fo.cable_n_per_m)
         f0 = float(fo.f_ext_n) + kc * float(fo.cable_x0_m)  # constant part of the external force
 
-        # Fp as a row over z (ldot = d (Vc - Va) / tau eliminated).
-        fp = np.array([-k, -c, k, c, -k * d + c * d / tau, -c * d / tau, 0.0])
+        # z = [x1, v1, r = x2 - x1, v2, Va, Vc, Fc]; Fp as a row over z, with
+        # ldot = d (Vc - Va) / tau eliminated: Fp = k (r - d Va) + c (v2 - v1 - ldot).
+        fp = np.array([0.0, -c, k, c, -k * d + c * d / tau, -c * d / tau, 0.0])
         frow = fp.copy()
         frow[_k.IX1] -= kc
         frow[_k.IFC] = 1.0  # Fc holds F0 while stuck
@@ -176,12 +184,14 @@ class Plant:
         a_slide[_k.IV1, _k.IX1] -= kc / big_m
         a_slide[_k.IV1, _k.IV1] -= b / big_m
         a_slide[_k.IV1, _k.IFC] = 1.0 / big_m
-        a_slide[_k.IX2, _k.IV2] = 1.0
+        a_slide[_k.IR, _k.IV2] = 1.0
+        a_slide[_k.IR, _k.IV1] = -1.0
         a_slide[_k.IV2] = -fp / m
         a_slide[_k.IVA] = a_amp
         a_stuck = a_slide.copy()
         a_stuck[_k.IX1] = 0.0
         a_stuck[_k.IV1] = 0.0
+        a_stuck[_k.IR, _k.IV1] = 0.0  # v1 is 0 while stuck
 
         rho = max(float(np.max(np.abs(np.linalg.eigvals(a)))) for a in (a_stuck, a_slide))
         n_fine = _N_FINE
@@ -233,7 +243,7 @@ class Plant:
         self._bv = np.ascontiguousarray(a_slide[_k.IV2])
         self._frow = frow
         self._fpar = fpar
-        self._meas = _k.IX1 if self.setup == "idm" else _k.IX2
+        self._meas = _k.IX1 if self.setup == "idm" else _k.IR
         self._tmp = np.empty(_k.NZ)
         self._terms = np.empty((nterms + 1, 5))
         self._coef = np.empty(nterms + 1)
@@ -260,8 +270,9 @@ class Plant:
         out = np.empty(drive.shape[0])
         if drive.shape[0]:
             _k.run_ticks(drive, out, self._z, self._istate, self._counters, self._phis,
-                         self._rows, self._fphis, self._frows, self._av, self._bv, self._frow, self._fpar, self._nterms,
-                         self._meas, self._clamped, self._tmp, self._terms, self._coef)
+                         self._rows, self._fphis, self._frows, self._av, self._bv, self._frow,
+                         self._fpar, self._nterms, self._meas, self._clamped, self._tmp,
+                         self._terms, self._coef)
         return out
 
     @property
@@ -271,7 +282,7 @@ class Plant:
         return {
             "x1_m": float(z[_k.IX1]),
             "v1_m_s": float(z[_k.IV1]),
-            "x2_m": float(z[_k.IX2]),
+            "x2_m": float(z[_k.IX1] + z[_k.IR]),
             "v2_m_s": float(z[_k.IV2]),
             "va_v": float(z[_k.IVA]),
             "mode": _MODE_NAMES[int(self._istate[0])],
@@ -304,5 +315,5 @@ class Plant:
 def simulate(params: PlantParams, drive_v: np.ndarray, setup: str = "idm", *,
              forces: SliderForces | None = None, fs_hz: float = float(FS_HZ),
              substeps: int = 8) -> np.ndarray:
-    """Fresh plant at rest, Plant.run(drive_v): measured coordinate (m) at the start of each tick."""
+    """Fresh plant at rest, Plant.run(drive_v): measured coordinate (m) at each tick's start."""
     return Plant(params, setup, forces=forces, fs_hz=fs_hz, substeps=substeps).run(drive_v)

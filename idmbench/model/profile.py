@@ -6,7 +6,10 @@ Tables (every table and key optional; what is left out takes the nominal default
 ``[sensor]``  ``optics_n`` (64/128/256), ``noise_m`` (rms position noise before quantisation, m),
               ``seed`` (noise generator seed)
 ``[device]``  ``name``, ``buffer_capacity`` (samples), ``max_amp_v``, ``max_freq_hz``
-``[faults]``  ``beam_block_at_s`` (laser word invalid from that time on, s)
+``[faults]``  ``beam_block_at_s`` (laser word invalid from that time on), ``crash_at_s`` (the
+              emulator process dies), ``stall_at_s`` (it stops answering), times in s of bench
+              time; ``corrupt_rate`` / ``drop_rate`` (fraction of link bytes flipped / dropped,
+              both ways), ``link_seed``
 
 Parsing is strict: an unknown table or key, or a value of the wrong type, is refused with a
 message that names it (``[plant] k: must be > 0``), before anything runs.
@@ -58,9 +61,22 @@ class DeviceConfig:
 
 @dataclass(frozen=True)
 class FaultConfig:
-    """Injected faults for tests and demonstrations (times in s of bench time; None = never)."""
+    """Injected faults for tests and demonstrations (times in s of bench time; None = never).
+
+    ``corrupt_rate`` and ``drop_rate`` are per byte on the link, both directions, drawn from a
+    generator seeded with ``link_seed`` (deterministic).
+    """
 
     beam_block_at_s: float | None = None
+    crash_at_s: float | None = None
+    stall_at_s: float | None = None
+    corrupt_rate: float = 0.0
+    drop_rate: float = 0.0
+    link_seed: int = 0
+
+    @property
+    def link_faulty(self) -> bool:
+        return self.corrupt_rate > 0 or self.drop_rate > 0
 
 
 @dataclass(frozen=True)
@@ -131,8 +147,12 @@ def parse_profile(text: str, source: str = "<string>") -> DeviceProfile:
         raise ProfileError(f"[device] max_amp_v: must be in (0, {V_MAX:g}] V, got {d.max_amp_v}")
     if not 0 < d.max_freq_hz <= MAX_FREQ_HZ:
         raise ProfileError(f"[device] max_freq_hz: must be in (0, {MAX_FREQ_HZ:g}] Hz, got {d.max_freq_hz}")
-    if f.beam_block_at_s is not None and f.beam_block_at_s < 0:
-        raise ProfileError(f"[faults] beam_block_at_s: must be >= 0, got {f.beam_block_at_s}")
+    for key in ("beam_block_at_s", "crash_at_s", "stall_at_s"):
+        if getattr(f, key) is not None and getattr(f, key) < 0:
+            raise ProfileError(f"[faults] {key}: must be >= 0, got {getattr(f, key)}")
+    for key in ("corrupt_rate", "drop_rate"):
+        if not 0 <= getattr(f, key) < 0.5:
+            raise ProfileError(f"[faults] {key}: must be in [0, 0.5), got {getattr(f, key)}")
     return DeviceProfile(plant=parts["plant"], sensor=s, device=d, faults=f, source=source)
 
 

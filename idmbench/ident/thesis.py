@@ -1,0 +1,187 @@
+"""The thesis's identification of k and c (Ch. 2.3, eq. 2.17-2.19), implemented as written.
+
+Eq. 2.17 is the rig's equation of motion ``m x'' + c (x' - u') + k (x - u) = 0`` (u = d V the
+free piezo extension, x the counter-mass) with backward differences over one tick Delta::
+
+    (x_i - 2 x_{i-1} + x_{i-2}) + (c/m) Delta (x_i - x_{i-1} - u_i + u_{i-1})
+                                + (k/m) Delta^2 (x_i - u_i) = 0
+
+rearranged (eq. 2.18) as ``h_i w = y_i`` with ``h_i = [x_i - x_{i-1} - u_i + u_{i-1}, x_i - u_i]``,
+``w = [c Delta / m, k Delta^2 / m]``, ``y_i = -(x_i - 2 x_{i-1} + x_{i-2})``, and solved by
+recursive least squares with forgetting factor lambda = 0.99 (eq. 2.19), P_0 = I.
+
+Choices the thesis leaves open, made here and reported:
+
+* u needs d: it is the static gain from the settled parts of holds (x against V by least
+  squares), or, without two distinct settled levels, from the regression extended to
+  ``[dx, dV, x, V]`` (eq. 2.17 with u = d V multiplied out), d = -w4 / w3.
+* u_i is the piezo voltage that acted up to t_i, i.e. ``drive_v[i-1]`` (row i's drive is
+  held over [t_i, t_i+1) and first shows in row i+1).
+* The printed update ``P_i = lambda [P_{i-1} - ...]`` is a typo: exponential forgetting is
+  ``P_i = [P_{i-1} - ...] / lambda`` (that is what minimises sum lambda^(N-i) |y_i - h_i w|^2).
+* P_0 = I is only meaningful in scaled units: positions are divided by their rms, so the
+  rows are O(1) (in metres h P h* ~ 1e-12 and the estimate would not move from w_0 = 0).
+* Rows more than ``settle`` after the last drive change carry no information on k, c; with
+  forgetting they would wind up P and let the estimate wander on noise, so WRLS skips them
+  (the batch least-squares solution over all rows is reported too).
+
+Why it is biased at 20 kHz: the backward difference maps a discrete pole p = exp(s Delta) to
+``s' = (1 - 1/p) / Delta``, so the regression sees ``k'/m = |s'|^2`` and ``c'/m = -2 Re s'``.
+With omega Delta ~ 0.7 rad, ``Re s' = (1 - exp(sigma Delta) cos(omega_d Delta)) / Delta`` is
+positive for the nominal rig (damping ratio 0.14): negative damping. :func:`backward_difference_bias`
+gives that prediction from the refined (unbiased) k, c.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+LAMBDA = 0.99
+
+
+@dataclass
+class ThesisResult:
+    """Thesis method estimates (SI units) and what they were computed from."""
+
+    k: float
+    c: float
+    d: float
+    d_source: str
+    rows_used: int
+    batch_k: float
+    batch_c: float
+    notes: list[str] = field(default_factory=list)
+
+    def as_dict(self, m: float) -> dict:
+        zeta = self.c / (2.0 * np.sqrt(self.k * m)) if self.k > 0 else float("nan")
+        return {
+            "method": "eq. 2.17/2.18 backward finite differences, WRLS with forgetting factor 0.99 (eq. 2.19)",
+            "k": self.k, "c": self.c, "d": self.d, "d_source": self.d_source,
+            "zeta_rig": float(zeta), "rows_used": self.rows_used,
+            "batch_least_squares": {"k": self.batch_k, "c": self.batch_c},
+            "notes": list(self.notes),
+        }
+
+
+def wrls(h: np.ndarray, y: np.ndarray, lam: float = LAMBDA) -> np.ndarray:
+    """Recursive least squares with forgetting factor ``lam`` (eq. 2.19), w_0 = 0, P_0 = I.
+
+    h : (n, p) regressor rows, y : (n,) targets. Returns the final w (p,).
+    """
+    n, p = h.shape
+    w = np.zeros(p)
+    pm = np.eye(p)
+    for i in range(n):
+        hi = h[i]
+        ph = pm @ hi
+        den = lam + hi @ ph
+        gain = ph / den
+        w = w + gain * (y[i] - hi @ w)
+        pm = (pm - np.outer(gain, ph)) / lam
+        pm = 0.5 * (pm + pm.T)  # keep it symmetric against rounding
+    return w
+
+
+def settled_mask(drive_v: np.ndarray, settle: int) -> np.ndarray:
+    """True where the drive has been constant for at least ``settle`` ticks before the row."""
+    v = np.asarray(drive_v)
+    n = len(v)
+    changed = np.zeros(n, dtype=bool)
+    changed[1:] = v[1:] != v[:-1]
+    last = np.where(changed, np.arange(n), 0)
+    last = np.maximum.accumulate(last)
+    return (np.arange(n) - last) >= settle
+
+
+def thesis_identify(recs: list[tuple[np.ndarray, np.ndarray]], m: float, fs_hz: float,
+                    settle: int, lam: float = LAMBDA) -> ThesisResult:
+    """Thesis method on piezo-rig recordings, each a (x_m, drive_v) pair at ``fs_hz``."""
+    delta = 1.0 / fs_hz
+    notes = []
+    # -- d from the settled parts of holds (static gain), one rest offset per recording --
+    cols, ys, levels = [], [], set()
+    for j, (x, v) in enumerate(recs):
+        # the piezo voltage that acted up to t_i is drive_v[i-1]; settled: constant long enough
+        vin = np.concatenate([[v[0]], v[:-1]])
+        s = settled_mask(vin, settle)
+        if s.any():
+            levels.update(np.unique(vin[s]).tolist())
+            block = np.zeros((int(s.sum()), 1 + len(recs)))
+            block[:, 0] = vin[s]
+            block[:, 1 + j] = 1.0
+            cols.append(block)
+            ys.append(x[s])
+    offsets = np.zeros(len(recs))
+    if len(levels) >= 2:
+        a = np.vstack(cols)
+        sol, *_ = np.linalg.lstsq(a, np.concatenate(ys), rcond=None)
+        d = float(sol[0])
+        offsets = np.array([sol[1 + j] if any(c[:, 1 + j].any() for c in cols) else x[0]
+                            for j, (x, _) in enumerate(recs)])
+        d_source = "static gain of the settled holds"
+    else:
+        d = float("nan")
+        d_source = "regression [dx, dV, x, V] (no two settled hold levels)"
+        offsets = np.array([x[0] for x, _ in recs])
+
+    # -- regression rows of eq. 2.18 ----------------------------------------------------
+    rows, targets, excited = [], [], []
+    rows4 = []
+    for j, (x, v) in enumerate(recs):
+        xr = x - offsets[j]
+        vin = np.concatenate([[v[0]], v[:-1]])
+        dx = xr[2:] - xr[1:-1]
+        y = -(xr[2:] - 2.0 * xr[1:-1] + xr[:-2])
+        dv = vin[2:] - vin[1:-1]
+        rows4.append(np.column_stack([dx, dv, xr[2:], vin[2:]]))
+        if np.isfinite(d):
+            u = d * vin
+            rows.append(np.column_stack([dx - (u[2:] - u[1:-1]), xr[2:] - u[2:]]))
+        targets.append(y)
+        excited.append(~settled_mask(vin, settle)[2:])
+    y = np.concatenate(targets)
+    ex = np.concatenate(excited)
+    scale = float(np.sqrt(np.mean(y ** 2))) or 1.0
+    if np.isfinite(d):
+        h = np.vstack(rows)
+    else:
+        h4 = np.vstack(rows4)
+        w4, *_ = np.linalg.lstsq(h4, y, rcond=None)
+        d = float(-w4[3] / w4[2]) if w4[2] != 0 else float("nan")
+        u_all = []
+        for j, (x, v) in enumerate(recs):
+            xr = x - offsets[j]
+            vin = np.concatenate([[v[0]], v[:-1]])
+            u = d * vin
+            u_all.append(np.column_stack([xr[2:] - xr[1:-1] - (u[2:] - u[1:-1]), xr[2:] - u[2:]]))
+        h = np.vstack(u_all)
+    # scaled units for P_0 = I: divide rows and targets by the rms of the position rows
+    s = float(np.sqrt(np.mean(h ** 2))) or scale
+    w = wrls(h[ex] / s, y[ex] / s, lam)
+    wb, *_ = np.linalg.lstsq(h, y, rcond=None)
+    c = float(w[0] * m / delta)
+    k = float(w[1] * m / delta ** 2)
+    if c < 0:
+        notes.append("negative damping: the backward differences of eq. 2.17 at omega*dt ~ "
+                     "0.7 rad/sample turn the rig's poles unstable (see backward_difference_bias)")
+    return ThesisResult(k=k, c=c, d=d, d_source=d_source, rows_used=int(ex.sum()),
+                        batch_k=float(wb[1] * m / delta ** 2), batch_c=float(wb[0] * m / delta),
+                        notes=notes)
+
+
+def backward_difference_bias(k: float, c: float, m: float, fs_hz: float) -> dict:
+    """What eq. 2.17 converges to on noiseless free ringing of a rig with true k, c (SI).
+
+    The rig's continuous poles s solve m s^2 + c s + k = 0; sampled, p = exp(s Delta); the
+    backward-difference model reads them as s' = (1 - 1/p) / Delta, i.e.
+    k' = m |s'|^2 and c' = -2 m Re(s'). (The amplifier lag and the drive terms are left out:
+    this is the bias of the homogeneous part alone.)
+    """
+    delta = 1.0 / fs_hz
+    s = np.roots([m, c, k]).astype(complex)
+    s0 = s[np.argmax(s.imag)] if np.any(s.imag != 0) else s[0]
+    sp = (1.0 - np.exp(-s0 * delta)) / delta
+    return {"k": float(m * abs(sp) ** 2), "c": float(-2.0 * m * sp.real),
+            "omega_dt_rad": float(abs(s0) * delta)}
