@@ -85,6 +85,15 @@ class BenchClient:
         """
         budget = self.max_retransmissions if max_retransmissions is None else max_retransmissions
         seq, wire = self.conn.send(msg)
+        try:
+            return self._exchange(msg, seq, wire, budget)
+        except BaseException:
+            # interrupted or failed mid-exchange: free the slot so Stop can still be sent
+            if self.conn.outstanding is not None:
+                self.conn.abandon(seq)
+            raise
+
+    def _exchange(self, msg, seq: int, wire: bytes, budget: int):
         self.stats.requests += 1
         t_sent = time.monotonic()
         self._last_rx = t_sent
@@ -94,12 +103,8 @@ class BenchClient:
         while True:
             reply = self._await(seq, rto)
             now = time.monotonic()
-            if reply is _GARBLED:
-                reply = None
-                garbled = True
-            else:
-                garbled = False
-            if reply is not None:
+            garbled = reply is _GARBLED
+            if reply is not None and not garbled:
                 if attempts == 0:  # Karn: only unambiguous samples update the round-trip estimate
                     self._srtt = 0.875 * self._srtt + 0.125 * (now - t_sent)
                 self.last_retransmissions = attempts
@@ -107,14 +112,12 @@ class BenchClient:
                     raise DeviceRefused(f"device refused {type(msg).__name__}: {reply.detail or reply.error.name}", int(reply.error))
                 return reply
             if now - self._last_rx >= self.stall_s:
-                self.conn.abandon(seq)
                 raise LinkTimeout(f"no answer from the device on {self.transport.description} to "
                                   f"{type(msg).__name__} for {self.stall_s:.1f} s (stalled or gone)")
             if attempts >= budget:
-                self.conn.abandon(seq)
                 st = self.conn.stats
                 raise LinkNoisy(f"gave up on {type(msg).__name__} after {attempts} retransmissions: link too noisy "
-                                  f"({st.get('crc_errors', 0)} CRC errors, {st.get('cobs_errors', 0)} framing errors)")
+                                f"({st.get('crc_errors', 0)} CRC errors, {st.get('cobs_errors', 0)} framing errors)")
             attempts += 1
             self.stats.retransmissions += 1
             self.transport.write(self.conn.resend(seq))

@@ -11,6 +11,7 @@
      |    +-- DeviceGone             the device process or port vanished
      +-- DeviceRefused               the device answered NAK (carries the error code)
      +-- BenchFault                  the run stopped on a device fault (laser invalid, ...)
+     +-- Interrupted                 Ctrl-C: drive set to 0 V, data kept (exit code 130)
 
 Protocol-level errors live in :mod:`idmbench.protocol.errors` and derive from ``IdmbenchError``
 too (the protocol package must stay importable on its own, so the base class is defined there
@@ -32,6 +33,7 @@ __all__ = [
     "DeviceGone",
     "DeviceRefused",
     "BenchFault",
+    "Interrupted",
 ]
 
 
@@ -73,3 +75,9 @@ class BenchFault(IdmbenchError):
     def __init__(self, message: str, tick: int | None = None):
         super().__init__(message)
         self.tick = tick
+
+
+class Interrupted(IdmbenchError):
+    """The user interrupted (Ctrl-C); the drive was set to 0 V and the data kept."""
+
+    exit_code = 130

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import datetime as _dt
+import functools
 import os
 import platform
 from pathlib import Path
@@ -39,6 +40,39 @@ def wave_options(f):
     return f
 
 
+LINK_KEYS = ("link", "can_interface", "channel", "bitrate", "data_bitrate", "fd")
+
+
+def link_options(f):
+    """Link selection for a command that talks to the bench: ``--link serial|can`` and the CAN settings.
+
+    The command gets them as one ``link`` dict to pass on: ``open_bench(port=port, ..., **link)``.
+    CAN settings not given here come from python-can's configuration (CAN_INTERFACE,
+    CAN_CHANNEL, CAN_BITRATE, CAN_CONFIG, ~/.canrc).
+    """
+    opts = [
+        click.option("--link", type=click.Choice(["serial", "can"]), default="serial", show_default=True,
+                     help="serial: --port (a pty, UART or pyserial URL); can: python-can, see --can-interface / --channel."),
+        click.option("--can-interface", default=None, metavar="NAME",
+                     help="python-can interface: slcan, socketcan, pcan, kvaser, ... (default: CAN_INTERFACE, else slcan)."),
+        click.option("--channel", default=None, metavar="CH",
+                     help="CAN channel: can0, /dev/ttyACM0, PCAN_USBBUS1 ... (default: CAN_CHANNEL; none: start the emulator as an SLCAN adapter)."),
+        click.option("--bitrate", type=click.IntRange(min=1), default=None, metavar="B",
+                     help="CAN nominal bit rate, bit/s (default: CAN_BITRATE, else 500000)."),
+        click.option("--data-bitrate", type=click.IntRange(min=1), default=None, metavar="B",
+                     help="CAN FD data-phase bit rate, bit/s (default 2000000)."),
+        click.option("--fd", is_flag=True, default=None, help="CAN FD: 64-byte frames with bit rate switch."),
+    ]
+
+    @functools.wraps(f)
+    def wrapper(*args, **kw):
+        return f(*args, link={k: kw.pop(k) for k in LINK_KEYS}, **kw)
+
+    for o in reversed(opts):
+        wrapper = o(wrapper)
+    return wrapper
+
+
 def _request(kw: dict, command: str) -> RunRequest:
     out = kw["out_file"] or default_out_path(kw["wave"], command)
     return RunRequest.from_options(
@@ -57,12 +91,13 @@ def default_out_path(wave: str, command: str) -> str:
 @wave_options
 @click.option("--port", default=None, help="Device port: a path (/dev/ttyUSB0) or a pyserial URL (socket://host:port). Default: start the emulator.")
 @click.option("--realtime", is_flag=True, help="Auto-started emulator paces ticks to the wall clock.")
-def run(port, realtime, **kw):
+@link_options
+def run(port, realtime, link, **kw):
     """Run a waveform on the bench and record the laser position."""
     req = _request(kw, "run")  # everything is validated before the bench is touched
     with output.progress(enabled=not kw["as_json"]) as prog:
         task = prog.add_task("running", total=req.total_ticks)
-        with open_bench(port=port, device_file=req.device_file, realtime=realtime) as bench:
+        with open_bench(port=port, device_file=req.device_file, realtime=realtime, **link) as bench:
             try:
                 result = bench.run(req, progress=lambda done, total: prog.update(task, completed=done, total=total))
             except BenchFault as fault:
@@ -84,14 +119,15 @@ def sim(drive_file, **kw):
 @click.command()
 @click.option("--port", default=None, help="Device port or pyserial URL. Default: start the emulator.")
 @click.option("--json", "as_json", is_flag=True)
-def info(port, as_json):
+@link_options
+def info(port, as_json, link):
     """Versions and the device's HELLO (for bug reports)."""
     import can
     import numba
     import numpy
     import serial
 
-    with open_bench(port=port) as bench:
+    with open_bench(port=port, **link) as bench:
         dev = bench.device_info()
     obj = {"idmbench": __version__, "python": platform.python_version(), "platform": platform.platform(),
            "numpy": numpy.__version__, "numba": numba.__version__, "pyserial": serial.VERSION, "python-can": can.__version__,

@@ -41,15 +41,12 @@ def main(argv: list[str] | None = None) -> None:
     except click.ClickException as exc:
         exc.show()
         sys.exit(exc.exit_code)
-    except click.Abort:
-        output.error("aborted")
-        sys.exit(130)
-    except KeyboardInterrupt:
-        output.error("interrupted: drive set to 0 V, data recorded so far kept")
+    except (click.Abort, KeyboardInterrupt):
+        output.error("interrupted")
         sys.exit(130)
     except IdmbenchError as exc:
         output.error(str(exc))
-        sys.exit(1)
+        sys.exit(getattr(exc, "exit_code", 1))
     except ValueError as exc:  # range checks of the model layer (already one sentence)
         output.error(str(exc))
         sys.exit(1)

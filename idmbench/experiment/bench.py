@@ -6,6 +6,7 @@ emulator over a pty and stops it afterwards (the embedded default).
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -15,7 +16,7 @@ from typing import Callable, Iterator
 import numpy as np
 
 from idmbench.client import BenchClient
-from idmbench.errors import BenchFault, ConfigError, IdmbenchError, LinkError
+from idmbench.errors import BenchFault, ConfigError, IdmbenchError, Interrupted, LinkError
 from idmbench.experiment.runner import RunOutcome, device_dict, run_on_bench
 from idmbench.experiment.summary import RunSummary, summarize
 from idmbench.model.constants import FS_HZ
@@ -144,6 +145,10 @@ class Bench:
             kept = writer.abandon(fault.args[0]) if writer else None
             fault.result = self._result(req, outcome, kept, complete=False)
             raise
+        except KeyboardInterrupt:
+            kept = writer.abandon("interrupted") if writer else None
+            where = f"; the {writer.rows} samples received are kept in {kept}" if writer else ""
+            raise Interrupted(f"interrupted: drive set to 0 V{where}") from None
         except BaseException as exc:
             if writer:
                 kept = writer.abandon(str(exc) or type(exc).__name__)
@@ -167,19 +172,45 @@ class Bench:
 
 @contextmanager
 def open_bench(port: str | None = None, device_file: str | None = None, realtime: bool = False,
-               stall_s: float = 1.0) -> Iterator[Bench]:
-    """Connect to ``port``, or start the emulator (with ``device_file``) and connect to it."""
+               stall_s: float = 1.0, link: str = "serial", can_interface: str | None = None, channel: str | None = None,
+               bitrate: int | None = None, fd: bool | None = None, data_bitrate: int | None = None) -> Iterator[Bench]:
+    """Connect to ``port``, or start the emulator (with ``device_file``) and connect to it.
+
+    ``link="can"``: over python-can instead (``can_interface``, ``channel``, ``bitrate`` and
+    ``data_bitrate`` in bit/s, ``fd``; what is not given comes from python-can's configuration,
+    see :func:`idmbench.transport.can_link.resolve_settings`). Without a channel the emulator is
+    started as an SLCAN adapter (``--can slcan-pty``) and python-can's ``slcan`` talks to it.
+    """
     emulator = None
-    if port is None:
-        args = ["--serial", "pty"] + (["--device", str(device_file)] if device_file else []) + (["--realtime"] if realtime else [])
-        emulator = EmulatorProcess(args)
+    emu_args = (["--device", str(device_file)] if device_file else []) + (["--realtime"] if realtime else [])
+    if link == "can":
+        from idmbench.transport.can_link import CanTransport, resolve_settings  # python-can costs ~55 ms to import
+
+        if port is not None:
+            raise ConfigError("--port is for --link serial; a CAN link takes --channel (and --can-interface)")
+        settings = resolve_settings(can_interface, channel, bitrate, fd, data_bitrate)
+        if settings.channel is None:
+            if settings.interface != "slcan":
+                raise ConfigError(f"CAN interface {settings.interface} needs --channel (only the emulator's slcan starts without one)")
+            emulator = EmulatorProcess(["--can", "slcan-pty"] + emu_args)
+            settings = dataclasses.replace(settings, channel=emulator.url)
+        url = settings.describe()
+        connect = lambda: CanTransport.open(settings)  # noqa: E731
+    elif link != "serial":
+        raise ConfigError(f"link {link!r}: expected serial or can")
+    elif any(v is not None for v in (can_interface, channel, bitrate, fd, data_bitrate)):
+        raise ConfigError("--can-interface, --channel, --bitrate, --fd and --data-bitrate need --link can")
+    elif port is None:
+        emulator = EmulatorProcess(["--serial", "pty"] + emu_args)
         url = emulator.url
     else:
         url = port
         if "://" not in url and not os.path.exists(url):
             raise ConfigError(f"port {url}: no such device")
+    if link == "serial":
+        connect = lambda: SerialTransport(url)  # noqa: E731
     try:
-        transport = SerialTransport(url)
+        transport = connect()
     except BaseException:
         if emulator:
             emulator.stop()

@@ -103,47 +103,72 @@ class RigFit:
 
 
 class _RigProblem:
-    """Variable projection: k, c nonlinear; d, laser zeros and initial voltages solved linearly."""
+    """Variable projection: k, c nonlinear; d, laser zeros and initial voltages solved linearly.
+
+    Per recording j the model is ``x = e_j + d g_j + b_j t_j`` with g_j the response to its
+    drive and t_j = 1 - (unit-step response) the decaying transient of starting in equilibrium
+    with a voltage other than 0 (b_j = d x that voltage, e_j = laser zero - b_j). The transient
+    column is almost orthogonal to the constant one, which keeps the small normal equations
+    well conditioned. Inner products use einsum, not BLAS: on a busy 2-core machine OpenBLAS's
+    threads made each of these tiny solves ~50x slower.
+    """
 
     def __init__(self, xs: list[np.ndarray], vs: list[np.ndarray], m: float, amp_cutoff_hz: float, fs_hz: float):
-        self.xs, self.vs = xs, vs
+        self.xs = [np.asarray(x, dtype=np.float64) for x in xs]
+        self.vs = [np.asarray(v, dtype=np.float64) for v in vs]
         self.m, self.amp, self.fs = m, amp_cutoff_hz, fs_hz
         self.lengths = [len(x) for x in xs]
         self.bounds = np.cumsum([0] + self.lengths)
-        self.y = np.concatenate(xs)
         self.ones = np.ones(max(self.lengths))
         self.nfev = 0
 
-    def responses(self, k: float, c: float) -> tuple[list[np.ndarray], np.ndarray]:
-        """Per recording the response to its drive, and the unit-step response (d = 1 m/V)."""
+    def responses(self, k: float, c: float) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """Per recording: response to its drive and the start transient (d = 1 m/V)."""
         num, den = rig_tf(k, c, self.m, self.amp, self.fs)
         self.nfev += 1
-        return [rig_response(num, den, v) for v in self.vs], rig_response(num, den, self.ones)
+        step = rig_response(num, den, self.ones)
+        return [rig_response(num, den, v) for v in self.vs], [1.0 - step[:n] for n in self.lengths]
 
-    def design(self, gu: list[np.ndarray], g1: np.ndarray) -> np.ndarray:
-        """Columns: d, then per recording (laser zero, d * initial voltage)."""
-        r = len(gu)
-        a = np.zeros((len(self.y), 1 + 2 * r))
-        for j, g in enumerate(gu):
-            s0, s1 = self.bounds[j], self.bounds[j + 1]
-            a[s0:s1, 0] = g
-            a[s0:s1, 1 + 2 * j] = 1.0
-            a[s0:s1, 2 + 2 * j] = -g1[: s1 - s0]
-        return a
+    def solve(self, gs: list[np.ndarray], ts: list[np.ndarray]) -> np.ndarray:
+        """Least-squares (d, e_0, b_0, e_1, b_1, ...) by the normal equations."""
+        r = len(gs)
+        p = 1 + 2 * r
+        gram = np.zeros((p, p))
+        rhs = np.zeros(p)
+        dot = _dot
+        for j, (g, t, y) in enumerate(zip(gs, ts, self.xs)):
+            ie, ib = 1 + 2 * j, 2 + 2 * j
+            gram[0, 0] += dot(g, g)
+            gram[0, ie] = gram[ie, 0] = g.sum()
+            gram[0, ib] = gram[ib, 0] = dot(g, t)
+            gram[ie, ie] = len(g)
+            gram[ie, ib] = gram[ib, ie] = t.sum()
+            gram[ib, ib] = dot(t, t)
+            rhs[0] += dot(g, y)
+            rhs[ie] = y.sum()
+            rhs[ib] = dot(t, y)
+        sc = np.sqrt(np.diag(gram))
+        sc[sc == 0] = 1.0
+        sol = np.linalg.lstsq(gram / np.outer(sc, sc), rhs / sc, rcond=1e-13)[0]
+        return sol / sc
 
-    def solve_linear(self, k: float, c: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        gu, g1 = self.responses(k, c)
-        a = self.design(gu, g1)
-        # equilibrate: the d column is ~1e-5 m/V x V, the others ~1
-        norms = np.linalg.norm(a, axis=0)
-        norms[norms == 0] = 1.0
-        sol, *_ = np.linalg.lstsq(a / norms, self.y, rcond=None)
-        sol = sol / norms
-        return sol, self.y - a @ sol, a
+    @staticmethod
+    def model(sol: np.ndarray, gs: list[np.ndarray], ts: list[np.ndarray]) -> list[np.ndarray]:
+        return [sol[0] * g + sol[1 + 2 * j] + sol[2 + 2 * j] * t for j, (g, t) in enumerate(zip(gs, ts))]
+
+    def solve_linear(self, k: float, c: float) -> tuple[np.ndarray, np.ndarray, tuple]:
+        gs, ts = self.responses(k, c)
+        sol = self.solve(gs, ts)
+        resid = np.concatenate([y - mdl for y, mdl in zip(self.xs, self.model(sol, gs, ts))])
+        return sol, resid, (gs, ts)
 
     def resid(self, theta: np.ndarray) -> np.ndarray:
         k, c = np.exp(theta)
         return self.solve_linear(k, c)[1]
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.einsum("i,i->", a, b))
 
 
 def _initial_guess(prob: _RigProblem) -> tuple[float, float]:
@@ -174,26 +199,28 @@ def fit_rig(xs: list[np.ndarray], vs: list[np.ndarray], m: float, amp_cutoff_hz:
     sol = least_squares(prob.resid, np.log([k0, c0]), method="lm", x_scale=1.0,
                         xtol=1e-12, ftol=1e-12, gtol=1e-12, diff_step=1e-7)
     k, c = (float(v) for v in np.exp(sol.x))
-    lin, resid, a = prob.solve_linear(k, c)
+    lin, resid, (gs, ts) = prob.solve_linear(k, c)
     d = float(lin[0])
-    # full Jacobian of the model over (k, c, d, zeros, d * v_init) for the covariance
-    cols = []
+    # Jacobian of the model over (k, c, d, e_j, b_j) at the optimum, for the covariance
+    n = len(resid)
+    jac = np.zeros((n, 3 + 2 * len(xs)))
+    segs = [(int(prob.bounds[j]), int(prob.bounds[j + 1])) for j in range(len(xs))]
     for which in (0, 1):
         h = 1e-5
-        kc_p = [k, c]
-        kc_m = [k, c]
+        kc_p, kc_m = [k, c], [k, c]
         kc_p[which] *= 1 + h
         kc_m[which] *= 1 - h
-        ap = prob.design(*prob.responses(*kc_p))
-        am = prob.design(*prob.responses(*kc_m))
-        step = 2 * h * (k, c)[which]
-        cols.append(((ap - am) @ lin) / step)
-    jac = np.column_stack(cols + [a])
-    segs = [(int(prob.bounds[j]), int(prob.bounds[j + 1])) for j in range(len(xs))]
+        mp = np.concatenate(prob.model(lin, *prob.responses(*kc_p)))
+        mm = np.concatenate(prob.model(lin, *prob.responses(*kc_m)))
+        jac[:, which] = (mp - mm) / (2 * h * (k, c)[which])
+    for j, (s0, s1) in enumerate(segs):
+        jac[s0:s1, 2] = gs[j]
+        jac[s0:s1, 3 + 2 * j] = 1.0
+        jac[s0:s1, 4 + 2 * j] = ts[j]
     white, hac = covariance(jac, resid, segs, max_lag)
     sl = slice(0, 3)
     b = lin[2::2]
-    v_init = np.where(d != 0, b / d, 0.0)
-    return RigFit(k=k, c=c, d=d, cov_white=white[sl, sl], cov_hac=hac[sl, sl], x_start=lin[1::2],
+    v_init = b / d if d != 0 else np.zeros_like(b)
+    return RigFit(k=k, c=c, d=d, cov_white=white[sl, sl], cov_hac=hac[sl, sl], x_start=lin[1::2] + b,
                   v_init=v_init, resid=[resid[s0:s1] for s0, s1 in segs], nfev=prob.nfev,
                   autocorr_ticks=autocorr_time(resid, segs, max_lag))

@@ -31,7 +31,7 @@ def covariance(jac: np.ndarray, resid: np.ndarray, segments: list[tuple[int, int
     norms = np.linalg.norm(jac, axis=0)
     norms[norms == 0] = 1.0
     jac = jac / norms
-    jtj = jac.T @ jac
+    jtj = np.einsum("ij,ik->jk", jac, jac)  # einsum: no BLAS threads (see rig.py)
     jtj_inv = np.linalg.pinv(jtj)
     dof = max(1, n - p)
     s2 = float(resid @ resid) / dof
@@ -40,10 +40,10 @@ def covariance(jac: np.ndarray, resid: np.ndarray, segments: list[tuple[int, int
     meat = np.zeros((p, p))
     for a, b in segments:
         gs = g[a:b]
-        meat += gs.T @ gs
+        meat += np.einsum("ij,ik->jk", gs, gs)
         for lag in range(1, min(max_lag, b - a - 1) + 1):
             w = 1.0 - lag / (max_lag + 1.0)
-            cross = gs[lag:].T @ gs[:-lag]
+            cross = np.einsum("ij,ik->jk", gs[lag:], gs[:-lag])
             meat += w * (cross + cross.T)
     hac = jtj_inv @ meat @ jtj_inv * (n / dof)
     scale = np.outer(norms, norms)
@@ -60,7 +60,7 @@ def autocorr_time(resid: np.ndarray, segments: list[tuple[int, int]], max_lag: i
     for a, b in segments:
         r = resid[a:b] - np.mean(resid[a:b])
         for lag in range(0, min(max_lag, b - a - 1) + 1):
-            num[lag] += float(r[lag:] @ r[: len(r) - lag])
+            num[lag] += float(np.einsum("i,i->", r[lag:], r[: len(r) - lag]))
     if num[0] <= 0:
         return 1.0
     rho = num / num[0]

@@ -11,12 +11,12 @@ followed by 0..7 stream bytes (classic CAN, data field up to 8 bytes) or 0..63 (
 field up to 64 bytes; only the FD lengths 0-8, 12, 16, 20, 24, 32, 48, 64 exist).
 
 A receiver checks the counter of every segment. When it jumps (a CAN frame was lost), the
-receiver drops the partial protocol frame it holds and discards the stream up to the next 0x00
-delimiter: no protocol frame is ever spliced together from bytes on both sides of a gap, so a
-loss costs exactly the protocol frame(s) it touched, and the host's retransmission (same seq,
+receiver ends the protocol frame in flight with a deliberate COBS error and discards the
+stream up to the next 0x00 delimiter: no protocol frame is ever spliced together from bytes on
+both sides of a gap, a loss costs exactly the protocol frame(s) it touched, the frame decoder
+counts it like a damaged frame on a serial line, and the host's retransmission (same seq,
 device-side duplicate cache) recovers. Corruption that slips past the CAN CRC is caught by the
-protocol's CRC-32. :class:`StreamReassembler` only releases bytes up to the last 0x00 it has
-seen, so what it returns always ends on a frame boundary.
+protocol's CRC-32.
 
 FD padding: a data field whose length is not an FD length is padded with 0x00 only when the
 stream bytes in it end with 0x00 (a frame boundary), because extra 0x00 there are idle fill the
@@ -30,8 +30,6 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass
 from enum import IntEnum
-
-from idmbench.protocol.framing import MAX_ENCODED
 
 __all__ = [
     "CLASSIC_MAX_DATA",
@@ -157,24 +155,29 @@ class Gap:
     got: int
 
 
-REASSEMBLER_STAT_KEYS = ("segments", "gaps", "duplicates", "restarts", "bad_segments", "discarded_bytes", "oversize")
+REASSEMBLER_STAT_KEYS = ("segments", "gaps", "duplicates", "restarts", "bad_segments", "discarded_bytes")
 
 
 class StreamReassembler:
-    """Receiver side: checks segment counters and returns stream bytes safe to decode.
+    """Receiver side: checks segment counters and returns the stream bytes to decode.
 
-    :meth:`feed` takes one CAN data field and returns the stream bytes it completes: always
-    whole protocol frames (up to and including a 0x00), or ``b""``. After a counter gap (lost
-    frames), a missing header (empty data field) or the first segment of a session (joined
-    mid-stream), the held partial frame is dropped and the stream is discarded up to the next
-    0x00. A segment identical to the previous one (CAN's rare double reception) is ignored.
+    :meth:`feed` takes one CAN data field and returns its stream bytes at once (a slow bus
+    still shows progress). After a counter gap (lost frames), a missing header (empty data
+    field) or a restart of the sender, the protocol frame in flight is killed with a COBS
+    error (see :meth:`_poison`) and the stream is discarded up to the next 0x00, so the
+    frame decoder drops it and counts it, exactly like a frame damaged on a serial line; no
+    frame is ever assembled from bytes on both sides of a gap. Joining mid-stream (first
+    segment seen) discards up to the first 0x00 too. A segment identical to the previous one
+    (CAN's rare double reception) is ignored.
     """
 
     def __init__(self) -> None:
         self._expected: int | None = None
-        self._pending = bytearray()
         self._discarding = True  # until the first 0x00: we may have joined in mid-frame
         self._last: bytes | None = None
+        # COBS state of the frame in flight: bytes passed on since its 0x00, bytes left in its group
+        self._in_frame = 0
+        self._left = 0
         self.last_gap: Gap | None = None
         self._stats = dict.fromkeys(REASSEMBLER_STAT_KEYS, 0)
 
@@ -187,55 +190,82 @@ class StreamReassembler:
     def gaps(self) -> int:
         return self._stats["gaps"]
 
-    def _resync(self) -> None:
-        self._stats["discarded_bytes"] += len(self._pending)
-        self._pending.clear()
+    def _poison(self) -> bytes:
+        """Bytes that make the frame decoder drop the frame in flight (docs/protocol.md 3.4 step 3).
+
+        Inside a COBS group, a 0x00 leaves the group short; at a group boundary a code byte 0xFF
+        followed by 0x00 points past the end. Either way COBS decoding fails, deterministically
+        (no reliance on the CRC).
+        """
+        if not self._in_frame:
+            return b""
+        out = b"\x00" if self._left else b"\xff\x00"
+        self._in_frame = self._left = 0
+        return out
+
+    def _track(self, data: bytes) -> None:
+        """Follow the COBS group structure of ``data`` (jumps from code byte to code byte)."""
+        i, n = 0, len(data)
+        left, in_frame = self._left, self._in_frame
+        while i < n:
+            if left == 0:
+                code = data[i]
+                i += 1
+                if code == 0:
+                    in_frame = 0  # delimiter: the next byte starts a new frame
+                else:
+                    left, in_frame = code - 1, in_frame + 1
+                continue
+            stop = min(n, i + left)
+            z = data.find(0, i, stop)
+            if z >= 0:  # a delimiter inside a group: that frame ends short (the decoder drops it)
+                left, in_frame, i = 0, 0, z + 1
+                continue
+            in_frame += stop - i
+            left -= stop - i
+            i = stop
+        self._left, self._in_frame = left, in_frame
+
+    def _resync(self) -> bytes:
         self._discarding = True
+        return self._poison()
 
     def feed(self, field: bytes) -> bytes:
-        """One received data field (header + stream bytes) -> completed stream bytes or b""."""
+        """One received data field (header + stream bytes) -> the stream bytes to decode (or b"")."""
         st = self._stats
         st["segments"] += 1
         if not field:
             st["bad_segments"] += 1
             self._expected = None  # no header: we cannot tell what comes next
-            self._resync()
-            return b""
+            return self._resync()
+        field = bytes(field)
         head = field[0]
         counter = head & COUNTER_MASK
+        out = b""
         if head & START_FLAG:
             if self._expected is not None:
                 st["restarts"] += 1
-            self._resync()
+            out = self._resync()
         elif self._expected is not None and counter != self._expected:
             if field == self._last:
                 st["duplicates"] += 1
                 return b""
             st["gaps"] += 1
             self.last_gap = Gap(self._expected, head)
-            self._resync()
+            out = self._resync()
         self._expected = (counter + 1) & COUNTER_MASK
-        self._last = bytes(field)
-        payload = memoryview(field)[1:]
+        self._last = field
+        payload = field[1:]
         if self._discarding:
-            i = bytes(payload).find(0)
+            i = payload.find(0)
             if i < 0:
                 st["discarded_bytes"] += len(payload)
-                return b""
-            st["discarded_bytes"] += i + 1
-            payload = payload[i + 1 :]
+                return out
+            st["discarded_bytes"] += i
+            payload = payload[i:]  # keep the 0x00: it ends the poisoned frame cleanly
             self._discarding = False
-        j = bytes(payload).rfind(0)
-        if j < 0:
-            self._pending += payload
-            if len(self._pending) > MAX_ENCODED + 2:
-                # no delimiter for longer than any valid frame: drop it, as FrameDecoder would
-                st["oversize"] += 1
-                self._resync()
-            return b""
-        out = bytes(self._pending) + bytes(payload[: j + 1])
-        self._pending = bytearray(payload[j + 1 :])
-        return out
+        self._track(payload)
+        return out + payload
 
 
 class LinkErrorCode(IntEnum):
