@@ -42,7 +42,7 @@ WAVE_CODES = {w.name.lower(): w for w in Wave}
 SETUP_CODES = {s.name.lower(): s for s in Setup}
 
 _GARBLED = object()
-RTO_MIN_S = 0.01
+RTO_MIN_S = 0.05  # a Configure that builds a new plant takes a few ms; garbled replies are retried at once anyway
 RTO_MAX_S = 0.2
 
 

@@ -12,6 +12,7 @@
      +-- DeviceRefused               the device answered NAK (carries the error code)
      +-- BenchFault                  the run stopped on a device fault (laser invalid, ...)
      +-- Interrupted                 Ctrl-C: drive set to 0 V, data kept (exit code 130)
+     +-- SessionFailed               a scripted session had a failed or erroring step
 
 Protocol-level errors live in :mod:`idmbench.protocol.errors` and derive from ``IdmbenchError``
 too (the protocol package must stay importable on its own, so the base class is defined there
@@ -34,6 +35,7 @@ __all__ = [
     "DeviceRefused",
     "BenchFault",
     "Interrupted",
+    "SessionFailed",
 ]
 
 
@@ -81,3 +83,7 @@ class Interrupted(IdmbenchError):
     """The user interrupted (Ctrl-C); the drive was set to 0 V and the data kept."""
 
     exit_code = 130
+
+
+class SessionFailed(IdmbenchError):
+    """A scripted session ran, and at least one step failed or errored (details in its report)."""

@@ -94,6 +94,7 @@ def test_cli_run_json_and_recording(tmp_path):
     assert 0.9e-6 < obj["mean_step_m"] < 1.4e-6  # design notes: ~1.1 um per cycle at 100 V, 300 Hz
     assert obj["net_travel_m"] == pytest.approx(obj["mean_step_m"] * 30)
     assert obj["faults"] == [] and obj["out"] == str(out)
+    assert obj["link"]["retransmissions"] == 0  # a clean link needs none
     rec = read_recording(out)
     assert rec.setup == "idm" and rec.meta["fs_hz"] == "20000" and rec.meta["optics_n"] == "128"
     assert rec.meta["complete"] == "true" and len(rec) == obj["samples"]
@@ -168,3 +169,24 @@ def test_plot_command(tmp_path):
     assert r.returncode == 0 and (tmp_path / "p.png").stat().st_size > 10_000
     r = run_cli("plot", tmp_path / "missing.csv", "--out", tmp_path / "q.png")
     assert r.returncode == 1 and "no such file" in r.stderr
+
+
+def test_safety_limits_host_and_device_independently(tmp_path, emulator):
+    r = run_cli("run", "--amp", 80, "--max-amp", 60, "--out", tmp_path / "a.csv")
+    assert r.returncode == 1 and "host safety limit 60 V" in r.stderr
+    r = run_cli("run", "--freq", 900, "--max-freq", 500, "--out", tmp_path / "b.csv")
+    assert r.returncode == 1 and "host safety limit 500 Hz" in r.stderr
+    dev = tmp_path / "lim.toml"
+    dev.write_text("[device]\nmax_amp_v = 50\nmax_freq_hz = 1000\n")
+    # the host learns the device's limits from HELLO and refuses before Configure
+    r = run_cli("run", "--amp", 60, "--device", dev, "--out", tmp_path / "c.csv")
+    assert r.returncode == 1 and "at most 50 V" in r.stderr and not list(tmp_path.glob("c.csv*"))
+    # and the device refuses on its own, whatever a host sends
+    emu = emulator("--serial", "pty", "--device", str(dev))
+    with SerialTransport(emu.url) as tr:
+        client = BenchClient(tr)
+        assert client.hello().max_amp_v == 50
+        with pytest.raises(DeviceRefused, match="limits"):
+            client.request(Configure(wave=Wave.SAWTOOTH, amp_v=60.0, freq_hz=300.0, duty=0.95, cycles=1, hold_ticks=0, setup=Setup.IDM))
+        with pytest.raises(DeviceRefused, match="limits"):
+            client.request(Configure(wave=Wave.SAWTOOTH, amp_v=40.0, freq_hz=2000.0, duty=0.95, cycles=1, hold_ticks=0, setup=Setup.IDM))

@@ -34,6 +34,8 @@ def wave_options(f):
         click.option("--out", "out_file", type=click.Path(dir_okay=False), default=None, help="Recording CSV (default: runs/<time>-<wave>.csv)."),
         click.option("--plot", "plot_file", type=click.Path(dir_okay=False), default=None, help="Also write the time-position graph (.png/.svg/.pdf)."),
         click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of the table."),
+        click.option("--max-amp", "max_amp_v", type=float, default=100.0, show_default=True, help="Host safety limit on the amplitude, V."),
+        click.option("--max-freq", "max_freq_hz", type=float, default=5000.0, show_default=True, help="Host safety limit on the frequency, Hz."),
     ]
     for o in reversed(opts):
         f = o(f)
@@ -78,7 +80,7 @@ def _request(kw: dict, command: str) -> RunRequest:
     return RunRequest.from_options(
         wave=kw["wave"], amp_v=kw["amp_v"], freq_hz=kw["freq_hz"], duty=kw["duty"], cycles=kw["cycles"],
         hold_s=kw["hold_s"], table_file=kw["table_file"], setup=kw["setup"], device_file=kw["device_file"],
-        out=out, plot=kw["plot_file"],
+        out=out, plot=kw["plot_file"], max_amp_v=kw["max_amp_v"], max_freq_hz=kw["max_freq_hz"],
     )
 
 

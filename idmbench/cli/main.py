@@ -28,6 +28,9 @@ def _register() -> None:
     cli.add_command(bench_cmds.sim)
     cli.add_command(plot_cmd.plot)
     cli.add_command(bench_cmds.info)
+    from idmbench.cli import session_cmd
+
+    cli.add_command(session_cmd.session)
 
 
 _register()

@@ -7,6 +7,7 @@ emulator over a pty and stops it afterwards (the embedded default).
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -19,8 +20,8 @@ from idmbench.client import BenchClient
 from idmbench.errors import BenchFault, ConfigError, IdmbenchError, Interrupted, LinkError
 from idmbench.experiment.runner import RunOutcome, device_dict, run_on_bench
 from idmbench.experiment.summary import RunSummary, summarize
-from idmbench.model.constants import FS_HZ
-from idmbench.model.drive import WaveSpec, codes_to_volts
+from idmbench.model.constants import FS_HZ, V_MAX
+from idmbench.model.drive import MAX_FREQ_HZ, WaveSpec, codes_to_volts
 from idmbench.model.profile import DeviceProfile, ProfileError, load_profile
 from idmbench.model.sensor import counts_to_m, encode_words
 from idmbench.plotting import check_plot_path, plot_recordings
@@ -45,7 +46,9 @@ class RunRequest:
         return self.spec.total_ticks(FS_HZ)
 
     @classmethod
-    def from_options(cls, *, wave, amp_v, freq_hz, duty, cycles, hold_s, table_file, setup, device_file, out, plot) -> "RunRequest":
+    def from_options(cls, *, wave, amp_v, freq_hz, duty, cycles, hold_s, table_file, setup, device_file, out, plot,
+                     max_amp_v: float = V_MAX, max_freq_hz: float = MAX_FREQ_HZ) -> "RunRequest":
+        """Validate everything (ranges, host limits, profile, files) before the bench is touched."""
         table = read_table(table_file) if table_file else b""
         if wave == "table" and not table_file:
             raise ConfigError("--wave table needs --table FILE")
@@ -55,9 +58,14 @@ class RunRequest:
             raise ConfigError(str(exc)) from None
         spec = WaveSpec(wave=wave, amp_v=amp_v, freq_hz=freq_hz, duty=duty, cycles=cycles, hold_s=hold_s, table=table)
         try:
-            spec.validate(profile.device.max_amp_v, profile.device.max_freq_hz)
+            spec.validate()
         except ValueError as exc:
             raise ConfigError(str(exc)) from None
+        # the host's own safety limits; the device checks its limits again, independently
+        if amp_v > max_amp_v:
+            raise ConfigError(f"amplitude {amp_v:g} V above the host safety limit {max_amp_v:g} V (--max-amp)")
+        if wave != "table" and freq_hz > max_freq_hz:
+            raise ConfigError(f"frequency {freq_hz:g} Hz above the host safety limit {max_freq_hz:g} Hz (--max-freq)")
         out_p = Path(out) if out else None
         if out_p is not None:
             check_writable(out_p)
@@ -136,6 +144,10 @@ class Bench:
         :class:`BenchFault` is raised with ``.result`` describing what was kept.
         """
         info = self.client.info or self.client.hello()
+        s = req.spec
+        if s.amp_v > info.max_amp_v or (s.wave != "table" and s.freq_hz > info.max_freq_hz):
+            raise ConfigError(f"the device allows at most {info.max_amp_v:g} V and {info.max_freq_hz:g} Hz "
+                              f"(asked {s.amp_v:g} V, {s.freq_hz:g} Hz); nothing was started")
         meta = {**req.meta(), "optics_n": info.optics_n, "source": f"idmbench run ({info.device_name} {info.firmware_version})"}
         writer = RecordingWriter(req.out, meta, ("da_code", "word"), fs_hz=info.fs_hz) if req.out else None
         try:

@@ -58,9 +58,18 @@ def rig_tf(k: float, c: float, m: float, amp_cutoff_hz: float, fs_hz: float) -> 
     return num, np.asarray(den, dtype=np.float64)
 
 
-def rig_response(num: np.ndarray, den: np.ndarray, drive_v: np.ndarray) -> np.ndarray:
-    """Position (m, per 1 m/V of d) at the start of each tick, from rest at 0 V."""
-    return lfilter(num, den, np.asarray(drive_v, dtype=np.float64))
+def rig_response(num: np.ndarray, den: np.ndarray, drive_v: np.ndarray,
+                 step: np.ndarray | None = None) -> np.ndarray:
+    """Position (m, per 1 m/V of d) at the start of each tick, from rest at 0 V.
+
+    Filtered as (drive + 1 V) minus the unit-step response: a response that decays to exactly
+    0 (a hold at 0 V) runs into subnormal floats, which made lfilter ~50x slower. ``step`` may
+    pass a precomputed unit-step response at least as long as the drive.
+    """
+    u = np.asarray(drive_v, dtype=np.float64)
+    if step is None:
+        step = lfilter(num, den, np.ones(len(u)))
+    return lfilter(num, den, u + 1.0) - step[: len(u)]
 
 
 def simulate_rig(k: float, c: float, d: float, m: float, amp_cutoff_hz: float, fs_hz: float,
@@ -126,8 +135,8 @@ class _RigProblem:
         """Per recording: response to its drive and the start transient (d = 1 m/V)."""
         num, den = rig_tf(k, c, self.m, self.amp, self.fs)
         self.nfev += 1
-        step = rig_response(num, den, self.ones)
-        return [rig_response(num, den, v) for v in self.vs], [1.0 - step[:n] for n in self.lengths]
+        step = lfilter(num, den, self.ones)
+        return [rig_response(num, den, v, step) for v in self.vs], [1.0 - step[:n] for n in self.lengths]
 
     def solve(self, gs: list[np.ndarray], ts: list[np.ndarray]) -> np.ndarray:
         """Least-squares (d, e_0, b_0, e_1, b_1, ...) by the normal equations."""
@@ -181,7 +190,7 @@ def _initial_guess(prob: _RigProblem) -> tuple[float, float]:
         for zeta in (0.02, 0.06, 0.15, 0.35, 0.7):
             c = 2.0 * zeta * np.sqrt(k * m)
             r = prob.solve_linear(k, c)[1]
-            sse = float(r @ r)
+            sse = _dot(r, r)
             if sse < best[0]:
                 best = (sse, k, c)
     return best[1], best[2]

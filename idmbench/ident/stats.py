@@ -34,7 +34,7 @@ def covariance(jac: np.ndarray, resid: np.ndarray, segments: list[tuple[int, int
     jtj = np.einsum("ij,ik->jk", jac, jac)  # einsum: no BLAS threads (see rig.py)
     jtj_inv = np.linalg.pinv(jtj)
     dof = max(1, n - p)
-    s2 = float(resid @ resid) / dof
+    s2 = float(np.einsum("i,i->", resid, resid)) / dof
     white = s2 * jtj_inv
     g = jac * resid[:, None]
     meat = np.zeros((p, p))
@@ -66,3 +66,17 @@ def autocorr_time(resid: np.ndarray, segments: list[tuple[int, int]], max_lag: i
     rho = num / num[0]
     w = 1.0 - np.arange(max_lag + 1) / (max_lag + 1.0)
     return float(max(1.0, 1.0 + 2.0 * np.sum(w[1:] * rho[1:])))
+
+
+def lstsq_tall(a: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Least squares for a tall, narrow design (n >> p) by equilibrated normal equations.
+
+    einsum instead of LAPACK/BLAS on purpose: OpenBLAS starts its threads for a long dot
+    product, and on a busy 2-core machine each such call cost ~10 ms instead of ~0.05 ms.
+    """
+    norms = np.sqrt(np.einsum("ij,ij->j", a, a))
+    norms[norms == 0] = 1.0
+    an = a / norms
+    gram = np.einsum("ij,ik->jk", an, an)
+    rhs = np.einsum("ij,i->j", an, y)
+    return np.linalg.lstsq(gram, rhs, rcond=1e-13)[0] / norms

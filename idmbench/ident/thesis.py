@@ -37,6 +37,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
+
+from idmbench.ident.prepare import settled_mask
+from idmbench.ident.stats import lstsq_tall
 
 LAMBDA = 0.99
 
@@ -65,34 +69,39 @@ class ThesisResult:
         }
 
 
+@njit(cache=True)
+def _wrls(h, y, lam):
+    n, p = h.shape
+    w = np.zeros(p)
+    pm = np.eye(p)
+    ph = np.zeros(p)
+    for i in range(n):
+        den = lam
+        for a in range(p):
+            s = 0.0
+            for b in range(p):
+                s += pm[a, b] * h[i, b]
+            ph[a] = s
+            den += h[i, a] * s
+        err = y[i]
+        for a in range(p):
+            err -= h[i, a] * w[a]
+        for a in range(p):
+            w[a] += ph[a] / den * err
+        for a in range(p):
+            for b in range(p):
+                pm[a, b] = (pm[a, b] - ph[a] * ph[b] / den) / lam
+    return w
+
+
 def wrls(h: np.ndarray, y: np.ndarray, lam: float = LAMBDA) -> np.ndarray:
     """Recursive least squares with forgetting factor ``lam`` (eq. 2.19), w_0 = 0, P_0 = I.
 
     h : (n, p) regressor rows, y : (n,) targets. Returns the final w (p,).
+    ``P_i = (P_{i-1} - P h^T h P / (lam + h P h^T)) / lam``,
+    ``w_i = w_{i-1} + P_{i-1} h^T / (lam + h P_{i-1} h^T) (y_i - h w_{i-1})``.
     """
-    n, p = h.shape
-    w = np.zeros(p)
-    pm = np.eye(p)
-    for i in range(n):
-        hi = h[i]
-        ph = pm @ hi
-        den = lam + hi @ ph
-        gain = ph / den
-        w = w + gain * (y[i] - hi @ w)
-        pm = (pm - np.outer(gain, ph)) / lam
-        pm = 0.5 * (pm + pm.T)  # keep it symmetric against rounding
-    return w
-
-
-def settled_mask(drive_v: np.ndarray, settle: int) -> np.ndarray:
-    """True where the drive has been constant for at least ``settle`` ticks before the row."""
-    v = np.asarray(drive_v)
-    n = len(v)
-    changed = np.zeros(n, dtype=bool)
-    changed[1:] = v[1:] != v[:-1]
-    last = np.where(changed, np.arange(n), 0)
-    last = np.maximum.accumulate(last)
-    return (np.arange(n) - last) >= settle
+    return _wrls(np.ascontiguousarray(h, dtype=np.float64), np.ascontiguousarray(y, dtype=np.float64), float(lam))
 
 
 def thesis_identify(recs: list[tuple[np.ndarray, np.ndarray]], m: float, fs_hz: float,
@@ -105,7 +114,7 @@ def thesis_identify(recs: list[tuple[np.ndarray, np.ndarray]], m: float, fs_hz: 
     for j, (x, v) in enumerate(recs):
         # the piezo voltage that acted up to t_i is drive_v[i-1]; settled: constant long enough
         vin = np.concatenate([[v[0]], v[:-1]])
-        s = settled_mask(vin, settle)
+        s = settled_mask(v, settle)
         if s.any():
             levels.update(np.unique(vin[s]).tolist())
             block = np.zeros((int(s.sum()), 1 + len(recs)))
@@ -116,7 +125,7 @@ def thesis_identify(recs: list[tuple[np.ndarray, np.ndarray]], m: float, fs_hz: 
     offsets = np.zeros(len(recs))
     if len(levels) >= 2:
         a = np.vstack(cols)
-        sol, *_ = np.linalg.lstsq(a, np.concatenate(ys), rcond=None)
+        sol = lstsq_tall(a, np.concatenate(ys))
         d = float(sol[0])
         offsets = np.array([sol[1 + j] if any(c[:, 1 + j].any() for c in cols) else x[0]
                             for j, (x, _) in enumerate(recs)])
@@ -140,7 +149,7 @@ def thesis_identify(recs: list[tuple[np.ndarray, np.ndarray]], m: float, fs_hz: 
             u = d * vin
             rows.append(np.column_stack([dx - (u[2:] - u[1:-1]), xr[2:] - u[2:]]))
         targets.append(y)
-        excited.append(~settled_mask(vin, settle)[2:])
+        excited.append(~settled_mask(v, settle)[2:])
     y = np.concatenate(targets)
     ex = np.concatenate(excited)
     scale = float(np.sqrt(np.mean(y ** 2))) or 1.0
@@ -148,7 +157,7 @@ def thesis_identify(recs: list[tuple[np.ndarray, np.ndarray]], m: float, fs_hz: 
         h = np.vstack(rows)
     else:
         h4 = np.vstack(rows4)
-        w4, *_ = np.linalg.lstsq(h4, y, rcond=None)
+        w4 = lstsq_tall(h4, y)
         d = float(-w4[3] / w4[2]) if w4[2] != 0 else float("nan")
         u_all = []
         for j, (x, v) in enumerate(recs):
@@ -160,7 +169,7 @@ def thesis_identify(recs: list[tuple[np.ndarray, np.ndarray]], m: float, fs_hz: 
     # scaled units for P_0 = I: divide rows and targets by the rms of the position rows
     s = float(np.sqrt(np.mean(h ** 2))) or scale
     w = wrls(h[ex] / s, y[ex] / s, lam)
-    wb, *_ = np.linalg.lstsq(h, y, rcond=None)
+    wb = lstsq_tall(h, y)
     c = float(w[0] * m / delta)
     k = float(w[1] * m / delta ** 2)
     if c < 0:

@@ -242,14 +242,14 @@ class StreamReassembler:
         head = field[0]
         counter = head & COUNTER_MASK
         out = b""
+        if field == self._last:  # same counter, same bytes: the same frame received twice
+            st["duplicates"] += 1
+            return b""
         if head & START_FLAG:
             if self._expected is not None:
                 st["restarts"] += 1
             out = self._resync()
         elif self._expected is not None and counter != self._expected:
-            if field == self._last:
-                st["duplicates"] += 1
-                return b""
             st["gaps"] += 1
             self.last_gap = Gap(self._expected, head)
             out = self._resync()
