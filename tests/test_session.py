@@ -61,7 +61,7 @@ expect = {{ "faults" = [], cycles = 5 }}
     [('[[step]]\ndo = "fly"\n', "do must be one of"),
      ('[[step]]\ndo = "run"\nargs = { ampp = 3 }\n', "no option --ampp"),
      ('[[step]]\ndo = "run"\nargs = { duty = 1.5 }\n', "duty"),
-     ('[[step]]\ndo = "run"\nargs = { amp = 80 }\n', "session limit"),
+     ('[[step]]\ndo = "run"\nargs = { amp = 80 }\n', "safety limit 60 V"),
      ('[[step]]\ndo = "run"\nexpect = { samples = [5, 1] }\n', "min <= max"),
      ("name = 'x'\n", "at least one"), ("[[step]\n", "TOML")],
 )
