@@ -28,10 +28,8 @@ from idmbench.experiment.simulate import simulate_run
 from idmbench.model.drive import WaveSpec
 from idmbench.model.profile import load_profile
 from idmbench.model.sensor import decode_words
-from idmbench.protocol import FrameDecoder, decode_message
-from idmbench.protocol.canmap import DEFAULT_IDS, StreamReassembler
 from idmbench.recording import read_recording
-from idmbench.transport.can_link import CanTransport, resolve_settings
+from idmbench.transport.can_link import CanTransport, decode_capture, resolve_settings
 
 SPEC = WaveSpec("sawtooth", 100, 300, 0.95, 12, hold_s=0.002)
 TABLE = bytes(int(127.5 + 127.5 * np.sin(2 * np.pi * k / 97)) for k in range(6000))  # 2 UploadTable chunks
@@ -243,7 +241,7 @@ def _spawn_with_tap():
     return proc, lines["READY"], lines["TAP"]
 
 
-def test_tap_sees_both_directions_decodable_with_the_dbc():
+def test_tap_sees_both_directions_decodable_with_the_dbc(tmp_path):
     proc, adapter, tap = _spawn_with_tap()
     try:
         # what `python -m can.logger -i slcan -c TAP --bus-kwargs sleep_after_open=0` does
@@ -277,16 +275,13 @@ def test_tap_sees_both_directions_decodable_with_the_dbc():
         proc.terminate()
         proc.wait(5)
     db = cantools.database.load_file(str(ROOT / "configs" / "idmbench.dbc"))
-    by_dir = {DEFAULT_IDS.h2d: StreamReassembler(), DEFAULT_IDS.d2h: StreamReassembler()}
-    decoders = {k: FrameDecoder() for k in by_dir}
-    for m in captured:
-        assert db.decode_message(m.arbitration_id, m.data, allow_truncated=True)["SegCounter"] >= 0
-        decoders[m.arbitration_id].receive_data(by_dir[m.arbitration_id].feed(bytes(m.data)))
-    msgs = {}
-    for ident, dec in decoders.items():
-        msgs[ident] = []
-        while (f := dec.next_frame()) is not None:
-            msgs[ident].append(type(decode_message(f.msg_type, f.payload)).__name__)
-    assert msgs[DEFAULT_IDS.h2d][:2] == ["Hello", "GetStatus"] and len(msgs[DEFAULT_IDS.h2d]) == requests
-    assert msgs[DEFAULT_IDS.d2h][:2] == ["HelloReply", "Status"] and "Data" in msgs[DEFAULT_IDS.d2h]
-    assert all(r.gaps == 0 for r in by_dir.values())
+    assert all(db.decode_message(m.arbitration_id, m.data, allow_truncated=True)["SegCounter"] >= 0 for m in captured)
+    log = tmp_path / "run.asc"
+    with can.Logger(str(log)) as writer:  # the file `python -m can.logger -f run.asc` writes
+        for m in captured:
+            writer(m)
+    seen = [(d, type(msg).__name__) for _, d, msg in decode_capture(can.LogReader(str(log)))]
+    sent = [n for d, n in seen if d == "host->device"]
+    answers = [n for d, n in seen if d == "device->host"]
+    assert sent[:3] == ["Hello", "GetStatus", "Configure"] and len(sent) == requests
+    assert answers[:3] == ["HelloReply", "Status", "Ack"] and "Data" in answers and len(answers) == requests

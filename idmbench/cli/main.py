@@ -28,6 +28,7 @@ def _register() -> None:
     cli.add_command(bench_cmds.sim)
     cli.add_command(plot_cmd.plot)
     cli.add_command(bench_cmds.info)
+    from idmbench.cli import ident_cmd; cli.add_command(ident_cmd.identify)  # noqa: E702
     from idmbench.cli import session_cmd
 
     cli.add_command(session_cmd.session)

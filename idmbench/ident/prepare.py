@@ -131,10 +131,14 @@ def _optics(rec: Recording) -> int | None:
     n = rec.meta_float("optics_n")
     if n is not None and int(n) in OPTICS_N:
         return int(n)
-    x = np.asarray(rec.x_m)
+    x = np.asarray(rec.x_m, dtype=np.float64)
+    x = x - x[0]  # another tool's laser zero need not be a whole count
+    if not np.any(x):
+        return None
     for cand in OPTICS_N:
         q = x / count_m(cand)
-        if np.all(np.abs(q - np.rint(q)) < 1e-3):  # our CSV keeps 7 digits: < 0.01 count
+        # our CSV keeps 7 significant digits (< 0.01 count below ~40 um of travel)
+        if np.all(np.abs(q - np.rint(q)) < 0.02):
             return cand
     return None
 

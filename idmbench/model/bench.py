@@ -10,24 +10,32 @@ import numpy as np
 
 from idmbench.model.constants import FS_HZ
 from idmbench.model.drive import codes_to_volts
-from idmbench.model.plant import Plant
+from idmbench.model.plant import Plant, SliderForces
 from idmbench.model.profile import DeviceProfile
 from idmbench.model.sensor import LaserSensor
 
 
 class BenchModel:
-    """Stateful: :meth:`reset` puts the plant at rest and restarts the noise stream."""
+    """Stateful: :meth:`reset` puts the plant at rest and restarts the noise stream.
+
+    The profile's effects act here: plant effects change the plant's parameters and slider
+    forces; drive effects transform the commanded voltage before the amplifier.
+    """
 
     def __init__(self, profile: DeviceProfile, setup: str, substeps: int = 8, fs_hz: float = FS_HZ):
         self.profile = profile
         self.setup = setup
-        self.plant = Plant(profile.plant, setup, fs_hz=fs_hz, substeps=substeps)
+        params, forces = profile.effects.plant(profile.plant)
+        self.plant = Plant(params, setup, forces=SliderForces(**forces), fs_hz=fs_hz, substeps=substeps)
+        self.drive = profile.effects.drive_operator()  # amplifier slew, piezo hysteresis/creep/nonlinearity
         s = profile.sensor
         self.sensor = LaserSensor(s.optics_n, s.noise_m, s.seed)
 
     def reset(self) -> None:
         self.plant.reset()
         self.sensor.reset()
+        if self.drive is not None:
+            self.drive.reset()
 
     def step(self, codes: np.ndarray) -> np.ndarray:
         """Per tick: counts sampled at the tick's start, then the DA code held over the tick."""
@@ -35,4 +43,7 @@ class BenchModel:
 
     def step_volts(self, drive_v: np.ndarray) -> np.ndarray:
         """As :meth:`step`, for a drive given in volts at the piezo (any resolution)."""
-        return self.sensor.counts(self.plant.run(drive_v))
+        v = np.asarray(drive_v, dtype=np.float64)
+        if self.drive is not None:
+            v = self.drive(v)
+        return self.sensor.counts(self.plant.run(v))

@@ -6,6 +6,8 @@ Tables (every table and key optional; what is left out takes the nominal default
 ``[sensor]``  ``optics_n`` (64/128/256), ``noise_m`` (rms position noise before quantisation, m),
               ``seed`` (noise generator seed)
 ``[device]``  ``name``, ``buffer_capacity`` (samples), ``max_amp_v``, ``max_freq_hz``
+``[effects.NAME]`` one table per effect of :mod:`idmbench.model.effects` with its parameters,
+              e.g. ``[effects.tilt] angle_deg = 0.5`` (what the nominal model leaves out)
 ``[faults]``  ``beam_block_at_s`` (laser word invalid from that time on), ``crash_at_s`` (the
               emulator process dies), ``stall_at_s`` (it stops answering), times in s of bench
               time; ``corrupt_rate`` / ``drop_rate`` (fraction of link bytes flipped / dropped,
@@ -30,6 +32,7 @@ else:  # pragma: no cover
 
 from idmbench.model.constants import DEFAULT_OPTICS_N, OPTICS_N, V_MAX
 from idmbench.model.drive import MAX_FREQ_HZ
+from idmbench.model.effects import EffectSet, effects_from_dict
 from idmbench.model.params import PlantParams
 
 
@@ -85,6 +88,7 @@ class DeviceProfile:
     sensor: SensorConfig = field(default_factory=SensorConfig)
     device: DeviceConfig = field(default_factory=DeviceConfig)
     faults: FaultConfig = field(default_factory=FaultConfig)
+    effects: EffectSet = field(default_factory=EffectSet)
     source: str = "<default>"
 
 
@@ -123,8 +127,12 @@ def parse_profile(text: str, source: str = "<string>") -> DeviceProfile:
     except tomllib.TOMLDecodeError as exc:
         raise ProfileError(f"not valid TOML: {exc}") from None
     for table in doc:
-        if table not in _TABLES:
-            raise ProfileError(f"[{table}]: unknown table (known: {', '.join(_TABLES)})")
+        if table not in _TABLES and table != "effects":
+            raise ProfileError(f"[{table}]: unknown table (known: {', '.join(_TABLES)}, effects)")
+    try:
+        effects = effects_from_dict(doc.get("effects", {}))
+    except ValueError as exc:
+        raise ProfileError(str(exc)) from None
     parts: dict[str, Any] = {}
     for table, cls in _TABLES.items():
         values = _check_table(table, doc.get(table, {}), cls)
@@ -153,7 +161,7 @@ def parse_profile(text: str, source: str = "<string>") -> DeviceProfile:
     for key in ("corrupt_rate", "drop_rate"):
         if not 0 <= getattr(f, key) < 0.5:
             raise ProfileError(f"[faults] {key}: must be in [0, 0.5), got {getattr(f, key)}")
-    return DeviceProfile(plant=parts["plant"], sensor=s, device=d, faults=f, source=source)
+    return DeviceProfile(plant=parts["plant"], sensor=s, device=d, faults=f, effects=effects, source=source)
 
 
 def load_profile(path: str | Path | None) -> DeviceProfile:

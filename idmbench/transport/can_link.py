@@ -13,11 +13,12 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Iterable, Iterator
 
 import can
 
 from idmbench.errors import ConfigError, DeviceGone, LinkError
+from idmbench.protocol import FrameDecoder, ProtocolError, decode_message
 from idmbench.protocol.canmap import DEFAULT_IDS, CanIds, LinkErrorReport, StreamReassembler, StreamSegmenter
 from idmbench.transport.base import Transport
 
@@ -209,6 +210,36 @@ class CanTransport(Transport):
                     port.close()
             except Exception:
                 pass
+
+
+def decode_capture(messages: Iterable[can.Message], ids: CanIds = DEFAULT_IDS) -> Iterator[tuple[float, str, object]]:
+    """Protocol messages in a CAN capture: ``(timestamp s, "host->device" | "device->host", message)``.
+
+    ``messages`` is any iterable of python-can messages, e.g. ``can.LogReader("run.asc")`` of a
+    file written by ``python -m can.logger``. Each direction is reassembled and checked as the
+    ends of the link do; link error reports come out as :class:`LinkErrorReport`.
+    """
+    streams = {ids.h2d: ("host->device", StreamReassembler(), FrameDecoder()),
+               ids.d2h: ("device->host", StreamReassembler(), FrameDecoder())}
+    for m in messages:
+        if m.is_extended_id or m.is_remote_frame or m.is_error_frame:
+            continue
+        if m.arbitration_id == ids.err:
+            try:
+                yield m.timestamp, "device->host", LinkErrorReport.decode(bytes(m.data))
+            except ValueError:
+                pass
+            continue
+        if m.arbitration_id not in streams:
+            continue
+        direction, rx, dec = streams[m.arbitration_id]
+        dec.receive_data(rx.feed(bytes(m.data)))
+        while (f := dec.next_frame()) is not None:
+            try:
+                msg = decode_message(f.msg_type, f.payload)
+            except ProtocolError as exc:
+                msg = f"undecodable frame type 0x{f.msg_type:02x}: {exc}"
+            yield m.timestamp, direction, msg
 
 
 def _reason(exc: BaseException) -> str:

@@ -1,0 +1,428 @@
+"""Physics a nominal model leaves out: one pluggable term per effect, composable.
+
+Each effect is a small frozen dataclass with its parameters (SI units or fractions), bounds and
+a typical magnitude for fitting, and acts in one of two places:
+
+* on the **plant** (``apply_plant``): friction law, external forces, the amplifier corner. These
+  keep each mode linear, so the exact stick-slip engine handles them as they are.
+* on the **drive** (``operator``): a stateful, tick-by-tick transform of the commanded voltage
+  before the amplifier low-pass (slew limit of the amplifier, piezo hysteresis, creep,
+  nonlinearity). The piezo's own effects are thereby applied to the command rather than to the
+  amplifier output: identical where the 16 us amplifier lag is short against the effect, and
+  the difference is confined to the first ticks after an edge.
+
+Effects compose with ``+`` into an :class:`EffectSet` (PySINDy style); the same classes serve
+the host model, the emulator's device profiles (``[effects.NAME]`` tables) and the diagnosis.
+
+>>> s = Tilt(angle_deg=0.5) + Hysteresis(width=0.1)
+>>> [e.name for e in s]
+['tilt', 'hysteresis']
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+from typing import ClassVar, Iterator
+
+import numba
+import numpy as np
+
+from idmbench.model.constants import DT_S, V_MAX
+from idmbench.model.params import PlantParams
+
+
+class DriveOperator:
+    """Stateful transform of the commanded voltage, tick by tick (chunking invariant)."""
+
+    def reset(self) -> None: ...
+
+    def __call__(self, v: np.ndarray) -> np.ndarray:  # pragma: no cover - interface
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class Effect:
+    """Base of every effect. Subclasses set ``name``, their fields, ``BOUNDS`` and ``SCALE``."""
+
+    name: ClassVar[str] = ""
+    what: ClassVar[str] = ""
+    BOUNDS: ClassVar[dict[str, tuple[float, float]]] = {}
+    SCALE: ClassVar[dict[str, float]] = {}
+    """A typical magnitude of each parameter (first guess and step scale of a fit)."""
+
+    def __add__(self, other: "Effect | EffectSet") -> "EffectSet":
+        return EffectSet((self,)) + other
+
+    @property
+    def params(self) -> dict[str, float]:
+        return {f.name: float(getattr(self, f.name)) for f in fields(self)}
+
+    def with_params(self, **p: float) -> "Effect":
+        return replace(self, **p)
+
+    @classmethod
+    def param_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+    def validate(self) -> "Effect":
+        for k, v in self.params.items():
+            lo, hi = self.BOUNDS[k]
+            if not (math.isfinite(v) and lo <= v <= hi):
+                raise ValueError(f"{k}: {v:g} outside [{lo:g}, {hi:g}]")
+        return self
+
+    # hooks
+    def apply_plant(self, params: PlantParams, forces: dict) -> PlantParams:
+        """Change plant parameters or the slider-force dict (keys of SliderForces); return params."""
+        return params
+
+    def operator(self) -> DriveOperator | None:
+        return None
+
+    ORDER: ClassVar[int] = 50  # drive operators run in this order: amplifier first, then the piezo
+
+
+# ---------------------------------------------------------------------------------- plant effects
+
+
+@dataclass(frozen=True)
+class Tilt(Effect):
+    """Guide tilted by ``angle_deg`` (positive: forward is uphill): force -(M+m) g sin(a)."""
+
+    name: ClassVar[str] = "tilt"
+    what: ClassVar[str] = "guide tilt: a constant force along the guide"
+    BOUNDS: ClassVar = {"angle_deg": (-10.0, 10.0)}
+    SCALE: ClassVar = {"angle_deg": 0.5}
+    angle_deg: float = 0.0
+
+    def apply_plant(self, params, forces):
+        a = math.radians(self.angle_deg)
+        forces["f_ext_n"] = forces.get("f_ext_n", 0.0) - (params.M + params.m) * params.g * math.sin(a)
+        return params
+
+
+@dataclass(frozen=True)
+class AsymmetricFriction(Effect):
+    """Direction-dependent Coulomb friction: mu (1 + asymmetry) forward, mu (1 - asymmetry) back."""
+
+    name: ClassVar[str] = "asymmetric_friction"
+    what: ClassVar[str] = "direction-dependent friction"
+    BOUNDS: ClassVar = {"asymmetry": (-0.5, 0.5)}
+    SCALE: ClassVar = {"asymmetry": 0.03}
+    asymmetry: float = 0.0
+
+    def apply_plant(self, params, forces):
+        forces["mu_k_pos"] = forces.get("mu_k_pos", params.mu) * (1 + self.asymmetry)
+        forces["mu_k_neg"] = forces.get("mu_k_neg", params.mu) * (1 - self.asymmetry)
+        return params
+
+
+@dataclass(frozen=True)
+class Stribeck(Effect):
+    """Static friction above kinetic: breakaway at mu (1 + static_excess), sliding at mu."""
+
+    name: ClassVar[str] = "stribeck"
+    what: ClassVar[str] = "static friction above kinetic (breakaway threshold above the sliding friction)"
+    BOUNDS: ClassVar = {"static_excess": (0.0, 2.0)}
+    SCALE: ClassVar = {"static_excess": 0.3}
+    static_excess: float = 0.0
+    ORDER: ClassVar[int] = 60  # after asymmetry, so the excess scales each direction's kinetic value
+
+    def apply_plant(self, params, forces):
+        for d in ("pos", "neg"):
+            forces[f"mu_s_{d}"] = forces.get(f"mu_k_{d}", params.mu) * (1 + self.static_excess)
+        return params
+
+
+@dataclass(frozen=True)
+class ViscousFriction(Effect):
+    """Viscous friction b v on the sliding slider, N s/m."""
+
+    name: ClassVar[str] = "viscous_friction"
+    what: ClassVar[str] = "viscous friction growing with slip speed"
+    BOUNDS: ClassVar = {"b_n_s_per_m": (0.0, 1e4)}
+    SCALE: ClassVar = {"b_n_s_per_m": 50.0}
+    b_n_s_per_m: float = 0.0
+
+    def apply_plant(self, params, forces):
+        forces["viscous_n_s_per_m"] = forces.get("viscous_n_s_per_m", 0.0) + self.b_n_s_per_m
+        return params
+
+
+@dataclass(frozen=True)
+class CableSpring(Effect):
+    """A cable pulling the slider back towards where it started: -k (x1 - x0), N/m."""
+
+    name: ClassVar[str] = "cable_spring"
+    what: ClassVar[str] = "position-dependent cable force"
+    BOUNDS: ClassVar = {"k_n_per_m": (-1e6, 1e6), "x0_m": (-1.0, 1.0)}
+    SCALE: ClassVar = {"k_n_per_m": 2000.0, "x0_m": 1e-5}
+    k_n_per_m: float = 0.0
+    x0_m: float = 0.0
+
+    def apply_plant(self, params, forces):
+        forces["cable_n_per_m"] = forces.get("cable_n_per_m", 0.0) + self.k_n_per_m
+        forces["cable_x0_m"] = self.x0_m
+        return params
+
+
+@dataclass(frozen=True)
+class AmpBandwidth(Effect):
+    """Amplifier first-order corner below the nominal 10 kHz, Hz."""
+
+    name: ClassVar[str] = "amp_bandwidth"
+    what: ClassVar[str] = "amplifier bandwidth below the nominal"
+    BOUNDS: ClassVar = {"cutoff_hz": (50.0, 1e6)}
+    SCALE: ClassVar = {"cutoff_hz": 3000.0}
+    cutoff_hz: float = 10_000.0
+
+    def apply_plant(self, params, forces):
+        return params.with_(amp_cutoff_hz=self.cutoff_hz)
+
+
+# ---------------------------------------------------------------------------------- drive effects
+
+
+class _Slew(DriveOperator):
+    def __init__(self, max_step_v: float):
+        self.max_step = max_step_v
+        self.reset()
+
+    def reset(self) -> None:
+        self.v = 0.0
+
+    def __call__(self, v):
+        out, self.v = _slew_kernel(np.asarray(v, dtype=np.float64), self.v, self.max_step)
+        return out
+
+
+@numba.njit(cache=True)
+def _slew_kernel(v, cur, s):
+    out = np.empty(len(v))
+    for i in range(len(v)):
+        t = v[i]
+        cur = min(t, cur + s) if t >= cur else max(t, cur - s)
+        out[i] = cur
+    return out, cur
+
+
+@dataclass(frozen=True)
+class AmpSlewRate(Effect):
+    """Amplifier output slew limit, V/s: a fast edge becomes a ramp (per-tick increment limited)."""
+
+    name: ClassVar[str] = "amp_slew_rate"
+    what: ClassVar[str] = "amplifier slew-rate limit"
+    BOUNDS: ClassVar = {"slew_v_per_s": (1e3, 1e9)}
+    SCALE: ClassVar = {"slew_v_per_s": 5e5}
+    slew_v_per_s: float = 1e9
+    ORDER: ClassVar[int] = 10
+
+    def operator(self):
+        return _Slew(self.slew_v_per_s * DT_S)
+
+
+class _PlayHysteresis(DriveOperator):
+    """Prandtl-Ishlinskii: a weighted sum of play (backlash) operators, rate-independent."""
+
+    N_PLAYS = 8
+    R_MAX_V = V_MAX / 4
+
+    def __init__(self, width: float):
+        self.r = self.R_MAX_V * np.arange(1, self.N_PLAYS + 1) / self.N_PLAYS
+        # full 0..100 V cycle: branch separation 2 eta mean(r) = width x 100 V
+        self.eta = width * V_MAX / (2 * float(np.mean(self.r)))
+        self.reset()
+
+    def reset(self) -> None:
+        self.z = np.zeros(self.N_PLAYS)
+
+    def __call__(self, v):
+        return _play_kernel(np.asarray(v, dtype=np.float64), self.z, self.r, self.eta)  # updates z in place
+
+
+@numba.njit(cache=True)
+def _play_kernel(v, z, r, eta):
+    out = np.empty(len(v))
+    n = len(z)
+    for i in range(len(v)):
+        acc = 0.0
+        for j in range(n):
+            zj = max(z[j], v[i] - r[j])
+            zj = min(zj, v[i] + r[j])
+            z[j] = zj
+            acc += zj
+        out[i] = (1 - eta) * v[i] + eta * acc / n
+    return out
+
+
+@dataclass(frozen=True)
+class Hysteresis(Effect):
+    """Piezo hysteresis (Prandtl-Ishlinskii): rising and falling branches differ by ``width``
+    of the full stroke over a 0-100 V cycle."""
+
+    name: ClassVar[str] = "hysteresis"
+    what: ClassVar[str] = "piezo hysteresis: rising and falling branches differ"
+    BOUNDS: ClassVar = {"width": (0.0, 0.4)}
+    SCALE: ClassVar = {"width": 0.1}
+    width: float = 0.0
+    ORDER: ClassVar[int] = 30
+
+    def operator(self):
+        return _PlayHysteresis(self.width)
+
+
+class _Creep(DriveOperator):
+    """Creep as relaxations spread over decades: each adds ``rate`` of the voltage change per decade."""
+
+    TAUS_S = (3e-3, 3e-2, 3e-1, 3.0)
+
+    def __init__(self, rate: float):
+        self.rate = rate
+        self.alpha = np.array([1 - math.exp(-DT_S / t) for t in self.TAUS_S])
+        self.reset()
+
+    def reset(self) -> None:
+        self.w = np.zeros(len(self.TAUS_S))
+
+    def __call__(self, v):
+        return _creep_kernel(np.asarray(v, dtype=np.float64), self.w, self.alpha, self.rate)  # updates w in place
+
+
+@numba.njit(cache=True)
+def _creep_kernel(v, w, a, g):
+    out = np.empty(len(v))
+    for i in range(len(v)):
+        acc = 0.0
+        for j in range(len(w)):
+            acc += w[j]
+        out[i] = v[i] + g * acc
+        for j in range(len(w)):
+            w[j] += a[j] * (v[i] - w[j])
+    return out
+
+
+@dataclass(frozen=True)
+class Creep(Effect):
+    """Piezo creep: slow drift after a voltage change, ``rate`` of the change per decade of time."""
+
+    name: ClassVar[str] = "creep"
+    what: ClassVar[str] = "piezo creep: slow drift after a voltage change"
+    BOUNDS: ClassVar = {"rate": (0.0, 0.2)}
+    SCALE: ClassVar = {"rate": 0.02}
+    rate: float = 0.0
+    ORDER: ClassVar[int] = 40
+
+    def operator(self):
+        return _Creep(self.rate)
+
+
+class _Bow(DriveOperator):
+    def __init__(self, n: float):
+        self.n = n
+
+    def reset(self) -> None:
+        pass
+
+    def __call__(self, v):
+        v = np.asarray(v, dtype=np.float64)
+        return v + 4 * self.n * v * (V_MAX - v) / V_MAX
+
+
+@dataclass(frozen=True)
+class PiezoNonlinearity(Effect):
+    """Single-valued curved piezo response: extension bows by ``bow`` of the full stroke at 50 V
+    (same extension at 0 and 100 V)."""
+
+    name: ClassVar[str] = "piezo_nonlinearity"
+    what: ClassVar[str] = "piezo nonlinearity: single-valued but curved response"
+    BOUNDS: ClassVar = {"bow": (-0.2, 0.2)}
+    SCALE: ClassVar = {"bow": 0.04}
+    bow: float = 0.0
+    ORDER: ClassVar[int] = 20
+
+    def operator(self):
+        return _Bow(self.bow)
+
+
+LIBRARY: dict[str, type[Effect]] = {
+    cls.name: cls
+    for cls in (Tilt, AsymmetricFriction, Stribeck, ViscousFriction, CableSpring, AmpBandwidth, AmpSlewRate,
+                Hysteresis, Creep, PiezoNonlinearity)
+}
+"""Every effect by its name (the names the diagnosis reports)."""
+
+
+class _Chain(DriveOperator):
+    def __init__(self, ops: list[DriveOperator]):
+        self.ops = ops
+
+    def reset(self) -> None:
+        for op in self.ops:
+            op.reset()
+
+    def __call__(self, v):
+        for op in self.ops:
+            v = op(v)
+        return v
+
+
+@dataclass(frozen=True)
+class EffectSet:
+    """An ordered, composable collection of effects (at most one of each name)."""
+
+    effects: tuple[Effect, ...] = ()
+
+    def __post_init__(self) -> None:
+        names = [e.name for e in self.effects]
+        if len(set(names)) != len(names):
+            raise ValueError(f"an effect appears twice: {names}")
+
+    def __add__(self, other: "Effect | EffectSet") -> "EffectSet":
+        more = other.effects if isinstance(other, EffectSet) else (other,)
+        return EffectSet(self.effects + tuple(more))
+
+    def __iter__(self) -> Iterator[Effect]:
+        return iter(self.effects)
+
+    def __len__(self) -> int:
+        return len(self.effects)
+
+    def __bool__(self) -> bool:
+        return bool(self.effects)
+
+    def plant(self, params: PlantParams) -> tuple[PlantParams, dict]:
+        """Plant parameters and SliderForces keyword arguments with the plant effects applied."""
+        forces: dict = {}
+        for e in sorted(self.effects, key=lambda e: e.ORDER):
+            params = e.apply_plant(params, forces)
+        return params, forces
+
+    def drive_operator(self) -> DriveOperator | None:
+        ops = [op for e in sorted(self.effects, key=lambda e: e.ORDER) if (op := e.operator()) is not None]
+        return _Chain(ops) if ops else None
+
+    def as_dict(self) -> dict[str, dict[str, float]]:
+        return {e.name: e.params for e in self.effects}
+
+
+def effects_from_dict(raw: dict) -> EffectSet:
+    """``{"tilt": {"angle_deg": 0.5}, ...}`` (the [effects] table) -> EffectSet; ValueError names the key."""
+    out = []
+    for name, params in raw.items():
+        cls = LIBRARY.get(name)
+        if cls is None:
+            raise ValueError(f"[effects] {name}: unknown effect (known: {', '.join(LIBRARY)})")
+        if not isinstance(params, dict):
+            raise ValueError(f"[effects] {name}: must be a table of parameters")
+        known = cls.param_names()
+        for k, v in params.items():
+            if k not in known:
+                raise ValueError(f"[effects.{name}] {k}: unknown parameter (known: {', '.join(known)})")
+            if not isinstance(v, (int, float)) or isinstance(v, bool):
+                raise ValueError(f"[effects.{name}] {k}: must be a number, got {v!r}")
+        try:
+            out.append(cls(**{k: float(v) for k, v in params.items()}).validate())
+        except ValueError as exc:
+            raise ValueError(f"[effects.{name}] {exc}") from None
+    return EffectSet(tuple(out))
