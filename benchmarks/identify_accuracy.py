@@ -4,7 +4,9 @@ For each parameter set the identification plan (3 piezo-rig + 7 IDM recordings, 
 idmbench/ident/experiments.py) is recorded by the host model of the emulator with the default
 sensor (plane-mirror optics, 2 nm rms noise) and identified without knowing the set. Prints,
 per set and parameter: true value, refined (output-error) estimate and its error in % and in
-stderrs, and the thesis method (eq. 2.17-2.19 WRLS) for k and c.
+stderrs, and the thesis method (eq. 2.17-2.19 WRLS) with its error, the batch least-squares
+solution of the same regression, and the error the backward-difference analysis predicts
+from the true k, c on noise-free ringing.
 
     python benchmarks/identify_accuracy.py [--seeds N]
 
@@ -18,6 +20,7 @@ import time
 
 from idmbench.ident import identify
 from idmbench.ident.experiments import record_on_model
+from idmbench.ident.thesis import backward_difference_bias
 from idmbench.model.params import PlantParams
 from idmbench.model.profile import DeviceProfile, SensorConfig
 
@@ -36,7 +39,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=1, help="sensor seeds per set (default 1)")
     args = ap.parse_args()
-    hdr = f"{'set':>3} {'seed':>4} {'par':>3} {'true':>11} {'refined':>13} {'err %':>9} {'err/se':>7} {'thesis':>12} {'thesis err %':>12}"
+    hdr = (f"{'set':>3} {'seed':>4} {'par':>3} {'true':>11} {'refined':>13} {'err %':>9} {'err/se':>7} "
+           f"{'thesis':>12} {'thesis err %':>12} {'batch LS %':>10} {'predicted %':>11}")
     print(hdr)
     print("-" * len(hdr))
     inside = total = 0
@@ -47,13 +51,21 @@ def main() -> None:
             prof = DeviceProfile(plant=PlantParams(**s), sensor=SensorConfig(noise_m=2e-9, seed=seed))
             res = identify(record_on_model(prof))
             th = res.thesis
+            pred = backward_difference_bias(s["k"], s["c"], 0.05, 20000.0)
             for name, true in s.items():
                 est, se = res.params[name], res.stderr[name]
                 err = est / true - 1
                 worst[name] = max(worst[name], abs(err))
                 inside += abs(est - true) <= 1.96 * se
                 total += 1
-                tcol = f"{th[name]:12.5g} {100 * (th[name] / true - 1):12.2f}" if name in ("k", "c", "d") else ""
+                tcol = ""
+                if name in ("k", "c", "d"):
+                    tcol = f"{th[name]:12.5g} {100 * (th[name] / true - 1):12.2f}"
+                if name in ("k", "c"):
+                    # batch least squares of the same regression, and the noise-free backward-
+                    # difference prediction from the true k, c (thesis.backward_difference_bias)
+                    tcol += (f" {100 * (th['batch_least_squares'][name] / true - 1):10.2f}"
+                             f" {100 * (pred[name] / true - 1):11.2f}")
                 print(f"{i:>3} {seed:>4} {name:>3} {true:11.5g} {est:13.7g} {100 * err:9.4f} {(est - true) / se:7.2f} {tcol}")
             print(f"{'':>8} fit rms {res.fit_rms_m * 1e9:.3f} nm, floor {res.noise_floor_m * 1e9:.3f} nm, "
                   f"rig zeta {res.modes['rig']['zeta']:.4f} (thesis {th['zeta_rig']:.4f}), "

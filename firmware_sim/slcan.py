@@ -122,8 +122,8 @@ class SlcanPort:
         self.monitor = monitor  # the tap: never transmits, drops lines instead of stalling the device
         self.is_open = False
         self.listen_only = False
-        self.bitrate = 500_000
-        self.data_bitrate = 2_000_000
+        self.bitrate = 500_000  # bit/s; stored and reported only: the emulated bus has no bit time
+        self.data_bitrate = 2_000_000  # bit/s
         self.overruns = 0
         self._line = bytearray()
         self._out = bytearray()
@@ -292,16 +292,14 @@ class SlcanLink:
         gaps, bad = rx.gaps, rx.stats["bad_segments"]
         if not frame.remote:
             self._mode = (frame.fd, frame.brs)
-        data = rx.feed(b"" if frame.remote else frame.data)  # no header: treated like a lost segment
-        if rx.gaps != gaps:
-            report = LinkErrorReport(LinkErrorCode.SEGMENT_GAP, rx.last_gap.expected, rx.last_gap.got)
-        elif rx.stats["bad_segments"] != bad:
-            report = LinkErrorReport(LinkErrorCode.BAD_SEGMENT)
-        else:
-            return data
+        data = rx.feed(b"" if frame.remote else frame.data)  # a remote frame has no header: like a loss
         total = rx.gaps + rx.stats["bad_segments"]
-        report = LinkErrorReport(report.code, report.expected, report.got, total)
-        self._put(format_frame(CanFrame(self.ids.err, report.encode())))  # diagnostic; the host retransmits
+        if total != gaps + bad:  # tell the host (diagnostic only: its retransmission recovers)
+            if rx.gaps != gaps:
+                report = LinkErrorReport(LinkErrorCode.SEGMENT_GAP, rx.last_gap.expected, rx.last_gap.got, total)
+            else:
+                report = LinkErrorReport(LinkErrorCode.BAD_SEGMENT, total=total)
+            self._put(format_frame(CanFrame(self.ids.err, report.encode())))
         return data
 
     def send(self, data: bytes) -> None:

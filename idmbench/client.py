@@ -124,21 +124,23 @@ class BenchClient:
             if not garbled:
                 rto = min(RTO_MAX_S, rto * 2)
 
-    def _errors(self) -> int:
+    @property
+    def framing_errors(self) -> int:
+        """Frames from the device that arrived damaged (CRC, COBS, size), so far."""
         st = self.conn.stats
         return st.get("crc_errors", 0) + st.get("cobs_errors", 0) + st.get("oversize", 0) + st.get("too_short", 0)
 
     def _await(self, seq: int, timeout_s: float):
         """The reply to ``seq``; None on timeout; _GARBLED when a damaged frame arrived instead."""
         deadline = time.monotonic() + timeout_s
-        errors = self._errors()
+        errors = self.framing_errors
         while True:
             ev = self.conn.next_event()
             while ev is not None:
                 if ev.seq == seq:
                     return ev.message
                 ev = self.conn.next_event()
-            if self._errors() > errors:
+            if self.framing_errors > errors:
                 return _GARBLED
             left = deadline - time.monotonic()
             if left <= 0:

@@ -263,7 +263,7 @@ def test_tap_sees_both_directions_decodable_with_the_dbc(tmp_path):
                 assert tr.bus.get_version(1.0) == (10, 13) and tr.bus.get_serial_number(1.0) == "IDMB"  # CANable-like
                 client.hello()
                 run_on_bench(client, WaveSpec("sawtooth", 50, 500, 0.9, 3), "idm")
-                requests = client.stats.requests
+                transmissions = client.stats.requests + client.stats.retransmissions  # a retransmission is on the bus too
             finally:
                 tr.close()
             time.sleep(0.3)
@@ -283,5 +283,33 @@ def test_tap_sees_both_directions_decodable_with_the_dbc(tmp_path):
     seen = [(d, type(msg).__name__) for _, d, msg in decode_capture(can.LogReader(str(log)))]
     sent = [n for d, n in seen if d == "host->device"]
     answers = [n for d, n in seen if d == "device->host"]
-    assert sent[:3] == ["Hello", "GetStatus", "Configure"] and len(sent) == requests
-    assert answers[:3] == ["HelloReply", "Status", "Ack"] and "Data" in answers and len(answers) == requests
+    assert sent[:3] == ["Hello", "GetStatus", "Configure"] and len(sent) == transmissions
+    assert answers[:3] == ["HelloReply", "Status", "Ack"] and "Data" in answers and len(answers) == transmissions
+
+
+def test_emulated_adapter_answers_slcan_commands_like_a_canable():
+    from firmware_sim.slcan import CanFrame, SlcanPort, format_frame, parse_frame
+
+    r, w = os.pipe()
+    try:
+        port = SlcanPort(w)
+
+        def say(cmds: bytes):
+            frames = port.feed(cmds)
+            port.flush()
+            return os.read(r, 4096), [f for f, _ in frames]
+
+        assert say(b"t1202AABB\r") == (b"\a", [])  # closed: not transmitted
+        assert say(b"C\rS6\r\rY2\rO\r") == (b"\r" * 5, [])  # what python-can sends for 500k / 2M
+        assert (port.is_open, port.bitrate, port.data_bitrate) == (True, 500_000, 2_000_000)
+        assert say(b"S4\rV\rN\rF\r") == (b"\aV1013\rNIDMB\rF00\r", [])  # no bit rate change while open
+        out, frames = say(b"t1202AABB\rb1209" + b"11" * 12 + b"\rR123456783\rt12\rt1203AA\rX\r")
+        assert out == b"\r\r\r\a\a\a"
+        assert frames == [CanFrame(0x120, b"\xaa\xbb", dlc=2), CanFrame(0x120, b"\x11" * 12, fd=True, brs=True, dlc=9),
+                          CanFrame(0x12345678, extended=True, remote=True, dlc=3)]
+        for f in frames:
+            assert parse_frame(format_frame(f)[:-1]) == f
+        assert say(b"L\rt1200\r") == (b"\r\a", [])  # listen-only: delivers, never transmits
+    finally:
+        os.close(r)
+        os.close(w)

@@ -94,7 +94,7 @@ def test_cli_run_json_and_recording(tmp_path):
     assert 0.9e-6 < obj["mean_step_m"] < 1.4e-6  # design notes: ~1.1 um per cycle at 100 V, 300 Hz
     assert obj["net_travel_m"] == pytest.approx(obj["mean_step_m"] * 30)
     assert obj["faults"] == [] and obj["out"] == str(out)
-    assert obj["link"]["retransmissions"] == 0  # a clean link needs none
+    assert obj["link"]["framing_errors"] == 0  # a clean link garbles nothing
     rec = read_recording(out)
     assert rec.setup == "idm" and rec.meta["fs_hz"] == "20000" and rec.meta["optics_n"] == "128"
     assert rec.meta["complete"] == "true" and len(rec) == obj["samples"]

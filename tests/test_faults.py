@@ -47,14 +47,16 @@ def test_corrupted_or_dropped_bytes_are_recovered_exactly(tmp_path, fault):
     out = tmp_path / "noisy.csv"
     r = run_cli("run", *RUN, "--device", dev, "--out", out, "--json")
     assert r.returncode == 0, r.stderr
-    assert json.loads(r.stdout)["link"]["retransmissions"] > 0  # the faults really hit
+    link = json.loads(r.stdout)["link"]
+    assert link["retransmissions"] > 0 and link["framing_errors"] > 0  # the faults really hit
     got, clean = read_recording(out), clean_rows(tmp_path, dev)
     assert len(got) == len(clean) == 5000
     assert_prefix_of_clean(got, clean)
 
 
 def test_emulator_crash_is_one_line_nonzero_and_keeps_partial(tmp_path):
-    dev = profile(tmp_path, "crash", "[faults]\ncrash_at_s = 0.1\n")
+    # a 512-sample device buffer: the device runs at most 512 ticks ahead of what the host has
+    dev = profile(tmp_path, "crash", "[device]\nbuffer_capacity = 512\n[faults]\ncrash_at_s = 0.1\n")
     out = tmp_path / "crash.csv"
     t0 = time.monotonic()
     r = run_cli("run", *RUN, "--device", dev, "--out", out)
@@ -62,7 +64,7 @@ def test_emulator_crash_is_one_line_nonzero_and_keeps_partial(tmp_path):
     assert r.returncode == 1 and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "kept" in r.stderr
     kept = read_recording(str(out) + ".partial")
-    assert kept.meta["complete"] == "false" and 0 < len(kept) <= 2000
+    assert kept.meta["complete"] == "false" and 2000 - 512 <= len(kept) <= 2000
     assert_prefix_of_clean(kept, clean_rows(tmp_path))
 
 
@@ -84,16 +86,16 @@ def test_emulator_stall_is_noticed_within_a_second(tmp_path, emulator):
                 got += len(d.words)
         waited = time.monotonic() - t_req
     assert 0.9 <= waited < 1.5
-    assert got == 1000  # everything before the stall arrived
+    assert got <= 1000  # nothing after the stall (what the device made but we had not read yet is lost)
 
 
 def test_stall_through_the_cli_keeps_data(tmp_path):
-    dev = profile(tmp_path, "stall", "[faults]\nstall_at_s = 0.05\n")
+    dev = profile(tmp_path, "stall", "[device]\nbuffer_capacity = 512\n[faults]\nstall_at_s = 0.05\n")
     out = tmp_path / "stall.csv"
     r = run_cli("run", *RUN, "--device", dev, "--out", out)
     assert r.returncode == 1 and "no answer" in r.stderr and "Traceback" not in r.stderr
     kept = read_recording(str(out) + ".partial")
-    assert len(kept) == 1000
+    assert 1000 - 512 <= len(kept) <= 1000
     assert_prefix_of_clean(kept, clean_rows(tmp_path))
 
 

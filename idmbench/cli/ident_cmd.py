@@ -39,10 +39,12 @@ def identify(recordings, model_file, out_file, as_json, save_dir, port, device_f
     from idmbench.experiment.bench import check_writable
     from idmbench.ident import identify as run_identify
     from idmbench.ident import load_model, load_recordings, write_model
+    from idmbench.ident.modelfile import model_effects
 
     if recordings and (port or device_file or save_dir):
         raise ConfigError("--port, --device and --save-dir only apply when no recordings are given")
     model = load_model(model_file)  # validated before anything runs
+    ignored = model_effects(model_file)
     if out_file:
         check_writable(Path(out_file))
     saved = None
@@ -52,6 +54,9 @@ def identify(recordings, model_file, out_file, as_json, save_dir, port, device_f
         paths, saved = _run_experiments(save_dir, port, device_file, link, as_json)
     recs = load_recordings(paths)
     result = run_identify(recs, model)
+    if ignored:
+        result.warnings.append(f"the model file's effects ({', '.join(ignored)}) are not used: identify fits "
+                               f"the nominal model (M, m, g, amp_cutoff_hz and unidentified k, c, d come from it)")
     model_path = write_model(out_file, result, [r.name for r in recs]) if out_file else None
     if as_json:
         obj = result.as_json()

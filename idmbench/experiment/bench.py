@@ -175,7 +175,8 @@ class Bench:
         plot = None
         if req.plot and path is not None and len(outcome.x_m):
             plot = plot_recordings([read_recording(path)], req.plot)
-        link = {"url": self.url, "requests": self.client.stats.requests, "retransmissions": self.client.stats.retransmissions}
+        link = {"url": self.url, "requests": self.client.stats.requests, "retransmissions": self.client.stats.retransmissions,
+                "framing_errors": self.client.framing_errors}
         return RunResult(summary, outcome.faults, path, plot, outcome.device, link, complete)
 
     def close(self) -> None:

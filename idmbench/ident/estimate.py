@@ -19,10 +19,12 @@ from pathlib import Path
 import numpy as np
 
 from idmbench.errors import RecordingError
+from idmbench.ident._blas import single_threaded_blas
 from idmbench.ident.errors import IdentificationError
 from idmbench.ident.prepare import Prepared, prepare_all
 from idmbench.ident.rig import RigFit, fit_rig
 from idmbench.ident.slider import MuFit, fit_mu
+from idmbench.ident.stats import autocorr_time
 from idmbench.ident.thesis import backward_difference_bias, thesis_identify
 from idmbench.model.params import PlantParams
 from idmbench.recording import Recording, read_recording
@@ -125,8 +127,8 @@ def _modes(k: float, c: float, m_big: float, m: float, fs: float, cov_kc: np.nda
     wn_r = math.sqrt(k / m)
     z_r = c / (2 * math.sqrt(k * m))
     rig = pack(wn_r, z_r, np.array([wn_r / (2 * k), 0.0]), np.array([-z_r / (2 * k), z_r / c if c else 0.0]))
-    mu_ = m_big * m / (m_big + m)  # reduced mass: omega_n^2 = k (M+m)/(M m) (eq. 2.14)
-    wn_i = math.sqrt(k / mu_)
+    m_red = m_big * m / (m_big + m)  # reduced mass: omega_n^2 = k (M+m)/(M m) (eq. 2.14)
+    wn_i = math.sqrt(k / m_red)
     z_i = c / 2 * math.sqrt((m_big + m) / (k * m_big * m))  # eq. 2.16
     idm = pack(wn_i, z_i, np.array([wn_i / (2 * k), 0.0]), np.array([-z_i / (2 * k), z_i / c if c else 0.0]))
     return {"rig": rig, "idm": idm}
@@ -139,7 +141,12 @@ def identify(recordings: list[Recording], model: PlantParams | None = None) -> I
     model : fixed quantities (M, m, g, amp_cutoff_hz; k, c, d without piezo recordings),
         default the nominal bench
     """
-    model = model or PlantParams()
+    # thousands of tiny expm/solves: OpenBLAS threads only cost here (see _blas.py)
+    with single_threaded_blas():
+        return _identify(recordings, model or PlantParams())
+
+
+def _identify(recordings: list[Recording], model: PlantParams) -> IdentResult:
     preps = prepare_all(recordings)
     fs = preps[0].fs_hz
     rig_p = [p for p in preps if p.setup == "piezo"]
@@ -152,7 +159,7 @@ def identify(recordings: list[Recording], model: PlantParams | None = None) -> I
     params: dict[str, float] = {}
     se: dict[str, float] = {}
     se_w: dict[str, float] = {}
-    rec_info: dict[str, dict] = {}
+    rec_info: dict[int, dict] = {}  # by id() of the Prepared: names need not be unique
     autocorr: dict[str, float] = {}
     method_parts = []
     rig: RigFit | None = None
@@ -174,7 +181,7 @@ def identify(recordings: list[Recording], model: PlantParams | None = None) -> I
                             "state-space simulation of the 8-bit DA, amplifier low-pass and piezo; laser "
                             "zero and initial piezo voltage free per recording)")
         for p, r, v0 in zip(rig_p, rig.resid, rig.v_init):
-            rec_info[p.name] = {"rms_m": _rms(r), "v_init_v": float(v0)}
+            rec_info[id(p)] = {"rms_m": _rms(r), "v_init_v": float(v0)}
         th = thesis_identify([(p.x, p.v) for p in rig_p], model.m, fs, rig_p[0].settle)
         thesis = th.as_dict(model.m)
         thesis["predicted_from_refined"] = backward_difference_bias(rig.k, rig.c, model.m, fs)
@@ -198,7 +205,6 @@ def identify(recordings: list[Recording], model: PlantParams | None = None) -> I
         se_w["mu"] = mu_fit.stderr_white
         current = current.with_(mu=mu_fit.mu)
         all_r = np.concatenate(mu_fit.resid)
-        from idmbench.ident.stats import autocorr_time
         segs, a = [], 0
         for r in mu_fit.resid:
             segs.append((a, a + len(r)))
@@ -211,7 +217,7 @@ def identify(recordings: list[Recording], model: PlantParams | None = None) -> I
             warnings.append("k, c, d taken from the model (no piezo recordings): mu and its stderr are "
                             "conditional on them")
         for p, r, pre in zip(idm_p, mu_fit.resid, mu_fit.prefixed):
-            rec_info[p.name] = {"rms_m": _rms(r), "initial_state": f"rest at {p.v[0]:g} V" if pre else "rest at 0 V"}
+            rec_info[id(p)] = {"rms_m": _rms(r), "initial_state": f"rest at {p.v[0]:g} V" if pre else "rest at 0 V"}
 
     # noise floor: pooled over the settled holds of all recordings
     num = sum((p.floor_m or 0.0) ** 2 * p.hold_samples for p in preps if p.floor_m is not None)
@@ -224,14 +230,18 @@ def identify(recordings: list[Recording], model: PlantParams | None = None) -> I
     recs_out = []
     for p in preps:
         info = {"name": p.name, "setup": p.setup, "samples": len(p.x), "fs_hz": p.fs_hz, "drive": p.drive_kind,
-                "noise_floor_m": p.floor_m, "quantisation_rms_m": p.quantisation_rms_m, **rec_info[p.name]}
-        ref = p.floor_m or floor or p.quantisation_rms_m
+                "noise_floor_m": p.floor_m, "quantisation_rms_m": p.quantisation_rms_m, **rec_info[id(p)]}
+        # what a correct model leaves: the hold noise, but never less than the quantisation
+        # (a noise-free sensor is flat in holds, yet quantises the motion by count/sqrt(12))
+        ref = max(p.floor_m or floor or 0.0, p.quantisation_rms_m or 0.0) or None
         info["rms_over_floor"] = info["rms_m"] / ref if ref else None
         if ref and info["rms_m"] > RMS_WARN_RATIO * ref:
             warnings.append(f"{p.name}: fit rms {info['rms_m'] * 1e9:.3g} nm is {info['rms_m'] / ref:.1f}x the "
                             f"noise floor {ref * 1e9:.3g} nm: the model does not explain this recording "
                             f"(unmodelled effects, or fixed parameters that are off)")
         recs_out.append(info)
+    if any("does not explain" in w for w in warnings):
+        warnings.append("with a misfit the stderrs understate the uncertainty: they assume the model is right")
     if floor is None:
         warnings.append("no settled holds in the recordings: noise floor unknown"
                         + (" (quantisation rms given instead)" if q else ""))

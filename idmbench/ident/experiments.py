@@ -10,7 +10,6 @@ ending with a 10 ms hold at 0 V: the steps depend on mu through the stick/slip p
 from __future__ import annotations
 
 import datetime as _dt
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -85,16 +84,15 @@ def record_on_model(profile, plan: tuple[Experiment, ...] = PLAN, source: str = 
     from idmbench.model.sensor import counts_to_m, encode_words
     from idmbench.recording import Recording
 
+    from idmbench.ident._blas import single_threaded_blas
+
     recs = []
     n_opt = profile.sensor.optics_n
     for ex in plan:
-        codes, counts = simulate_run(profile, ex.spec, ex.setup)
+        with single_threaded_blas():  # Plant construction: many tiny expm calls
+            codes, counts = simulate_run(profile, ex.spec, ex.setup)
         meta = {"setup": ex.setup, "fs_hz": int(FS_HZ), "optics_n": n_opt, "source": source}
         recs.append(Recording(meta=meta, t_s=np.arange(len(codes)) / FS_HZ, drive_v=codes_to_volts(codes),
                               x_m=counts_to_m(counts, n_opt), extra={"da_code": codes, "word": encode_words(counts)},
                               name=ex.name))
     return recs
-
-
-def _ensure_dir(path: Path) -> None:
-    os.makedirs(path, exist_ok=True)

@@ -28,6 +28,17 @@ def load_model(path: str | Path | None) -> PlantParams:
         raise ConfigError(str(exc).replace("device profile", "model file", 1)) from None
 
 
+def model_effects(path: str | Path | None) -> list[str]:
+    """Names of the ``[effects.*]`` tables of a model file (identify fits the nominal model
+    and does not use them; the caller warns)."""
+    if path is None:
+        return []
+    try:
+        return [e.name for e in load_profile(path).effects]
+    except ProfileError as exc:
+        raise ConfigError(str(exc).replace("device profile", "model file", 1)) from None
+
+
 def model_toml(result, sources: list[str]) -> str:
     """TOML text of the identified model (``result``: an IdentResult)."""
     p = result.model

@@ -25,6 +25,9 @@ from idmbench.recording import Recording
 MIN_SAMPLES = 200
 """Fewer rows than this (10 ms at 20 kHz, ~20 periods of the rig's ringing) are refused."""
 
+FROZEN_SAMPLES = 200
+"""A noisy sensor repeating one value this long while the drive moves is taken as frozen/clipped."""
+
 SETTLE_S = 0.005
 """A hold counts as settled this long after the last drive change, s (the rig's ringing decays
 with 1 / (zeta omega_n) ~ 0.5 ms; 5 ms leaves < 1e-4 of it)."""
@@ -181,20 +184,28 @@ def _check_position(p: Prepared) -> None:
     span_v = float(v.max() - v.min())
     starts, lengths = _runs(x)
     xmax, xmin = float(x.max()), float(x.min())
-    # frozen or clipped sensor: a noisy interferometer does not repeat one count for long
-    if p.p_same is not None and 0.0 < p.p_same < 0.95:
-        limit = max(50, int(math.ceil(math.log(1e-9) / math.log(p.p_same))))
-        j = int(np.argmax(lengths))
-        if lengths[j] >= limit:
-            raise _fail(p.name, f"saturated: x_m stays exactly at {x[starts[j]]:.6g} m for {lengths[j]} samples "
-                                f"from row {starts[j]} although the sensor shows noise elsewhere (sensor "
-                                f"clipped or frozen)")
+    # frozen or clipped sensor: a noisy interferometer does not repeat one count for long. Its
+    # noise shows as one-sample blips (x[i-1] == x[i+1] != x[i]) wherever the position rests;
+    # real motion (ringing at ~9 ticks per period) almost never makes them, so a noise-free
+    # sensor, which legitimately repeats a count while the slider sticks, is never flagged.
+    moving = [(a, n) for a, n in zip(starts, lengths) if n >= FROZEN_SAMPLES
+              and float(np.ptp(v[a:a + n - 1])) > 0.1 * span_v]  # drive acting between samples a, a+n-1
+    if moving:
+        a, n = max(moving, key=lambda r: r[1])
+        blip = (x[:-2] == x[2:]) & (x[1:-1] != x[:-2])
+        outside = np.ones(len(blip), dtype=bool)
+        outside[max(0, a - 2):a + n] = False
+        rate = float(blip[outside].mean()) if outside.any() else 0.0
+        if rate >= 0.02:
+            raise _fail(p.name, f"saturated: x_m stays exactly at {x[a]:.6g} m for {n} samples from row {a} "
+                                f"while the drive changes, although the sensor's noise shows elsewhere "
+                                f"(sensor clipped or frozen)")
     if p.setup == "piezo":
         # the rig follows the drive: a flat top while the drive moves is a clipped position
         for a, n in zip(starts, lengths):
             if n < 10 or x[a] not in (xmax, xmin):
                 continue
-            seg = v[max(0, a - 1):a + n]
+            seg = v[a:a + n - 1]
             if float(seg.max() - seg.min()) > 0.1 * span_v:
                 raise _fail(p.name, f"saturated: x_m is flat at {x[a]:.6g} m for {n} samples from row {a} "
                                     f"while the drive changes by {float(seg.max() - seg.min()):.3g} V")

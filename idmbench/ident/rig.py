@@ -20,10 +20,14 @@ linear parameters of the output-error fit, leaving only k and c nonlinear.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg import expm
+from scipy.optimize import least_squares
 from scipy.signal import lfilter, ss2tf
+
+from idmbench.ident.stats import autocorr_time, covariance
 
 
 def rig_matrices(k: float, c: float, m: float, amp_cutoff_hz: float) -> tuple[np.ndarray, np.ndarray]:
@@ -58,18 +62,9 @@ def rig_tf(k: float, c: float, m: float, amp_cutoff_hz: float, fs_hz: float) -> 
     return num, np.asarray(den, dtype=np.float64)
 
 
-def rig_response(num: np.ndarray, den: np.ndarray, drive_v: np.ndarray,
-                 step: np.ndarray | None = None) -> np.ndarray:
-    """Position (m, per 1 m/V of d) at the start of each tick, from rest at 0 V.
-
-    Filtered as (drive + 1 V) minus the unit-step response: a response that decays to exactly
-    0 (a hold at 0 V) runs into subnormal floats, which made lfilter ~50x slower. ``step`` may
-    pass a precomputed unit-step response at least as long as the drive.
-    """
-    u = np.asarray(drive_v, dtype=np.float64)
-    if step is None:
-        step = lfilter(num, den, np.ones(len(u)))
-    return lfilter(num, den, u + 1.0) - step[: len(u)]
+def rig_response(num: np.ndarray, den: np.ndarray, drive_v: np.ndarray) -> np.ndarray:
+    """Position (m, per 1 m/V of d) at the start of each tick, from rest at 0 V."""
+    return lfilter(num, den, np.asarray(drive_v, dtype=np.float64))
 
 
 def simulate_rig(k: float, c: float, d: float, m: float, amp_cutoff_hz: float, fs_hz: float,
@@ -82,20 +77,13 @@ def simulate_rig(k: float, c: float, d: float, m: float, amp_cutoff_hz: float, f
 # ---------------------------------------------------------------------------------------
 # output-error fit of k, c, d on rig recordings
 # ---------------------------------------------------------------------------------------
-from dataclasses import dataclass, field  # noqa: E402
-
-from scipy.optimize import least_squares  # noqa: E402
-
-from idmbench.ident.stats import autocorr_time, covariance  # noqa: E402
-
-
 @dataclass
 class RigFit:
     """Output-error fit of the rig (SI units).
 
     ``cov_white`` / ``cov_hac`` are the 3x3 covariances of (k, c, d); ``x_start`` (m) and
-    ``v_init`` (V) are the per-recording laser zero and the piezo voltage the rig rested at
-    before row 0; ``resid`` holds measured minus model per recording, m.
+    ``v_init`` (V) are, per recording, the position at row 0 and the piezo voltage the rig
+    rested at before row 0; ``resid`` holds measured minus model per recording, m.
     """
 
     k: float
@@ -116,10 +104,10 @@ class _RigProblem:
 
     Per recording j the model is ``x = e_j + d g_j + b_j t_j`` with g_j the response to its
     drive and t_j = 1 - (unit-step response) the decaying transient of starting in equilibrium
-    with a voltage other than 0 (b_j = d x that voltage, e_j = laser zero - b_j). The transient
+    with a voltage V_j other than 0 (b_j = d V_j; e_j = the laser reading of the rig at rest at
+    0 V, so the reading at row 0 is e_j + b_j). The transient
     column is almost orthogonal to the constant one, which keeps the small normal equations
-    well conditioned. Inner products use einsum, not BLAS: on a busy 2-core machine OpenBLAS's
-    threads made each of these tiny solves ~50x slower.
+    well conditioned. Inner products use einsum, not BLAS (see idmbench/ident/_blas.py).
     """
 
     def __init__(self, xs: list[np.ndarray], vs: list[np.ndarray], m: float, amp_cutoff_hz: float, fs_hz: float):
@@ -135,8 +123,8 @@ class _RigProblem:
         """Per recording: response to its drive and the start transient (d = 1 m/V)."""
         num, den = rig_tf(k, c, self.m, self.amp, self.fs)
         self.nfev += 1
-        step = lfilter(num, den, self.ones)
-        return [rig_response(num, den, v, step) for v in self.vs], [1.0 - step[:n] for n in self.lengths]
+        step = rig_response(num, den, self.ones)
+        return [rig_response(num, den, v) for v in self.vs], [1.0 - step[:n] for n in self.lengths]
 
     def solve(self, gs: list[np.ndarray], ts: list[np.ndarray]) -> np.ndarray:
         """Least-squares (d, e_0, b_0, e_1, b_1, ...) by the normal equations."""

@@ -33,7 +33,7 @@ PREFIX_HOLD_S = 0.01
 
 @dataclass
 class MuFit:
-    """mu and its uncertainty (variances, -^2); residuals per recording, m.
+    """mu and its uncertainty (variances, -^2); residuals per recording (laser zero removed), m.
 
     ``var_noise_*`` comes from the measurement noise alone (k, c, d held at their values);
     ``var_kcd_*`` is what the uncertainty of k, c, d adds (0 when they are fixed from the model).
@@ -45,7 +45,6 @@ class MuFit:
     var_kcd_white: float
     var_kcd_hac: float
     resid: list[np.ndarray]
-    offsets: np.ndarray
     prefixed: list[bool]
     nfev: int
     notes: list[str] = field(default_factory=list)
@@ -59,11 +58,17 @@ class MuFit:
         return math.sqrt(self.var_noise_white + self.var_kcd_white)
 
 
-def _prefix(v0: float, fs_hz: float) -> np.ndarray:
+def rest_prefix(v0: float, fs_hz: float) -> np.ndarray:
+    """Drive (V) that brings the plant from rest at 0 V to rest at ``v0`` before row 0: a
+    raised-cosine ramp of PREFIX_RAMP_S (too gentle to slip the slider) and a PREFIX_HOLD_S
+    settle. Simulate it first and drop its output."""
     n_ramp = int(round(PREFIX_RAMP_S * fs_hz))
     n_hold = int(round(PREFIX_HOLD_S * fs_hz))
     ramp = v0 * 0.5 * (1.0 - np.cos(np.pi * np.arange(n_ramp) / n_ramp))
     return np.concatenate([ramp, np.full(n_hold, v0)])
+
+
+_prefix = rest_prefix  # the older private name (idmbench.diagnose uses it)
 
 
 class _SliderProblem:
@@ -85,7 +90,7 @@ class _SliderProblem:
         v = self.vs[j]
         plant = Plant(params, "idm", fs_hz=self.fs)
         if pre:
-            p = _prefix(float(v[0]), self.fs)
+            p = rest_prefix(float(v[0]), self.fs)
             plant.run(p)
         return plant.run(v)
 
@@ -155,9 +160,6 @@ def fit_mu(xs: list[np.ndarray], vs: list[np.ndarray], fs_hz: float, base: Plant
         a = -np.einsum("i,ij->j", j_mu[:, 0], j_t) / float(np.einsum("i,i->", j_mu[:, 0], j_mu[:, 0]))
         var_kw = float(a @ cov_kcd_white @ a)
         var_kh = float(a @ cov_kcd_hac @ a)
-    segs = prob.segs
-    offsets = np.array([float(np.mean(prob.xs[j] - prob.simulate(p_fit, j))) for j in range(len(xs))])
     return MuFit(mu=mu, var_noise_white=float(white[0, 0]), var_noise_hac=float(hac[0, 0]),
                  var_kcd_white=var_kw, var_kcd_hac=var_kh,
-                 resid=[resid[a:b] for a, b in segs], offsets=offsets, prefixed=list(prob.prefixed),
-                 nfev=prob.nfev)
+                 resid=[resid[a:b] for a, b in prob.segs], prefixed=list(prob.prefixed), nfev=prob.nfev)

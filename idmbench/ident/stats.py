@@ -72,7 +72,8 @@ def lstsq_tall(a: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Least squares for a tall, narrow design (n >> p) by equilibrated normal equations.
 
     einsum instead of LAPACK/BLAS on purpose: OpenBLAS starts its threads for a long dot
-    product, and on a busy 2-core machine each such call cost ~10 ms instead of ~0.05 ms.
+    product, and on this busy 2-core machine a 20,000-element one cost 1.6-10 ms instead of
+    3 us (see idmbench/ident/_blas.py).
     """
     norms = np.sqrt(np.einsum("ij,ij->j", a, a))
     norms[norms == 0] = 1.0

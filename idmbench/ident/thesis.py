@@ -104,71 +104,68 @@ def wrls(h: np.ndarray, y: np.ndarray, lam: float = LAMBDA) -> np.ndarray:
     return _wrls(np.ascontiguousarray(h, dtype=np.float64), np.ascontiguousarray(y, dtype=np.float64), float(lam))
 
 
+def _lagged(v: np.ndarray) -> np.ndarray:
+    """The piezo voltage that acted up to t_i: drive_v[i-1] (row i's drive is held after t_i)."""
+    return np.concatenate([[v[0]], v[:-1]])
+
+
 def thesis_identify(recs: list[tuple[np.ndarray, np.ndarray]], m: float, fs_hz: float,
                     settle: int, lam: float = LAMBDA) -> ThesisResult:
-    """Thesis method on piezo-rig recordings, each a (x_m, drive_v) pair at ``fs_hz``."""
-    delta = 1.0 / fs_hz
-    notes = []
-    # -- d from the settled parts of holds (static gain), one rest offset per recording --
-    cols, ys, levels = [], [], set()
-    for j, (x, v) in enumerate(recs):
-        # the piezo voltage that acted up to t_i is drive_v[i-1]; settled: constant long enough
-        vin = np.concatenate([[v[0]], v[:-1]])
-        s = settled_mask(v, settle)
-        if s.any():
-            levels.update(np.unique(vin[s]).tolist())
-            block = np.zeros((int(s.sum()), 1 + len(recs)))
-            block[:, 0] = vin[s]
-            block[:, 1 + j] = 1.0
-            cols.append(block)
-            ys.append(x[s])
-    offsets = np.zeros(len(recs))
-    if len(levels) >= 2:
-        a = np.vstack(cols)
-        sol = lstsq_tall(a, np.concatenate(ys))
-        d = float(sol[0])
-        offsets = np.array([sol[1 + j] if any(c[:, 1 + j].any() for c in cols) else x[0]
-                            for j, (x, _) in enumerate(recs)])
-        d_source = "static gain of the settled holds"
-    else:
-        d = float("nan")
-        d_source = "regression [dx, dV, x, V] (no two settled hold levels)"
-        offsets = np.array([x[0] for x, _ in recs])
+    """Thesis method on piezo-rig recordings, each a (x_m, drive_v) pair at ``fs_hz``.
 
-    # -- regression rows of eq. 2.18 ----------------------------------------------------
-    rows, targets, excited = [], [], []
-    rows4 = []
+    m : counter-mass, kg (from the model); settle : ticks after a drive change before a hold
+    counts as settled. Returns k (N/m), c (N s/m), d (m/V) and the batch least-squares k, c.
+    """
+    delta = 1.0 / fs_hz
+    nrec = len(recs)
+    notes = []
+    # -- eq. 2.17 with u = d V multiplied out, plus a laser zero per recording:
+    #    y = w1 dx + w2 dV + w3 x + w4 V + w5_j  ->  d = -w4/w3, zero_j = -w5_j/w3
+    blocks, targets, excited = [], [], []
     for j, (x, v) in enumerate(recs):
-        xr = x - offsets[j]
-        vin = np.concatenate([[v[0]], v[:-1]])
-        dx = xr[2:] - xr[1:-1]
-        y = -(xr[2:] - 2.0 * xr[1:-1] + xr[:-2])
-        dv = vin[2:] - vin[1:-1]
-        rows4.append(np.column_stack([dx, dv, xr[2:], vin[2:]]))
-        if np.isfinite(d):
-            u = d * vin
-            rows.append(np.column_stack([dx - (u[2:] - u[1:-1]), xr[2:] - u[2:]]))
-        targets.append(y)
+        vin = _lagged(v)
+        b = np.zeros((len(x) - 2, 4 + nrec))
+        b[:, 0] = x[2:] - x[1:-1]
+        b[:, 1] = vin[2:] - vin[1:-1]
+        b[:, 2] = x[2:]
+        b[:, 3] = vin[2:]
+        b[:, 4 + j] = 1.0
+        blocks.append(b)
+        targets.append(-(x[2:] - 2.0 * x[1:-1] + x[:-2]))
         excited.append(~settled_mask(v, settle)[2:])
     y = np.concatenate(targets)
     ex = np.concatenate(excited)
-    scale = float(np.sqrt(np.mean(y ** 2))) or 1.0
-    if np.isfinite(d):
-        h = np.vstack(rows)
-    else:
-        h4 = np.vstack(rows4)
-        w4 = lstsq_tall(h4, y)
-        d = float(-w4[3] / w4[2]) if w4[2] != 0 else float("nan")
-        u_all = []
-        for j, (x, v) in enumerate(recs):
-            xr = x - offsets[j]
-            vin = np.concatenate([[v[0]], v[:-1]])
-            u = d * vin
-            u_all.append(np.column_stack([xr[2:] - xr[1:-1] - (u[2:] - u[1:-1]), xr[2:] - u[2:]]))
-        h = np.vstack(u_all)
-    # scaled units for P_0 = I: divide rows and targets by the rms of the position rows
-    s = float(np.sqrt(np.mean(h ** 2))) or scale
-    w = wrls(h[ex] / s, y[ex] / s, lam)
+    w_ext = lstsq_tall(np.vstack(blocks), y)
+    zeros = -w_ext[4:] / w_ext[2]
+    d, d_source = float(-w_ext[3] / w_ext[2]), "regression [dx, dV, x, V, 1] (no two settled hold levels)"
+
+    # -- better, when there are holds: d as the static gain of the settled samples
+    rows, ys, levels, has = [], [], set(), np.zeros(nrec, dtype=bool)
+    for j, (x, v) in enumerate(recs):
+        s = settled_mask(v, settle)
+        if s.any():
+            has[j] = True
+            levels.update(np.unique(v[s]).tolist())
+            a = np.zeros((int(s.sum()), 1 + nrec))
+            a[:, 0] = v[s]
+            a[:, 1 + j] = 1.0
+            rows.append(a)
+            ys.append(x[s])
+    if len(levels) >= 2:
+        sol = lstsq_tall(np.vstack(rows), np.concatenate(ys))
+        d, d_source = float(sol[0]), "static gain of the settled holds"
+        zeros = np.where(has, sol[1:], zeros)
+
+    # -- eq. 2.18 rows with u = d V
+    h = []
+    for j, (x, v) in enumerate(recs):
+        xr = x - zeros[j]
+        u = d * _lagged(v)
+        h.append(np.column_stack([xr[2:] - xr[1:-1] - (u[2:] - u[1:-1]), xr[2:] - u[2:]]))
+    h = np.vstack(h)
+    # P_0 = I in scaled units: rows and targets divided by the rms of the rows
+    scale = float(np.sqrt(np.mean(h ** 2))) or 1.0
+    w = wrls(h[ex] / scale, y[ex] / scale, lam)
     wb = lstsq_tall(h, y)
     c = float(w[0] * m / delta)
     k = float(w[1] * m / delta ** 2)

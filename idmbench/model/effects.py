@@ -156,8 +156,9 @@ class CableSpring(Effect):
 
     name: ClassVar[str] = "cable_spring"
     what: ClassVar[str] = "position-dependent cable force"
-    BOUNDS: ClassVar = {"k_n_per_m": (-1e6, 1e6), "x0_m": (-1.0, 1.0)}
+    BOUNDS: ClassVar = {"k_n_per_m": (0.0, 1e6), "x0_m": (-1.0, 1.0)}
     SCALE: ClassVar = {"k_n_per_m": 2000.0, "x0_m": 1e-5}
+    ORDER: ClassVar[int] = 50
     k_n_per_m: float = 0.0
     x0_m: float = 0.0
 

@@ -35,7 +35,10 @@ _OWN_KEYS = ("interface", "channel", "bitrate", "fd", "data_bitrate")
 
 @dataclass(frozen=True)
 class CanSettings:
-    """Where and how to open the bus. ``channel`` None means: start the emulator (slcan)."""
+    """Where and how to open the bus. ``channel`` None means: start the emulator (slcan).
+
+    ``bitrate`` (nominal) and ``data_bitrate`` (CAN FD data phase) are in bit/s.
+    """
 
     interface: str = DEFAULT_INTERFACE
     channel: str | None = None
