@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # see idmbench/cli/main.py: tiny matrices, one thread
 
 
 def build_parser() -> argparse.ArgumentParser:

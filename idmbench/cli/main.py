@@ -6,7 +6,12 @@ line on stderr and the exit code is 1 (click's own usage errors exit 2). No trac
 
 from __future__ import annotations
 
+import os
 import sys
+
+# Before numpy loads: OpenBLAS's thread pool makes the many tiny matrix calls of the plant and
+# the fits 20-500x slower on a shared 2-core machine; one thread is faster here.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import click
 

@@ -63,9 +63,25 @@ class Problem:
     def __init__(self, preps: list[Prepared]):
         self.preps = preps
         self.fs = preps[0].fs_hz
-        # a recording that starts at a non-zero drive was at rest there: reach it gently first
-        self.prefix = [(_prefix(float(p.v[0]), self.fs) if p.v[0] != 0 else None) for p in preps]
+        self.prefix: list[np.ndarray | None] = [None] * len(preps)
         self._plants: dict[str, tuple[tuple, Plant]] = {}
+
+    def choose_starts(self, params: PlantParams) -> list[str]:
+        """For recordings whose drive starts above 0 V: at rest at 0 V (a step at t = 0) or at
+        rest at that voltage? Whichever the model fits better; decided once, before any fit."""
+        out = []
+        for j, p in enumerate(self.preps):
+            if p.v[0] == 0:
+                out.append("rest at 0 V")
+                continue
+            self.prefix[j] = None
+            step = float(np.mean(self.residual(j, params, EffectSet()) ** 2))
+            self.prefix[j] = _prefix(float(p.v[0]), self.fs)
+            rest = float(np.mean(self.residual(j, params, EffectSet()) ** 2))
+            if step <= rest:
+                self.prefix[j] = None
+            out.append("rest at 0 V" if self.prefix[j] is None else f"rest at {p.v[0]:g} V")
+        return out
 
     def _plant(self, setup: str, params: PlantParams, forces: dict) -> Plant:
         # one plant per setup and parameter set, reset per recording: building one costs ~1 ms
@@ -164,13 +180,16 @@ def _apply(frees: list[Free], u: np.ndarray, params: PlantParams, effects: tuple
 
 
 def fit(problem: Problem, params: PlantParams, effects: tuple[Effect, ...], nominal_free: list[str],
-        recs: list[int] | None = None, max_nfev: int | None = None) -> Fit:
+        recs: list[int] | None = None, weights: list[float] | None = None, max_nfev: int | None = None) -> Fit:
     """Least-squares fit of ``nominal_free`` and every parameter of ``effects`` on recordings ``recs``.
 
-    ``effects`` hold the starting values. Recordings not in ``recs`` are not simulated; their
-    residual is left out of the returned Fit (the caller combines).
+    ``effects`` hold the starting values. ``weights`` (one per recording of the problem) scale
+    each recording's residual in the cost, so that a recording the model misses by microns does
+    not drown the ones it misses by nanometres. Recordings not in ``recs`` are not simulated
+    and are left out of the returned Fit (the caller combines).
     """
     recs = list(range(len(problem.preps))) if recs is None else recs
+    w = np.ones(len(problem.preps)) if weights is None else np.asarray(weights, dtype=np.float64)
     frees = nominal_frees(params, nominal_free)
     for e in effects:
         frees += effect_frees(e)
@@ -183,7 +202,7 @@ def fit(problem: Problem, params: PlantParams, effects: tuple[Effect, ...], nomi
     def fun(u):
         nfev[0] += 1
         p, es = _apply(frees, u, params, effects)
-        return np.concatenate([problem.residual(j, p, es) for j in recs])
+        return np.concatenate([w[j] * problem.residual(j, p, es) for j in recs])
 
     if not frees:
         p, es = params, EffectSet(effects)
@@ -191,11 +210,13 @@ def fit(problem: Problem, params: PlantParams, effects: tuple[Effect, ...], nomi
     # residuals in nm keep the cost well scaled; steps of 1e-3 in u: 0.1 % in a log parameter,
     # a thousandth of the typical magnitude in a linear one (the stick-slip output is only
     # piecewise smooth: much smaller finite-difference steps see its kinks)
-    res = least_squares(lambda u: fun(u) * 1e9, u0, bounds=(lb, ub), method="trf", diff_step=1e-3,
-                        x_scale=1.0, max_nfev=max_nfev or 40 * len(frees), xtol=1e-8, ftol=1e-10)
+    res = least_squares(fun, u0, bounds=(lb, ub), method="trf", diff_step=1e-3,
+                        x_scale=1.0, max_nfev=max_nfev or 25 * len(frees), xtol=1e-8, ftol=1e-8)
     p, es = _apply(frees, res.x, params, effects)
     resid = [problem.residual(j, p, es) for j in recs]
-    jac = res.jac / 1e9 * np.array([f.dvalue_du(float(ui)) for f, ui in zip(frees, res.x)])[None, :] ** -1
+    # stderr of the unweighted model: d(resid)/d(value) = jac_w / w_row / (d value / d u)
+    wrow = np.concatenate([np.full(len(r), w[j]) for j, r in zip(recs, resid)])
+    jac = res.jac / wrow[:, None] / np.array([f.dvalue_du(float(ui)) for f, ui in zip(frees, res.x)])[None, :]
     segs, a = [], 0
     for r in resid:
         segs.append((a, a + len(r)))

@@ -104,8 +104,9 @@ def _runs(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def hold_floor(x: np.ndarray, v: np.ndarray, settle: int, min_len: int = 20) -> tuple[float | None, float | None, int]:
     """Noise floor from the settled parts of holds: (rms m, fraction of equal neighbours, samples).
 
-    Each settled stretch is detrended by a straight line (creep or a slow drift is not noise);
-    the rms is pooled over the stretches.
+    From second differences, x_i - (x_{i-1} + x_{i+1}) / 2, whose variance is 1.5 sigma^2 for
+    white noise: a drift within the hold (creep: logarithmic, not a straight line) cancels,
+    so it is not mistaken for noise.
     """
     s = settled_mask(v, settle)
     starts, lengths = _runs(s)
@@ -114,12 +115,8 @@ def hold_floor(x: np.ndarray, v: np.ndarray, settle: int, min_len: int = 20) -> 
         if not s[a] or n < min_len:
             continue
         seg = x[a:a + n]
-        t = np.arange(n, dtype=np.float64)
-        t -= t.mean()
-        r = seg - seg.mean()
-        slope = float(np.einsum("i,i->", t, r) / np.einsum("i,i->", t, t))
-        r = r - slope * t
-        sse += float(np.einsum("i,i->", r, r))
+        d2 = seg[1:-1] - 0.5 * (seg[:-2] + seg[2:])
+        sse += float(np.einsum("i,i->", d2, d2)) / 1.5
         dof += n - 2
         same += int(np.count_nonzero(seg[1:] == seg[:-1]))
         pairs += n - 1

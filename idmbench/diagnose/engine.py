@@ -1,0 +1,265 @@
+"""The diagnosis procedure (docs/diagnosis.md):
+
+1. refit the nominal parameters (k, c, d, mu) jointly on all recordings;
+2. estimate the noise floor (settled holds, never below the quantisation);
+3. test whether what is left is significant;
+4. locate it (recordings, part of the cycle, direction, amplitude, frequency, travel);
+5. fit each candidate effect of the library with the nominal parameters refitted alongside;
+6. select by BIC on the effective number of independent residuals, name equivalent
+   explanations, and say so when nothing in the library explains the difference.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+from idmbench.diagnose import locate
+from idmbench.diagnose.fitting import Fit, Problem, fit
+from idmbench.ident.errors import IdentificationError
+from idmbench.ident.estimate import identify
+from idmbench.ident.prepare import Prepared, prepare_all
+from idmbench.ident.stats import autocorr_time
+from idmbench.model.effects import LIBRARY, Effect, EffectSet
+from idmbench.model.params import PlantParams
+from idmbench.recording import Recording
+
+SIGNIFICANT_RATIO = 1.5
+"""The nominal residual is a real discrepancy when its rms exceeds this many noise floors."""
+EXPLAINED_RATIO = 2.0
+"""An explanation is complete when it brings the rms within this many noise floors ..."""
+EXPLAINED_CUT = 0.3
+"""... or below this fraction of the nominal rms (an effect of another form than ours)."""
+MIN_DELTA_BIC = -10.0
+"""A candidate must beat the nominal model by at least this much (strong evidence)."""
+EQUIVALENT_RMS = 0.03
+"""Two explanations whose rms differ by less than this (relative) are equivalent."""
+ACF_LAG = 400
+
+SLIDER_EFFECTS = {"tilt", "asymmetric_friction", "stribeck", "viscous_friction", "cable_spring"}
+"""Effects that act on the slider only: recordings of the piezo rig alone cannot show them."""
+
+# Starting points of each candidate's fit, tried at the nominal parameters (one simulation
+# each); the local fit starts from the best. The stick-slip cost is rugged in some parameters
+# (the amplifier corner, the slew rate) and a single start can end in a local minimum.
+GRID = {
+    "tilt": ("angle_deg", (-1.0, -0.4, -0.15, 0.0, 0.15, 0.4, 1.0)),
+    "asymmetric_friction": ("asymmetry", (-0.06, -0.025, -0.01, 0.0, 0.01, 0.025, 0.06)),
+    "stribeck": ("static_excess", (0.05, 0.15, 0.3, 0.5, 0.8)),
+    "viscous_friction": ("b_n_s_per_m", (5.0, 20.0, 60.0, 200.0)),
+    "cable_spring": ("k_n_per_m", (200.0, 1000.0, 3000.0, 10000.0)),
+    "amp_bandwidth": ("cutoff_hz", (800.0, 1200.0, 1800.0, 2600.0, 3800.0, 5500.0, 8000.0)),
+    "amp_slew_rate": ("slew_v_per_s", (5e4, 1e5, 2e5, 4e5, 8e5, 1.6e6, 3.2e6)),
+    "hysteresis": ("width", (0.02, 0.06, 0.12, 0.2)),
+    "creep": ("rate", (0.003, 0.01, 0.02, 0.04)),
+    "piezo_nonlinearity": ("bow", (-0.08, -0.04, -0.015, 0.0, 0.015, 0.04, 0.08)),
+}
+
+
+@dataclass
+class Candidate:
+    name: str
+    fit: Fit
+    delta_bic: float
+    n_params: int
+    equivalent_to: list[str] = field(default_factory=list)
+    evidence: str = ""
+
+
+@dataclass
+class Diagnosis:
+    verdict: str
+    noise_floor_m: float
+    nominal: Fit
+    final: Fit
+    preps: list[Prepared]
+    candidates: list[Candidate]
+    selected: list[Candidate]
+    locations: list[dict]
+    patterns: list[str]
+    n_eff: float
+    warnings: list[str]
+
+    def as_json(self) -> dict:
+        nom = self.nominal.params
+        out = {
+            "verdict": self.verdict,
+            "noise_floor_m": self.noise_floor_m,
+            "rms_nominal_m": self.nominal.rms,
+            "rms_final_m": self.final.rms,
+            "nominal_fit": {k: getattr(nom, k) for k in ("k", "c", "d", "mu")},
+            "nominal_stderr": {k: v for k, v in self.nominal.stderr.items() if "." not in k},
+            "effects": [_effect_json(c) for c in self.selected],
+            "locations": self.locations,
+            "patterns": self.patterns,
+            "recordings": {p.name: {"setup": p.setup, "samples": len(p.x), "rms_nominal_m": self.nominal.rms_of(j),
+                                    "rms_final_m": self.final.rms_of(j)} for j, p in enumerate(self.preps)},
+            "candidates": [{"name": c.name, "rms_m": c.fit.rms, "delta_ic": c.delta_bic, "params": c.fit.effects.as_dict().get(c.name, {})}
+                           for c in sorted(self.candidates, key=lambda c: c.delta_bic)],
+            "criterion": "BIC over the effective number of independent residuals (n / autocorrelation time)",
+            "n_effective": self.n_eff,
+            "warnings": self.warnings,
+        }
+        if self.selected:
+            out["final_fit"] = {k: getattr(self.final.params, k) for k in ("k", "c", "d", "mu")}
+        return out
+
+
+def _effect_json(c: Candidate) -> dict:
+    params = c.fit.effects.as_dict()[c.name]
+    stderr = {k.split(".", 1)[1]: v for k, v in c.fit.stderr.items() if k.startswith(c.name + ".")}
+    return {"name": c.name, "params": params, "stderr": stderr, "delta_ic": c.delta_bic,
+            "equivalent_to": c.equivalent_to, "evidence": c.evidence, "what": LIBRARY[c.name].what}
+
+
+def _floor(preps: list[Prepared]) -> float:
+    num = sum((p.floor_m or 0.0) ** 2 * p.hold_samples for p in preps if p.floor_m is not None)
+    den = sum(p.hold_samples for p in preps if p.floor_m is not None)
+    q = max((p.quantisation_rms_m or 0.0) for p in preps)
+    floor = math.sqrt(num / den) if den else 0.0
+    # a noise-free interferometer still quantises the motion by count / sqrt(12)
+    return max(floor, q) or 1e-9
+
+
+def _bic(f: Fit, n_eff: float, p: int, weights) -> float:
+    sse = sum(float(np.einsum("i,i->", r, r)) * w * w for r, w in zip(f.resid, weights))
+    n = f.n
+    return n_eff * math.log(max(sse, 1e-300) / n) + p * math.log(n_eff)
+
+
+def diagnose(recordings: list[Recording], model: PlantParams | None = None,
+             progress: Callable[[str, int, int], None] | None = None,
+             library: tuple[str, ...] = tuple(LIBRARY)) -> Diagnosis:
+    """Diagnose ``recordings`` against ``model`` (fixed M, m, g, amplifier; start for k, c, d, mu)."""
+    model = model or PlantParams()
+    warnings: list[str] = []
+    preps = prepare_all(recordings)
+    has_rig = any(p.setup == "piezo" for p in preps)
+    has_idm = any(p.setup == "idm" for p in preps)
+    steps = 2 + len(library)
+    tick = (lambda what, i: progress(what, i, steps)) if progress else (lambda what, i: None)
+
+    # 1. nominal refit: a fast start from identify, then all four jointly on everything
+    tick("nominal refit", 0)
+    start = model
+    try:
+        start = model.with_(**identify(recordings, model).params)
+    except IdentificationError as exc:
+        warnings.append(f"identify could not start the refit ({exc}); starting from the model")
+    problem = Problem(preps)
+    starts = problem.choose_starts(start)
+    nominal_free = (["k", "c", "d"] if has_rig else []) + (["mu"] if has_idm else [])
+    floor = _floor(preps)
+    r0 = [problem.residual(j, start, EffectSet()) for j in range(len(preps))]
+    # each recording weighs the same however badly the start misses it (see fitting.fit)
+    weights = [1.0 / max(float(np.sqrt(np.mean(r * r))), floor) / math.sqrt(len(r)) for r in r0]
+    nominal = fit(problem, start, (), nominal_free, weights=weights)
+    if not has_rig:
+        warnings.append("no piezo-rig recordings: k, c, d stay at the model's values")
+    for p, s in zip(preps, starts):
+        if s != "rest at 0 V":
+            warnings.append(f"{p.name}: the drive starts at {p.v[0]:g} V; simulated from {s}")
+
+    # 2./3. noise floor and significance
+    segs, a = [], 0
+    for r in nominal.resid:
+        segs.append((a, a + len(r)))
+        a += len(r)
+    tau = autocorr_time(np.concatenate(nominal.resid), segs, ACF_LAG)
+    n_eff = max(10.0, nominal.n / tau)
+    locations = [loc for j, (p, r) in enumerate(zip(preps, nominal.resid))
+                 if nominal.rms_of(j) > SIGNIFICANT_RATIO * floor and (loc := locate.describe(p, r, floor))]
+    patterns = locate.summarize_pattern(preps, nominal.resid)
+    significant = nominal.rms > SIGNIFICANT_RATIO * floor
+    if not significant:
+        return Diagnosis("no_discrepancy", floor, nominal, nominal, preps, [], [], [], patterns, n_eff, warnings)
+
+    # 5. candidates, each with the nominal parameters refitted alongside
+    bic0 = _bic(nominal, n_eff, len(nominal_free), weights)
+    candidates: list[Candidate] = []
+    for i, name in enumerate(library):
+        tick(f"candidate {name}", 1 + i)
+        if name in SLIDER_EFFECTS and not has_idm:
+            continue  # the rig cannot see it
+        # from the independent start (rig for k, c, d; identify's mu), not from the nominal refit,
+        # which may have bent k, c, mu far to absorb what this effect explains
+        if name in SLIDER_EFFECTS or not has_rig:
+            p0, effect = start, _best_start(problem, start, name, weights)
+        else:
+            p0, effect = _drive_effect_start(problem, start, name, weights, has_idm)
+        f = fit(problem, p0, (effect,), nominal_free, weights=weights)
+        p_eff = len(f.free) - len(nominal_free)
+        dbic = _bic(f, n_eff, len(f.free), weights) - bic0
+        candidates.append(Candidate(name, f, dbic, p_eff))
+
+    # 6. selection and equivalence
+    tick("selection", steps - 1)
+    ranked = sorted(candidates, key=lambda c: c.fit.rms)
+    best = ranked[0] if ranked else None
+    selected: list[Candidate] = []
+    if best is not None and best.delta_bic < MIN_DELTA_BIC and best.fit.rms < 0.9 * nominal.rms:
+        best.equivalent_to = [c.name for c in ranked[1:] if c.fit.rms <= best.fit.rms * (1 + EQUIVALENT_RMS)]
+        best.evidence = _evidence(best, nominal, floor)
+        selected = [best]
+    final = best.fit if selected else nominal
+    explained = bool(selected) and (final.rms <= EXPLAINED_RATIO * floor or final.rms <= EXPLAINED_CUT * nominal.rms)
+    verdict = "explained" if explained else "unexplained"
+    if not explained and selected:
+        warnings.append(f"best partial explanation: {best.name} cuts the rms {nominal.rms * 1e9:.3g} -> "
+                        f"{final.rms * 1e9:.3g} nm, not enough to call it explained")
+        selected = []
+        final = nominal
+    return Diagnosis(verdict, floor, nominal, final, preps, candidates, selected, locations, patterns, n_eff, warnings)
+
+
+def _best_start(problem: Problem, params: PlantParams, name: str, weights: list[float]) -> Effect:
+    key, values = GRID[name]
+    best, best_cost = None, math.inf
+    for value in values:
+        effect = LIBRARY[name](**{key: value})
+        es = EffectSet((effect,))
+        cost = sum(float(np.sum((w * problem.residual(j, params, es)) ** 2)) for j, w in enumerate(weights))
+        if cost < best_cost:
+            best, best_cost = effect, cost
+    return best
+
+
+def _drive_effect_start(problem: Problem, params: PlantParams, name: str, weights: list[float],
+                        has_idm: bool) -> tuple[PlantParams, Effect]:
+    """A drive effect also bends what the rig gives for k, c, d: fit it with them on the rig
+    recordings alone from every grid start (the rig is linear and quick to simulate), then
+    refit mu alone on the IDM recordings for the winner."""
+    rig = [j for j, p in enumerate(problem.preps) if p.setup == "piezo"]
+    key, values = GRID[name]
+    best = None
+    for value in values:
+        f = fit(problem, params, (LIBRARY[name](**{key: value}),), ["k", "c", "d"], recs=rig, weights=weights,
+                max_nfev=30)
+        cost = sum(float(np.sum((weights[j] * r) ** 2)) for j, r in zip(rig, f.resid))
+        if best is None or cost < best[0]:
+            best = (cost, f)
+    p0, effect = best[1].params, best[1].effects.effects[0]
+    if has_idm:
+        idm = [j for j, p in enumerate(problem.preps) if p.setup == "idm"]
+        es = EffectSet((effect,))
+
+        def cost(log_mu: float) -> float:
+            pm = p0.with_(mu=math.exp(log_mu))
+            return sum(float(np.sum((weights[j] * problem.residual(j, pm, es)) ** 2)) for j in idm)
+
+        res = minimize_scalar(cost, bounds=(math.log(0.05), math.log(1.5)), method="bounded",
+                              options={"xatol": 1e-4, "maxiter": 40})
+        p0 = p0.with_(mu=math.exp(float(res.x)))
+    return p0, effect
+
+
+def _evidence(c: Candidate, nominal: Fit, floor: float) -> str:
+    params = ", ".join(f"{k} = {v:.4g}" for k, v in c.fit.effects.as_dict()[c.name].items())
+    worst = sorted(range(len(nominal.resid)), key=lambda j: -nominal.rms_of(j))[:3]
+    gains = ", ".join(f"{nominal.rms_of(j) * 1e9:.3g} -> {c.fit.rms_of(j) * 1e9:.3g} nm" for j in worst)
+    return (f"{LIBRARY[c.name].what} ({params}) cuts the rms {nominal.rms * 1e9:.3g} -> {c.fit.rms * 1e9:.3g} nm "
+            f"(noise floor {floor * 1e9:.3g} nm; the worst recordings {gains}); delta BIC {c.delta_bic:.1f}")

@@ -1,0 +1,586 @@
+"""A "foreign" simulator of the piezo stick-slip bench, written independently of ``idmbench.model``.
+
+It stands in for recordings made by *other* tools: its own numerics and its own forms of the
+physics a nominal model leaves out, so ``idmbench diagnose`` can be tested on data it was not
+built from. It uses nothing of idmbench but :mod:`idmbench.recording` (to return and write
+recordings in the documented CSV format).
+
+Plant (SI units)
+----------------
+* 20 kHz ticks; the 8-bit DA code (0..255 = 0..100 V) is held over each tick.
+* Amplifier: first-order low-pass (corner ``amp_hz``) -> ``Va``; piezo extension ``l = d Va``.
+* IDM (setup ``"idm"``, laser on the slider x1): slider M, counter-mass m, piezo spring k and
+  damper c between them. Force on the slider ``Fp = k (x2 - x1 - l) + c (v2 - v1 - ldot)``, the
+  counter-mass feels ``-Fp``. Coulomb friction on the slider, normal force ``(M + m) g``, with
+  true sticking.
+* Piezo rig (setup ``"piezo"``, laser on the counter-mass x2): base clamped (x1 = 0).
+* Sensor: Gaussian noise (``noise_m`` rms, seeded), then rounding to interferometer counts.
+
+Numerics
+--------
+Classical RK4 at a fixed step (default 0.5 us, an integer fraction of the tick) on the state
+``[x1, v1, x2, v2, Va, dVa/dt, h, Fh]``, with an explicit stick/slip mode (stuck, sliding +,
+sliding -). Mode switches are located *inside* the step: breakaway where the excess of the
+applied force over static friction crosses zero, stop where the slider velocity crosses zero,
+both by Illinois regula falsi on the RK4 step length from the step's start. At a stop the
+velocity is set to zero and the net force decides at once: stick, or reverse (no lingering).
+Creep is a superposition of logarithmic responses to every past change of the commanded
+voltage, evaluated at the tick instants by FFT convolution and interpolated within a tick.
+
+Effects (``ForeignBench.effects = {name: {param: value}}``; all optional, see EFFECTS)
+-----------------------------------------------------------------------------------
+``bouc_wen``          alpha, beta [1/V], gamma [1/V]: l = d (Va - h),
+                      dh/dt = alpha dVa/dt - beta |dVa/dt| h - gamma dVa/dt |h|
+``log_creep``         gamma [fraction per decade], t0_s: l += gamma d sum_j dV_j log10(1 + (t - t_j)/t0)
+``poly_nonlinearity`` a2: l = d (Va + a2 Va^2 / 100 V)
+``stribeck_exp``      mu_s, mu_k, v_s [m/s]: mu(v) = mu_k + (mu_s - mu_k) exp(-(v/v_s)^2), breakaway at mu_s
+``tilt``              angle_deg: gravity -(mass) g sin(a) along the guide on both masses (positive =
+                      uphill forward), normal force (M + m) g cos(a)
+``asym_friction``     mu_fwd, mu_bwd: friction coefficient by sliding direction (and breakaway side)
+``viscous``           b [N s/m]: -b v1 on the sliding slider
+``cable``             F0 [N], L [m], x0 [m], hyst_N [N], hyst_k [N/m]:
+                      F = -F0 tanh((x1 - x0)/L) - Fh, Fh a Dahl element (dFh/dt = hyst_k v (1 - Fh/hyst_N sgn v))
+``slew``              rate_v_per_us: amplifier dVa/dt clipped to +-rate
+``amp_2nd_order``     f_hz, zeta: amplifier second-order low-pass instead of first order
+``guide_waviness``    a, lambda_m, phase_rad: mu(x) = mu (1 + a sin(2 pi x / lambda + phase))
+``mass_change``       extra_kg: payload on the slider (inertia and normal force)
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+
+from idmbench.recording import Recording
+
+FS_HZ = 20000
+G = 9.81
+OPTICS_N = 128
+COUNT_M = 632.99135e-9 / OPTICS_N * 0.9997288
+DEFAULT_DT = 0.5e-6
+
+# Default ("concealed") magnitudes of each effect; a user dict overrides single parameters.
+EFFECTS: dict[str, dict[str, float]] = {
+    "bouc_wen": {"alpha": 0.25, "beta": 0.0045, "gamma": 0.0015},
+    "log_creep": {"gamma": 0.02, "t0_s": 1e-3},
+    "poly_nonlinearity": {"a2": 0.19},
+    "stribeck_exp": {"mu_s": 0.39, "mu_k": None, "v_s": 1e-3},
+    "tilt": {"angle_deg": 0.5},
+    "asym_friction": {"mu_fwd": 0.306, "mu_bwd": 0.294},
+    "viscous": {"b": 10.0},
+    "cable": {"F0": 0.1, "L": 30e-6, "x0": 0.0, "hyst_N": 0.0, "hyst_k": 2e4},
+    "slew": {"rate_v_per_us": 0.5},
+    "amp_2nd_order": {"f_hz": 3000.0, "zeta": 0.7},
+    "guide_waviness": {"a": 0.1, "lambda_m": 10e-6, "phase_rad": 0.0},
+    "mass_change": {"extra_kg": 0.05},
+}
+
+# the characterize plan: (name, setup, wave, amp_v, freq_hz, duty, cycles, hold_s)
+STANDARD_PLAN = [
+    ("piezo-step-hold", "piezo", "square", 100, 3, 0.5, 1, 0),
+    ("piezo-small-steps", "piezo", "square", 20, 20, 0.5, 3, 0),
+    ("piezo-triangle", "piezo", "triangle", 100, 20, 0.5, 3, 0),
+    ("piezo-minor-loops", "piezo", "table", None, None, None, None, 0),
+    ("idm-fwd-100V-300Hz", "idm", "sawtooth", 100, 300, 0.95, 40, 0.005),
+    ("idm-bwd-100V-300Hz", "idm", "sawtooth", 100, 300, 0.05, 40, 0.005),
+    ("idm-fwd-45V-300Hz", "idm", "sawtooth", 45, 300, 0.95, 30, 0.005),
+    ("idm-fwd-40V-100Hz", "idm", "sawtooth", 40, 100, 0.95, 12, 0.005),
+    ("idm-fwd-100V-1000Hz", "idm", "sawtooth", 100, 1000, 0.95, 60, 0.005),
+    ("idm-long-fwd", "idm", "sawtooth", 100, 600, 0.95, 200, 0.005),
+    ("idm-long-bwd", "idm", "sawtooth", 100, 600, 0.05, 200, 0.005),
+]
+MINOR_LOOP_V = (0.0, 100.0, 40.0, 80.0, 20.0, 60.0, 0.0)
+MINOR_LOOP_S_PER_100V = 0.020
+MINOR_LOOP_TAIL_S = 0.020
+
+
+@dataclass
+class ForeignBench:
+    """Parameters of the foreign bench (SI units); ``effects`` maps effect name -> parameters."""
+
+    k: float = 1e7
+    c: float = 200.0
+    mu: float = 0.3
+    d: float = 1e-7
+    M: float = 0.25
+    m: float = 0.05
+    amp_hz: float = 1e4
+    noise_m: float = 2e-9
+    seed: int = 0
+    effects: dict[str, dict] = field(default_factory=dict)
+    dt: float = DEFAULT_DT  # integrator step, s (rounded to an integer fraction of the tick)
+
+
+# ---------------------------------------------------------------------------------------------
+# waveforms (own implementation)
+
+
+def _volts_to_codes(v: np.ndarray) -> np.ndarray:
+    return np.clip(np.floor(np.asarray(v, dtype=np.float64) / 100.0 * 255.0 + 0.5), 0, 255).astype(np.uint8)
+
+
+def drive_codes(wave: str, amp_v: float = 0.0, freq_hz: float = 0.0, duty: float = 0.5, cycles: float = 0,
+                hold_s: float = 0.0, table: np.ndarray | None = None, fs_hz: int = FS_HZ) -> np.ndarray:
+    """DA codes (uint8) of one run: the driven part, then ``hold_s`` at 0 V.
+
+    ``sawtooth``: phase = frac(i f / fs), V = A phase/duty while phase < duty, else A (1 - phase)/(1 - duty);
+    ``triangle``: the sawtooth at duty 0.5; ``square``: A while phase < duty, else 0; ``hold``: A
+    throughout; ``table``: the given codes. Driven ticks: round(cycles fs / f).
+    """
+    wave = wave.lower()
+    tail = np.zeros(int(round(hold_s * fs_hz)), dtype=np.uint8)
+    if wave == "table":
+        if table is None:
+            raise ValueError("wave 'table' needs table=codes")
+        return np.concatenate([np.asarray(table, dtype=np.uint8), tail])
+    if wave not in ("sawtooth", "triangle", "square", "hold"):
+        raise ValueError(f"unknown wave {wave!r}")
+    if not 0 <= amp_v <= 100:
+        raise ValueError("amp_v must be within 0..100 V")
+    n = int(round(cycles * fs_hz / freq_hz))
+    i = np.arange(n, dtype=np.float64)
+    if float(freq_hz).is_integer():
+        phase = np.mod(np.arange(n, dtype=np.int64) * int(freq_hz), fs_hz) / fs_hz
+    else:
+        phase = np.mod(i * freq_hz / fs_hz, 1.0)
+    if wave == "triangle":
+        duty = 0.5
+    if wave in ("sawtooth", "triangle"):
+        v = np.where(phase < duty, amp_v * phase / duty, amp_v * (1.0 - phase) / (1.0 - duty))
+    elif wave == "square":
+        v = np.where(phase < duty, float(amp_v), 0.0)
+    else:
+        v = np.full(n, float(amp_v))
+    return np.concatenate([_volts_to_codes(v), tail])
+
+
+def minor_loop_codes(fs_hz: int = FS_HZ) -> np.ndarray:
+    """0 -> 100 -> 40 -> 80 -> 20 -> 60 -> 0 V in ramps of 20 ms per 100 V, then 20 ms at 0 V."""
+    parts = []
+    for va, vb in zip(MINOR_LOOP_V[:-1], MINOR_LOOP_V[1:]):
+        n = int(round(abs(vb - va) / 100.0 * MINOR_LOOP_S_PER_100V * fs_hz))
+        parts.append(va + (vb - va) * np.arange(n) / n)
+    parts.append(np.zeros(int(round(MINOR_LOOP_TAIL_S * fs_hz))))
+    return _volts_to_codes(np.concatenate(parts))
+
+
+# ---------------------------------------------------------------------------------------------
+# parameter vector for the compiled core
+
+(P_K, P_C, P_D, P_M, P_MC, P_TAU, P_AMP2, P_W, P_ZETA, P_SLEW, P_BW, P_BWA, P_BWB, P_BWG, P_A2,
+ P_MSF, P_MSB, P_MKF, P_MKB, P_VS, P_B, P_FGS, P_FGC, P_N, P_CF0, P_CL, P_CX0, P_CHF, P_CHK,
+ P_WA, P_WL, P_WP, P_NP) = range(33)
+
+
+def effect_params(bench: ForeignBench) -> dict[str, dict[str, float]]:
+    """The effects of ``bench`` with defaults filled in; raises ValueError on unknown names."""
+    out = {}
+    for name, given in (bench.effects or {}).items():
+        if name not in EFFECTS:
+            raise ValueError(f"unknown effect {name!r}; known: {', '.join(EFFECTS)}")
+        given = dict(given or {})
+        bad = set(given) - set(EFFECTS[name])
+        if bad:
+            raise ValueError(f"effect {name}: unknown parameter(s) {', '.join(sorted(bad))}")
+        merged = {**EFFECTS[name], **given}
+        if name == "stribeck_exp" and merged["mu_k"] is None:
+            merged["mu_k"] = bench.mu
+        out[name] = {k: float(v) for k, v in merged.items()}
+    return out
+
+
+def _param_vector(bench: ForeignBench, setup: str) -> np.ndarray:
+    e = effect_params(bench)
+    p = np.zeros(P_NP)
+    p[P_K], p[P_C], p[P_D], p[P_MC] = bench.k, bench.c, bench.d, bench.m
+    M = bench.M + e.get("mass_change", {}).get("extra_kg", 0.0)
+    p[P_M] = M
+    p[P_TAU] = 1.0 / (2 * math.pi * bench.amp_hz)
+    if "amp_2nd_order" in e:
+        p[P_AMP2] = 1.0
+        p[P_W] = 2 * math.pi * e["amp_2nd_order"]["f_hz"]
+        p[P_ZETA] = e["amp_2nd_order"]["zeta"]
+    if "slew" in e:
+        p[P_SLEW] = e["slew"]["rate_v_per_us"] * 1e6
+    if "bouc_wen" in e:
+        p[P_BW] = 1.0
+        p[P_BWA], p[P_BWB], p[P_BWG] = (e["bouc_wen"][k] for k in ("alpha", "beta", "gamma"))
+    if "poly_nonlinearity" in e:
+        p[P_A2] = e["poly_nonlinearity"]["a2"]
+    mkf = mkb = bench.mu
+    ratio = 1.0
+    if "stribeck_exp" in e:
+        s = e["stribeck_exp"]
+        mkf = mkb = s["mu_k"]
+        ratio = s["mu_s"] / s["mu_k"]
+        p[P_VS] = s["v_s"]
+    if "asym_friction" in e:
+        mkf, mkb = e["asym_friction"]["mu_fwd"], e["asym_friction"]["mu_bwd"]
+    p[P_MKF], p[P_MKB] = mkf, mkb
+    p[P_MSF], p[P_MSB] = mkf * ratio, mkb * ratio
+    p[P_B] = e.get("viscous", {}).get("b", 0.0)
+    a = math.radians(e.get("tilt", {}).get("angle_deg", 0.0)) if setup == "idm" else 0.0
+    p[P_FGS] = M * G * math.sin(a)
+    p[P_FGC] = bench.m * G * math.sin(a)
+    p[P_N] = (M + bench.m) * G * math.cos(a)
+    if "cable" in e:
+        cb = e["cable"]
+        p[P_CF0], p[P_CL], p[P_CX0], p[P_CHF], p[P_CHK] = cb["F0"], cb["L"], cb["x0"], cb["hyst_N"], cb["hyst_k"]
+    if "guide_waviness" in e:
+        w = e["guide_waviness"]
+        p[P_WA], p[P_WL], p[P_WP] = w["a"], w["lambda_m"], w["phase_rad"]
+    return p
+
+
+def _creep_table(bench: ForeignBench, codes: np.ndarray, fs_hz: int = FS_HZ) -> np.ndarray:
+    """Creep extension at the tick instants 0..N (m): gamma d sum_j dV_j log10(1 + (t - t_j)/t0)."""
+    n = len(codes)
+    e = effect_params(bench)
+    if "log_creep" not in e or n == 0:
+        return np.zeros(n + 1)
+    gam, t0 = e["log_creep"]["gamma"], e["log_creep"]["t0_s"]
+    u = codes.astype(np.float64) * 100.0 / 255.0
+    dv = np.diff(u, prepend=0.0)  # change at the start of tick j
+    kern = np.log10(1.0 + np.arange(n + 1) / fs_hz / t0)
+    from scipy.signal import fftconvolve
+
+    conv = fftconvolve(dv, kern)[: n + 1]
+    return gam * bench.d * conv
+
+
+# ---------------------------------------------------------------------------------------------
+# compiled core
+
+
+@njit(cache=True)
+def _drive_rates(y, u, p):
+    """Amplifier and Bouc-Wen rates: (dVa/dt, d2Va/dt2, dh/dt)."""
+    va = y[4]
+    if p[P_AMP2] > 0.0:
+        w = p[P_W]
+        dva = y[5]
+        dvad = w * w * (u - va) - 2.0 * p[P_ZETA] * w * y[5]
+    else:
+        dva = (u - va) / p[P_TAU]
+        dvad = 0.0
+        s = p[P_SLEW]
+        if s > 0.0:
+            if dva > s:
+                dva = s
+            elif dva < -s:
+                dva = -s
+    dh = 0.0
+    if p[P_BW] > 0.0:
+        h = y[6]
+        dh = p[P_BWA] * dva - p[P_BWB] * abs(dva) * h - p[P_BWG] * dva * abs(h)
+    return dva, dvad, dh
+
+
+@njit(cache=True)
+def _piezo_force(y, u, crl, crr, p):
+    """Force of the piezo element on the slider, and the drive rates."""
+    dva, dvad, dh = _drive_rates(y, u, p)
+    va = y[4]
+    a2 = p[P_A2]
+    lv = va + a2 * va * va / 100.0
+    dlv = dva * (1.0 + 2.0 * a2 * va / 100.0)
+    ext = p[P_D] * (lv - y[6]) + crl
+    extd = p[P_D] * (dlv - dh) + crr
+    fp = p[P_K] * (y[2] - y[0] - ext) + p[P_C] * (y[3] - y[1] - extd)
+    return fp, dva, dvad, dh
+
+
+@njit(cache=True)
+def _other_force(y, p):
+    """Forces on the slider other than the piezo and friction: gravity along the guide, cable."""
+    f = -p[P_FGS] - y[7]
+    if p[P_CF0] != 0.0:
+        f -= p[P_CF0] * math.tanh((y[0] - p[P_CX0]) / p[P_CL])
+    return f
+
+
+@njit(cache=True)
+def _waviness(x, p):
+    if p[P_WA] != 0.0:
+        return 1.0 + p[P_WA] * math.sin(2.0 * math.pi * x / p[P_WL] + p[P_WP])
+    return 1.0
+
+
+@njit(cache=True)
+def _rhs(y, mode, u, crl, crr, p, dy):
+    fp, dva, dvad, dh = _piezo_force(y, u, crl, crr, p)
+    dy[2] = y[3]
+    dy[3] = (-fp - p[P_FGC]) / p[P_MC]
+    dy[4] = dva
+    dy[5] = dvad
+    dy[6] = dh
+    if mode == 0:
+        dy[0] = 0.0
+        dy[1] = 0.0
+        dy[7] = 0.0
+        return
+    v = y[1]
+    if mode > 0:
+        mk = p[P_MKF]
+        ms = p[P_MSF]
+    else:
+        mk = p[P_MKB]
+        ms = p[P_MSB]
+    mu = mk
+    if p[P_VS] > 0.0:
+        r = v / p[P_VS]
+        mu = mk + (ms - mk) * math.exp(-r * r)
+    mu *= _waviness(y[0], p)
+    f = fp - mode * mu * p[P_N] - p[P_B] * v + _other_force(y, p)
+    dy[0] = v
+    dy[1] = f / p[P_M]
+    if p[P_CHF] > 0.0:
+        dy[7] = p[P_CHK] * v * (1.0 - y[7] / p[P_CHF] * mode)
+    else:
+        dy[7] = 0.0
+
+
+@njit(cache=True)
+def _rk4(y, mode, dt, t, u, c0, cs, p, out, w):
+    """One RK4 step of length dt from tick-local time t; result in out. w: (5, n) scratch."""
+    n = y.shape[0]
+    k1, k2, k3, k4, yt = w[0], w[1], w[2], w[3], w[4]
+    _rhs(y, mode, u, c0 + cs * t, cs, p, k1)
+    for i in range(n):
+        yt[i] = y[i] + 0.5 * dt * k1[i]
+    _rhs(yt, mode, u, c0 + cs * (t + 0.5 * dt), cs, p, k2)
+    for i in range(n):
+        yt[i] = y[i] + 0.5 * dt * k2[i]
+    _rhs(yt, mode, u, c0 + cs * (t + 0.5 * dt), cs, p, k3)
+    for i in range(n):
+        yt[i] = y[i] + dt * k3[i]
+    _rhs(yt, mode, u, c0 + cs * (t + dt), cs, p, k4)
+    for i in range(n):
+        out[i] = y[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+@njit(cache=True)
+def _applied(y, t, u, c0, cs, p):
+    """Net non-friction force on the slider held at rest (v1 = 0 in y)."""
+    fp, _, _, _ = _piezo_force(y, u, c0 + cs * t, cs, p)
+    return fp + _other_force(y, p)
+
+
+@njit(cache=True)
+def _excess(y, t, u, c0, cs, p):
+    """How far the applied force exceeds static friction (> 0: the slider breaks away)."""
+    f = _applied(y, t, u, c0, cs, p)
+    wv = _waviness(y[0], p)
+    gp = f - p[P_MSF] * wv * p[P_N]
+    gm = -f - p[P_MSB] * wv * p[P_N]
+    return gp if gp > gm else gm
+
+
+@njit(cache=True)
+def _decide(y, t, u, c0, cs, p):
+    """Mode of a slider at rest: 0 stick, +1/-1 slide."""
+    f = _applied(y, t, u, c0, cs, p)
+    wv = _waviness(y[0], p)
+    if f > p[P_MSF] * wv * p[P_N]:
+        return 1
+    if -f > p[P_MSB] * wv * p[P_N]:
+        return -1
+    return 0
+
+
+@njit(cache=True)
+def _advance(y, mode, dt, t, u, c0, cs, p, clamped, ynew, ytry, w):
+    """Advance y (in place) by dt from tick-local time t, switching modes inside the step."""
+    remaining = dt
+    it = 0
+    events = 0
+    while remaining > 1e-15:
+        it += 1
+        _rk4(y, mode, remaining, t, u, c0, cs, p, ynew, w)
+        if clamped or it > 24:
+            if mode != 0 and mode * ynew[1] < 0.0:
+                ynew[1] = 0.0
+            y[:] = ynew
+            break
+        if mode == 0:
+            g1 = _excess(ynew, t + remaining, u, c0, cs, p)
+            if g1 <= 0.0:
+                y[:] = ynew
+                break
+            g0 = _excess(y, t, u, c0, cs, p)
+            if g0 > 0.0:
+                mode = _decide(y, t, u, c0, cs, p)
+                if mode == 0:
+                    mode = 1 if _applied(ynew, t + remaining, u, c0, cs, p) > 0.0 else -1
+                continue
+            # Illinois regula falsi on the fraction th of the remaining step: g(a) <= 0 < g(b)
+            a, ga, b, gb = 0.0, g0, 1.0, g1
+            side = 0
+            for _ in range(30):
+                th = a - ga * (b - a) / (gb - ga)
+                if not (a < th < b):
+                    th = 0.5 * (a + b)
+                _rk4(y, 0, th * remaining, t, u, c0, cs, p, ytry, w)
+                gt = _excess(ytry, t + th * remaining, u, c0, cs, p)
+                if gt > 0.0:
+                    b, gb = th, gt
+                    if side == 1:
+                        ga *= 0.5
+                    side = 1
+                else:
+                    a, ga = th, gt
+                    if side == -1:
+                        gb *= 0.5
+                    side = -1
+                if (b - a) * remaining < 1e-13:
+                    break
+            _rk4(y, 0, b * remaining, t, u, c0, cs, p, ytry, w)
+            y[:] = ytry
+            t += b * remaining
+            remaining -= b * remaining
+            f = _applied(y, t, u, c0, cs, p)
+            mode = 1 if f > 0.0 else -1
+            events += 1
+            continue
+        s = mode
+        f1 = s * ynew[1]
+        if f1 > 0.0:
+            y[:] = ynew
+            break
+        f0 = s * y[1]
+        if f0 <= 0.0:
+            # a slide that cannot start (the force fell back inside the static band): stick
+            y[1] = 0.0
+            mode = 0
+            continue
+        a, fa, b, fb = 0.0, f0, 1.0, f1
+        side = 0
+        for _ in range(30):
+            th = a - fa * (b - a) / (fb - fa)
+            if not (a < th < b):
+                th = 0.5 * (a + b)
+            _rk4(y, s, th * remaining, t, u, c0, cs, p, ytry, w)
+            ft = s * ytry[1]
+            if ft > 0.0:
+                a, fa = th, ft
+                if side == 1:
+                    fb *= 0.5
+                side = 1
+            else:
+                b, fb = th, ft
+                if side == -1:
+                    fa *= 0.5
+                side = -1
+            if (b - a) * remaining < 1e-13:
+                break
+        _rk4(y, s, b * remaining, t, u, c0, cs, p, ytry, w)
+        y[:] = ytry
+        y[1] = 0.0
+        t += b * remaining
+        remaining -= b * remaining
+        mode = _decide(y, t, u, c0, cs, p)
+        events += 1
+    return mode, events
+
+
+@njit(cache=True)
+def _simulate(volts, creep, p, nsub, tick, y0, clamped):
+    n = volts.shape[0]
+    x1 = np.empty(n)
+    x2 = np.empty(n)
+    y = y0.copy()
+    ynew = np.empty_like(y)
+    ytry = np.empty_like(y)
+    w = np.empty((5, y.shape[0]))
+    h = tick / nsub
+    mode = 0
+    events = 0
+    for i in range(n):
+        x1[i] = y[0]
+        x2[i] = y[2]
+        u = volts[i]
+        c0 = creep[i]
+        cs = (creep[i + 1] - creep[i]) / tick
+        for k in range(nsub):
+            mode, ev = _advance(y, mode, h, k * h, u, c0, cs, p, clamped, ynew, ytry, w)
+            events += ev
+    return x1, x2, events
+
+
+# ---------------------------------------------------------------------------------------------
+# public API
+
+
+def simulate(bench: ForeignBench, setup: str, codes: np.ndarray, dt: float | None = None) -> dict:
+    """Noise-free simulation: true x1, x2 at each tick instant t_i (before tick i's drive).
+
+    Returns ``{"x": measured body (x1 for idm, x2 for piezo), "x1", "x2", "events"}``.
+    """
+    setup = setup.lower()
+    if setup not in ("idm", "piezo"):
+        raise ValueError(f"setup must be 'idm' or 'piezo', not {setup!r}")
+    codes = np.asarray(codes, dtype=np.uint8)
+    tick = 1.0 / FS_HZ
+    nsub = max(1, int(round(tick / (dt or bench.dt))))
+    p = _param_vector(bench, setup)
+    creep = _creep_table(bench, codes)
+    y0 = np.zeros(8)
+    y0[2] = -p[P_FGC] / p[P_K]  # counter-mass at rest on its spring (tilt)
+    volts = codes.astype(np.float64) * 100.0 / 255.0
+    x1, x2, events = _simulate(volts, creep, p, nsub, tick, y0, setup == "piezo")
+    return {"x": x2 if setup == "piezo" else x1, "x1": x1, "x2": x2, "events": int(events)}
+
+
+def measure(bench: ForeignBench, x: np.ndarray, salt: bytes = b"") -> np.ndarray:
+    """Sensor: seeded Gaussian noise, then rounding to interferometer counts."""
+    rng = np.random.default_rng([int(bench.seed), zlib.crc32(salt)])
+    noisy = x + (rng.standard_normal(len(x)) * bench.noise_m if bench.noise_m > 0 else 0.0)
+    return np.rint(noisy / COUNT_M) * COUNT_M
+
+
+def record(bench: ForeignBench, setup: str, codes: np.ndarray, meta: dict | None = None) -> Recording:
+    """Simulate one run and return it as a Recording (columns t_s, drive_v, x_m only)."""
+    codes = np.asarray(codes, dtype=np.uint8)
+    meta = dict(meta or {})
+    name = str(meta.pop("name", ""))
+    sim = simulate(bench, setup, codes)
+    x_m = measure(bench, sim["x"], setup.encode() + codes.tobytes())
+    head = {"setup": setup.lower(), "fs_hz": FS_HZ, "optics_n": OPTICS_N}
+    head.update(meta)
+    head.setdefault("source", "foreign_sim")
+    n = len(codes)
+    return Recording(meta={k: str(v) for k, v in head.items()}, t_s=np.arange(n) / FS_HZ,
+                     drive_v=codes.astype(np.float64) * 100.0 / 255.0, x_m=x_m, name=name)
+
+
+def plan_codes(entry) -> tuple[np.ndarray, dict]:
+    """Codes and metadata of one STANDARD_PLAN entry."""
+    name, setup, wave, amp, freq, duty, cycles, hold = entry
+    if wave == "table":
+        codes = drive_codes("table", table=minor_loop_codes(), hold_s=hold)
+        meta = {"wave": "table", "table_ticks": len(codes), "hold_s": hold}
+    else:
+        codes = drive_codes(wave, amp, freq, duty, cycles, hold)
+        meta = {"wave": wave, "amp_v": float(amp), "freq_hz": float(freq), "duty": float(duty),
+                "cycles": cycles, "hold_s": float(hold)}
+    return codes, meta
+
+
+def standard_set(bench: ForeignBench) -> list[Recording]:
+    """The characterize plan's experiments, simulated on ``bench``."""
+    recs = []
+    for entry in STANDARD_PLAN:
+        codes, meta = plan_codes(entry)
+        recs.append(record(bench, entry[1], codes, {"name": entry[0], **meta}))
+    return recs
+
+
+def cycle_steps(x: np.ndarray, freq_hz: float, cycles: int, at_phase: float = 0.9, fs_hz: int = FS_HZ) -> np.ndarray:
+    """Per-cycle displacement: x sampled at the same phase (default 0.9, slider at rest) of each cycle, differenced."""
+    period = fs_hz / freq_hz
+    marks = np.array([int(math.ceil(j * period + at_phase * period - 1e-9)) for j in range(cycles)])
+    return np.diff(np.asarray(x)[np.minimum(marks, len(x) - 1)])
