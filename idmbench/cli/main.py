@@ -27,16 +27,11 @@ def cli() -> None:
 
 
 def _register() -> None:
-    from idmbench.cli import bench_cmds, plot_cmd
+    from idmbench.cli import bench_cmds, diagnose_cmd, ident_cmd, plot_cmd, session_cmd
 
-    cli.add_command(bench_cmds.run)
-    cli.add_command(bench_cmds.sim)
-    cli.add_command(plot_cmd.plot)
-    cli.add_command(bench_cmds.info)
-    from idmbench.cli import ident_cmd; cli.add_command(ident_cmd.identify)  # noqa: E702
-    from idmbench.cli import session_cmd
-
-    cli.add_command(session_cmd.session)
+    for command in (bench_cmds.run, bench_cmds.sim, plot_cmd.plot, bench_cmds.info, ident_cmd.identify,
+                    diagnose_cmd.characterize, diagnose_cmd.diagnose, session_cmd.session):
+        cli.add_command(command)
 
 
 _register()

@@ -251,8 +251,12 @@ def _drive_effect_start(problem: Problem, params: PlantParams, name: str, weight
             pm = p0.with_(mu=math.exp(log_mu))
             return sum(float(np.sum((weights[j] * problem.residual(j, pm, es)) ** 2)) for j in idm)
 
-        res = minimize_scalar(cost, bounds=(math.log(0.05), math.log(1.5)), method="bounded",
-                              options={"xatol": 1e-4, "maxiter": 40})
+        # the cost in mu has local minima: scan, then refine inside the best bracket
+        grid = np.linspace(math.log(0.05), math.log(1.5), 31)
+        costs = [cost(g) for g in grid]
+        i = int(np.argmin(costs))
+        lo, hi = grid[max(0, i - 1)], grid[min(len(grid) - 1, i + 1)]
+        res = minimize_scalar(cost, bounds=(lo, hi), method="bounded", options={"xatol": 1e-4, "maxiter": 30})
         p0 = p0.with_(mu=math.exp(float(res.x)))
     return p0, effect
 

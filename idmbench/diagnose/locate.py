@@ -35,20 +35,31 @@ def traits(p: Prepared) -> RecordingTraits:
     dv = np.diff(v)
     amp = float(v.max() - v.min())
     rises, falls = dv[dv > 0], dv[dv < 0]
-    # period from the big edges (fast falls of a forward sawtooth, fast rises of a backward one)
-    big = np.flatnonzero(np.abs(dv) > 0.3 * amp) if amp > 0 else np.zeros(0, int)
-    freq = None
-    if len(big) >= 3:
-        gaps = np.diff(big)
-        gaps = gaps[gaps > 2]
-        if len(gaps):
-            freq = p.fs_hz / float(np.median(gaps))
+    freq = drive_frequency(v, p.fs_hz)
     direction = "-"
     if len(rises) and len(falls) and p.setup == "idm":
         fast_fall = -falls.min() > 3 * rises.max()
         fast_rise = rises.max() > 3 * -falls.min()
         direction = "forward" if fast_fall else "backward" if fast_rise else "-"
     return RecordingTraits(p.name, p.setup, amp, freq, direction, float(p.x[-1] - p.x[0]))
+
+
+def drive_frequency(v: np.ndarray, fs_hz: float) -> float | None:
+    """Fundamental of a periodic drive, Hz (None when the drive is not periodic)."""
+    active = np.flatnonzero(v != v[-1])
+    if len(active) < 40:
+        return None
+    seg = v[: active[-1] + 1] - np.mean(v[: active[-1] + 1])
+    n = len(seg)
+    spec = np.abs(np.fft.rfft(seg * np.hanning(n)))
+    spec[0] = 0.0
+    k = int(np.argmax(spec))
+    if k < 2 or k >= len(spec) - 1:
+        return None
+    a, b, c = spec[k - 1], spec[k], spec[k + 1]
+    den = a - 2 * b + c
+    # the strongest line of a sawtooth, triangle, square or sine is its fundamental
+    return (k + (0.5 * (a - c) / den if den else 0.0)) * fs_hz / n
 
 
 def smooth(r: np.ndarray, n: int = SMOOTH_TICKS) -> np.ndarray:
@@ -140,12 +151,33 @@ def describe(p: Prepared, r: np.ndarray, floor: float) -> dict | None:
         drift = float(smooth(r)[-1] - smooth(r)[0])
         parts.append(f"the recorded steps are {drift / cycles * 1e9:+.2f} nm/cycle off the model's "
                      f"({drift / t.travel_m:+.2%} of the travel)" if t.travel_m else "")
-    for extra in (cycle_part(p, r, t), travel_trend(p, r, t)):
+    for extra in (cycle_part(p, r, t), travel_trend(p, r, t), foreign_rhythm(p, r, t)):
         if extra:
             parts.append(extra)
     if p.setup == "piezo":
         parts.append(_piezo_where(p, r))
     return {"recording": p.name, "t_start_s": span[0], "t_end_s": span[1], "what": "; ".join(x for x in parts if x)}
+
+
+def foreign_rhythm(p: Prepared, r: np.ndarray, t: RecordingTraits) -> str:
+    """A residual that oscillates at a frequency of its own (not a harmonic of the drive)."""
+    n = len(r)
+    if n < 400:
+        return ""
+    spec = np.abs(np.fft.rfft((r - r.mean()) * np.hanning(n))) ** 2
+    spec[0] = 0.0
+    k = int(np.argmax(spec))
+    if k < 1 or k >= len(spec) - 1 or spec[k] < 0.3 * spec.sum():
+        return ""
+    a, b, c = spec[k - 1], spec[k], spec[k + 1]
+    shift = 0.5 * (a - c) / (a - 2 * b + c) if (a - 2 * b + c) != 0 else 0.0
+    f = (k + shift) * p.fs_hz / n
+    if t.freq_hz:
+        h = f / t.freq_hz
+        if abs(h - round(h)) < 0.1 and round(h) >= 1:
+            return f"the residual repeats at {f:.1f} Hz, harmonic {round(h)} of the drive"
+    return (f"the residual oscillates at {f:.1f} Hz, which is not a harmonic of the drive: a disturbance "
+            f"from outside the drive chain (vibration, pickup, air)")
 
 
 def _piezo_where(p: Prepared, r: np.ndarray) -> str:

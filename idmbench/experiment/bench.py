@@ -47,10 +47,10 @@ class RunRequest:
 
     @classmethod
     def from_options(cls, *, wave, amp_v, freq_hz, duty, cycles, hold_s, table_file, setup, device_file, out, plot,
-                     max_amp_v: float = V_MAX, max_freq_hz: float = MAX_FREQ_HZ) -> "RunRequest":
+                     max_amp_v: float = V_MAX, max_freq_hz: float = MAX_FREQ_HZ, table: bytes = b"") -> "RunRequest":
         """Validate everything (ranges, host limits, profile, files) before the bench is touched."""
-        table = read_table(table_file) if table_file else b""
-        if wave == "table" and not table_file:
+        table = read_table(table_file) if table_file else table
+        if wave == "table" and not table:
             raise ConfigError("--wave table needs --table FILE")
         try:
             profile = load_profile(device_file)

@@ -42,7 +42,7 @@ def run_plan(bench, save_dir: Path, plan: tuple[Experiment, ...],
     for i, ex in enumerate(plan):
         s = ex.spec
         req = RunRequest.from_options(wave=s.wave, amp_v=s.amp_v, freq_hz=s.freq_hz, duty=s.duty,
-                                      cycles=s.cycles, hold_s=s.hold_s, table_file=None, setup=ex.setup,
+                                      cycles=s.cycles, hold_s=s.hold_s, table_file=None, table=s.table, setup=ex.setup,
                                       device_file=None, out=str(save_dir / f"{ex.name}.csv"), plot=None)
         if progress:
             progress(ex.name, i, len(plan))

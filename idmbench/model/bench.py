@@ -28,14 +28,16 @@ class BenchModel:
         params, forces = profile.effects.plant(profile.plant)
         self.plant = Plant(params, setup, forces=SliderForces(**forces), fs_hz=fs_hz, substeps=substeps)
         self.drive = profile.effects.drive_operator()  # amplifier slew, piezo hysteresis/creep/nonlinearity
+        self.measure = profile.effects.sensor_operator()  # effects outside the mechanics (vibration)
         s = profile.sensor
         self.sensor = LaserSensor(s.optics_n, s.noise_m, s.seed)
 
     def reset(self) -> None:
         self.plant.reset()
         self.sensor.reset()
-        if self.drive is not None:
-            self.drive.reset()
+        for op in (self.drive, self.measure):
+            if op is not None:
+                op.reset()
 
     def step(self, codes: np.ndarray) -> np.ndarray:
         """Per tick: counts sampled at the tick's start, then the DA code held over the tick."""
@@ -46,4 +48,7 @@ class BenchModel:
         v = np.asarray(drive_v, dtype=np.float64)
         if self.drive is not None:
             v = self.drive(v)
-        return self.sensor.counts(self.plant.run(v))
+        x = self.plant.run(v)
+        if self.measure is not None:
+            x = self.measure(x)
+        return self.sensor.counts(x)

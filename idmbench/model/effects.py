@@ -80,6 +80,10 @@ class Effect:
     def operator(self) -> DriveOperator | None:
         return None
 
+    def sensor_operator(self) -> DriveOperator | None:
+        """A transform of the measured position (m), for effects outside the mechanics."""
+        return None
+
     ORDER: ClassVar[int] = 50  # drive operators run in this order: amplifier first, then the piezo
 
 
@@ -346,12 +350,48 @@ class PiezoNonlinearity(Effect):
         return _Bow(self.bow)
 
 
+class _Vibration(DriveOperator):
+    """Adds a sinusoid to the measured position, phase-continuous across chunks."""
+
+    def __init__(self, amplitude_m: float, freq_hz: float):
+        self.a, self.w = amplitude_m, 2 * math.pi * freq_hz * DT_S
+        self.reset()
+
+    def reset(self) -> None:
+        self.tick = 0
+
+    def __call__(self, x):
+        i = self.tick + np.arange(len(x))
+        self.tick += len(x)
+        return np.asarray(x) + self.a * np.sin(self.w * i)
+
+
+@dataclass(frozen=True)
+class FloorVibration(Effect):
+    """Not in the diagnosis library, on purpose: a floor vibration seen by the interferometer
+    (an additive sinusoid on the measured position). Device profiles can hide it to show that
+    ``diagnose`` says "unexplained" when no library effect fits."""
+
+    name: ClassVar[str] = "floor_vibration"
+    what: ClassVar[str] = "floor vibration seen by the interferometer (outside the diagnosis library)"
+    BOUNDS: ClassVar = {"amplitude_m": (0.0, 1e-5), "freq_hz": (0.1, 5000.0)}
+    SCALE: ClassVar = {"amplitude_m": 1e-8, "freq_hz": 50.0}
+    amplitude_m: float = 0.0
+    freq_hz: float = 50.0
+
+    def sensor_operator(self) -> DriveOperator:
+        return _Vibration(self.amplitude_m, self.freq_hz)
+
+
 LIBRARY: dict[str, type[Effect]] = {
     cls.name: cls
     for cls in (Tilt, AsymmetricFriction, Stribeck, ViscousFriction, CableSpring, AmpBandwidth, AmpSlewRate,
                 Hysteresis, Creep, PiezoNonlinearity)
 }
-"""Every effect by its name (the names the diagnosis reports)."""
+"""Every effect of the diagnosis library by its name (the names the diagnosis reports)."""
+
+EXTRAS: dict[str, type[Effect]] = {FloorVibration.name: FloorVibration}
+"""Effects device profiles may hold that the diagnosis library leaves out (demonstrations)."""
 
 
 class _Chain(DriveOperator):
@@ -403,6 +443,10 @@ class EffectSet:
         ops = [op for e in sorted(self.effects, key=lambda e: e.ORDER) if (op := e.operator()) is not None]
         return _Chain(ops) if ops else None
 
+    def sensor_operator(self) -> DriveOperator | None:
+        ops = [op for e in self.effects if (op := e.sensor_operator()) is not None]
+        return _Chain(ops) if ops else None
+
     def as_dict(self) -> dict[str, dict[str, float]]:
         return {e.name: e.params for e in self.effects}
 
@@ -411,9 +455,9 @@ def effects_from_dict(raw: dict) -> EffectSet:
     """``{"tilt": {"angle_deg": 0.5}, ...}`` (the [effects] table) -> EffectSet; ValueError names the key."""
     out = []
     for name, params in raw.items():
-        cls = LIBRARY.get(name)
+        cls = LIBRARY.get(name) or EXTRAS.get(name)
         if cls is None:
-            raise ValueError(f"[effects] {name}: unknown effect (known: {', '.join(LIBRARY)})")
+            raise ValueError(f"[effects] {name}: unknown effect (known: {', '.join([*LIBRARY, *EXTRAS])})")
         if not isinstance(params, dict):
             raise ValueError(f"[effects] {name}: must be a table of parameters")
         known = cls.param_names()

@@ -1,0 +1,129 @@
+"""``idmbench diagnose`` and ``idmbench characterize``."""
+
+from __future__ import annotations
+
+import datetime as _dt
+from pathlib import Path
+
+import click
+
+from idmbench.cli import output
+from idmbench.cli.bench_cmds import link_options
+from idmbench.errors import ConfigError
+
+
+def _recording_paths(paths: tuple[str, ...]) -> list[Path]:
+    out: list[Path] = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            found = sorted(p.glob("*.csv"))
+            if not found:
+                raise ConfigError(f"{p}: no .csv recordings in this folder")
+            out += found
+        elif p.exists():
+            out.append(p)
+        else:
+            raise ConfigError(f"{p}: no such file or folder")
+    return out
+
+
+@click.command()
+@click.argument("paths", nargs=-1, required=True, type=click.Path())
+@click.option("--model", "model_file", type=click.Path(dir_okay=False), default=None, help="Model file or device profile ([plant] table): fixed M, m, g, amplifier; start for k, c, d, mu.")
+@click.option("--report", "report_dir", type=click.Path(file_okay=False), default=None, help="Also write plots and a Markdown report here.")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+def diagnose(paths, model_file, report_dir, as_json):
+    """Where and why the model and the recordings disagree; model the missing physics."""
+    from idmbench.diagnose.engine import diagnose as run_diagnosis
+    from idmbench.ident.modelfile import load_model
+    from idmbench.recording import read_recording
+
+    files = _recording_paths(paths)
+    model = load_model(model_file)
+    recs = [read_recording(f) for f in files]
+    with output.progress(enabled=not as_json) as prog:
+        task = prog.add_task("diagnosing", total=1)
+
+        def progress(what, i, n):
+            prog.update(task, description=what, completed=i, total=n)
+
+        d = run_diagnosis(recs, model, progress=progress)
+    report = None
+    if report_dir:
+        from idmbench.diagnose.report import write_report
+
+        report = write_report(d, report_dir)
+    j = d.as_json()
+    if report:
+        j["report"] = str(report)
+    if as_json:
+        output.print_json(j)
+        return
+    _show(j)
+
+
+def _show(j: dict) -> None:
+    from rich.table import Table
+
+    colour = {"explained": "green", "no_discrepancy": "green", "unexplained": "yellow"}[j["verdict"]]
+    o = output.out
+    o.print(f"[bold {colour}]verdict: {j['verdict']}[/]   noise floor {j['noise_floor_m'] * 1e9:.3g} nm, "
+            f"rms {j['rms_nominal_m'] * 1e9:.4g} nm after the nominal refit -> {j['rms_final_m'] * 1e9:.4g} nm")
+    nf = j["nominal_fit"]
+    o.print(f"nominal refit: k = {nf['k']:.5g} N/m, c = {nf['c']:.5g} N s/m, d = {nf['d']:.5g} m/V, mu = {nf['mu']:.4g}")
+    if j["effects"]:
+        t = Table(title="missing physics", title_justify="left")
+        for col in ("effect", "parameters", "delta BIC", "equivalent to"):
+            t.add_column(col)
+        for e in j["effects"]:
+            ps = ", ".join(f"{k} = {v:.4g} +- {e['stderr'].get(k, float('nan')):.2g}" for k, v in e["params"].items())
+            t.add_row(e["name"], ps, f"{e['delta_ic']:.1f}", ", ".join(e["equivalent_to"]) or "-")
+        o.print(t)
+        for e in j["effects"]:
+            o.print(f"  [bold]{e['name']}[/]: {output.escape(e['evidence'])}")
+    if j["locations"] or j["patterns"]:
+        o.print("[bold]where:[/]")
+        for p in j["patterns"]:
+            o.print(f"  - {output.escape(p)}")
+        for loc in j["locations"][:12]:
+            o.print(f"  - {output.escape(loc['recording'])} ({loc['t_start_s']:.4f}-{loc['t_end_s']:.4f} s): {output.escape(loc['what'])}")
+    t = Table(title="rms per recording (nm)", title_justify="left")
+    for col in ("recording", "setup", "nominal", "final"):
+        t.add_column(col)
+    for name, r in j["recordings"].items():
+        t.add_row(output.escape(name), r["setup"], f"{r['rms_nominal_m'] * 1e9:.4g}", f"{r['rms_final_m'] * 1e9:.4g}")
+    o.print(t)
+    for w in j["warnings"]:
+        output.warn(w)
+    if j.get("report"):
+        o.print(f"report: {j['report']}")
+
+
+@click.command()
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None, help="Folder for the recordings (default runs/<time>-characterize).")
+@click.option("--port", default=None, help="Device port or pyserial URL. Default: start the emulator.")
+@click.option("--device", "device_file", type=click.Path(dir_okay=False), default=None, help="Device profile for the auto-started emulator.")
+@link_options
+@click.option("--json", "as_json", is_flag=True)
+def characterize(out_dir, port, device_file, link, as_json):
+    """Run the standard experiments that make every effect of the library identifiable."""
+    from idmbench.experiment.bench import open_bench
+    from idmbench.experiment.characterize import PLAN
+    from idmbench.experiment.plan import run_plan, write_plan_index
+
+    out = Path(out_dir) if out_dir else Path("runs") / f"{_dt.datetime.now():%Y%m%d-%H%M%S}-characterize"
+    if device_file and not Path(device_file).exists():
+        raise ConfigError(f"cannot read device profile {device_file}: no such file")
+    total = sum(e.spec.total_ticks() for e in PLAN)
+    with output.progress(enabled=not as_json) as prog:
+        task = prog.add_task("characterize", total=len(PLAN))
+        with open_bench(port=port, device_file=device_file, **link) as bench:
+            paths = run_plan(bench, out, PLAN, progress=lambda name, i, n: prog.update(task, description=name, completed=i))
+            device = bench.device_info()
+    index = write_plan_index(out, PLAN, "idmbench characterize")
+    result = {"out": str(out), "recordings": [str(p) for p in paths], "samples": total, "plan": str(index), "device": device}
+    if as_json:
+        output.print_json(result)
+    else:
+        output.out.print(output.summary_table("characterize", [("recordings", f"{len(paths)} in {out}"), ("samples", str(total)),
+                                                               ("next", f"idmbench diagnose {out}")]))
