@@ -1,0 +1,100 @@
+"""Diagnosis on concealed effects: the README table, and diagnose's wall time.
+
+For each hidden effect (plus a clean bench and one effect outside the library) the host model
+of a bench with that profile (nuisance changes of k, c, mu; 2 nm sensor noise) records the
+characterisation plan -- bit for bit what the emulator records -- and `diagnose` sees only
+the recordings. Prints one Markdown table (effect, true value, verdict, named, fitted value,
+rms before/after, time) and a JSON line. Then times diagnose on a folder of 10 recordings of
+about 60,000 samples (the issue's speed target, < 60 s).
+
+    python benchmarks/diagnose_matrix.py [--skip-speed] [--only NAME ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
+
+from test_diagnose import CASES, value_as  # noqa: E402  (the same cases as the tests)
+
+from idmbench.diagnose.engine import diagnose  # noqa: E402
+from idmbench.experiment.characterize import PLAN  # noqa: E402
+from idmbench.experiment.plan import record_on_model  # noqa: E402
+from idmbench.model.profile import parse_profile  # noqa: E402
+
+EXTRA = [("(none: clean bench)", None, None, "k = 1.07e7\nc = 185\nmu = 0.27\nd = 1.03e-7"),
+         ("floor_vibration (outside the library)", "amplitude_m", 2e-8, "k = 1.05e7\nmu = 0.31")]
+
+
+def run_case(hidden, param, true, nuisance):
+    text = f"[plant]\n{nuisance}\n"
+    name = hidden.split(" ")[0]
+    if param:
+        text += f"[effects.{name}]\n{param} = {true}\n" + ("freq_hz = 47.0\n" if name == "floor_vibration" else "")
+    recs = record_on_model(parse_profile(text), PLAN)
+    t0 = time.perf_counter()
+    j = diagnose(recs).as_json()
+    dt = time.perf_counter() - t0
+    named, fitted = "-", None
+    if j["effects"]:
+        top = j["effects"][0]
+        named = top["name"] + (f" (= {', '.join(top['equivalent_to'])})" if top["equivalent_to"] else "")
+        try:
+            fitted = value_as(top, name, param, j["final_fit"]["mu"])
+        except AssertionError:
+            fitted = None
+    return {"effect": hidden, "param": param, "true": true, "verdict": j["verdict"], "named": named, "fitted": fitted,
+            "rms_nominal_nm": j["rms_nominal_m"] * 1e9, "rms_final_nm": j["rms_final_m"] * 1e9,
+            "floor_nm": j["noise_floor_m"] * 1e9, "seconds": dt}
+
+
+def speed_plan():
+    """10 recordings, ~60,000 samples: the plan without two short runs, long runs lengthened."""
+    keep = [e for e in PLAN if e.name not in ("piezo-minor-loops", "idm-fwd-30V-200Hz-d70")]
+    out = []
+    for e in keep:
+        if e.name.startswith("idm-long"):
+            e = dataclasses.replace(e, spec=dataclasses.replace(e.spec, cycles=450))
+        out.append(e)
+    return tuple(out)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--skip-speed", action="store_true")
+    ap.add_argument("--only", nargs="*")
+    a = ap.parse_args()
+    rows = [run_case(*c) for c in CASES + EXTRA if not a.only or c[0].split(" ")[0] in a.only]
+    print("| hidden effect | true | verdict | named | fitted | rms nominal (nm) | rms final (nm) | time (s) |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        true = f"{r['param']} = {r['true']:g}" if r["param"] else "-"
+        fit = f"{r['fitted']:.4g}" if r["fitted"] is not None else "-"
+        print(f"| {r['effect']} | {true} | {r['verdict']} | {r['named']} | {fit} | {r['rms_nominal_nm']:.4g} | "
+              f"{r['rms_final_nm']:.4g} | {r['seconds']:.1f} |")
+    out = {"benchmark": "diagnose_matrix", "rows": rows}
+    if not a.skip_speed:
+        plan = speed_plan()
+        recs = record_on_model(parse_profile("[plant]\nk = 1.04e7\nmu = 0.29\n[effects.hysteresis]\nwidth = 0.1\n"), plan)
+        n = sum(len(r) for r in recs)
+        times = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            diagnose(recs)
+            times.append(time.perf_counter() - t0)
+        times.sort()
+        print(f"\ndiagnose, {len(recs)} recordings, {n} samples (hidden hysteresis): median {times[1]:.1f} s "
+              f"(min {times[0]:.1f}, max {times[2]:.1f}; target < 60 s)")
+        out["speed"] = {"recordings": len(recs), "samples": n, "median_s": times[1], "min_s": times[0], "max_s": times[2]}
+    print(json.dumps(out, default=float))
+
+
+if __name__ == "__main__":
+    main()
