@@ -17,7 +17,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from idmbench.ident.prepare import Prepared
-from idmbench.ident.slider import _prefix
+from idmbench.ident.slider import rest_prefix
 from idmbench.ident.stats import covariance
 from idmbench.model.effects import EffectSet, Effect
 from idmbench.model.params import PlantParams
@@ -76,7 +76,7 @@ class Problem:
                 continue
             self.prefix[j] = None
             step = float(np.mean(self.residual(j, params, EffectSet()) ** 2))
-            self.prefix[j] = _prefix(float(p.v[0]), self.fs)
+            self.prefix[j] = rest_prefix(float(p.v[0]), self.fs)
             rest = float(np.mean(self.residual(j, params, EffectSet()) ** 2))
             if step <= rest:
                 self.prefix[j] = None

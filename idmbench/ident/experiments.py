@@ -10,21 +10,11 @@ ending with a 10 ms hold at 0 V: the steps depend on mu through the stick/slip p
 from __future__ import annotations
 
 import datetime as _dt
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
-import numpy as np
-
+from idmbench.experiment import plan as _plan
+from idmbench.experiment.plan import Experiment
 from idmbench.model.drive import WaveSpec
-
-
-@dataclass(frozen=True)
-class Experiment:
-    name: str
-    setup: str
-    spec: WaveSpec
-
 
 PLAN: tuple[Experiment, ...] = (
     Experiment("piezo-step", "piezo", WaveSpec("square", amp_v=60.0, freq_hz=20.0, duty=0.5, cycles=6, hold_s=0.0)),
@@ -47,52 +37,11 @@ def default_save_dir() -> Path:
     return Path("runs") / f"{stamp}-identify"
 
 
-def run_plan(bench, save_dir: Path, plan: tuple[Experiment, ...] = PLAN,
-             progress: Callable[[str, int, int], None] | None = None) -> list[Path]:
-    """Run every experiment of ``plan`` on a connected bench; the recordings go to ``save_dir``.
-
-    ``bench`` is an :class:`idmbench.experiment.bench.Bench` (real or emulated). Returns the
-    recording paths in plan order. A fault stops the plan (the partial recording is kept).
-    """
-    from idmbench.experiment.bench import RunRequest
-
-    save_dir = Path(save_dir)
-    paths = []
-    for i, ex in enumerate(plan):
-        s = ex.spec
-        req = RunRequest.from_options(wave=s.wave, amp_v=s.amp_v, freq_hz=s.freq_hz, duty=s.duty,
-                                      cycles=s.cycles, hold_s=s.hold_s, table_file=None, setup=ex.setup,
-                                      device_file=None, out=str(save_dir / f"{ex.name}.csv"), plot=None)
-        if progress:
-            progress(ex.name, i, len(plan))
-        result = bench.run(req)
-        paths.append(Path(result.out))
-    if progress:
-        progress("done", len(plan), len(plan))
-    return paths
+def run_plan(bench, save_dir: Path, plan: tuple[Experiment, ...] = PLAN, progress=None) -> list[Path]:
+    """Run the identification plan on a connected bench (see :func:`idmbench.experiment.plan.run_plan`)."""
+    return _plan.run_plan(bench, save_dir, plan, progress)
 
 
 def record_on_model(profile, plan: tuple[Experiment, ...] = PLAN, source: str = "idmbench model") -> list:
-    """The plan's recordings made by the host model of a bench (no link): for tests and benchmarks.
-
-    ``profile`` is the :class:`~idmbench.model.profile.DeviceProfile` of the bench being
-    emulated; the recordings are exactly what the emulator with that profile would record.
-    """
-    from idmbench.experiment.simulate import simulate_run
-    from idmbench.model.constants import FS_HZ
-    from idmbench.model.drive import codes_to_volts
-    from idmbench.model.sensor import counts_to_m, encode_words
-    from idmbench.recording import Recording
-
-    from idmbench.ident._blas import single_threaded_blas
-
-    recs = []
-    n_opt = profile.sensor.optics_n
-    for ex in plan:
-        with single_threaded_blas():  # Plant construction: many tiny expm calls
-            codes, counts = simulate_run(profile, ex.spec, ex.setup)
-        meta = {"setup": ex.setup, "fs_hz": int(FS_HZ), "optics_n": n_opt, "source": source}
-        recs.append(Recording(meta=meta, t_s=np.arange(len(codes)) / FS_HZ, drive_v=codes_to_volts(codes),
-                              x_m=counts_to_m(counts, n_opt), extra={"da_code": codes, "word": encode_words(counts)},
-                              name=ex.name))
-    return recs
+    """The identification plan recorded by the host model of ``profile`` (tests, benchmarks)."""
+    return _plan.record_on_model(profile, plan, source)
