@@ -2,6 +2,10 @@ import os
 import sys
 from pathlib import Path
 
+# before numpy loads: the plant and the fits make many tiny matrix calls, which OpenBLAS's
+# thread pool only slows down (the CLI entry points set the same)
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -29,8 +29,9 @@ voltage, evaluated at the tick instants by FFT convolution and interpolated with
 
 Effects (``ForeignBench.effects = {name: {param: value}}``; all optional, see EFFECTS)
 -----------------------------------------------------------------------------------
-``bouc_wen``          alpha, beta [1/V], gamma [1/V]: l = d (Va - h),
-                      dh/dt = alpha dVa/dt - beta |dVa/dt| h - gamma dVa/dt |h|
+``bouc_wen``          alpha, beta [1/V], gamma [1/V], gain: l = gain d (Va - h),
+                      dh/dt = alpha dVa/dt - beta |dVa/dt| h - gamma dVa/dt |h|; gain 0 = auto (the
+                      virgin 0 -> 100 V rise keeps its nominal extension d 100 V)
 ``log_creep``         gamma [fraction per decade], t0_s: l += gamma d sum_j dV_j log10(1 + (t - t_j)/t0)
 ``poly_nonlinearity`` a2: l = d (Va + a2 Va^2 / 100 V)
 ``stribeck_exp``      mu_s, mu_k, v_s [m/s]: mu(v) = mu_k + (mu_s - mu_k) exp(-(v/v_s)^2), breakaway at mu_s
@@ -65,7 +66,7 @@ DEFAULT_DT = 0.5e-6
 
 # Default ("concealed") magnitudes of each effect; a user dict overrides single parameters.
 EFFECTS: dict[str, dict[str, float]] = {
-    "bouc_wen": {"alpha": 0.25, "beta": 0.0045, "gamma": 0.0015},
+    "bouc_wen": {"alpha": 0.35, "beta": 0.0075, "gamma": 0.0025, "gain": 0.0},
     "log_creep": {"gamma": 0.02, "t0_s": 1e-3},
     "poly_nonlinearity": {"a2": 0.19},
     "stribeck_exp": {"mu_s": 0.39, "mu_k": None, "v_s": 1e-3},
@@ -208,7 +209,14 @@ def _param_vector(bench: ForeignBench, setup: str) -> np.ndarray:
         p[P_SLEW] = e["slew"]["rate_v_per_us"] * 1e6
     if "bouc_wen" in e:
         p[P_BW] = 1.0
-        p[P_BWA], p[P_BWB], p[P_BWG] = (e["bouc_wen"][k] for k in ("alpha", "beta", "gamma"))
+        bw = e["bouc_wen"]
+        p[P_BWA], p[P_BWB], p[P_BWG] = bw["alpha"], bw["beta"], bw["gamma"]
+        gain = bw["gain"]
+        if gain <= 0.0:  # auto: the virgin 0 -> 100 V rise keeps its nominal d * 100 V
+            sb = bw["beta"] + bw["gamma"]
+            h100 = bw["alpha"] * 100.0 if sb <= 0 else bw["alpha"] / sb * (1.0 - math.exp(-sb * 100.0))
+            gain = 100.0 / (100.0 - h100)
+        p[P_D] = bench.d * gain
     if "poly_nonlinearity" in e:
         p[P_A2] = e["poly_nonlinearity"]["a2"]
     mkf = mkb = bench.mu

@@ -12,6 +12,9 @@
 from __future__ import annotations
 
 import math
+import multiprocessing as mp
+import os
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -20,6 +23,7 @@ from scipy.optimize import minimize_scalar
 
 from idmbench.diagnose import locate
 from idmbench.diagnose.fitting import Fit, Problem, fit
+from idmbench.ident._blas import single_threaded_blas
 from idmbench.ident.errors import IdentificationError
 from idmbench.ident.estimate import identify
 from idmbench.ident.prepare import Prepared, prepare_all
@@ -135,6 +139,12 @@ def diagnose(recordings: list[Recording], model: PlantParams | None = None,
              progress: Callable[[str, int, int], None] | None = None,
              library: tuple[str, ...] = tuple(LIBRARY)) -> Diagnosis:
     """Diagnose ``recordings`` against ``model`` (fixed M, m, g, amplifier; start for k, c, d, mu)."""
+    # tens of thousands of tiny matrix calls: OpenBLAS threads only cost here (ident/_blas.py)
+    with single_threaded_blas():
+        return _diagnose(recordings, model, progress, library)
+
+
+def _diagnose(recordings, model, progress, library) -> Diagnosis:
     model = model or PlantParams()
     warnings: list[str] = []
     preps = prepare_all(recordings)
@@ -180,21 +190,13 @@ def diagnose(recordings: list[Recording], model: PlantParams | None = None,
 
     # 5. candidates, each with the nominal parameters refitted alongside
     bic0 = _bic(nominal, n_eff, len(nominal_free), weights)
+    names = [n for n in library if has_idm or n not in SLIDER_EFFECTS]  # the rig alone cannot see slider effects
+    job = _CandidateJob(problem, start, nominal_free, weights, has_rig, has_idm)
     candidates: list[Candidate] = []
-    for i, name in enumerate(library):
+    for i, (name, f) in enumerate(_map_candidates(job, names)):
         tick(f"candidate {name}", 1 + i)
-        if name in SLIDER_EFFECTS and not has_idm:
-            continue  # the rig cannot see it
-        # from the independent start (rig for k, c, d; identify's mu), not from the nominal refit,
-        # which may have bent k, c, mu far to absorb what this effect explains
-        if name in SLIDER_EFFECTS or not has_rig:
-            p0, effect = start, _best_start(problem, start, name, weights)
-        else:
-            p0, effect = _drive_effect_start(problem, start, name, weights, has_idm)
-        f = fit(problem, p0, (effect,), nominal_free, weights=weights)
-        p_eff = len(f.free) - len(nominal_free)
         dbic = _bic(f, n_eff, len(f.free), weights) - bic0
-        candidates.append(Candidate(name, f, dbic, p_eff))
+        candidates.append(Candidate(name, f, dbic, len(f.free) - len(nominal_free)))
 
     # 6. selection and equivalence
     tick("selection", steps - 1)
@@ -226,6 +228,61 @@ def _best_start(problem: Problem, params: PlantParams, name: str, weights: list[
         if cost < best_cost:
             best, best_cost = effect, cost
     return best
+
+
+@dataclass
+class _CandidateJob:
+    problem: Problem
+    start: PlantParams
+    nominal_free: list[str]
+    weights: list[float]
+    has_rig: bool
+    has_idm: bool
+
+    def __call__(self, name: str) -> tuple[str, Fit]:
+        """Fit one candidate with the nominal parameters alongside, from the independent start
+        (rig for k, c, d; identify's mu), not from the nominal refit, which may have bent k, c,
+        mu far to absorb what this effect explains."""
+        if name in SLIDER_EFFECTS or not self.has_rig:
+            p0, effect = self.start, _best_start(self.problem, self.start, name, self.weights)
+        else:
+            p0, effect = _drive_effect_start(self.problem, self.start, name, self.weights, self.has_idm)
+        with single_threaded_blas():
+            return name, fit(self.problem, p0, (effect,), self.nominal_free, weights=self.weights)
+
+
+_JOB: _CandidateJob | None = None
+
+
+def _run_inherited(name: str) -> tuple[str, Fit]:
+    return _JOB(name)
+
+
+def workers() -> int:
+    """Processes for the candidate fits: IDMBENCH_WORKERS, else one per core (at most 4)."""
+    env = os.environ.get("IDMBENCH_WORKERS")
+    if env and env.isdigit() and int(env) >= 1:
+        return int(env)
+    return max(1, min(4, os.cpu_count() or 1))
+
+
+def _map_candidates(job: _CandidateJob, names: list[str]):
+    """The candidates' fits, in order; in parallel processes (fork) when there are cores for it.
+
+    The fits are independent and each takes seconds, so on the 2-core bench PC this halves the
+    wall time. Forked workers inherit the prepared recordings (nothing is pickled on the way in).
+    """
+    global _JOB
+    n = min(workers(), len(names))
+    if n <= 1 or "fork" not in mp.get_all_start_methods():
+        yield from map(job, names)
+        return
+    _JOB = job
+    try:
+        with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("fork")) as pool:
+            yield from pool.map(_run_inherited, names)
+    finally:
+        _JOB = None
 
 
 def _drive_effect_start(problem: Problem, params: PlantParams, name: str, weights: list[float],

@@ -208,8 +208,11 @@ class Plant:
             out = np.empty((2, count + 1, _k.NZ, _k.NZ))
             for cls, a in enumerate((a_stuck, a_slide)):
                 out[cls, 0] = np.eye(_k.NZ)
+                # Phi(j h) = Phi(h)^j: one expm per mode (a fit builds thousands of plants);
+                # the products drift from expm(a j h) by a few ulps only
+                e = _expm(a * step)
                 for j in range(1, count + 1):
-                    out[cls, j] = _expm(a * (j * step))
+                    out[cls, j] = np.einsum("ij,jk->ik", out[cls, j - 1], e)  # no BLAS threads for 8x8
             # Constant rows exactly identity/zero: a held x1 and the mode constants never drift.
             out[0, :, _k.IX1] = 0.0
             out[0, :, _k.IX1, _k.IX1] = 1.0
