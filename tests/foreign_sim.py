@@ -33,7 +33,8 @@ Effects (``ForeignBench.effects = {name: {param: value}}``; all optional, see EF
                       dh/dt = alpha dVa/dt - beta |dVa/dt| h - gamma dVa/dt |h|; gain 0 = auto (the
                       virgin 0 -> 100 V rise keeps its nominal extension d 100 V)
 ``log_creep``         gamma [fraction per decade], t0_s: l += gamma d sum_j dV_j log10(1 + (t - t_j)/t0)
-``poly_nonlinearity`` a2: l = d (Va + a2 Va^2 / 100 V)
+``poly_nonlinearity`` a2, gain: l = gain d (Va + a2 Va^2 / 100 V); gain 0 = auto 1/(1 + a2) (the
+                      100 V extension stays d 100 V; the deviation from the chord is a2/(4 (1 + a2)))
 ``stribeck_exp``      mu_s, mu_k, v_s [m/s]: mu(v) = mu_k + (mu_s - mu_k) exp(-(v/v_s)^2), breakaway at mu_s
 ``tilt``              angle_deg: gravity -(mass) g sin(a) along the guide on both masses (positive =
                       uphill forward), normal force (M + m) g cos(a)
@@ -68,9 +69,9 @@ DEFAULT_DT = 0.5e-6
 EFFECTS: dict[str, dict[str, float]] = {
     "bouc_wen": {"alpha": 0.35, "beta": 0.0075, "gamma": 0.0025, "gain": 0.0},
     "log_creep": {"gamma": 0.02, "t0_s": 1e-3},
-    "poly_nonlinearity": {"a2": 0.19},
+    "poly_nonlinearity": {"a2": 0.19, "gain": 0.0},
     "stribeck_exp": {"mu_s": 0.39, "mu_k": None, "v_s": 1e-3},
-    "tilt": {"angle_deg": 0.5},
+    "tilt": {"angle_deg": 0.3},
     "asym_friction": {"mu_fwd": 0.306, "mu_bwd": 0.294},
     "viscous": {"b": 10.0},
     "cable": {"F0": 0.1, "L": 30e-6, "x0": 0.0, "hyst_N": 0.0, "hyst_k": 2e4},
@@ -216,9 +217,12 @@ def _param_vector(bench: ForeignBench, setup: str) -> np.ndarray:
             sb = bw["beta"] + bw["gamma"]
             h100 = bw["alpha"] * 100.0 if sb <= 0 else bw["alpha"] / sb * (1.0 - math.exp(-sb * 100.0))
             gain = 100.0 / (100.0 - h100)
-        p[P_D] = bench.d * gain
+        p[P_D] *= gain
     if "poly_nonlinearity" in e:
-        p[P_A2] = e["poly_nonlinearity"]["a2"]
+        a2 = e["poly_nonlinearity"]["a2"]
+        p[P_A2] = a2
+        gain = e["poly_nonlinearity"]["gain"]
+        p[P_D] *= gain if gain > 0.0 else 1.0 / (1.0 + a2)  # auto: 100 V still gives d 100 V
     mkf = mkb = bench.mu
     ratio = 1.0
     if "stribeck_exp" in e:
@@ -513,6 +517,9 @@ def _simulate(volts, creep, p, nsub, tick, y0, clamped):
         u = volts[i]
         c0 = creep[i]
         cs = (creep[i + 1] - creep[i]) / tick
+        if mode == 0 and not clamped:
+            # the drive rate (hence the damper force) jumps at a tick boundary: re-decide at once
+            mode = _decide(y, 0.0, u, c0, cs, p)
         for k in range(nsub):
             mode, ev = _advance(y, mode, h, k * h, u, c0, cs, p, clamped, ynew, ytry, w)
             events += ev

@@ -101,20 +101,21 @@ def test_stall_through_the_cli_keeps_data(tmp_path):
 
 def test_ctrl_c_stops_the_drive_and_keeps_data(tmp_path):
     out = tmp_path / "int.csv"
-    # --realtime: 5 s of bench time takes 5 s, so the interrupt lands mid-run
-    cmd = [sys.executable, "-m", "idmbench", "run", "--freq", 400, "--cycles", 2000, "--realtime", "--out", out]
+    # --realtime: 20 s of bench time takes 20 s, so the interrupt lands mid-run
+    cmd = [sys.executable, "-m", "idmbench", "run", "--freq", 400, "--cycles", 8000, "--realtime", "--out", out]
     p = subprocess.Popen([str(c) for c in cmd], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     partial = tmp_path / "int.csv.partial"
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline and (not partial.exists() or partial.stat().st_size < 20_000):
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and p.poll() is None and (not partial.exists() or partial.stat().st_size < 20_000):
         time.sleep(0.05)
+    assert p.poll() is None, f"the run ended before the interrupt: {p.communicate()[1][-300:]}"
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=20)
     assert p.returncode == 130 and "interrupted: drive set to 0 V" in err and "kept in" in err and "Traceback" not in err
     kept = read_recording(partial)
     assert 0 < len(kept) < 100_000 and kept.meta["complete"] == "false"
     clean = tmp_path / "c.csv"
-    assert run_cli("sim", "--freq", 400, "--cycles", 2000, "--out", clean).returncode == 0
+    assert run_cli("sim", "--freq", 400, "--cycles", 8000, "--out", clean).returncode == 0
     ref = read_recording(clean)
     assert np.array_equal(kept.extra["word"], ref.extra["word"][: len(kept)])
 
