@@ -12,7 +12,6 @@ fault, ``abandon`` keeps the partial file, marked ``# complete: false``, readabl
 from __future__ import annotations
 
 import io
-import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -220,3 +219,26 @@ def _row_ok(r: list[str]) -> bool:
         return True
     except ValueError:
         return False
+
+
+def read_recordings(paths) -> list[Recording]:
+    """Recordings from files and folders (a folder: its ``*.csv`` files, sorted by name).
+
+    Names are made unique (``name#i``) so reports can key by them.
+    """
+    recs: list[Recording] = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            files = sorted(p.glob("*.csv"))
+            if not files:
+                raise RecordingError(f"{p}: no recordings (*.csv) in this folder")
+            recs.extend(read_recording(f) for f in files)
+        elif p.exists():
+            recs.append(read_recording(p))
+        else:
+            raise RecordingError(f"{p}: no such file or folder")
+    names = [r.name for r in recs]
+    for i, r in enumerate(recs):
+        if names.count(r.name) > 1:
+            r.name = f"{r.name}#{i}"
+    return recs

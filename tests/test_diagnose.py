@@ -105,7 +105,7 @@ def test_diagnose_bad_input_is_one_line(tmp_path):
     assert r.returncode == 1 and "no such file or folder" in r.stderr and "Traceback" not in r.stderr
     (tmp_path / "empty").mkdir()
     r = run_cli("diagnose", tmp_path / "empty")
-    assert r.returncode == 1 and "no .csv recordings" in r.stderr
+    assert r.returncode == 1 and "no recordings (*.csv)" in r.stderr
     bad = tmp_path / "flat.csv"
     bad.write_text("# setup: idm\nt_s,drive_v,x_m\n" + "".join(f"{i / 20000:.5f},0,0\n" for i in range(500)))
     r = run_cli("diagnose", bad)

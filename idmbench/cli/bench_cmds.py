@@ -6,15 +6,14 @@ import datetime as _dt
 import functools
 import os
 import platform
-from pathlib import Path
 
 import click
 
 from idmbench import __version__
 from idmbench.cli import output
-from idmbench.errors import BenchFault, ConfigError, IdmbenchError
+from idmbench.errors import BenchFault
 from idmbench.experiment.bench import RunRequest, open_bench, simulate_request
-from idmbench.model.constants import FS_HZ
+
 from idmbench.model.drive import WAVES
 from idmbench.model.params import SETUPS
 

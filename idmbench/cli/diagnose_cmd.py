@@ -12,21 +12,6 @@ from idmbench.cli.bench_cmds import link_options
 from idmbench.errors import ConfigError
 
 
-def _recording_paths(paths: tuple[str, ...]) -> list[Path]:
-    out: list[Path] = []
-    for p in map(Path, paths):
-        if p.is_dir():
-            found = sorted(p.glob("*.csv"))
-            if not found:
-                raise ConfigError(f"{p}: no .csv recordings in this folder")
-            out += found
-        elif p.exists():
-            out.append(p)
-        else:
-            raise ConfigError(f"{p}: no such file or folder")
-    return out
-
-
 @click.command()
 @click.argument("paths", nargs=-1, required=True, type=click.Path())
 @click.option("--model", "model_file", type=click.Path(dir_okay=False), default=None, help="Model file or device profile ([plant] table): fixed M, m, g, amplifier; start for k, c, d, mu.")
@@ -36,11 +21,10 @@ def diagnose(paths, model_file, report_dir, as_json):
     """Where and why the model and the recordings disagree; model the missing physics."""
     from idmbench.diagnose.engine import diagnose as run_diagnosis
     from idmbench.ident.modelfile import load_model
-    from idmbench.recording import read_recording
+    from idmbench.recording import read_recordings
 
-    files = _recording_paths(paths)
     model = load_model(model_file)
-    recs = [read_recording(f) for f in files]
+    recs = read_recordings(paths)
     with output.progress(enabled=not as_json) as prog:
         task = prog.add_task("diagnosing", total=1)
 

@@ -7,7 +7,6 @@ emulator over a pty and stops it afterwards (the embedded default).
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 from contextlib import contextmanager
 from dataclasses import dataclass, field

@@ -14,11 +14,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-from idmbench.errors import RecordingError
+
 from idmbench.ident._blas import single_threaded_blas
 from idmbench.ident.errors import IdentificationError
 from idmbench.ident.prepare import Prepared, prepare_all
@@ -27,7 +26,7 @@ from idmbench.ident.slider import MuFit, fit_mu
 from idmbench.ident.stats import autocorr_time
 from idmbench.ident.thesis import backward_difference_bias, thesis_identify
 from idmbench.model.params import PlantParams
-from idmbench.recording import Recording, read_recording
+from idmbench.recording import Recording, read_recordings
 
 MAX_REL_STDERR = 0.2
 """A parameter whose relative standard error exceeds this is reported as not identifiable."""
@@ -89,22 +88,7 @@ STDERR_NOTE = (
     "trust them only when fit_rms_m is close to noise_floor_m.")
 
 
-def load_recordings(paths: list[str | Path]) -> list[Recording]:
-    """Recordings from files and folders (a folder: its ``*.csv`` files, sorted by name)."""
-    recs: list[Recording] = []
-    for p in map(Path, paths):
-        if p.is_dir():
-            files = sorted(p.glob("*.csv"))
-            if not files:
-                raise RecordingError(f"{p}: no recordings (*.csv) in this folder")
-            recs.extend(read_recording(f) for f in files)
-        else:
-            recs.append(read_recording(p))
-    names = [r.name for r in recs]
-    for i, r in enumerate(recs):  # keep names unique for the report
-        if names.count(r.name) > 1:
-            r.name = f"{r.name}#{i}"
-    return recs
+load_recordings = read_recordings  # the name identify's callers know
 
 
 def _rms(a: np.ndarray) -> float:
