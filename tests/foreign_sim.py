@@ -32,20 +32,25 @@ Effects (``ForeignBench.effects = {name: {param: value}}``; all optional, see EF
 ``bouc_wen``          alpha, beta [1/V], gamma [1/V], gain: l = gain d (Va - h),
                       dh/dt = alpha dVa/dt - beta |dVa/dt| h - gamma dVa/dt |h|; gain 0 = auto (the
                       virgin 0 -> 100 V rise keeps its nominal extension d 100 V)
-``log_creep``         gamma [fraction per decade], t0_s: l += gamma d sum_j dV_j log10(1 + (t - t_j)/t0)
+``log_creep``         gamma [fraction per decade], t0_s: l += gamma d sum_j dV_j log10(1 + (t - t_j)/t0),
+                      dV_j the changes of the commanded voltage at the tick instants t_j
 ``poly_nonlinearity`` a2, gain: l = gain d (Va + a2 Va^2 / 100 V); gain 0 = auto 1/(1 + a2) (the
                       100 V extension stays d 100 V; the deviation from the chord is a2/(4 (1 + a2)))
 ``stribeck_exp``      mu_s, mu_k, v_s [m/s]: mu(v) = mu_k + (mu_s - mu_k) exp(-(v/v_s)^2), breakaway at mu_s
+                      (mu_k None = the bench's mu; with asym_friction the ratio mu_s/mu_k scales both sides)
 ``tilt``              angle_deg: gravity -(mass) g sin(a) along the guide on both masses (positive =
                       uphill forward), normal force (M + m) g cos(a)
 ``asym_friction``     mu_fwd, mu_bwd: friction coefficient by sliding direction (and breakaway side)
 ``viscous``           b [N s/m]: -b v1 on the sliding slider
 ``cable``             F0 [N], L [m], x0 [m], hyst_N [N], hyst_k [N/m]:
                       F = -F0 tanh((x1 - x0)/L) - Fh, Fh a Dahl element (dFh/dt = hyst_k v (1 - Fh/hyst_N sgn v))
-``slew``              rate_v_per_us: amplifier dVa/dt clipped to +-rate
+``slew``              rate_v_per_us: amplifier dVa/dt clipped to +-rate (first-order amplifier only)
 ``amp_2nd_order``     f_hz, zeta: amplifier second-order low-pass instead of first order
 ``guide_waviness``    a, lambda_m, phase_rad: mu(x) = mu (1 + a sin(2 pi x / lambda + phase))
-``mass_change``       extra_kg: payload on the slider (inertia and normal force)
+``mass_change``       extra_kg: payload on the slider (inertia and normal force (M + extra + m) g)
+
+Nuisances are the bench's own fields (k, c, mu, d, M, m, amp_hz). Effects compose (gains multiply).
+The default magnitudes in EFFECTS are the recommended "concealed" ones.
 """
 
 from __future__ import annotations
@@ -122,7 +127,13 @@ class ForeignBench:
 
 
 def _volts_to_codes(v: np.ndarray) -> np.ndarray:
-    return np.clip(np.floor(np.asarray(v, dtype=np.float64) / 100.0 * 255.0 + 0.5), 0, 255).astype(np.uint8)
+    """code = round(V / 100 V * 255), half to even, with ties judged on the exact value: a formula
+    that should land on .5 (e.g. 90 V -> 229.5) but misses it by rounding error counts as a tie."""
+    x = np.asarray(v, dtype=np.float64) / 100.0 * 255.0
+    fl = np.floor(x)
+    tie = np.abs(x - fl - 0.5) < 1e-9
+    code = np.where(tie, fl + (fl % 2 == 1), np.floor(x + 0.5))
+    return np.clip(code, 0, 255).astype(np.uint8)
 
 
 def drive_codes(wave: str, amp_v: float = 0.0, freq_hz: float = 0.0, duty: float = 0.5, cycles: float = 0,
@@ -554,7 +565,7 @@ def measure(bench: ForeignBench, x: np.ndarray, salt: bytes = b"") -> np.ndarray
     """Sensor: seeded Gaussian noise, then rounding to interferometer counts."""
     rng = np.random.default_rng([int(bench.seed), zlib.crc32(salt)])
     noisy = x + (rng.standard_normal(len(x)) * bench.noise_m if bench.noise_m > 0 else 0.0)
-    return np.rint(noisy / COUNT_M) * COUNT_M
+    return np.rint(noisy / COUNT_M) * COUNT_M + 0.0  # + 0.0: no negative zeros
 
 
 def record(bench: ForeignBench, setup: str, codes: np.ndarray, meta: dict | None = None) -> Recording:

@@ -129,8 +129,12 @@ def _floor(preps: list[Prepared]) -> float:
     return max(floor, q) or 1e-9
 
 
+def _wsse(f: Fit, weights) -> float:
+    return sum(float(np.einsum("i,i->", r, r)) * w * w for r, w in zip(f.resid, weights))
+
+
 def _bic(f: Fit, n_eff: float, p: int, weights) -> float:
-    sse = sum(float(np.einsum("i,i->", r, r)) * w * w for r, w in zip(f.resid, weights))
+    sse = _wsse(f, weights)
     n = f.n
     return n_eff * math.log(max(sse, 1e-300) / n) + p * math.log(n_eff)
 
@@ -191,7 +195,7 @@ def _diagnose(recordings, model, progress, library) -> Diagnosis:
     # 5. candidates, each with the nominal parameters refitted alongside
     bic0 = _bic(nominal, n_eff, len(nominal_free), weights)
     names = [n for n in library if has_idm or n not in SLIDER_EFFECTS]  # the rig alone cannot see slider effects
-    job = _CandidateJob(problem, start, nominal_free, weights, has_rig, has_idm)
+    job = _CandidateJob(problem, start, nominal.params, nominal_free, weights, has_rig, has_idm)
     candidates: list[Candidate] = []
     for i, (name, f) in enumerate(_map_candidates(job, names)):
         tick(f"candidate {name}", 1 + i)
@@ -200,11 +204,13 @@ def _diagnose(recordings, model, progress, library) -> Diagnosis:
 
     # 6. selection and equivalence
     tick("selection", steps - 1)
-    ranked = sorted(candidates, key=lambda c: c.fit.rms)
+    # ranked by the criterion the fits minimise (the weighted cost, through BIC)
+    ranked = sorted(candidates, key=lambda c: c.delta_bic)
     best = ranked[0] if ranked else None
     selected: list[Candidate] = []
     if best is not None and best.delta_bic < MIN_DELTA_BIC and best.fit.rms < 0.9 * nominal.rms:
-        best.equivalent_to = [c.name for c in ranked[1:] if c.fit.rms <= best.fit.rms * (1 + EQUIVALENT_RMS)]
+        wsse = {c.name: _wsse(c.fit, weights) for c in ranked}
+        best.equivalent_to = [c.name for c in ranked[1:] if wsse[c.name] <= wsse[best.name] * (1 + EQUIVALENT_RMS) ** 2]
         best.evidence = _evidence(best, nominal, floor)
         selected = [best]
     final = best.fit if selected else nominal
@@ -218,13 +224,17 @@ def _diagnose(recordings, model, progress, library) -> Diagnosis:
     return Diagnosis(verdict, floor, nominal, final, preps, candidates, selected, locations, patterns, n_eff, warnings)
 
 
+def _cost(problem: Problem, params: PlantParams, effect: Effect, weights: list[float]) -> float:
+    es = EffectSet((effect,))
+    return sum(float(np.sum((w * problem.residual(j, params, es)) ** 2)) for j, w in enumerate(weights))
+
+
 def _best_start(problem: Problem, params: PlantParams, name: str, weights: list[float]) -> Effect:
     key, values = GRID[name]
     best, best_cost = None, math.inf
     for value in values:
         effect = LIBRARY[name](**{key: value})
-        es = EffectSet((effect,))
-        cost = sum(float(np.sum((w * problem.residual(j, params, es)) ** 2)) for j, w in enumerate(weights))
+        cost = _cost(problem, params, effect, weights)
         if cost < best_cost:
             best, best_cost = effect, cost
     return best
@@ -234,6 +244,7 @@ def _best_start(problem: Problem, params: PlantParams, name: str, weights: list[
 class _CandidateJob:
     problem: Problem
     start: PlantParams
+    refit: PlantParams
     nominal_free: list[str]
     weights: list[float]
     has_rig: bool
@@ -243,11 +254,16 @@ class _CandidateJob:
         """Fit one candidate with the nominal parameters alongside, from the independent start
         (rig for k, c, d; identify's mu), not from the nominal refit, which may have bent k, c,
         mu far to absorb what this effect explains."""
-        if name in SLIDER_EFFECTS or not self.has_rig:
-            p0, effect = self.start, _best_start(self.problem, self.start, name, self.weights)
-        else:
-            p0, effect = _drive_effect_start(self.problem, self.start, name, self.weights, self.has_idm)
         with single_threaded_blas():
+            if name in SLIDER_EFFECTS or not self.has_rig:
+                p0, effect = self.start, _best_start(self.problem, self.start, name, self.weights)
+            else:
+                p0, effect = _drive_effect_start(self.problem, self.start, name, self.weights, self.has_idm)
+            # ... unless starting from the nominal refit is better: then the candidate can never
+            # end worse than the nominal model it extends
+            alt = (self.refit, _best_start(self.problem, self.refit, name, self.weights))
+            if _cost(self.problem, *alt, self.weights) < _cost(self.problem, p0, effect, self.weights):
+                p0, effect = alt
             return name, fit(self.problem, p0, (effect,), self.nominal_free, weights=self.weights)
 
 
