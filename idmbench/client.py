@@ -148,8 +148,6 @@ class BenchClient:
             data = self.transport.read_some(left)
             if data:
                 self._last_rx = time.monotonic()  # even corrupted bytes prove the device is alive
-                # a long reply on a slow link (CAN) is still arriving: give it the time it needs
-                deadline = max(deadline, self._last_rx + timeout_s)
                 self.conn.receive_data(data)
 
     # -- commands ------------------------------------------------------------------------------
