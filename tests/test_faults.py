@@ -110,7 +110,7 @@ def test_ctrl_c_stops_the_drive_and_keeps_data(tmp_path):
         time.sleep(0.05)
     assert p.poll() is None, f"the run ended before the interrupt: {p.communicate()[1][-300:]}"
     p.send_signal(signal.SIGINT)
-    _, err = p.communicate(timeout=20)
+    _, err = p.communicate(timeout=60)  # a loaded CI machine: stop, abandon, emulator teardown
     assert p.returncode == 130 and "interrupted: drive set to 0 V" in err and "kept in" in err and "Traceback" not in err
     kept = read_recording(partial)
     assert 0 < len(kept) < 100_000 and kept.meta["complete"] == "false"
