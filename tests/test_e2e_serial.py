@@ -13,7 +13,7 @@ import pytest
 from conftest import DEVICES, run_cli
 from idmbench.client import BenchClient
 from idmbench.errors import DeviceRefused
-from idmbench.experiment.bench import RunRequest, open_bench
+
 from idmbench.experiment.runner import run_on_bench
 from idmbench.experiment.simulate import simulate_run
 from idmbench.model.drive import WaveSpec

@@ -76,7 +76,7 @@ def test_emulator_stall_is_noticed_within_a_second(tmp_path, emulator):
         client.hello()
         client.configure(WaveSpec("sawtooth", 90, 400, 0.9, 100), "idm", 20000)
         client.start()
-        got, t_fail = 0, None
+        got = 0
         from idmbench.errors import LinkTimeout
 
         with pytest.raises(LinkTimeout, match="no answer"):

@@ -68,7 +68,6 @@ def rest_prefix(v0: float, fs_hz: float) -> np.ndarray:
     return np.concatenate([ramp, np.full(n_hold, v0)])
 
 
-_prefix = rest_prefix  # the older private name (idmbench.diagnose uses it)
 
 
 class _SliderProblem:
