@@ -51,3 +51,30 @@ def test_bad_files_give_one_clear_error(tmp_path, text, msg):
 def test_missing_file(tmp_path):
     with pytest.raises(RecordingError, match="no such file"):
         read_recording(tmp_path / "nope.csv")
+
+
+def test_planar_round_trip_and_stage_checks(tmp_path):
+    from idmbench.recording import PlanarRecording, write_recording
+
+    n = 5
+    drive = np.column_stack([np.linspace(0, 100, n), np.zeros(n), np.full(n, 50.0)])
+    pose = np.column_stack([np.arange(n) * 1e-7, -np.arange(n) * 2e-7, np.arange(n) * 1.2345678e-6])
+    rec = PlanarRecording(meta={"fs_hz": "20000"}, t_s=np.arange(n) / 20000, drive_v=drive, pose=pose,
+                          extra={"word_x": np.arange(n, dtype=np.uint32) + (1 << 31)})
+    path = write_recording(tmp_path / "p.csv", rec)
+    text = path.read_text()
+    assert "# stage: planar\n" in text and "t_s,drive1_v,drive2_v,drive3_v,x_m,y_m,theta_rad,word_x\n" in text
+    back = read_recording(path, stage="planar")
+    assert back.stage == "planar" and back.drive_v.shape == (n, 3)
+    assert np.allclose(back.pose, pose, rtol=1e-8, atol=0) and back.extra["word_x"][-1] == (1 << 31) + 4
+    assert read_recording(path, stage=None).stage == "planar"
+    with pytest.raises(RecordingError, match="a planar recording"):
+        read_recording(path)  # a linear reader refuses it in one line
+    lin = tmp_path / "l.csv"
+    lin.write_text("t_s,drive_v,x_m\n0,0,0\n")
+    with pytest.raises(RecordingError, match="a linear recording"):
+        read_recording(lin, stage="planar")
+    bad = tmp_path / "b.csv"
+    bad.write_text("# stage: spherical\nt_s,drive_v,x_m\n0,0,0\n")
+    with pytest.raises(RecordingError, match="stage 'spherical' unknown"):
+        read_recording(bad, stage=None)
