@@ -349,8 +349,8 @@ def test_malformed_request_yields_event_with_seq() -> None:
 def test_host_surfaces_unknown_and_malformed_replies() -> None:
     host = HostConnection()
     seq, _ = host.send(GetStatus())
-    host.receive_data(encode_frame(0x86, seq, b"future"))
-    assert host.next_event() == Reply(seq, UnknownMessage(0x86, b"future"))
+    host.receive_data(encode_frame(0xFE, seq, b"future"))
+    assert host.next_event() == Reply(seq, UnknownMessage(0xFE, b"future"))
     seq, _ = host.send(GetStatus())
     host.receive_data(encode_frame(0x84, seq, b"\x00" * 5))
     ev = host.next_event()

@@ -13,13 +13,17 @@ from hypothesis import strategies as st
 from idmbench.protocol import (
     MAX_DATA_SAMPLES,
     MAX_PAYLOAD,
+    MAX_PLANAR_SAMPLES,
     MAX_STRING_BYTES,
     MAX_TABLE_CHUNK,
     MESSAGE_SPECS,
     Ack,
+    ChannelWave,
     ClearFault,
     Configure,
+    ConfigurePlanar,
     Data,
+    DataPlanar,
     DeviceState,
     ErrorCode,
     FaultCode,
@@ -30,15 +34,18 @@ from idmbench.protocol import (
     MalformedMessage,
     Nak,
     Read,
+    ReadPlanar,
     RemoteProtocolError,
     ReplyMessage,
     RequestMessage,
     Reset,
     Setup,
+    Stage,
     Start,
     Status,
     Stop,
     UnknownMessage,
+    UploadChannelTable,
     UploadTable,
     Wave,
     clip_utf8,
@@ -71,6 +78,21 @@ def data_msgs(draw):
     return Data(draw(u64), tuple(words), codes)
 
 
+@st.composite
+def data_planar_msgs(draw):
+    n = draw(st.integers(0, MAX_PLANAR_SAMPLES))
+    if draw(st.booleans()):
+        n = min(n, 20)
+    words = draw(st.lists(u32, min_size=3 * n, max_size=3 * n))
+    codes = draw(st.binary(min_size=3 * n, max_size=3 * n))
+    return DataPlanar(draw(u64), tuple(words), codes)
+
+
+def _channel_kw(ch):
+    return {f"wave{ch}": st.sampled_from(ChannelWave), f"amp{ch}_v": f64, f"freq{ch}_hz": f64, f"duty{ch}": f64,
+            f"phase{ch}": f64}
+
+
 MESSAGE_STRATEGIES = {
     Hello: st.just(Hello()),
     Configure: st.builds(
@@ -90,6 +112,10 @@ MESSAGE_STRATEGIES = {
     ClearFault: st.just(ClearFault()),
     Reset: st.just(Reset()),
     Read: st.builds(Read, start=u64, max_count=u32),
+    ConfigurePlanar: st.builds(ConfigurePlanar, cycles=u32, hold_ticks=u32, align_edges=u8,
+                               **_channel_kw(1), **_channel_kw(2), **_channel_kw(3)),
+    UploadChannelTable: st.builds(UploadChannelTable, channel=u8, offset=u32, codes=st.binary(max_size=MAX_TABLE_CHUNK - 1)),
+    ReadPlanar: st.builds(ReadPlanar, start=u64, max_count=u32),
     HelloReply: st.builds(
         HelloReply,
         protocol_version=u8,
@@ -101,6 +127,9 @@ MESSAGE_STRATEGIES = {
         max_amp_v=f64,
         max_freq_hz=f64,
         table_capacity=u32,
+        stage=st.sampled_from(Stage),
+        axes=u8,
+        channels=u8,
     ),
     Ack: st.just(Ack()),
     Nak: st.builds(Nak, error=st.sampled_from(ErrorCode), detail=str8),
@@ -115,6 +144,7 @@ MESSAGE_STRATEGIES = {
         fault_tick=u64,
     ),
     Data: data_msgs(),
+    DataPlanar: data_planar_msgs(),
 }
 
 any_message = st.one_of(*MESSAGE_STRATEGIES.values())
@@ -144,6 +174,10 @@ def test_type_bytes_and_directions() -> None:
         Nak: 0x83,
         Status: 0x84,
         Data: 0x85,
+        ConfigurePlanar: 0x0A,
+        UploadChannelTable: 0x0B,
+        ReadPlanar: 0x0C,
+        DataPlanar: 0x86,
     }
     assert {spec.cls: spec.type_byte for spec in MESSAGE_SPECS} == expected
     for cls, t in expected.items():
@@ -213,8 +247,12 @@ FIXED_SIZES = {
     Status(DeviceState.IDLE, 0, 0, 0, 0, FaultCode.NONE, 0): 42,
     UploadTable(0, b""): 6,
     Nak(ErrorCode.BUSY, ""): 2,
-    HelloReply(1, "", "", 20000, 128, 0, 100.0, 1000.0, 0): 33,
+    HelloReply(1, "", "", 20000, 128, 0, 100.0, 1000.0, 0): 36,
     Data(0, (), b""): 10,
+    ConfigurePlanar(1, 0, 1, *([ChannelWave.SAWTOOTH, 1.0, 1.0, 0.5, 0.0] * 3)): 9 + 3 * 33,
+    UploadChannelTable(1, 0, b""): 7,
+    ReadPlanar(0, 0): 12,
+    DataPlanar(0, (), b""): 10,
 }
 
 
@@ -229,7 +267,22 @@ def test_largest_messages_fit_the_payload_limit() -> None:
     big_table = UploadTable(0, bytes(MAX_TABLE_CHUNK))
     assert len(encode_message(big_table)[1]) == MAX_PAYLOAD
     s = "x" * MAX_STRING_BYTES
-    assert len(encode_message(HelloReply(1, s, s, 1, 1, 1, 1.0, 1.0, 1))[1]) == 33 + 2 * MAX_STRING_BYTES
+    assert len(encode_message(HelloReply(1, s, s, 1, 1, 1, 1.0, 1.0, 1))[1]) == 36 + 2 * MAX_STRING_BYTES
+    big_planar = DataPlanar(2**64 - 1, (2**32 - 1,) * (3 * MAX_PLANAR_SAMPLES), b"\xff" * (3 * MAX_PLANAR_SAMPLES))
+    assert len(encode_message(big_planar)[1]) == 10 + 15 * MAX_PLANAR_SAMPLES <= MAX_PAYLOAD
+    assert len(encode_message(UploadChannelTable(3, 0, bytes(MAX_TABLE_CHUNK - 1)))[1]) == MAX_PAYLOAD
+
+
+def test_planar_layout_bytes_and_refusals() -> None:
+    d = DataPlanar(5, (1, 2, 3, 4, 5, 6), b"\x01\x02\x03\x04\x05\x06")
+    assert encode_message(d)[1] == struct.pack("<QH6I", 5, 2, 1, 2, 3, 4, 5, 6) + bytes(range(1, 7))
+    assert decode_message(0x86, encode_message(d)[1]) == d
+    with pytest.raises(LocalProtocolError, match="multiple of 3"):
+        encode_message(DataPlanar(0, (1, 2), b"\x00\x00"))
+    msg = ConfigurePlanar(40, 100, 1, ChannelWave.OFF, 0.0, 300.0, 0.5, 0.0, ChannelWave.SAWTOOTH, 100.0, 300.0, 0.95,
+                          0.25, ChannelWave.SAWTOOTH, 100.0, 300.0, 0.05, 0.0)
+    assert encode_message(msg)[1][:9] == struct.pack("<IIB", 40, 100, 1)
+    assert encode_message(msg)[1][9 + 33 : 9 + 66] == struct.pack("<Bdddd", 1, 100.0, 300.0, 0.95, 0.25)
 
 
 def test_configure_layout_bytes() -> None:
@@ -246,7 +299,7 @@ def test_status_and_data_layout_bytes() -> None:
     assert encode_message(d)[1] == struct.pack("<QH2I", 7, 2, 1, 0xDEADBEEF) + b"\x10\x20"
     h = HelloReply(1, "sim", "0.1", 20000, 128, 4096, 100.0, 2000.0, 65536)
     assert encode_message(h)[1] == (
-        b"\x01" + b"\x03sim" + b"\x030.1" + struct.pack("<IHIddI", 20000, 128, 4096, 100.0, 2000.0, 65536)
+        b"\x01" + b"\x03sim" + b"\x030.1" + struct.pack("<IHIddIBBB", 20000, 128, 4096, 100.0, 2000.0, 65536, 1, 1, 1)
     )
 
 

@@ -56,6 +56,15 @@ __all__ = [
     "Nak",
     "Status",
     "Data",
+    "Stage",
+    "ChannelWave",
+    "ConfigurePlanar",
+    "UploadChannelTable",
+    "ReadPlanar",
+    "DataPlanar",
+    "MAX_PLANAR_SAMPLES",
+    "PLANAR_AXES",
+    "PLANAR_CHANNELS",
     "UnknownMessage",
     "MalformedMessage",
     "MessageSpec",
@@ -86,6 +95,15 @@ gaps between its frames during a run well below it (poll every <= 250 ms)."""
 REPLY_BIT = 0x80
 """Set in the type byte of every device -> host message."""
 
+PLANAR_AXES = 3
+"""Laser axes of the planar stage: x, y1, y2 (docs/planar.md)."""
+
+PLANAR_CHANNELS = 3
+"""DA channels of the planar stage, one per actuator."""
+
+MAX_PLANAR_SAMPLES = 512
+"""Most samples in one :class:`DataPlanar` reply (payload 10 + 15 * 512 = 7690 bytes)."""
+
 
 # --------------------------------------------------------------------------------------------
 # enums
@@ -103,6 +121,27 @@ class Wave(IntEnum):
 class Setup(IntEnum):
     IDM = 1
     PIEZO = 2
+
+
+class Stage(IntEnum):
+    """What the device drives (HelloReply.stage)."""
+
+    LINEAR = 1
+    """The 1-D bench: one DA channel, one laser axis."""
+    PLANAR = 2
+    """The 2-D three-actuator stage: three DA channels, three laser axes (x, y1, y2)."""
+
+
+class ChannelWave(IntEnum):
+    """Waveform of one planar DA channel: a :class:`Wave`, or OFF (0 V)."""
+
+    OFF = 0
+    SAWTOOTH = 1
+    TRIANGLE = 2
+    SINE = 3
+    SQUARE = 4
+    HOLD = 5
+    TABLE = 6
 
 
 class ErrorCode(IntEnum):
@@ -262,6 +301,9 @@ class HelloReply(ReplyMessage):
     max_amp_v: float
     max_freq_hz: float
     table_capacity: int
+    stage: Stage = Stage.LINEAR
+    axes: int = 1
+    channels: int = 1
 
 
 @dataclass(frozen=True)
@@ -289,6 +331,70 @@ class Status(ReplyMessage):
 @dataclass(frozen=True)
 class Data(ReplyMessage):
     """Samples ``start .. start + len(words) - 1``: laser position word and DA code of each tick."""
+
+    start: int
+    words: tuple[int, ...]
+    codes: bytes
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "words", _as_tuple(self.words))
+        object.__setattr__(self, "codes", _as_bytes(self.codes))
+
+
+@dataclass(frozen=True)
+class ConfigurePlanar(RequestMessage):
+    """Set the three channels' waveforms of the next planar run. Reply: Ack or Nak.
+
+    The run lasts ``cycles`` periods of the slowest enabled channel, then ``hold_ticks`` at 0 V.
+    ``phaseN`` is the channel's phase offset in cycles, [0, 1). With ``align_edges`` a backward
+    sawtooth (duty < 0.5) is generated as the exact DA-code mirror of the forward one, so its fast
+    edge falls with the forward channels' (docs/planar.md, "Drive").
+    """
+
+    cycles: int
+    hold_ticks: int
+    align_edges: int
+    wave1: ChannelWave
+    amp1_v: float
+    freq1_hz: float
+    duty1: float
+    phase1: float
+    wave2: ChannelWave
+    amp2_v: float
+    freq2_hz: float
+    duty2: float
+    phase2: float
+    wave3: ChannelWave
+    amp3_v: float
+    freq3_hz: float
+    duty3: float
+    phase3: float
+
+
+@dataclass(frozen=True)
+class UploadChannelTable(RequestMessage):
+    """Write ``codes`` into planar channel ``channel``'s DA table (1..3) at ``offset``. Reply: Ack or Nak."""
+
+    channel: int
+    offset: int
+    codes: bytes
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "codes", _as_bytes(self.codes))
+
+
+@dataclass(frozen=True)
+class ReadPlanar(RequestMessage):
+    """As :class:`Read`, for a planar device. Reply: DataPlanar (at most MAX_PLANAR_SAMPLES samples)."""
+
+    start: int
+    max_count: int
+
+
+@dataclass(frozen=True)
+class DataPlanar(ReplyMessage):
+    """Samples ``start ..``: per sample the three laser words (x, y1, y2) and three DA codes (1, 2, 3),
+    interleaved: ``words[3 i + a]`` is axis a of sample i, ``codes[3 i + c]`` channel c + 1."""
 
     start: int
     words: tuple[int, ...]
@@ -464,13 +570,14 @@ class _Bytes16(_Codec):
 
 
 class _Samples(_Codec):
-    """Two parallel arrays with one count: u16 n, u32[n] words, u8[n] codes."""
+    """Two parallel arrays with one count: u16 n, u32[w n] words, u8[w n] codes (w values per sample)."""
 
     arity = 2
-    c_type = "u16 n, u32[n], u8[n]"
 
-    def __init__(self, max_len: int) -> None:
+    def __init__(self, max_len: int, width: int = 1) -> None:
         self.max_len = max_len
+        self.width = width
+        self.c_type = "u16 n, u32[n], u8[n]" if width == 1 else f"u16 n, u32[{width} n], u8[{width} n]"
 
     def pack(self, values, where, out):
         words, codes = values
@@ -482,11 +589,13 @@ class _Samples(_Codec):
             raise LocalProtocolError(f"{where}: words must be a sequence of ints") from None
         if n != len(codes):
             raise LocalProtocolError(f"{where}: {n} words but {len(codes)} codes")
-        if n > self.max_len:
-            raise LocalProtocolError(f"{where}: {n} samples exceed {self.max_len}")
+        if n % self.width:
+            raise LocalProtocolError(f"{where}: {n} words is not a multiple of {self.width} per sample")
+        if n // self.width > self.max_len:
+            raise LocalProtocolError(f"{where}: {n // self.width} samples exceed {self.max_len}")
         if any(isinstance(w, bool) for w in words):
             raise LocalProtocolError(f"{where}: words must be ints, not bools")
-        out += struct.pack("<H", n)
+        out += struct.pack("<H", n // self.width)
         try:
             out += struct.pack(f"<{n}I", *words)
         except struct.error as exc:
@@ -499,6 +608,7 @@ class _Samples(_Codec):
         if n > self.max_len:
             raise RemoteProtocolError(f"{where}: count {n} exceeds {self.max_len}")
         pos += 2
+        n *= self.width
         self._need(buf, pos, 5 * n, where)
         words = struct.unpack_from(f"<{n}I", buf, pos)
         pos += 4 * n
@@ -561,6 +671,26 @@ MESSAGE_SPECS: tuple[MessageSpec, ...] = (
     MessageSpec(0x07, ClearFault, (), reply=Ack),
     MessageSpec(0x08, Reset, (), reply=Ack),
     MessageSpec(0x09, Read, (_f("start", U64), _f("max_count", U32)), reply=Data),
+    MessageSpec(
+        0x0A,
+        ConfigurePlanar,
+        (_f("cycles", U32), _f("hold_ticks", U32), _f("align_edges", U8))
+        + tuple(
+            layout
+            for ch in "123"
+            for layout in (
+                _f(f"wave{ch}", _Enum8(ChannelWave)),
+                _f(f"amp{ch}_v", F64),
+                _f(f"freq{ch}_hz", F64),
+                _f(f"duty{ch}", F64),
+                _f(f"phase{ch}", F64),
+            )
+        ),
+        reply=Ack,
+    ),
+    MessageSpec(0x0B, UploadChannelTable, (_f("channel", U8), _f("offset", U32), _f("codes", _Bytes16(MAX_TABLE_CHUNK - 1))),
+                reply=Ack),
+    MessageSpec(0x0C, ReadPlanar, (_f("start", U64), _f("max_count", U32)), reply=DataPlanar),
     # device -> host
     MessageSpec(
         0x81,
@@ -575,6 +705,9 @@ MESSAGE_SPECS: tuple[MessageSpec, ...] = (
             _f("max_amp_v", F64),
             _f("max_freq_hz", F64),
             _f("table_capacity", U32),
+            _f("stage", _Enum8(Stage)),
+            _f("axes", U8),
+            _f("channels", U8),
         ),
     ),
     MessageSpec(0x82, Ack, ()),
@@ -593,6 +726,7 @@ MESSAGE_SPECS: tuple[MessageSpec, ...] = (
         ),
     ),
     MessageSpec(0x85, Data, (_f("start", U64), _f("words codes", _Samples(MAX_DATA_SAMPLES)))),
+    MessageSpec(0x86, DataPlanar, (_f("start", U64), _f("words codes", _Samples(MAX_PLANAR_SAMPLES, width=PLANAR_AXES)))),
 )
 
 _BY_TYPE: dict[int, MessageSpec] = {}
