@@ -92,17 +92,20 @@ class WaveSpec:
         return self.cycle_ticks(fs_hz) + self.hold_ticks(fs_hz)
 
 
-def wave_volts(spec: WaveSpec, start: int, n: int, fs_hz: float = FS_HZ) -> np.ndarray:
+def wave_volts(spec: WaveSpec, start: int, n: int, fs_hz: float = FS_HZ,
+               phase0: float = 0.0) -> np.ndarray:
     """Ideal (unquantised) piezo voltage of ticks start..start+n-1, V.
 
-    The phase accumulator of the DSP: phase_i = frac(i f / fs).
+    The phase accumulator of the DSP: phase_i = frac(i f / fs + phase0), phase0 in cycles
+    (0 for the 1-D bench; the planar stage offsets its channels with it).
     """
     i = np.arange(start, start + n, dtype=np.float64)
     if spec.wave == "table":
         raise ValueError("table waves are defined by codes, not volts")
     # i*f is exact for integer f (< 2^53), so the phase is the correctly rounded frac(i f / fs):
     # cycles n and n+3 at 300 Hz get the same codes, as on a DSP's integer phase accumulator
-    phase = np.mod(i * spec.freq_hz, fs_hz) / fs_hz
+    # (phase0 = 0 adds exactly 0.0: the 1-D phases are unchanged bit for bit)
+    phase = np.mod(i * spec.freq_hz + phase0 * fs_hz, fs_hz) / fs_hz
     a, duty = spec.amp_v, spec.duty
     if spec.wave == "sawtooth":
         return np.where(phase < duty, a * phase / duty, a * (1.0 - phase) / (1.0 - duty))

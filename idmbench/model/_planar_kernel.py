@@ -1,0 +1,666 @@
+"""Numba tick loop of the planar stick-slip plant (see :mod:`idmbench.model.planar_plant`).
+
+State ``z`` (body frame of the plate at the start of the tick, SI units):
+
+====  =====================================================================
+0-1   xi, eta: plate displacement in this tick, body axes, m
+2     dtheta: rotation in this tick, rad
+3-4   vx, vy: plate velocity, body axes, m/s
+5     omega: angular velocity, rad/s
+6-8   d_i: counter-mass displacement along t_i, m
+9-11  d_i': its rate, m/s
+12-14 Va_i: amplifier outputs, V
+15-17 Vc_i: commanded voltages (held over the tick), V
+18-20 Fx, Fy (N), Mo (N m): constant force/moment of the current mode (friction + external)
+====  =====================================================================
+
+Every mode is homogeneous linear in ``z`` (the friction direction of a sliding translation is
+held in the constant slots over each step), so the state is propagated with precomputed matrix
+exponentials. Mode classes ``c = 2 ts + rs``: ts = translation sliding, rs = rotation sliding
+(limit-surface law: c = 0 all stuck, 3 all sliding). Held coordinates are constant rows
+(bitwise still).
+
+Events (each a function that becomes > 0):
+
+* K_TBREAK  translation stuck: |G| - Fs, G = sum P_i t_i + F_ext (the force friction must hold)
+* K_RBREAK  rotation stuck: |Q| - Ms, Q = -sum R_i P_i + M_ext
+* K_TSTOP   translation sliding: -(v . u), u the held friction direction
+* K_RSTOP   rotation sliding: -sign * omega
+* K_LBREAK  limit surface, stuck: |G|^2 / Fs^2 + Q^2 / Ms^2 - 1
+* K_LSTOP   limit surface, sliding: -(nu . u), nu = (vx, vy, R_eff omega)
+
+checked at coarse sub-points, bisected over fine points, located in the fine cell on the
+Taylor series of the exact solution (as the 1-D kernel :mod:`idmbench.model._kernel`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+NZ = 21
+IXI, IETA, ITH, IVX, IVY, IW = 0, 1, 2, 3, 4, 5
+ID0, IDD0, IVA0, IVC0 = 6, 9, 12, 15
+IFX, IFY, IMO = 18, 19, 20
+
+# Functional rows: G x, G y, Q (without the external part), vx, vy, omega.
+EGX, EGY, EQ, EVX, EVY, EW = 0, 1, 2, 3, 4, 5
+N_EV = 6
+
+K_TBREAK, K_RBREAK, K_TSTOP, K_RSTOP, K_LBREAK, K_LSTOP = 0, 1, 2, 3, 4, 5
+
+# istate slots: translation mode (0 stuck, 1 sliding), rotation mode (0, +1, -1), tick.
+S_TMODE, S_RMODE, S_TICK = 0, 1, 2
+N_ISTATE = 3
+
+# fstate slots: world pose, friction direction (unit, generalised), external force in body
+# axes.
+F_X, F_Y, F_TH, F_U0, F_U1, F_U2, F_EXB, F_EYB = 0, 1, 2, 3, 4, 5, 6, 7
+N_FSTATE = 8
+
+# counters
+C_TSTICK, C_TBREAK, C_TREV, C_RSTICK, C_RBREAK, C_RREV, C_TURN, C_CAPPED = 0, 1, 2, 3, 4, 5, 6, 7
+N_COUNTERS = 8
+
+# fpar slots
+(P_FS, P_MS, P_REFF, P_H, P_TOL, P_FEXTX, P_FEXTY, P_MEXT, P_VSTOP, P_LAW, P_ISO,
+ P_Q00, P_Q01, P_Q10, P_Q11, P_E0, P_E1, P_E2, P_TURN, P_TURN_SPAN) = range(20)
+N_FPAR = 20
+
+LAW_DECOUPLED, LAW_LIMIT = 0, 1
+MAX_SWITCHES_PER_TICK = 64
+MAX_TERMS = 40
+
+_jit = njit(cache=True, _nrt=False)
+_jit_inline = njit(cache=True, _nrt=False, inline="always")
+
+_INV = np.array([0.0] + [1.0 / n for n in range(1, MAX_TERMS + 1)])
+
+
+# ------------------------------------------------------------------------------ basic algebra
+@_jit_inline
+def _dot(rows, c, q, e, z):
+    s = 0.0
+    for k in range(NZ):
+        s += rows[c, q, e, k] * z[k]
+    return s
+
+
+@_jit_inline
+def _bdot(base, e, z):
+    s = 0.0
+    for k in range(NZ):
+        s += base[e, k] * z[k]
+    return s
+
+
+@_jit
+def _prop(phis, c, j, z, tmp, evo, nevo):
+    """z <- Phi_c(j) z on the evolving rows only (held rows stay bitwise)."""
+    n = nevo[c]
+    for a in range(n):
+        r = evo[c, a]
+        s = 0.0
+        for k in range(NZ):
+            s += phis[c, j, r, k] * z[k]
+        tmp[r] = s
+    for a in range(n):
+        r = evo[c, a]
+        z[r] = tmp[r]
+
+
+@_jit
+def _prop_to(phis, c, j, z, out, evo, nevo):
+    """out <- Phi_c(j) z (all rows: held rows copied)."""
+    for k in range(NZ):
+        out[k] = z[k]
+    n = nevo[c]
+    for a in range(n):
+        r = evo[c, a]
+        s = 0.0
+        for k in range(NZ):
+            s += phis[c, j, r, k] * z[k]
+        out[r] = s
+
+
+@_jit_inline
+def _mode_class(istate):
+    return 2 * istate[S_TMODE] + (1 if istate[S_RMODE] != 0 else 0)
+
+
+# ------------------------------------------------------------------------------ events
+@_jit
+def _any_event(gx, gy, q, vx, vy, w, istate, fstate, fpar):
+    """Is any event function of the current mode > 0 at these functional values?"""
+    fs, ms = fpar[P_FS], fpar[P_MS]
+    tm, rm = istate[S_TMODE], istate[S_RMODE]
+    if fpar[P_LAW] == LAW_LIMIT:
+        if tm == 0:
+            a = gx + fstate[F_EXB]
+            b = gy + fstate[F_EYB]
+            cq = q + fpar[P_MEXT]
+            return (a * a + b * b) / (fs * fs) + cq * cq / (ms * ms) > 1.0
+        return vx * fstate[F_U0] + vy * fstate[F_U1] + fpar[P_REFF] * w * fstate[F_U2] < 0.0
+    if tm == 0:
+        a = gx + fstate[F_EXB]
+        b = gy + fstate[F_EYB]
+        if a * a + b * b > fs * fs:
+            return True
+    else:
+        if vx * fstate[F_U0] + vy * fstate[F_U1] < 0.0:
+            return True
+    if rm == 0:
+        cq = q + fpar[P_MEXT]
+        return cq > ms or cq < -ms
+    return rm * w < 0.0
+
+
+@_jit
+def _event_rows(rows, c, q, z, istate, fstate, fpar):
+    tm, rm = istate[S_TMODE], istate[S_RMODE]
+    gx = gy = qq = vx = vy = w = 0.0
+    if tm == 0:
+        gx = _dot(rows, c, q, EGX, z)
+        gy = _dot(rows, c, q, EGY, z)
+    else:
+        vx = _dot(rows, c, q, EVX, z)
+        vy = _dot(rows, c, q, EVY, z)
+    if rm == 0 or fpar[P_LAW] == LAW_LIMIT:
+        qq = _dot(rows, c, q, EQ, z)
+    if rm != 0:
+        w = _dot(rows, c, q, EW, z)
+    return _any_event(gx, gy, qq, vx, vy, w, istate, fstate, fpar)
+
+
+@_jit
+def _event_state(base, z, istate, fstate, fpar):
+    return _any_event(_bdot(base, EGX, z), _bdot(base, EGY, z), _bdot(base, EQ, z),
+                      z[IVX], z[IVY], z[IW], istate, fstate, fpar)
+
+
+# ------------------------------------------------------------------------------ mode changes
+@_jit
+def _set_slots(z, istate, fstate, fpar):
+    fs = fpar[P_FS]
+    ex, ey, mx = fstate[F_EXB], fstate[F_EYB], fpar[P_MEXT]
+    if istate[S_TMODE] == 1:
+        z[IFX] = ex - fs * fstate[F_U0]
+        z[IFY] = ey - fs * fstate[F_U1]
+    else:
+        z[IFX] = ex
+        z[IFY] = ey
+    if fpar[P_LAW] == LAW_LIMIT:
+        z[IMO] = mx - fs * fpar[P_REFF] * fstate[F_U2] if istate[S_TMODE] == 1 else mx
+    else:
+        z[IMO] = mx - istate[S_RMODE] * fpar[P_MS]
+
+
+@_jit
+def _break_dir(w0, w1, w2, dim, fstate, fpar):
+    """Friction direction u of a slide starting from rest under the generalised force w:
+    the acceleration Mg^-1 (w - Fs u) must be along u, i.e. u = (lam Mg + Fs)^-1 w, |u| = 1."""
+    fs = fpar[P_FS]
+    if dim == 2 and fpar[P_ISO] == 1.0:
+        n = math.sqrt(w0 * w0 + w1 * w1)
+        fstate[F_U0] = w0 / n
+        fstate[F_U1] = w1 / n
+        fstate[F_U2] = 0.0
+        return
+    # eigenbasis of the translational mass matrix; the rotational entry is already diagonal
+    a0 = fpar[P_Q00] * w0 + fpar[P_Q10] * w1
+    a1 = fpar[P_Q01] * w0 + fpar[P_Q11] * w1
+    a2 = w2 if dim == 3 else 0.0
+    e0, e1, e2 = fpar[P_E0], fpar[P_E1], fpar[P_E2]
+    lam = 0.0
+    for _ in range(100):
+        d0, d1, d2 = lam * e0 + fs, lam * e1 + fs, lam * e2 + fs
+        f = (a0 / d0) ** 2 + (a1 / d1) ** 2 + (a2 / d2) ** 2 - 1.0
+        df = -2.0 * (a0 * a0 * e0 / d0 ** 3 + a1 * a1 * e1 / d1 ** 3 + a2 * a2 * e2 / d2 ** 3)
+        if df == 0.0:
+            break
+        step = f / df
+        lam -= step
+        if abs(step) <= 1e-15 * max(lam, 1e-300) or f <= 0.0:
+            break
+    d0, d1, d2 = lam * e0 + fs, lam * e1 + fs, lam * e2 + fs
+    b0, b1, b2 = a0 / d0, a1 / d1, a2 / d2
+    u0 = fpar[P_Q00] * b0 + fpar[P_Q01] * b1
+    u1 = fpar[P_Q10] * b0 + fpar[P_Q11] * b1
+    n = math.sqrt(u0 * u0 + u1 * u1 + b2 * b2)
+    fstate[F_U0] = u0 / n
+    fstate[F_U1] = u1 / n
+    fstate[F_U2] = b2 / n
+
+
+@_jit
+def _switch(kind, z, base, istate, fstate, fpar, counters):
+    """Apply the switch of event `kind` at the current state. Returns switches counted."""
+    fs, ms, reff = fpar[P_FS], fpar[P_MS], fpar[P_REFF]
+    gx = _bdot(base, EGX, z) + fstate[F_EXB]
+    gy = _bdot(base, EGY, z) + fstate[F_EYB]
+    q = _bdot(base, EQ, z) + fpar[P_MEXT]
+    if kind == K_TBREAK:
+        _break_dir(gx, gy, 0.0, 2, fstate, fpar)
+        istate[S_TMODE] = 1
+        counters[C_TBREAK] += 1
+    elif kind == K_RBREAK:
+        istate[S_RMODE] = 1 if q > 0.0 else -1
+        counters[C_RBREAK] += 1
+    elif kind == K_LBREAK:
+        _break_dir(gx, gy, q / reff, 3, fstate, fpar)
+        istate[S_TMODE] = 1
+        istate[S_RMODE] = 1
+        counters[C_TBREAK] += 1
+    elif kind == K_RSTOP:
+        z[IW] = 0.0
+        old = istate[S_RMODE]
+        if q > ms:
+            istate[S_RMODE] = 1
+        elif q < -ms:
+            istate[S_RMODE] = -1
+        else:
+            istate[S_RMODE] = 0
+        if istate[S_RMODE] == 0:
+            counters[C_RSTICK] += 1
+        elif istate[S_RMODE] != old:
+            counters[C_RREV] += 1
+    else:  # K_TSTOP or K_LSTOP: the held direction's velocity component reached 0
+        lim = kind == K_LSTOP
+        n0, n1 = z[IVX], z[IVY]
+        n2 = reff * z[IW] if lim else 0.0
+        speed = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+        if speed > fpar[P_VSTOP]:
+            # The direction turned within the step (not a stop): slide on along the velocity.
+            fstate[F_U0] = n0 / speed
+            fstate[F_U1] = n1 / speed
+            fstate[F_U2] = n2 / speed
+            counters[C_TURN] += 1
+        else:
+            z[IVX] = 0.0
+            z[IVY] = 0.0
+            if lim:
+                z[IW] = 0.0
+                stuck = (gx * gx + gy * gy) / (fs * fs) + q * q / (ms * ms) <= 1.0
+            else:
+                stuck = gx * gx + gy * gy <= fs * fs
+            if stuck:
+                istate[S_TMODE] = 0
+                if lim:
+                    istate[S_RMODE] = 0
+                counters[C_TSTICK] += 1
+            else:
+                if lim:
+                    _break_dir(gx, gy, q / reff, 3, fstate, fpar)
+                else:
+                    _break_dir(gx, gy, 0.0, 2, fstate, fpar)
+                counters[C_TREV] += 1
+    _set_slots(z, istate, fstate, fpar)
+    return 1
+
+
+# ------------------------------------------------------------------------------ in-cell solution
+@_jit
+def _taylor(amat, c, z, terms, nterms, evo, nevo):
+    """terms[n] = n-th Taylor coefficient of z(s) about s = 0 in class c (held rows: constant)."""
+    for k in range(NZ):
+        terms[0, k] = z[k]
+    for n in range(1, nterms + 1):
+        for k in range(NZ):
+            terms[n, k] = 0.0
+        inv = _INV[n]
+        for a in range(nevo[c]):
+            r = evo[c, a]
+            s = 0.0
+            for k in range(NZ):
+                s += amat[c, r, k] * terms[n - 1, k]
+            terms[n, r] = s * inv
+
+
+@_jit
+def _state_at(terms, nterms, s, z, c, evo, nevo):
+    for a in range(nevo[c]):
+        r = evo[c, a]
+        acc = terms[nterms, r]
+        for n in range(nterms - 1, -1, -1):
+            acc = acc * s + terms[n, r]
+        z[r] = acc
+
+
+@_jit
+def _functional_coefs(base, terms, nterms, coefs):
+    """coefs[e, n]: Taylor coefficients of the functionals (G x, G y, Q, vx, vy, omega)."""
+    for n in range(nterms + 1):
+        for e in range(3):
+            s = 0.0
+            for k in range(NZ):
+                s += base[e, k] * terms[n, k]
+            coefs[e, n] = s
+        coefs[EVX, n] = terms[n, IVX]
+        coefs[EVY, n] = terms[n, IVY]
+        coefs[EW, n] = terms[n, IW]
+
+
+@_jit_inline
+def _horner(coefs, e, nterms, s):
+    p = coefs[e, nterms]
+    dp = 0.0
+    for n in range(nterms - 1, -1, -1):
+        dp = dp * s + p
+        p = p * s + coefs[e, n]
+    return p, dp
+
+
+@_jit
+def _kind_val(kind, coefs, nterms, s, sg, istate, fstate, fpar):
+    """Event function of `kind` and its derivative at s (sg: sign for K_RBREAK)."""
+    fs, ms = fpar[P_FS], fpar[P_MS]
+    if kind == K_TBREAK or kind == K_LBREAK:
+        a, da = _horner(coefs, EGX, nterms, s)
+        b, db = _horner(coefs, EGY, nterms, s)
+        a += fstate[F_EXB]
+        b += fstate[F_EYB]
+        if kind == K_TBREAK:
+            return a * a + b * b - fs * fs, 2.0 * (a * da + b * db)
+        q, dq = _horner(coefs, EQ, nterms, s)
+        q += fpar[P_MEXT]
+        return ((a * a + b * b) / (fs * fs) + q * q / (ms * ms) - 1.0,
+                2.0 * (a * da + b * db) / (fs * fs) + 2.0 * q * dq / (ms * ms))
+    if kind == K_RBREAK:
+        q, dq = _horner(coefs, EQ, nterms, s)
+        q += fpar[P_MEXT]
+        return sg * q - ms, sg * dq
+    if kind == K_RSTOP:
+        w, dw = _horner(coefs, EW, nterms, s)
+        r = istate[S_RMODE]
+        return -r * w, -r * dw
+    vx, dvx = _horner(coefs, EVX, nterms, s)
+    vy, dvy = _horner(coefs, EVY, nterms, s)
+    val = -(vx * fstate[F_U0] + vy * fstate[F_U1])
+    dval = -(dvx * fstate[F_U0] + dvy * fstate[F_U1])
+    if kind == K_LSTOP:
+        w, dw = _horner(coefs, EW, nterms, s)
+        val -= fpar[P_REFF] * w * fstate[F_U2]
+        dval -= fpar[P_REFF] * dw * fstate[F_U2]
+    return val, dval
+
+
+@_jit
+def _find_root(kind, coefs, nterms, length, sg, tol, istate, fstate, fpar):
+    """s in (0, length] where the event function (<= 0 at 0, > 0 at length) becomes > 0."""
+    lo, hi = 0.0, length
+    x = 0.5 * length
+    for _ in range(200):
+        p, dp = _kind_val(kind, coefs, nterms, x, sg, istate, fstate, fpar)
+        if p > 0.0:
+            hi = x
+        else:
+            lo = x
+        if hi - lo <= tol:
+            break
+        xn = x - p / dp if dp != 0.0 else 0.5 * (lo + hi)
+        if not (lo < xn < hi):
+            xn = 0.5 * (lo + hi)
+        elif abs(xn - x) < 0.5 * tol:
+            xn = x - 0.5 * tol if x == hi else x + 0.5 * tol
+            if not (lo < xn < hi):
+                xn = 0.5 * (lo + hi)
+        x = xn
+    return hi
+
+
+@_jit
+def _active_kinds(istate, fpar, kinds):
+    if fpar[P_LAW] == LAW_LIMIT:
+        kinds[0] = K_LBREAK if istate[S_TMODE] == 0 else K_LSTOP
+        return 1
+    kinds[0] = K_TBREAK if istate[S_TMODE] == 0 else K_TSTOP
+    kinds[1] = K_RBREAK if istate[S_RMODE] == 0 else K_RSTOP
+    return 2
+
+
+@_jit
+def _resolve_cell(z, length, amat, base, istate, fstate, fpar, nterms, terms, coefs, kinds,
+                  evo, nevo, counters, nsw):
+    """Advance z by `length` (at most a fine cell), locating and applying every switch in it."""
+    tol = fpar[P_TOL]
+    rem = length
+    while True:
+        c = _mode_class(istate)
+        _taylor(amat, c, z, terms, nterms, evo, nevo)
+        if rem <= tol or nsw >= MAX_SWITCHES_PER_TICK:
+            _state_at(terms, nterms, rem, z, c, evo, nevo)
+            return nsw
+        _functional_coefs(base, terms, nterms, coefs)
+        nk = _active_kinds(istate, fpar, kinds)
+        best_s = 2.0 * rem
+        best_k = -1
+        for a in range(nk):
+            kind = kinds[a]
+            sg = 1.0
+            if kind == K_RBREAK:
+                qe, _ = _horner(coefs, EQ, nterms, rem)
+                sg = 1.0 if qe + fpar[P_MEXT] > 0.0 else -1.0
+            pe, _ = _kind_val(kind, coefs, nterms, rem, sg, istate, fstate, fpar)
+            if not (pe > 0.0):
+                continue
+            p0, _ = _kind_val(kind, coefs, nterms, 0.0, sg, istate, fstate, fpar)
+            s = 0.0 if p0 > 0.0 else _find_root(kind, coefs, nterms, rem, sg, tol, istate,
+                                                fstate, fpar)
+            if s < best_s:
+                best_s, best_k = s, kind
+        if best_k < 0:
+            _state_at(terms, nterms, rem, z, c, evo, nevo)
+            return nsw
+        if best_s > 0.0:
+            _state_at(terms, nterms, best_s, z, c, evo, nevo)
+        rem -= best_s
+        nsw += _switch(best_k, z, base, istate, fstate, fpar, counters)
+
+
+@_jit
+def _slide_dir_from_velocity(z, fstate, fpar):
+    lim = fpar[P_LAW] == LAW_LIMIT
+    n0, n1 = z[IVX], z[IVY]
+    n2 = fpar[P_REFF] * z[IW] if lim else 0.0
+    sp = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+    if sp > 0.0:
+        fstate[F_U0] = n0 / sp
+        fstate[F_U1] = n1 / sp
+        fstate[F_U2] = n2 / sp
+    return sp
+
+
+@_jit
+def _pc_step(ph, jj, z, zp, base, istate, fstate, fpar, evo, nevo, turn_max, nsw):
+    """One step of a sliding translation over the interval of ``ph[:, jj]``, the friction
+    direction held at the midpoint direction (predictor-corrector, second order).
+
+    Returns 0: z advanced; 1: an event at the step end (z unchanged, the direction used held);
+    2: the direction turns by more than ``turn_max`` (|u1 - u0|) over the step (z unchanged).
+    """
+    lim = fpar[P_LAW] == LAW_LIMIT
+    _slide_dir_from_velocity(z, fstate, fpar)
+    _set_slots(z, istate, fstate, fpar)
+    c = _mode_class(istate)
+    _prop_to(ph, c, jj, z, zp, evo, nevo)
+    check = nsw < MAX_SWITCHES_PER_TICK
+    if check and _event_state(base, zp, istate, fstate, fpar):
+        return 1
+    n0, n1 = zp[IVX], zp[IVY]
+    n2 = fpar[P_REFF] * zp[IW] if lim else 0.0
+    sp = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+    if sp > 0.0:
+        u0, u1, u2 = fstate[F_U0], fstate[F_U1], fstate[F_U2]
+        e0, e1, e2 = n0 / sp - u0, n1 / sp - u1, n2 / sp - u2
+        turn2 = e0 * e0 + e1 * e1 + e2 * e2
+        if turn2 > turn_max * turn_max:
+            return 2
+        if turn2 > 1e-24:
+            m0, m1, m2 = u0 + n0 / sp, u1 + n1 / sp, u2 + n2 / sp
+            mn = math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
+            fstate[F_U0], fstate[F_U1], fstate[F_U2] = m0 / mn, m1 / mn, m2 / mn
+            _set_slots(z, istate, fstate, fpar)
+            _prop_to(ph, c, jj, z, zp, evo, nevo)
+            if check and _event_state(base, zp, istate, fstate, fpar):
+                return 1
+    for k in range(NZ):
+        z[k] = zp[k]
+    return 0
+
+
+@_jit
+def _slide_advance(ph, rows, nmax, z, zp, base, istate, fstate, fpar, evo, nevo, turn1, nsw):
+    """Advance a sliding translation by as many steps of ``ph`` (at most nmax) as possible in
+    one product: up to the step before the first point where an event shows (scanned on the
+    precomputed rows, the direction held), provided the direction turns by at most P_TURN_SPAN
+    over it; else a single step if it turns by at most turn1. Returns the steps advanced (0: an
+    event, or a fast turn, within the next step)."""
+    _slide_dir_from_velocity(z, fstate, fpar)
+    _set_slots(z, istate, fstate, fpar)
+    c = _mode_class(istate)
+    found = 0
+    if nsw < MAX_SWITCHES_PER_TICK:
+        for q in range(1, nmax + 1):
+            if _event_rows(rows, c, q, z, istate, fstate, fpar):
+                found = q
+                break
+    span = found - 1 if found > 0 else nmax
+    if span > 1:
+        if _pc_step(ph, span, z, zp, base, istate, fstate, fpar, evo, nevo, fpar[P_TURN_SPAN],
+                    nsw) == 0:
+            return span
+    if span >= 1:
+        if _pc_step(ph, 1, z, zp, base, istate, fstate, fpar, evo, nevo, turn1, nsw) == 0:
+            return 1
+    return 0
+
+
+@_jit
+def _fine_interval(z, fphis, frows, amat, base, istate, fstate, fpar, nterms, terms, coefs,
+                   kinds, evo, nevo, tmp, zp, counters, nsw):
+    """Advance z over one coarse interval at the fine resolution (an event was detected in it,
+    or a sliding direction turns fast in it). Sliding translation goes fine cell by fine cell
+    (predictor-corrector); stuck translation scans the fine points (exact LTI)."""
+    n_fine = fphis.shape[1] - 1
+    hf = fpar[P_H] / n_fine
+    m = 0
+    while m < n_fine:
+        if istate[S_TMODE] == 1:
+            n = _slide_advance(fphis, frows, n_fine - m, z, zp, base, istate, fstate, fpar, evo,
+                               nevo, 1e300, nsw)
+            if n == 0:
+                nsw = _resolve_cell(z, hf, amat, base, istate, fstate, fpar, nterms, terms, coefs,
+                                    kinds, evo, nevo, counters, nsw)
+                n = 1
+            m += n
+            continue
+        c = _mode_class(istate)
+        left = n_fine - m
+        if nsw >= MAX_SWITCHES_PER_TICK or not _event_rows(frows, c, left, z, istate, fstate, fpar):
+            _prop(fphis, c, left, z, tmp, evo, nevo)
+            return nsw
+        lo, hi = 0, left
+        while hi - lo > 1:
+            mid = (lo + hi) >> 1
+            if _event_rows(frows, c, mid, z, istate, fstate, fpar):
+                hi = mid
+            else:
+                lo = mid
+        if lo > 0:
+            _prop(fphis, c, lo, z, tmp, evo, nevo)
+            m += lo
+        nsw = _resolve_cell(z, hf, amat, base, istate, fstate, fpar, nterms, terms, coefs, kinds,
+                            evo, nevo, counters, nsw)
+        m += 1
+    return nsw
+
+
+@_jit
+def run_ticks(drive, out, z, istate, fstate, counters, phis, rows, fphis, frows, amat, base,
+              evo, nevo, fpar, nterms, tmp, zp, terms, coefs, kinds):
+    """Advance the plant by drive.shape[0] ticks in place.
+
+    drive : (n, 3) commanded piezo voltages, V; out : (n, 3) pose [x, y, theta] at each tick's
+    start (m, m, rad). phis/rows: (4, K+1, ...) transition matrices / functional rows at the
+    coarse sub-points of a tick; fphis/frows: (4, M+1, ...) at the fine points of a coarse
+    interval; amat: (4, NZ, NZ) mode matrices; base: (3, NZ) rows of G x, G y, Q; evo/nevo:
+    evolving rows per class.
+    """
+    k_sub = phis.shape[1] - 1
+    ext = fpar[P_FEXTX] != 0.0 or fpar[P_FEXTY] != 0.0
+    lim = fpar[P_LAW] == LAW_LIMIT
+    for i in range(drive.shape[0]):
+        out[i, 0] = fstate[F_X]
+        out[i, 1] = fstate[F_Y]
+        out[i, 2] = fstate[F_TH]
+        z[IVC0] = drive[i, 0]
+        z[IVC0 + 1] = drive[i, 1]
+        z[IVC0 + 2] = drive[i, 2]
+        istate[S_TICK] += 1
+        if ext:
+            # the external force is fixed in the world: body components at this tick's angle
+            ct, st = math.cos(fstate[F_TH]), math.sin(fstate[F_TH])
+            fstate[F_EXB] = ct * fpar[P_FEXTX] + st * fpar[P_FEXTY]
+            fstate[F_EYB] = -st * fpar[P_FEXTX] + ct * fpar[P_FEXTY]
+            _set_slots(z, istate, fstate, fpar)
+        nsw = 0
+        # Vc jumps at the tick start: a stuck group can be beyond its threshold at s = 0.
+        if lim:
+            if istate[S_TMODE] == 0 and _event_state(base, z, istate, fstate, fpar):
+                nsw += _switch(K_LBREAK, z, base, istate, fstate, fpar, counters)
+        else:
+            if istate[S_TMODE] == 0:
+                gx = _bdot(base, EGX, z) + fstate[F_EXB]
+                gy = _bdot(base, EGY, z) + fstate[F_EYB]
+                if gx * gx + gy * gy > fpar[P_FS] * fpar[P_FS]:
+                    nsw += _switch(K_TBREAK, z, base, istate, fstate, fpar, counters)
+            if istate[S_RMODE] == 0:
+                q = _bdot(base, EQ, z) + fpar[P_MEXT]
+                if q > fpar[P_MS] or q < -fpar[P_MS]:
+                    nsw += _switch(K_RBREAK, z, base, istate, fstate, fpar, counters)
+        j = 0
+        while j < k_sub:
+            if istate[S_TMODE] == 1:
+                n = _slide_advance(phis, rows, k_sub - j, z, zp, base, istate, fstate, fpar, evo,
+                                   nevo, fpar[P_TURN], nsw)
+                if n == 0:
+                    nsw = _fine_interval(z, fphis, frows, amat, base, istate, fstate, fpar, nterms,
+                                         terms, coefs, kinds, evo, nevo, tmp, zp, counters, nsw)
+                    n = 1
+                j += n
+                continue
+            c = _mode_class(istate)
+            found = 0
+            if nsw < MAX_SWITCHES_PER_TICK:
+                for q in range(1, k_sub - j + 1):
+                    if _event_rows(rows, c, q, z, istate, fstate, fpar):
+                        found = q
+                        break
+            if found == 0:
+                _prop(phis, c, k_sub - j, z, tmp, evo, nevo)
+                break
+            if found > 1:
+                _prop(phis, c, found - 1, z, tmp, evo, nevo)
+            j += found
+            nsw = _fine_interval(z, fphis, frows, amat, base, istate, fstate, fpar, nterms, terms,
+                                 coefs, kinds, evo, nevo, tmp, zp, counters, nsw)
+        if nsw >= MAX_SWITCHES_PER_TICK:
+            counters[C_CAPPED] += 1
+        # Fold the tick's body-frame motion into the world pose; keep the world velocity
+        # continuous as the body axes turn by dtheta.
+        th = fstate[F_TH]
+        ct, st = math.cos(th), math.sin(th)
+        xi, eta, dth = z[IXI], z[IETA], z[ITH]
+        fstate[F_X] += ct * xi - st * eta
+        fstate[F_Y] += st * xi + ct * eta
+        fstate[F_TH] = th + dth
+        if dth != 0.0:
+            cd, sd = math.cos(dth), math.sin(dth)
+            vx, vy = z[IVX], z[IVY]
+            z[IVX] = cd * vx + sd * vy
+            z[IVY] = -sd * vx + cd * vy
+        z[IXI] = 0.0
+        z[IETA] = 0.0
+        z[ITH] = 0.0
