@@ -17,19 +17,28 @@ def build_parser() -> argparse.ArgumentParser:
     link.add_argument("--can", choices=["slcan-pty"], default=None,
                       help="slcan-pty: act as an SLCAN (CANable) adapter on a raw pty, prints READY <path> and TAP <monitor path>")
     p.add_argument("--device", metavar="FILE", default=None, help="device profile (TOML)")
+    p.add_argument("--stage", choices=["linear", "planar"], default=None,
+                   help="without --device: the nominal linear bench (default) or the nominal planar stage")
     p.add_argument("--realtime", action="store_true", help="pace ticks to the wall clock and report overruns")
-    p.add_argument("--substeps", type=int, default=8, help="plant sub-steps per tick (accuracy)")
+    p.add_argument("--substeps", type=int, default=None,
+                   help="plant sub-steps per tick (accuracy; default: 8 for the linear plant, the planar plant's own choice)")
     return p
 
 
 def main(argv: list[str] | None = None) -> None:
     args = build_parser().parse_args(argv)
-    from idmbench.model.profile import ProfileError, load_profile
+    from idmbench.model.profile import ProfileError, StageConfig, load_profile
 
     from firmware_sim.shell import ShellError, serve
 
     try:
+        if args.device and args.stage:
+            raise ProfileError("--stage is for the nominal benches; a --device profile says its own [stage]")
         profile = load_profile(args.device)
+        if args.stage == "planar":
+            import dataclasses
+
+            profile = dataclasses.replace(profile, stage=StageConfig("planar"), source="<nominal planar>")
         serve(args.serial, profile, realtime=args.realtime, substeps=args.substeps, can=args.can)
     except (ProfileError, ShellError) as exc:
         print(f"firmware-sim: error: {exc}", file=sys.stderr)

@@ -4,6 +4,9 @@ Each tick, in this order (thesis Ch. 4.1.2): sample-and-hold and read the 32-bit
 check its valid bit (MSB); store it in the run buffer; write the next 8-bit DA code; advance the
 plant by one tick (50 us). Ticks are counted, not timed, so a run is fully deterministic; the
 I/O shell decides when to run them (as fast as the host reads, or paced to the wall clock).
+
+The planar stage runs the same interrupt with three laser axes and three DA channels: a sample
+is then three words and three codes, and an invalid word on any axis stops the run.
 """
 
 from __future__ import annotations
@@ -12,9 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from idmbench.model.bench import BenchModel
+from idmbench.model.bench import DEFAULT_SUBSTEPS, BenchModel
 from idmbench.model.constants import FS_HZ
 from idmbench.model.drive import WaveSpec, da_codes
+from idmbench.model.planar_drive import PlanarDriveSpec, planar_da_codes
+from idmbench.model.planar_sensor import AXES
 from idmbench.model.profile import DeviceProfile
 from idmbench.model.sensor import encode_words
 
@@ -24,12 +29,15 @@ class SampleBuffer:
 
     Holds at most ``capacity`` samples that the host has not yet acknowledged, so a run of any
     length needs only this much memory: the tick loop waits (virtual time) when it is full.
+    A sample is one word and one code (``width`` 1), or ``width`` of each (the planar stage).
     """
 
-    def __init__(self, capacity: int):
+    def __init__(self, capacity: int, width: int = 1):
         self.capacity = int(capacity)
-        self.words = np.zeros(self.capacity, dtype=np.uint32)
-        self.codes = np.zeros(self.capacity, dtype=np.uint8)
+        self.width = int(width)
+        shape = (self.capacity,) if self.width == 1 else (self.capacity, self.width)
+        self.words = np.zeros(shape, dtype=np.uint32)
+        self.codes = np.zeros(shape, dtype=np.uint8)
         self.clear()
 
     def clear(self) -> None:
@@ -59,7 +67,7 @@ class SampleBuffer:
             raise IndexError(f"sample {start} already released (oldest held is {self.oldest})")
         end = min(self.stored, start + max(0, int(max_count)))
         if end <= start:
-            return np.zeros(0, np.uint32), np.zeros(0, np.uint8)
+            return np.zeros((0,) + self.words.shape[1:], np.uint32), np.zeros((0,) + self.codes.shape[1:], np.uint8)
         idx = np.arange(start, end) % self.capacity
         return self.words[idx].copy(), self.codes[idx].copy()
 
@@ -73,33 +81,52 @@ class RunState:
 
 
 class DspCore:
-    """One configured run on the emulated bench.
+    """One configured run on the emulated bench (linear or planar, as the profile says).
 
     Parameters
     ----------
     profile : the device profile (plant, sensor, limits, faults)
-    substeps : plant sub-steps per tick (accuracy; see the plant's convergence benchmark)
+    substeps : plant sub-steps per tick (accuracy; see the plant's convergence benchmark); the
+        planar plant chooses its own when None
     """
 
-    def __init__(self, profile: DeviceProfile, substeps: int = 8):
+    def __init__(self, profile: DeviceProfile, substeps: int | None = None):
         self.profile = profile
+        self.planar = profile.is_planar
         self.substeps = substeps
         self.fs_hz = FS_HZ
-        self.buffer = SampleBuffer(profile.device.buffer_capacity)
-        self.spec: WaveSpec | None = None
-        self.setup = "idm"
-        self._bench: BenchModel | None = None
+        self.buffer = SampleBuffer(profile.device.buffer_capacity, len(AXES) if self.planar else 1)
+        self.spec: WaveSpec | PlanarDriveSpec | None = None
+        self.setup = "planar" if self.planar else "idm"
+        self._bench = None
         self.run = RunState()
         self.running = False
         self.last_code = 0
         block = profile.faults.beam_block_at_s
         self._block_tick = None if block is None else int(round(block * self.fs_hz))
+        self._block_axis = AXES.index(profile.faults.beam_block_axis) if self.planar else 0
 
-    def configure(self, spec: WaveSpec, setup: str) -> None:
+    def configure(self, spec: WaveSpec | PlanarDriveSpec, setup: str) -> None:
+        """A WaveSpec and setup ``idm``/``piezo`` on a linear bench, a PlanarDriveSpec on a planar one."""
         self.spec = spec
         self.setup = setup
         if self._bench is None or self._bench.setup != setup:
-            self._bench = BenchModel(self.profile, setup, self.substeps, self.fs_hz)
+            if self.planar:
+                from idmbench.model.planar_bench import PlanarBenchModel
+
+                self._bench = PlanarBenchModel(self.profile, self.substeps, self.fs_hz)
+            else:
+                self._bench = BenchModel(self.profile, setup, self.substeps or DEFAULT_SUBSTEPS, self.fs_hz)
+
+    @property
+    def bench(self):
+        """The bench model of the configured run (None before the first Configure)."""
+        return self._bench
+
+    def _codes(self, start: int, n: int) -> np.ndarray:
+        if self.planar:
+            return planar_da_codes(self.spec, start, n, self.fs_hz)
+        return da_codes(self.spec, start, n, self.fs_hz)
 
     def start(self) -> None:
         """Begin the configured run from rest: same configuration, same recording."""
@@ -126,14 +153,18 @@ class DspCore:
         if n <= 0:
             return 0
         start = run.tick
-        codes = da_codes(self.spec, start, n, self.fs_hz)
+        codes = self._codes(start, n)
         counts = self._bench.step(codes)
-        valid = np.ones(n, dtype=bool)
+        valid = np.ones(counts.shape, dtype=bool)
         if self._block_tick is not None and self._block_tick < start + n:
-            valid[max(0, self._block_tick - start):] = False
+            if self.planar:
+                valid[max(0, self._block_tick - start):, self._block_axis] = False
+            else:
+                valid[max(0, self._block_tick - start):] = False
         words = encode_words(counts, valid)
-        # the MSB check of the ISR: the first invalid word stops the run before it is stored
-        bad = np.flatnonzero((words >> np.uint32(31)) == 0)
+        # the MSB check of the ISR: the first invalid word (on any axis) stops the run before it is stored
+        invalid = (words >> np.uint32(31)) == 0
+        bad = np.flatnonzero(invalid.any(axis=1) if self.planar else invalid)
         if bad.size:
             n_ok = int(bad[0])
             self.buffer.append(words[:n_ok], codes[:n_ok])
@@ -145,7 +176,7 @@ class DspCore:
             return n_ok
         self.buffer.append(words, codes)
         run.tick = start + n
-        self.last_code = int(codes[-1])
+        self.last_code = codes[-1].tolist()
         if run.tick >= run.total_ticks:
             self.running = False
             self.last_code = 0

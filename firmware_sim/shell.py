@@ -17,7 +17,7 @@ import tty
 
 import numpy as np
 
-from idmbench.model.bench import BenchModel
+from idmbench.model.bench import DEFAULT_SUBSTEPS, BenchModel
 from idmbench.model.profile import DeviceProfile
 from idmbench.protocol import DeviceConnection
 
@@ -37,13 +37,19 @@ class HostGone(Exception):
     pass
 
 
-def _warm_up(profile: DeviceProfile, substeps: int) -> None:
+def _warm_up(profile: DeviceProfile, substeps: int | None) -> None:
     # compile (or load from cache) the numba kernels before READY, so the first request is fast
+    if profile.is_planar:
+        from idmbench.model.planar_bench import PlanarBenchModel
+
+        PlanarBenchModel(profile, substeps).step(np.zeros((4, 3), dtype=np.uint8))
+        return
     for setup in ("idm", "piezo"):
-        BenchModel(profile, setup, substeps).step(np.zeros(4, dtype=np.uint8))
+        BenchModel(profile, setup, substeps or DEFAULT_SUBSTEPS).step(np.zeros(4, dtype=np.uint8))
 
 
-def serve(serial: str, profile: DeviceProfile, realtime: bool = False, substeps: int = 8, can: str | None = None) -> None:
+def serve(serial: str, profile: DeviceProfile, realtime: bool = False, substeps: int | None = None,
+          can: str | None = None) -> None:
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     session = DeviceSession(profile, substeps)
     if can is not None:

@@ -17,28 +17,37 @@ import numpy as np
 
 from idmbench.errors import DeviceRefused, LinkNoisy, LinkTimeout
 from idmbench.model.drive import WaveSpec
+from idmbench.model.planar_drive import PlanarDriveSpec
 from idmbench.protocol import (
+    PLANAR_AXES,
     Ack,
+    ChannelWave,
     ClearFault,
     Configure,
+    ConfigurePlanar,
     Data,
+    DataPlanar,
     GetStatus,
     Hello,
     HelloReply,
     HostConnection,
     Nak,
     Read,
+    ReadPlanar,
     Reset,
     Setup,
+    Stage,
     Start,
     Status,
     Stop,
+    UploadChannelTable,
     UploadTable,
     Wave,
 )
 from idmbench.transport.base import Transport
 
 WAVE_CODES = {w.name.lower(): w for w in Wave}
+CHANNEL_WAVE_CODES = {w.name.lower(): w for w in ChannelWave}
 SETUP_CODES = {s.name.lower(): s for s in Setup}
 
 _GARBLED = object()
@@ -158,7 +167,16 @@ class BenchClient:
     def status(self) -> Status:
         return self.request(GetStatus())
 
-    def configure(self, spec: WaveSpec, setup: str, fs_hz: float) -> None:
+    @property
+    def planar(self) -> bool:
+        """True when the device's HELLO said it is the planar stage."""
+        return self.info is not None and self.info.stage == Stage.PLANAR
+
+    def configure(self, spec: WaveSpec | PlanarDriveSpec, setup: str, fs_hz: float) -> None:
+        """Configure the next run: a WaveSpec (linear bench) or a PlanarDriveSpec (planar stage)."""
+        if isinstance(spec, PlanarDriveSpec):
+            self.configure_planar(spec, fs_hz)
+            return
         if spec.wave == "table":
             self.upload_table(spec.table)
         self.request(
@@ -168,9 +186,24 @@ class BenchClient:
             )
         )
 
-    def upload_table(self, table: bytes, chunk: int = 4096) -> None:
+    def configure_planar(self, spec: PlanarDriveSpec, fs_hz: float) -> None:
+        fields: dict = {}
+        for ch, c in enumerate(spec.channels, 1):
+            if c.wave == "table":
+                self.upload_table(c.table, channel=ch)
+            fields.update({f"wave{ch}": CHANNEL_WAVE_CODES[c.wave], f"amp{ch}_v": float(c.amp_v),
+                           f"freq{ch}_hz": float(c.freq_hz), f"duty{ch}": float(c.duty), f"phase{ch}": float(c.phase)})
+        self.request(ConfigurePlanar(cycles=int(spec.cycles), hold_ticks=spec.hold_ticks(fs_hz),
+                                     align_edges=int(bool(spec.align_edges)), **fields))
+
+    def upload_table(self, table: bytes, chunk: int = 4096, channel: int | None = None) -> None:
+        """Upload a DA table: the linear bench's, or planar channel ``channel``'s (1..3)."""
         for off in range(0, len(table), chunk):
-            self.request(UploadTable(offset=off, codes=bytes(table[off : off + chunk])))
+            codes = bytes(table[off : off + chunk])
+            if channel is None:
+                self.request(UploadTable(offset=off, codes=codes))
+            else:
+                self.request(UploadChannelTable(channel=channel, offset=off, codes=codes))
 
     def start(self) -> None:
         self.request(Start())
@@ -184,13 +217,19 @@ class BenchClient:
     def reset(self) -> None:
         self.request(Reset())
 
-    def read(self, start: int, max_count: int, max_retransmissions: int | None = None) -> Data:
-        return self.request(Read(start=start, max_count=max_count), max_retransmissions)
+    def read(self, start: int, max_count: int, max_retransmissions: int | None = None) -> Data | DataPlanar:
+        """Samples from ``start``: Read on a linear device, ReadPlanar on a planar one."""
+        req = ReadPlanar if self.planar else Read
+        return self.request(req(start=start, max_count=max_count), max_retransmissions)
 
 
-def data_arrays(data: Data) -> tuple[np.ndarray, np.ndarray]:
-    """A Data reply as (words uint32, codes uint8)."""
-    return np.asarray(data.words, dtype=np.uint32), np.frombuffer(bytes(data.codes), dtype=np.uint8)
+def data_arrays(data: Data | DataPlanar) -> tuple[np.ndarray, np.ndarray]:
+    """A Data reply as (words uint32, codes uint8); a DataPlanar reply as ((n, 3), (n, 3))."""
+    words = np.asarray(data.words, dtype=np.uint32)
+    codes = np.frombuffer(bytes(data.codes), dtype=np.uint8)
+    if isinstance(data, DataPlanar):
+        return words.reshape(-1, PLANAR_AXES), codes.reshape(-1, PLANAR_AXES)
+    return words, codes
 
 
 __all__ = ["BenchClient", "LinkStats", "data_arrays", "Ack"]

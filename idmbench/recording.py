@@ -41,6 +41,20 @@ COLUMN_FORMATS = {
 """printf format of each known float column; other columns: ``%d`` if integer, else ``%.9g``."""
 
 
+PLANAR_EXTRA_COLUMNS = ("da1_code", "da2_code", "da3_code", "word_x", "word_y1", "word_y2")
+"""Raw columns of a planar recording: the three DA codes and the three laser words of each tick."""
+LINEAR_EXTRA_COLUMNS = ("da_code", "word")
+"""Raw columns of a linear recording: the DA code and the laser word of each tick."""
+
+
+def raw_columns(words: np.ndarray, codes: np.ndarray) -> dict[str, np.ndarray]:
+    """The raw columns idmbench writes for a chunk: linear words/codes (n,), or planar (n, 3)."""
+    if words.ndim == 1:
+        return {"da_code": codes, "word": words}
+    return {"da1_code": codes[:, 0], "da2_code": codes[:, 1], "da3_code": codes[:, 2],
+            "word_x": words[:, 0], "word_y1": words[:, 1], "word_y2": words[:, 2]}
+
+
 def stage_of(meta: Mapping[str, str]) -> str:
     """The stage a recording's metadata declares (``linear`` when absent); raises on an unknown one."""
     stage = str(meta.get("stage", "linear")).strip().lower() or "linear"
@@ -261,6 +275,27 @@ def write_recording(path: str | os.PathLike, rec: "Recording | PlanarRecording")
     else:
         w.append(rec.drive_v, rec.x_m, **rec.extra)
     return w.finalize()
+
+
+def peek_stage(path: str | os.PathLike) -> str:
+    """The stage a recording file declares in its leading metadata (``linear`` if none); RecordingError if unreadable."""
+    p = Path(path)
+    meta: dict[str, str] = {}
+    try:
+        with open(p, encoding="utf-8-sig", errors="replace") as fh:
+            for line in fh:
+                s = line.strip()
+                if s and not s.startswith("#"):
+                    break
+                key, sep, value = s[1:].partition(":")
+                if sep:
+                    meta.setdefault(key.strip().lower(), value.strip())
+    except OSError as exc:
+        raise RecordingError(f"{p}: cannot read ({exc.strerror or exc})") from None
+    try:
+        return stage_of(meta)
+    except RecordingError as exc:
+        raise RecordingError(f"{p}: {exc}") from None
 
 
 def read_recording(path: str | os.PathLike, stage: str | None = "linear") -> "Recording | PlanarRecording":

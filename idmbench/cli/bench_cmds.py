@@ -12,7 +12,8 @@ import click
 from idmbench import __version__
 from idmbench.cli import output
 from idmbench.errors import BenchFault
-from idmbench.experiment.bench import RunRequest, open_bench, simulate_request
+from idmbench.errors import ConfigError
+from idmbench.experiment.bench import MOVES_HELP, RunRequest, open_bench, planar_spec_from_options, simulate_request
 
 from idmbench.model.drive import WAVES
 from idmbench.model.params import SETUPS
@@ -35,10 +36,22 @@ def wave_options(f):
         click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of the table."),
         click.option("--max-amp", "max_amp_v", type=float, default=100.0, show_default=True, help="Host safety limit on the amplitude, V."),
         click.option("--max-freq", "max_freq_hz", type=float, default=5000.0, show_default=True, help="Host safety limit on the frequency, Hz."),
+        # the planar stage (docs/planar.md)
+        click.option("--stage", type=click.Choice(["linear", "planar"]), default=None,
+                     help="linear: the 1-D bench; planar: the three-actuator x-y-theta stage (default: the device profile's)."),
+        click.option("--move", default=None, metavar="DIR", help=f"Planar: {MOVES_HELP}."),
+        click.option("--lag", type=float, default=0.0, show_default=True, help="Planar rotation: phase lag between channels, cycles [0, 1)."),
+        click.option("--ch", "channels", multiple=True, metavar="N:WAVE[,amp=V,freq=HZ,duty=D,phase=P,table=FILE]",
+                     help="Planar: channel N's waveform (repeatable; replaces what --move set; N:off for 0 V)."),
+        click.option("--raw-phases", is_flag=True, help="Planar: do not align backward sawtooths' fast edges with the forward ones."),
     ]
     for o in reversed(opts):
         f = o(f)
     return f
+
+
+PLANAR_ONLY = (("move", None, "--move"), ("lag", 0.0, "--lag"), ("channels", (), "--ch"), ("raw_phases", False, "--raw-phases"))
+"""Options that only a planar run takes: (keyword, default, option name)."""
 
 
 LINK_KEYS = ("link", "can_interface", "channel", "bitrate", "data_bitrate", "fd")
@@ -74,7 +87,36 @@ def link_options(f):
     return wrapper
 
 
+def _stage(kw: dict) -> str:
+    """The stage of the run: --stage, else the replayed recording's or the device profile's, else linear."""
+    if kw["stage"]:
+        return kw["stage"]
+    if kw.get("drive_file"):
+        from idmbench.recording import peek_stage
+
+        return peek_stage(kw["drive_file"])
+    if kw["device_file"]:
+        from idmbench.experiment.bench import load_device_profile
+
+        return "planar" if load_device_profile(kw["device_file"]).is_planar else "linear"
+    return "linear"
+
+
 def _request(kw: dict, command: str) -> RunRequest:
+    stage = _stage(kw)
+    if stage == "planar":
+        if kw["setup"] or kw["table_file"]:
+            raise ConfigError("--setup and --table are for the linear bench; a planar channel takes --ch N:table,table=FILE")
+        replay = bool(kw.get("drive_file")) and not (kw["move"] or kw["channels"])
+        spec = None if replay else planar_spec_from_options(
+            move=kw["move"], lag=kw["lag"], channels=kw["channels"], wave=kw["wave"], amp_v=kw["amp_v"],
+            freq_hz=kw["freq_hz"], duty=kw["duty"], cycles=kw["cycles"], hold_s=kw["hold_s"], raw_phases=kw["raw_phases"])
+        out = kw["out_file"] or default_out_path(kw["move"] or "planar", command)
+        return RunRequest.for_planar(spec, device_file=kw["device_file"], out=out, plot=kw["plot_file"],
+                                     max_amp_v=kw["max_amp_v"], max_freq_hz=kw["max_freq_hz"], move=kw["move"])
+    given = [name for key, default, name in PLANAR_ONLY if kw[key] != default]
+    if given:
+        raise ConfigError(f"{', '.join(given)}: planar option(s) for a linear bench (add --stage planar with a planar device)")
     out = kw["out_file"] or default_out_path(kw["wave"], command)
     return RunRequest.from_options(
         wave=kw["wave"], amp_v=kw["amp_v"], freq_hz=kw["freq_hz"], duty=kw["duty"], cycles=kw["cycles"],
@@ -98,7 +140,8 @@ def run(port, realtime, link, **kw):
     req = _request(kw, "run")  # everything is validated before the bench is touched
     with output.progress(enabled=not kw["as_json"]) as prog:
         task = prog.add_task("running", total=req.total_ticks)
-        with open_bench(port=port, device_file=req.device_file, realtime=realtime, **link) as bench:
+        with open_bench(port=port, device_file=req.device_file, realtime=realtime, stage="planar" if req.planar else None,
+                        **link) as bench:
             try:
                 result = bench.run(req, progress=lambda done, total: prog.update(task, completed=done, total=total))
             except BenchFault as fault:
@@ -112,7 +155,7 @@ def run(port, realtime, link, **kw):
 @click.option("--drive", "drive_file", type=click.Path(dir_okay=False), default=None, help="Replay the drive_v column of this recording through the model.")
 def sim(drive_file, **kw):
     """The same run on the host's own model of the bench (no link)."""
-    req = _request(kw, "sim")
+    req = _request({**kw, "drive_file": drive_file}, "sim")
     result = simulate_request(req, drive_file=drive_file, setup_override=kw["setup"])
     _report(result, kw["as_json"], title="sim")
 
@@ -145,6 +188,9 @@ def _report(result, as_json: bool, title: str) -> None:
         output.print_json(result.as_json())
         return
     s = result.summary
+    if getattr(s, "steps", None) is not None and hasattr(s, "direction_deg"):
+        _report_planar(result, title)
+        return
     rows = [
         ("samples", f"{s.samples} ({s.duration_s:.4f} s)"),
         ("net travel", output.fmt_m(s.net_travel_m)),
@@ -152,6 +198,32 @@ def _report(result, as_json: bool, title: str) -> None:
         ("faults", "; ".join(f"{f['what']} at tick {f['tick']} ({f['t_s']:.5f} s)" for f in result.faults) or "none"),
         ("recording", str(result.out) if result.out else "-"),
     ]
+    if result.plot:
+        rows.append(("plot", str(result.plot)))
+    output.out.print(output.summary_table(title, rows))
+
+
+def _report_planar(result, title: str) -> None:
+    import math
+
+    s = result.summary
+
+    def pose(t) -> str:
+        return f"dx {output.fmt_m(t[0])}, dy {output.fmt_m(t[1])}, dtheta {math.degrees(t[2]) * 1e3:.4g} mdeg"
+
+    direction = s.direction_deg
+    rows = [
+        ("samples", f"{s.samples} ({s.duration_s:.4f} s)"),
+        ("net motion", f"x {output.fmt_m(s.net[0])}, y {output.fmt_m(s.net[1])}, theta {math.degrees(s.net[2]) * 1e3:.4g} mdeg"),
+        ("per cycle (mean)", pose(s.step_mean) + f" over {max(0, len(s.steps) - 1)} cycles after the first"),
+        ("per cycle (spread)", pose(s.step_std)),
+        ("first cycle (from rest)", pose(s.first_step)),
+        ("direction of travel", "-" if direction is None else f"{direction:.2f} deg CCW from +x"),
+        ("faults", "; ".join(f"{f['what']} at tick {f['tick']} ({f['t_s']:.5f} s)" for f in result.faults) or "none"),
+        ("recording", str(result.out) if result.out else "-"),
+    ]
+    if s.pattern:
+        rows.insert(5, ("step pattern", " / ".join(f"({output.fmt_m(p[0])}, {output.fmt_m(p[1])})" for p in s.pattern)))
     if result.plot:
         rows.append(("plot", str(result.plot)))
     output.out.print(output.summary_table(title, rows))

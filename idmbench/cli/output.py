@@ -50,6 +50,16 @@ def progress(enabled: bool = True) -> Iterator[Progress]:
         yield p
 
 
+@contextmanager
+def status(message: str, enabled: bool = True) -> Iterator[None]:
+    """A spinner with ``message`` on stderr while a long step runs (nothing when disabled)."""
+    if not enabled:
+        yield
+        return
+    with err.status(escape(message)):
+        yield
+
+
 def fmt_m(x: float) -> str:
     """A length in the unit a person reads best (nm / um / mm)."""
     if x is None or not math.isfinite(x):

@@ -17,32 +17,69 @@ import numpy as np
 
 from idmbench.client import BenchClient
 from idmbench.errors import BenchFault, ConfigError, IdmbenchError, Interrupted, LinkError
+from idmbench.experiment.planar_summary import PlanarSummary, summarize_planar
 from idmbench.experiment.runner import RunOutcome, device_dict, run_on_bench
 from idmbench.experiment.summary import RunSummary, summarize
 from idmbench.model.constants import FS_HZ, V_MAX
 from idmbench.model.drive import MAX_FREQ_HZ, WaveSpec, codes_to_volts
-from idmbench.model.profile import DeviceProfile, ProfileError, load_profile
+from idmbench.model.planar_drive import PlanarDriveSpec
+from idmbench.model.profile import DeviceProfile, ProfileError, StageConfig, load_profile
 from idmbench.model.sensor import counts_to_m, encode_words
 from idmbench.plotting import check_plot_path, plot_recordings
-from idmbench.recording import Recording, RecordingWriter, read_recording, write_recording
+from idmbench.recording import (LINEAR_EXTRA_COLUMNS, PLANAR_EXTRA_COLUMNS, PlanarRecording, Recording, RecordingWriter,
+                                raw_columns, read_recording, write_recording)
 from idmbench.transport.serial_link import SerialTransport
 from idmbench.transport.spawn import EmulatorProcess
 
 
 @dataclass(frozen=True)
 class RunRequest:
-    """One run, fully validated: nothing moves until this exists."""
+    """One run, fully validated: nothing moves until this exists.
 
-    spec: WaveSpec
+    ``spec`` is a WaveSpec (linear bench, setup ``idm`` or ``piezo``) or a PlanarDriveSpec
+    (planar stage, setup ``planar``); ``move`` names a planar shortcut (``+y``, ``cw`` ...).
+    """
+
+    spec: WaveSpec | PlanarDriveSpec
     setup: str
     device_file: str | None
     profile: DeviceProfile
     out: Path | None
     plot: Path | None
+    move: str | None = None
+
+    @property
+    def planar(self) -> bool:
+        return self.setup == "planar"
 
     @property
     def total_ticks(self) -> int:
         return self.spec.total_ticks(FS_HZ)
+
+    @classmethod
+    def for_planar(cls, spec: PlanarDriveSpec | None, *, device_file, out, plot, max_amp_v: float = V_MAX,
+                   max_freq_hz: float = MAX_FREQ_HZ, move: str | None = None) -> "RunRequest":
+        """Validate a planar run (ranges, host limits, a planar profile, files) before the bench is touched.
+
+        ``spec`` None: a replay (``sim --drive``), whose drive comes from the recording."""
+        profile = planar_profile(device_file)
+        try:
+            if spec is not None:
+                spec.validate()
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
+        for i, ch in enumerate(spec.channels if spec is not None else (), 1):
+            if not ch.enabled:
+                continue
+            if ch.amp_v > max_amp_v:
+                raise ConfigError(f"channel {i}: amplitude {ch.amp_v:g} V above the host safety limit {max_amp_v:g} V (--max-amp)")
+            if ch.wave != "table" and ch.freq_hz > max_freq_hz:
+                raise ConfigError(f"channel {i}: frequency {ch.freq_hz:g} Hz above the host safety limit {max_freq_hz:g} Hz (--max-freq)")
+        out_p = Path(out) if out else None
+        if out_p is not None:
+            check_writable(out_p)
+        plot_p = check_plot_path(plot) if plot else None
+        return cls(spec, "planar", device_file, profile, out_p, plot_p, move)
 
     @classmethod
     def from_options(cls, *, wave, amp_v, freq_hz, duty, cycles, hold_s, table_file, setup, device_file, out, plot,
@@ -73,11 +110,121 @@ class RunRequest:
 
     def meta(self) -> dict:
         s = self.spec
+        if self.planar:
+            return planar_meta(s, self.profile, self.move)
         m = {"setup": self.setup, "fs_hz": int(FS_HZ), "optics_n": self.profile.sensor.optics_n, "wave": s.wave,
              "amp_v": s.amp_v, "freq_hz": s.freq_hz, "duty": s.duty, "cycles": s.cycles, "hold_s": s.hold_s}
         if s.wave == "table":
             m["table_ticks"] = len(s.table)
         return m
+
+
+def load_device_profile(device_file: str | None) -> DeviceProfile:
+    """A device profile, its errors as ConfigError (one line naming the table and key)."""
+    try:
+        return load_profile(device_file)
+    except ProfileError as exc:
+        raise ConfigError(str(exc)) from None
+
+
+def planar_profile(device_file: str | None) -> DeviceProfile:
+    """The planar device profile of ``device_file``, or the nominal planar stage; refuses a linear one."""
+    profile = load_device_profile(device_file)
+    if device_file is None:
+        return dataclasses.replace(profile, stage=StageConfig("planar"), source="<nominal planar>")
+    if not profile.is_planar:
+        raise ConfigError(f"device profile {device_file} is a linear bench; --stage planar needs [stage] kind = \"planar\"")
+    return profile
+
+
+def planar_meta(spec: PlanarDriveSpec, profile: DeviceProfile, move: str | None = None) -> dict:
+    """Metadata lines of a planar recording: the run, each channel, the laser geometry."""
+    g = profile.planar_laser
+    m: dict = {"stage": "planar", "fs_hz": int(FS_HZ), "optics_n": profile.sensor.optics_n, "cycles": spec.cycles,
+               "hold_s": spec.hold_s, "align_edges": str(bool(spec.align_edges)).lower()}
+    if move:
+        m["move"] = move
+    for i, c in enumerate(spec.channels, 1):
+        m[f"ch{i}_wave"] = c.wave
+        if c.enabled:
+            m.update({f"ch{i}_amp_v": c.amp_v, f"ch{i}_freq_hz": c.freq_hz, f"ch{i}_duty": c.duty, f"ch{i}_phase": c.phase})
+            if c.wave == "table":
+                m[f"ch{i}_table_ticks"] = len(c.table)
+    m.update({"laser_baseline_m": g.baseline_m, "laser_mirror_offset_m": g.mirror_offset_m})
+    return m
+
+
+MOVES_HELP = "+y, -y, 30, 90, 150, 210, 270, 330 (pair directions, deg CCW from +x), cw, ccw (rotation)"
+
+
+def planar_spec_from_options(*, move: str | None, lag: float, channels: tuple[str, ...], wave: str, amp_v: float,
+                             freq_hz: float, duty: float, cycles: int, hold_s: float, raw_phases: bool) -> PlanarDriveSpec:
+    """The planar drive of ``run/sim --stage planar``: a named ``move`` and/or ``--ch`` channel specs.
+
+    ``move``: a pair direction or ``cw``/``ccw`` (with ``lag`` cycles between channels); each entry of
+    ``channels`` is ``N:off`` or ``N:WAVE[,amp=V][,freq=HZ][,duty=D][,phase=P][,table=FILE]`` and
+    replaces channel N (1..3); unset values come from the run's --amp, --freq, --duty.
+    """
+    from idmbench.model.planar_drive import ChannelSpec, pair_move, rotation
+
+    common = dict(amp_v=amp_v, freq_hz=freq_hz, duty=duty, cycles=cycles, hold_s=hold_s, align_edges=not raw_phases)
+    try:
+        if move in ("cw", "ccw"):
+            spec = rotation(move, lag, **common)
+        elif move is not None:
+            if lag:
+                raise ValueError("--lag is for the rotations cw and ccw")
+            spec = pair_move(move, **common)
+        else:
+            off = ChannelSpec("off", 0.0, freq_hz, duty)
+            spec = PlanarDriveSpec((off, off, off), cycles, hold_s, not raw_phases)
+    except ValueError as exc:
+        raise ConfigError(f"--move {move}: {exc}") from None
+    chans = list(spec.channels)
+    for text in channels:
+        idx, ch = parse_channel_option(text, ChannelSpec(wave, amp_v, freq_hz, duty))
+        chans[idx] = ch
+    spec = dataclasses.replace(spec, channels=tuple(chans))
+    if not any(c.enabled for c in spec.channels):
+        raise ConfigError(f"a planar run needs --move ({MOVES_HELP}) or at least one --ch N:WAVE")
+    return spec
+
+
+def parse_channel_option(text: str, default) -> tuple[int, object]:
+    """``N:WAVE[,key=value...]`` -> (N - 1, ChannelSpec); ConfigError naming the part that is wrong."""
+    from idmbench.model.drive import WAVES
+
+    head, sep, rest = text.partition(":")
+    if not sep:
+        raise ConfigError(f"--ch {text!r}: expected N:WAVE[,amp=V,freq=HZ,duty=D,phase=P,table=FILE], N = 1..3")
+    try:
+        n = int(head)
+    except ValueError:
+        n = 0
+    if not 1 <= n <= 3:
+        raise ConfigError(f"--ch {text!r}: unknown channel {head!r} (the planar stage has channels 1, 2, 3)")
+    parts = [p.strip() for p in rest.split(",") if p.strip()]
+    if not parts:
+        raise ConfigError(f"--ch {text!r}: no waveform (one of off, {', '.join(WAVES)})")
+    wave, values = parts[0].lower(), {}
+    if wave not in WAVES + ("off",):
+        raise ConfigError(f"--ch {text!r}: unknown wave {parts[0]!r} (one of off, {', '.join(WAVES)})")
+    keys = {"amp": "amp_v", "freq": "freq_hz", "duty": "duty", "phase": "phase", "table": "table"}
+    for item in parts[1:]:
+        key, eq, value = item.partition("=")
+        if not eq or key.strip() not in keys:
+            raise ConfigError(f"--ch {text!r}: {item!r} is not one of {', '.join(k + '=...' for k in keys)}")
+        key = keys[key.strip()]
+        if key == "table":
+            values[key] = read_table(value.strip())
+            continue
+        try:
+            values[key] = float(value)
+        except ValueError:
+            raise ConfigError(f"--ch {text!r}: {item!r} is not a number") from None
+    if wave == "table" and "table" not in values:
+        raise ConfigError(f"--ch {text!r}: a table channel needs table=FILE")
+    return n - 1, dataclasses.replace(default, wave=wave, **values)
 
 
 def read_table(path: str) -> bytes:
@@ -111,7 +258,7 @@ def check_writable(path: Path) -> None:
 class RunResult:
     """A finished (or faulted) run: summary, faults, where the files went."""
 
-    summary: RunSummary
+    summary: RunSummary | PlanarSummary
     faults: list[dict]
     out: Path | None
     plot: Path | None
@@ -143,14 +290,13 @@ class Bench:
         :class:`BenchFault` is raised with ``.result`` describing what was kept.
         """
         info = self.client.info or self.client.hello()
-        s = req.spec
-        if s.amp_v > info.max_amp_v or (s.wave != "table" and s.freq_hz > info.max_freq_hz):
-            raise ConfigError(f"the device allows at most {info.max_amp_v:g} V and {info.max_freq_hz:g} Hz "
-                              f"(asked {s.amp_v:g} V, {s.freq_hz:g} Hz); nothing was started")
+        check_stage(req, info)
         meta = {**req.meta(), "optics_n": info.optics_n, "source": f"idmbench run ({info.device_name} {info.firmware_version})"}
-        writer = RecordingWriter(req.out, meta, ("da_code", "word"), fs_hz=info.fs_hz) if req.out else None
+        extra = PLANAR_EXTRA_COLUMNS if req.planar else LINEAR_EXTRA_COLUMNS
+        writer = (RecordingWriter(req.out, meta, extra, fs_hz=info.fs_hz, stage="planar" if req.planar else "linear")
+                  if req.out else None)
         try:
-            outcome = run_on_bench(self.client, req.spec, req.setup, writer, progress)
+            outcome = run_on_bench(self.client, req.spec, req.setup, writer, progress, geometry=req.profile.planar_laser)
         except BenchFault as fault:
             outcome = fault.outcome
             kept = writer.abandon(fault.args[0]) if writer else None
@@ -170,10 +316,10 @@ class Bench:
         return self._result(req, outcome, path, complete=True)
 
     def _result(self, req: RunRequest, outcome: RunOutcome, path: Path | None, complete: bool) -> RunResult:
-        summary = summarize(outcome.x_m, req.spec, FS_HZ)
+        summary = summarize_run(req, outcome.pose if req.planar else outcome.x_m)
         plot = None
         if req.plot and path is not None and len(outcome.x_m):
-            plot = plot_recordings([read_recording(path)], req.plot)
+            plot = plot_run(path, req.plot)
         link = {"url": self.url, "requests": self.client.stats.requests, "retransmissions": self.client.stats.retransmissions,
                 "framing_errors": self.client.framing_errors}
         return RunResult(summary, outcome.faults, path, plot, outcome.device, link, complete)
@@ -182,11 +328,43 @@ class Bench:
         self.client.transport.close()
 
 
+def check_stage(req: RunRequest, info) -> None:
+    """Refuse, before anything moves, a run for the other kind of stage or beyond the device's limits."""
+    if req.planar != (info.stage.name == "PLANAR"):
+        kind = info.stage.name.lower()
+        hint = "use --stage planar" if kind == "planar" else "drop --stage planar"
+        raise ConfigError(f"the device is a {kind} stage ({info.device_name}); {hint}; nothing was started")
+    chans = [c for c in req.spec.channels if c.enabled] if req.planar else [req.spec]
+    for c in chans:
+        if c.amp_v > info.max_amp_v or (c.wave != "table" and c.freq_hz > info.max_freq_hz):
+            raise ConfigError(f"the device allows at most {info.max_amp_v:g} V and {info.max_freq_hz:g} Hz "
+                              f"(asked {c.amp_v:g} V, {c.freq_hz:g} Hz); nothing was started")
+
+
+def summarize_run(req: RunRequest, positions: np.ndarray) -> RunSummary | PlanarSummary:
+    """The run's summary from its positions (linear (n,), planar (n, 3) poses)."""
+    if req.planar:
+        return summarize_planar(positions, req.spec, FS_HZ)
+    return summarize(positions, req.spec, FS_HZ)
+
+
+def plot_run(path: Path, plot: Path) -> Path:
+    rec = read_recording(path, stage=None)
+    if rec.stage == "planar":
+        from idmbench.plotting import plot_planar
+
+        return plot_planar([rec], plot)
+    return plot_recordings([rec], plot)
+
+
 @contextmanager
 def open_bench(port: str | None = None, device_file: str | None = None, realtime: bool = False,
                stall_s: float = 1.0, link: str = "serial", can_interface: str | None = None, channel: str | None = None,
-               bitrate: int | None = None, fd: bool | None = None, data_bitrate: int | None = None) -> Iterator[Bench]:
+               bitrate: int | None = None, fd: bool | None = None, data_bitrate: int | None = None,
+               stage: str | None = None) -> Iterator[Bench]:
     """Connect to ``port``, or start the emulator (with ``device_file``) and connect to it.
+
+    ``stage="planar"`` without a device file starts the emulator as the nominal planar stage.
 
     ``link="can"``: over python-can instead (``can_interface``, ``channel``, ``bitrate`` and
     ``data_bitrate`` in bit/s, ``fd``; what is not given comes from python-can's configuration,
@@ -194,7 +372,8 @@ def open_bench(port: str | None = None, device_file: str | None = None, realtime
     started as an SLCAN adapter (``--can slcan-pty``) and python-can's ``slcan`` talks to it.
     """
     emulator = None
-    emu_args = (["--device", str(device_file)] if device_file else []) + (["--realtime"] if realtime else [])
+    emu_args = (["--device", str(device_file)] if device_file else (["--stage", stage] if stage else []))
+    emu_args += ["--realtime"] if realtime else []
     if link == "can":
         from idmbench.transport.can_link import CanTransport, resolve_settings  # python-can costs ~55 ms to import
 
@@ -245,6 +424,8 @@ def open_bench(port: str | None = None, device_file: str | None = None, realtime
 
 def simulate_request(req: RunRequest, drive_file: str | None = None, setup_override: str | None = None) -> RunResult:
     """``idmbench sim``: the host's own model of the bench, same recording as the emulator's."""
+    if req.planar:
+        return simulate_planar_request(req, drive_file)
     # imported here: the model pulls in numba, which `run` on a real port does not need
     from idmbench.experiment.simulate import simulate_drive, simulate_run
 
@@ -264,6 +445,51 @@ def simulate_request(req: RunRequest, drive_file: str | None = None, setup_overr
     path = write_recording(req.out, rec) if req.out else None
     plot = plot_recordings([read_recording(path)], req.plot) if (req.plot and path) else None
     return RunResult(summarize(rec.x_m, spec, FS_HZ), [], path, plot, {"name": "host model"}, {})
+
+
+def simulate_planar_request(req: RunRequest, drive_file: str | None = None) -> RunResult:
+    """``idmbench sim --stage planar``: the host's planar model, the emulator's recording bit for bit;
+    ``drive_file``: replay the three drive columns of a planar recording (any source)."""
+    from idmbench.experiment.simulate import simulate_planar_drive, simulate_planar_run
+
+    if drive_file:
+        src = read_recording(drive_file, stage="planar")
+        if abs(src.fs_hz - FS_HZ) > 1e-6:
+            raise ConfigError(f"{drive_file}: fs_hz {src.fs_hz:g}, the model runs at {FS_HZ} Hz")
+        rec = simulate_planar_drive(req.profile, src)
+        spec = replay_planar_spec(src)
+    else:
+        codes, counts, pose = simulate_planar_run(req.profile, req.spec)
+        meta = {**req.meta(), "source": "idmbench sim (host model)"}
+        words = encode_words(counts)
+        rec = PlanarRecording(meta=meta, t_s=np.arange(len(codes)) / FS_HZ, drive_v=codes_to_volts(codes), pose=pose,
+                              extra=raw_columns(words, codes))
+        spec = req.spec
+    path = write_recording(req.out, rec) if req.out else None
+    plot = plot_run(path, req.plot) if (req.plot and path) else None
+    return RunResult(summarize_planar(rec.pose, spec, FS_HZ), [], path, plot, {"name": "host model", "stage": "planar"}, {})
+
+
+def replay_planar_spec(src: PlanarRecording) -> PlanarDriveSpec:
+    """The replayed planar run's spec from its metadata (for the per-cycle summary), else one cycle
+    as long as the recording."""
+    from idmbench.model.planar_drive import ChannelSpec
+
+    m = src.meta
+    try:
+        chans = []
+        for i in (1, 2, 3):
+            wave = m.get(f"ch{i}_wave", "off")
+            if wave == "off":
+                chans.append(ChannelSpec("off"))
+                continue
+            chans.append(ChannelSpec(wave, float(m[f"ch{i}_amp_v"]), float(m[f"ch{i}_freq_hz"]), float(m[f"ch{i}_duty"]),
+                                     float(m.get(f"ch{i}_phase", 0.0)), table=bytes(int(m.get(f"ch{i}_table_ticks", 0)))))
+        return PlanarDriveSpec(tuple(chans), int(float(m["cycles"])), float(m.get("hold_s", 0.0)),
+                               m.get("align_edges", "true") == "true").validate()
+    except (KeyError, ValueError):
+        off = ChannelSpec("off")
+        return PlanarDriveSpec((ChannelSpec("table", table=bytes(max(1, len(src)))), off, off), cycles=1)
 
 
 def _replay_spec(src: Recording, n: int) -> WaveSpec:

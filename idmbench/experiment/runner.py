@@ -14,7 +14,10 @@ import numpy as np
 from idmbench.client import BenchClient, data_arrays
 from idmbench.errors import BenchFault, IdmbenchError, LinkNoisy
 from idmbench.model.drive import WaveSpec, codes_to_volts
+from idmbench.model.planar_drive import PlanarDriveSpec
+from idmbench.model.planar_sensor import LaserGeometry, counts_to_pose
 from idmbench.model.sensor import counts_to_m, decode_words
+from idmbench.recording import raw_columns
 from idmbench.protocol import DeviceState, FaultCode
 
 READ_CHUNK_MAX = 1600  # samples: what one Data reply carries (MAX_DATA_SAMPLES)
@@ -47,10 +50,16 @@ class ReadChunk:
 class SampleSink(Protocol):
     def append(self, drive_v: np.ndarray, x_m: np.ndarray, **extra: np.ndarray) -> None: ...
 
+    def append_planar(self, drive_v: np.ndarray, pose: np.ndarray, **extra: np.ndarray) -> None: ...
+
 
 @dataclass
 class RunOutcome:
-    """What came back from the device: all samples taken, and the fault that ended the run, if any."""
+    """What came back from the device: all samples taken, and the fault that ended the run, if any.
+
+    Linear: ``words``, ``codes``, ``x_m``, ``drive_v`` are (n,). Planar: ``words`` and ``codes``
+    (n, 3), ``drive_v`` (n, 3) V, ``pose`` (n, 3) [x_m, y_m, theta_rad] and ``x_m`` its x column.
+    """
 
     words: np.ndarray
     codes: np.ndarray
@@ -58,6 +67,7 @@ class RunOutcome:
     drive_v: np.ndarray
     faults: list[dict] = field(default_factory=list)
     device: dict = field(default_factory=dict)
+    pose: np.ndarray | None = None
 
 
 FAULT_TEXT = {
@@ -70,19 +80,28 @@ FAULT_TEXT = {
 
 def run_on_bench(
     client: BenchClient,
-    spec: WaveSpec,
+    spec: WaveSpec | PlanarDriveSpec,
     setup: str,
     sink: SampleSink | None = None,
     progress: Callable[[int, int], None] | None = None,
+    geometry: LaserGeometry | None = None,
 ) -> RunOutcome:
     """Configure, start, stream every sample to ``sink``; stop the device on any exit.
 
-    Raises :class:`BenchFault` (after all samples before the fault are delivered) when the
-    device stopped the run on a fault.
+    A PlanarDriveSpec runs on a planar device; its three laser axes are turned into plate poses
+    with ``geometry`` (the bench's, from its profile). Raises :class:`BenchFault` (after all
+    samples before the fault are delivered) when the device stopped the run on a fault.
     """
     info = client.info or client.hello()
     fs = float(info.fs_hz)
     optics_n = int(info.optics_n)
+    planar = isinstance(spec, PlanarDriveSpec)
+    geometry = geometry or LaserGeometry()
+
+    def positions(words: np.ndarray) -> np.ndarray:
+        counts, _ = decode_words(words)
+        return counts_to_pose(counts, geometry, optics_n) if planar else counts_to_m(counts, optics_n)
+
     words_parts: list[np.ndarray] = []
     codes_parts: list[np.ndarray] = []
     total = spec.total_ticks(fs)
@@ -113,8 +132,10 @@ def run_on_bench(
             if len(words):
                 next_index += len(words)
                 if sink is not None:
-                    counts, _ = decode_words(words)
-                    sink.append(codes_to_volts(codes), counts_to_m(counts, optics_n), da_code=codes, word=words)
+                    if planar:
+                        sink.append_planar(codes_to_volts(codes), positions(words), **raw_columns(words, codes))
+                    else:
+                        sink.append(codes_to_volts(codes), positions(words), **raw_columns(words, codes))
                 words_parts.append(words)
                 codes_parts.append(codes)
                 if progress:
@@ -131,10 +152,12 @@ def run_on_bench(
                 client.stop()
             except IdmbenchError:
                 pass
-    words = np.concatenate(words_parts) if words_parts else np.zeros(0, np.uint32)
-    codes = np.concatenate(codes_parts) if codes_parts else np.zeros(0, np.uint8)
-    counts, _ = decode_words(words)
-    outcome = RunOutcome(words, codes, counts_to_m(counts, optics_n), codes_to_volts(codes), device=device_dict(info))
+    width = (3,) if planar else ()
+    words = np.concatenate(words_parts) if words_parts else np.zeros((0,) + width, np.uint32)
+    codes = np.concatenate(codes_parts) if codes_parts else np.zeros((0,) + width, np.uint8)
+    pos = positions(words)
+    outcome = RunOutcome(words, codes, pos[:, 0] if planar else pos, codes_to_volts(codes), device=device_dict(info),
+                         pose=pos if planar else None)
     if st.fault not in (FaultCode.NONE,) and st.fault_tick >= 0:
         fault = {"code": st.fault.name.lower(), "tick": int(st.fault_tick), "t_s": st.fault_tick / fs,
                  "what": FAULT_TEXT.get(st.fault, st.fault.name)}
@@ -152,4 +175,5 @@ def device_dict(info) -> dict:
         "name": info.device_name, "firmware": info.firmware_version, "protocol": info.protocol_version,
         "fs_hz": info.fs_hz, "optics_n": info.optics_n, "buffer_capacity": info.buffer_capacity,
         "max_amp_v": info.max_amp_v, "max_freq_hz": info.max_freq_hz,
+        "stage": info.stage.name.lower(), "axes": info.axes, "channels": info.channels,
     }

@@ -47,3 +47,42 @@ def simulate_drive(profile: DeviceProfile, rec: Recording, setup: str | None = N
             "optics_n": profile.sensor.optics_n}
     return Recording(meta=meta, t_s=np.arange(len(volts)) / FS_HZ, drive_v=volts,
                      x_m=counts_to_m(counts, profile.sensor.optics_n), extra=extra, name=f"{rec.name}-sim")
+
+
+def simulate_planar_run(profile: DeviceProfile, spec, substeps: int | None = None):
+    """DA codes (n, 3), laser counts (n, 3) and measured poses (n, 3) of a whole planar run, exactly
+    as the emulator makes them."""
+    from idmbench.model.planar_bench import PlanarBenchModel
+    from idmbench.model.planar_drive import planar_da_codes
+    from idmbench.model.planar_sensor import counts_to_pose
+
+    codes = planar_da_codes(spec, 0, None, FS_HZ)
+    counts = PlanarBenchModel(profile, substeps).step(codes)
+    return codes, counts, counts_to_pose(counts, profile.planar_laser, profile.sensor.optics_n)
+
+
+def simulate_planar_drive(profile: DeviceProfile, rec, substeps: int | None = None):
+    """Replay a planar recording's three drive columns through the model; returns the model's recording."""
+    from idmbench.model.planar_bench import PlanarBenchModel
+    from idmbench.model.planar_sensor import counts_to_pose
+    from idmbench.recording import PlanarRecording, raw_columns
+
+    cols = [drive_to_codes(rec.drive_v[:, i], rec.extra.get(f"da{i + 1}_code")) for i in range(3)]
+    if all(c is not None for c in cols):
+        codes = np.column_stack(cols)
+        volts = codes_to_volts(codes)
+    else:
+        codes, volts = None, np.asarray(rec.drive_v, dtype=np.float64)
+    counts = PlanarBenchModel(profile, substeps).step_volts(volts)
+    extra = raw_columns(encode_words(counts), codes if codes is not None else np.zeros(counts.shape, np.uint8))
+    if codes is None:  # a drive that is not 8-bit DA codes has no DA columns
+        extra = {k: v for k, v in extra.items() if not k.startswith("da")}
+    g = profile.planar_laser
+    meta = {"stage": "planar", "source": "idmbench sim --drive", "replayed": rec.name, "fs_hz": int(FS_HZ),
+            "optics_n": profile.sensor.optics_n, "laser_baseline_m": g.baseline_m, "laser_mirror_offset_m": g.mirror_offset_m}
+    for key in ("cycles", "hold_s", "align_edges", "move") + tuple(f"ch{i}_{k}" for i in (1, 2, 3)
+                                                                 for k in ("wave", "amp_v", "freq_hz", "duty", "phase", "table_ticks")):
+        if key in rec.meta:
+            meta[key] = rec.meta[key]
+    return PlanarRecording(meta=meta, t_s=np.arange(len(volts)) / FS_HZ, drive_v=volts,
+                           pose=counts_to_pose(counts, g, profile.sensor.optics_n), extra=extra, name=f"{rec.name}-sim")

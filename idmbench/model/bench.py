@@ -15,6 +15,10 @@ from idmbench.model.profile import DeviceProfile
 from idmbench.model.sensor import LaserSensor
 
 
+DEFAULT_SUBSTEPS = 8
+"""Plant sub-steps per tick of the linear bench (benchmarks/plant_convergence.py shows 4 already converge)."""
+
+
 class BenchModel:
     """Stateful: :meth:`reset` puts the plant at rest and restarts the noise stream.
 
@@ -22,7 +26,7 @@ class BenchModel:
     forces; drive effects transform the commanded voltage before the amplifier.
     """
 
-    def __init__(self, profile: DeviceProfile, setup: str, substeps: int = 8, fs_hz: float = FS_HZ):
+    def __init__(self, profile: DeviceProfile, setup: str, substeps: int = DEFAULT_SUBSTEPS, fs_hz: float = FS_HZ):
         self.profile = profile
         self.setup = setup
         params, forces = profile.effects.plant(profile.plant)

@@ -439,6 +439,19 @@ class EffectSet:
             params = e.apply_plant(params, forces)
         return params, forces
 
+    def planar_plant(self, params):
+        """The planar stage's plant with the effects applied: (PlanarParams, ext force (fx, fy) N,
+        ext moment N m). Planar effects define ``apply_planar(params, force, moment)``; drive effects
+        act per channel (:meth:`drive_operator`); an effect of the 1-D slider or sensor is refused."""
+        force, moment = (0.0, 0.0), 0.0
+        for e in sorted(self.effects, key=lambda e: e.ORDER):
+            apply = getattr(e, "apply_planar", None)
+            if apply is not None:
+                params, force, moment = apply(params, force, moment)
+            elif type(e).apply_plant is not Effect.apply_plant or type(e).sensor_operator is not Effect.sensor_operator:
+                raise ValueError(f"[effects.{e.name}] acts on the linear bench's slider or laser, not on the planar stage")
+        return params, force, moment
+
     def drive_operator(self) -> DriveOperator | None:
         ops = [op for e in sorted(self.effects, key=lambda e: e.ORDER) if (op := e.operator()) is not None]
         return _Chain(ops) if ops else None

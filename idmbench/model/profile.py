@@ -8,9 +8,16 @@ Tables (every table and key optional; what is left out takes the nominal default
 ``[device]``  ``name``, ``buffer_capacity`` (samples), ``max_amp_v``, ``max_freq_hz``
 ``[effects.NAME]`` one table per effect of :mod:`idmbench.model.effects` with its parameters,
               e.g. ``[effects.tilt] angle_deg = 0.5`` (what the nominal model leaves out)
+``[stage]``   ``kind``: ``"linear"`` (the 1-D bench, default) or ``"planar"`` (the 2-D three-actuator
+              stage of thesis Ch. 3)
+``[planar]``  planar stage only: the :class:`~idmbench.model.planar_params.PlanarParams` fields
+              (plate M, I, R, mu, g, amp_cutoff_hz, friction, moment_factor; per-actuator m, k,
+              c, r, phi_deg, d as a number for all three or a list of three)
+``[planar_laser]`` planar stage only: ``baseline_m`` (distance of the two y beams), ``mirror_offset_m``
 ``[faults]``  ``beam_block_at_s`` (laser word invalid from that time on), ``crash_at_s`` (the
               emulator process dies), ``stall_at_s`` (it stops answering), times in s of bench
-              time; ``corrupt_rate`` / ``drop_rate`` (fraction of link bytes flipped / dropped,
+              time; ``beam_block_axis`` (planar: which axis is blocked, ``x``, ``y1`` or ``y2``);
+              ``corrupt_rate`` / ``drop_rate`` (fraction of link bytes flipped / dropped,
               both ways), ``link_seed``
 
 Parsing is strict: an unknown table or key, or a value of the wrong type, is refused with a
@@ -34,6 +41,10 @@ from idmbench.model.constants import DEFAULT_OPTICS_N, OPTICS_N, V_MAX
 from idmbench.model.drive import MAX_FREQ_HZ
 from idmbench.model.effects import EffectSet, effects_from_dict
 from idmbench.model.params import PlantParams
+from idmbench.model.planar_params import PlanarParams
+from idmbench.model.planar_sensor import AXES, LaserGeometry
+
+STAGE_KINDS = ("linear", "planar")
 
 
 class ProfileError(ValueError):
@@ -71,6 +82,7 @@ class FaultConfig:
     """
 
     beam_block_at_s: float | None = None
+    beam_block_axis: str = "x"
     crash_at_s: float | None = None
     stall_at_s: float | None = None
     corrupt_rate: float = 0.0
@@ -83,13 +95,29 @@ class FaultConfig:
 
 
 @dataclass(frozen=True)
+class StageConfig:
+    """Which bench the profile describes: ``linear`` (1-D) or ``planar`` (x, y, theta)."""
+
+    kind: str = "linear"
+
+
+@dataclass(frozen=True)
 class DeviceProfile:
+    """One bench: a linear profile uses ``plant``; a planar one ``planar`` and ``planar_laser``."""
+
+    stage: StageConfig = field(default_factory=StageConfig)
+    planar: PlanarParams = field(default_factory=PlanarParams)
+    planar_laser: LaserGeometry = field(default_factory=LaserGeometry)
     plant: PlantParams = field(default_factory=PlantParams)
     sensor: SensorConfig = field(default_factory=SensorConfig)
     device: DeviceConfig = field(default_factory=DeviceConfig)
     faults: FaultConfig = field(default_factory=FaultConfig)
     effects: EffectSet = field(default_factory=EffectSet)
     source: str = "<default>"
+
+    @property
+    def is_planar(self) -> bool:
+        return self.stage.kind == "planar"
 
 
 def _is_number(v: Any) -> bool:
@@ -117,7 +145,9 @@ def _check_table(table_name: str, raw: Any, cls: type) -> dict[str, Any]:
     return out
 
 
-_TABLES = {"plant": PlantParams, "sensor": SensorConfig, "device": DeviceConfig, "faults": FaultConfig}
+_TABLES = {"stage": StageConfig, "plant": PlantParams, "sensor": SensorConfig, "device": DeviceConfig,
+           "faults": FaultConfig, "planar_laser": LaserGeometry}
+_PLANAR_ONLY = ("planar", "planar_laser")
 
 
 def parse_profile(text: str, source: str = "<string>") -> DeviceProfile:
@@ -127,8 +157,8 @@ def parse_profile(text: str, source: str = "<string>") -> DeviceProfile:
     except tomllib.TOMLDecodeError as exc:
         raise ProfileError(f"not valid TOML: {exc}") from None
     for table in doc:
-        if table not in _TABLES and table != "effects":
-            raise ProfileError(f"[{table}]: unknown table (known: {', '.join(_TABLES)}, effects)")
+        if table not in _TABLES and table not in ("effects", "planar"):
+            raise ProfileError(f"[{table}]: unknown table (known: {', '.join(_TABLES)}, planar, effects)")
     try:
         effects = effects_from_dict(doc.get("effects", {}))
     except ValueError as exc:
@@ -139,12 +169,24 @@ def parse_profile(text: str, source: str = "<string>") -> DeviceProfile:
         try:
             parts[table] = cls(**values)
         except ValueError as exc:  # PlantParams range checks, message "plant.k must be > 0"
-            msg = str(exc)
-            if msg.startswith(f"{table}."):
-                key, _, rest = msg[len(table) + 1 :].partition(" ")
-                msg = f"[{table}] {key}: {rest}"
-            raise ProfileError(msg) from None
+            raise ProfileError(_table_message(table, exc)) from None
+    kind = parts["stage"].kind
+    if kind not in STAGE_KINDS:
+        raise ProfileError(f"[stage] kind: must be one of {', '.join(STAGE_KINDS)}, got {kind!r}")
+    if kind != "planar":
+        for table in _PLANAR_ONLY:
+            if table in doc:
+                raise ProfileError(f"[{table}]: only for a planar stage (add [stage] kind = \"planar\")")
+    planar_raw = doc.get("planar", {})
+    if not isinstance(planar_raw, dict):
+        raise ProfileError("[planar] must be a table")
+    try:
+        parts["planar"] = PlanarParams.from_dict(planar_raw)
+    except ValueError as exc:
+        raise ProfileError(_table_message("planar", exc)) from None
     s, d, f = parts["sensor"], parts["device"], parts["faults"]
+    if f.beam_block_axis not in AXES:
+        raise ProfileError(f"[faults] beam_block_axis: must be one of {', '.join(AXES)}, got {f.beam_block_axis!r}")
     if s.optics_n not in OPTICS_N:
         raise ProfileError(f"[sensor] optics_n: must be one of {OPTICS_N}, got {s.optics_n}")
     if s.noise_m < 0:
@@ -161,7 +203,18 @@ def parse_profile(text: str, source: str = "<string>") -> DeviceProfile:
     for key in ("corrupt_rate", "drop_rate"):
         if not 0 <= getattr(f, key) < 0.5:
             raise ProfileError(f"[faults] {key}: must be in [0, 0.5), got {getattr(f, key)}")
-    return DeviceProfile(plant=parts["plant"], sensor=s, device=d, faults=f, effects=effects, source=source)
+    return DeviceProfile(stage=parts["stage"], planar=parts["planar"], planar_laser=parts["planar_laser"],
+                         plant=parts["plant"], sensor=s, device=d, faults=f, effects=effects, source=source)
+
+
+def _table_message(table: str, exc: ValueError) -> str:
+    """A range check's "table.key must ..." as "[table] key: must ..."."""
+    msg = str(exc)
+    for prefix in (f"{table}.", f"[{table}] "):
+        if msg.startswith(prefix):
+            key, _, rest = msg[len(prefix):].partition(" ")
+            return f"[{table}] {key.rstrip(':')}: {rest}"
+    return f"[{table}] {msg}"
 
 
 def load_profile(path: str | Path | None) -> DeviceProfile:
