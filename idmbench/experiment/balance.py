@@ -3,10 +3,14 @@
 Thesis conclusion 2: forward and backward steps differ, so a pure direction needs adjusted
 voltages. Each channel drives a sawtooth whose *signed* amplitude a_i says both its sense
 (a > 0: forward, duty ``duty``; a < 0: backward, duty 1 - duty) and its size |a_i| (V). The
-channel with the largest push in the ideal (linear, frictionless) decomposition of the requested
-motion is held at ``max_amp_v``; the other two signed amplitudes are solved, on the model or on
-the bench, so that the measured per-cycle motion has no component across the direction and no
-rotation. The search is SciPy's bounded ``least_squares`` over the measured per-cycle motion.
+search starts from the ideal (linear, frictionless) decomposition of the requested motion and
+solves the three signed amplitudes, on the model or on the bench, so that the measured per-cycle
+motion has no component across the direction and no rotation, the largest kept at
+``max_amp_v`` (after every step the three are scaled together to it: fastest motion). The search is a damped Gauss-Newton iteration with a backtracking line search: the
+measured motion is a rough function of the amplitudes (the DA quantises them to 0.39 V and
+friction has a dead zone below the breakaway voltage), on which a trust-region solver's step
+control (SciPy's ``least_squares``) stalls at its first rejected step; central differences over
+2 V and halving steps until the residual drops do not.
 """
 
 from __future__ import annotations
@@ -25,6 +29,9 @@ MIN_AMP_V = 0.5
 
 JAC_STEP_V = 2.0
 """Central-difference step of the Jacobian, V: well above the DA's 0.39 V quantisation."""
+
+MAX_STEP_V = 25.0
+"""Largest change of the amplitudes in one iteration, V."""
 
 Evaluate = Callable[[PlanarDriveSpec], np.ndarray]
 """A run of a drive -> measured per-cycle motion (dx_m, dy_m, dtheta_rad), first cycle excluded."""
@@ -85,20 +92,17 @@ class BalanceResult:
 
 
 def balance(evaluate: Evaluate, params: PlanarParams, direction_deg: float, *, max_amp_v: float = 100.0,
-            freq_hz: float = 300.0, duty: float = 0.95, cycles: int = 16, plate_radius_m: float | None = None) -> BalanceResult:
+            freq_hz: float = 300.0, duty: float = 0.95, cycles: int = 16, plate_radius_m: float | None = None,
+            tol_nm: float = 0.5, max_iterations: int = 8) -> BalanceResult:
     """Find the signed channel amplitudes that move the plate along ``direction_deg`` without rotation.
 
     ``evaluate`` runs a drive (on the model or on the bench) and returns its per-cycle motion.
-    The residuals are the motion across the direction (m) and the rotation times the plate radius
-    (m), so both count alike.
+    The residuals are the motion across the direction and the rotation times the plate radius,
+    both per cycle in nm, so both count alike; the iteration stops below ``tol_nm``.
     """
-    from scipy.optimize import least_squares  # only the balancing needs SciPy's optimiser
-
     pushes = ideal_pushes(params, direction_deg)
-    lead = int(np.argmax(np.abs(pushes)))
-    start = pushes / abs(pushes[lead]) * max_amp_v
+    start = pushes / np.max(np.abs(pushes)) * max_amp_v
     start[np.abs(start) < MIN_AMP_V] = 0.0
-    free = [i for i in range(3) if i != lead]
     radius = params.R if plate_radius_m is None else plate_radius_m
     a = math.radians(direction_deg)
     calls = {"n": 0}
@@ -107,14 +111,9 @@ def balance(evaluate: Evaluate, params: PlanarParams, direction_deg: float, *, m
         calls["n"] += 1
         return np.asarray(evaluate(signed_spec(amps, freq_hz=freq_hz, duty=duty, cycles=cycles)), dtype=float)
 
-    def full(x: np.ndarray) -> np.ndarray:
-        amps = start.copy()
-        amps[free] = x
-        return amps
-
-    def residual(x: np.ndarray) -> np.ndarray:
-        m = measure(full(x))
-        return np.array([-m[0] * math.sin(a) + m[1] * math.cos(a), m[2] * radius])
+    def residual(m: np.ndarray) -> np.ndarray:
+        # across-direction motion and rotation x radius per cycle, in nm
+        return 1e9 * np.array([-m[0] * math.sin(a) + m[1] * math.cos(a), m[2] * radius])
 
     def jacobian(x: np.ndarray) -> np.ndarray:
         # the DA quantises amplitudes to 0.39 V: central differences over steps well above it
@@ -123,15 +122,35 @@ def balance(evaluate: Evaluate, params: PlanarParams, direction_deg: float, *, m
             hi, lo = x.copy(), x.copy()
             hi[j] = min(max_amp_v, x[j] + JAC_STEP_V)
             lo[j] = max(-max_amp_v, x[j] - JAC_STEP_V)
-            cols.append((residual(hi) - residual(lo)) / (hi[j] - lo[j]))
+            cols.append((residual(measure(hi)) - residual(measure(lo))) / (hi[j] - lo[j]))
         return np.column_stack(cols)
 
-    start_motion = measure(start)
-    sol = least_squares(residual, start[free], jac=jacobian, bounds=(-max_amp_v, max_amp_v), x_scale=10.0,
-                        xtol=1e-3, ftol=1e-4, max_nfev=12)
-    best = full(sol.x)
+    x = start.astype(float)
+    start_motion = motion = measure(x)
+    r = residual(motion)
+    for _ in range(max_iterations):
+        if np.max(np.abs(r)) < tol_nm:
+            break
+        # minimum-norm Gauss-Newton step in all three amplitudes, then all scaled so the largest
+        # stays at max_amp_v: a channel at its limit is balanced by easing the others
+        step = np.linalg.lstsq(jacobian(x), -r, rcond=None)[0]
+        norm = float(np.linalg.norm(step))
+        if norm > MAX_STEP_V:
+            step *= MAX_STEP_V / norm
+        for _ in range(5):  # backtrack until the residual drops
+            trial = x + step
+            trial *= max_amp_v / np.max(np.abs(trial))
+            m_trial = measure(trial)
+            if np.linalg.norm(residual(m_trial)) < np.linalg.norm(r):
+                x, motion, r = trial, m_trial, residual(m_trial)
+                break
+            step /= 2
+        else:
+            break  # no descent along the Gauss-Newton direction: as good as the roughness allows
+    best = x.copy()
     best[np.abs(best) < MIN_AMP_V] = 0.0
-    motion = measure(best)
+    if not np.array_equal(best, x):
+        motion = measure(best)
     return BalanceResult(direction_deg=float(direction_deg) % 360.0, amps_v=tuple(float(v) for v in best),
                          per_cycle=tuple(float(v) for v in motion), start_per_cycle=tuple(float(v) for v in start_motion),
                          start_amps_v=tuple(float(v) for v in start), evaluations=calls["n"])
