@@ -76,3 +76,10 @@ def test_dry_run_validates_and_touches_nothing(tmp_path):
     r = run_cli("session", "run", ROOT / "configs/sessions/smoke.toml", "--dry-run", "--out", tmp_path / "o")
     assert r.returncode == 0 and "4 steps valid" in r.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_planar_session_validates_every_step_in_a_dry_run():
+    r = run_cli("session", "run", ROOT / "configs/sessions/planar.toml", "--dry-run", "--json")
+    assert r.returncode == 0, r.stderr
+    obj = json.loads(r.stdout)
+    assert obj["valid"] and obj["steps"] == ["experiment-1", "rotation-cw", "direction-150-model", "balance-plus-x"]

@@ -38,11 +38,11 @@ else:  # pragma: no cover
 from idmbench import __version__
 from idmbench.errors import ConfigError
 
-STEP_COMMANDS = ("run", "sim", "identify", "diagnose", "characterize")
+STEP_COMMANDS = ("run", "sim", "identify", "diagnose", "characterize", "balance")
 STEP_TIMEOUT_S = 1800.0
 # where each command writes what it produces, so every file of the session lands in its folder
 OUTPUT_OPTION = {"run": ("out", ".csv"), "sim": ("out", ".csv"), "identify": ("out", ".toml"),
-                 "characterize": ("out", ""), "diagnose": ("report", "")}
+                 "characterize": ("out", ""), "diagnose": ("report", ""), "balance": ("out", ".csv")}
 
 
 @dataclass(frozen=True)
