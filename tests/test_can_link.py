@@ -313,3 +313,14 @@ def test_emulated_adapter_answers_slcan_commands_like_a_canable():
     finally:
         os.close(r)
         os.close(w)
+
+
+def test_a_planar_run_over_can_is_identical_to_the_host_model(tmp_path):
+    out, ref = tmp_path / "can.csv", tmp_path / "sim.csv"
+    args = ["--stage", "planar", "--move", "+y", "--cycles", "12"]
+    r = run_cli("run", *args, "--link", "can", "--fd", "--out", out)
+    assert r.returncode == 0, r.stderr
+    assert run_cli("sim", *args, "--out", ref).returncode == 0
+    a, b = read_recording(out, stage="planar"), read_recording(ref, stage="planar")
+    for key in ("word_x", "word_y1", "word_y2", "da1_code", "da2_code", "da3_code"):
+        assert np.array_equal(a.extra[key], b.extra[key]), key
