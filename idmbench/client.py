@@ -2,20 +2,29 @@
 
 A request is retransmitted (same sequence number, same bytes) when no valid reply arrives within
 the retransmission timeout (RTO, adapted to the measured round trip, doubled on each retry);
-the device answers a duplicate from its reply cache without executing it again. The client gives
-up with :class:`LinkTimeout` when the device sent nothing at all for ``stall_s`` (a crashed or
-hung device is noticed within 1 s by default), or after ``max_retransmissions`` for one request
-(a link too noisy to recover).
+the device answers a duplicate from its reply cache without executing it again. While the bytes
+of a reply are arriving (a long Data reply over a slow link) the timer restarts with each
+chunk, so a reply in flight is not retransmitted for nothing.
+
+The client gives up with :class:`LinkTimeout` when the device sent nothing at all for
+``stall_s`` *and* so many attempts in a row went unanswered that a live device would have
+answered one of them with probability ``1 - STALL_FALSE_ALARM``: on a clean link a crashed or
+hung device is noticed after ``stall_s`` (1 s by default); on a noisy link, where a fraction of
+our requests reaches the device damaged and is rightly ignored by it, a few more silent attempts
+are needed (the fraction is measured as the session goes). It gives up with :class:`LinkNoisy`
+after ``max_retransmissions`` for one request (a link too noisy to recover).
 """
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
-from idmbench.errors import DeviceRefused, LinkNoisy, LinkTimeout
+from idmbench.errors import DeviceRefused, LinkError, LinkNoisy, LinkTimeout
 from idmbench.model.drive import WaveSpec
 from idmbench.protocol import (
     Ack,
@@ -25,6 +34,7 @@ from idmbench.protocol import (
     GetStatus,
     Hello,
     HelloReply,
+    MAX_WIRE_FRAME,
     HostConnection,
     Nak,
     Read,
@@ -44,6 +54,14 @@ SETUP_CODES = {s.name.lower(): s for s in Setup}
 _GARBLED = object()
 RTO_MIN_S = 0.05  # a Configure that builds a new plant takes a few ms; garbled replies are retried at once anyway
 RTO_MAX_S = 0.2
+STALL_FALSE_ALARM = 1e-9  # chance that a live device on this link is declared stalled, per request
+SILENT_PRIOR = (1, 50)  # silent attempts / attempts assumed before any were measured (2 %)
+MAX_STALL_PROBES = 50  # on a hopeless link give up after this many silent attempts anyway
+MAX_RETRANSMISSIONS = 50
+"""Per request. With a chance p that one attempt gets its reply through, a live link gives up
+with probability (1 - p) ** 51: 1e-18 at 1 % of bytes corrupted both ways (p ~ 0.55 for a
+4-sample read), but 12 % per request at 5 % (p ~ 0.04): such a link is reported as too noisy
+within seconds instead of crawling for hours."""
 
 
 @dataclass
@@ -60,10 +78,13 @@ class BenchClient:
     transport : the byte link
     stall_s : give up when the device sent no byte for this long while we wait, s
     max_retransmissions : give up on one request after this many retransmissions
+    clock : monotonic time in s (a simulated link passes its virtual clock)
     """
 
-    def __init__(self, transport: Transport, stall_s: float = 1.0, max_retransmissions: int = 200):
+    def __init__(self, transport: Transport, stall_s: float = 1.0, max_retransmissions: int = MAX_RETRANSMISSIONS,
+                 clock: Callable[[], float] = time.monotonic):
         self.transport = transport
+        self._clock = clock
         self.stall_s = stall_s
         self.max_retransmissions = max_retransmissions
         self.conn = HostConnection()
@@ -71,10 +92,26 @@ class BenchClient:
         self.stats = LinkStats()
         self.last_retransmissions = 0
         self._srtt = 0.005
+        self._attempts = 0  # transmissions of requests (first sends and retransmissions)
+        self._silent = 0  # ... after which not one byte came back before the next one
+        self._rx_bytes = 0
 
     @property
     def rto_s(self) -> float:
         return min(RTO_MAX_S, max(RTO_MIN_S, 4 * self._srtt))
+
+    @property
+    def silent_fraction(self) -> float:
+        """Measured fraction of our transmissions that got no byte back (damaged or lost on the
+        way to the device), with a 2 % prior worth 50 transmissions."""
+        return (self._silent + SILENT_PRIOR[0]) / (self._attempts + SILENT_PRIOR[1])
+
+    @property
+    def stall_probes(self) -> int:
+        """Silent attempts in a row after which a device is taken for stalled: the smallest n
+        with ``silent_fraction ** n < STALL_FALSE_ALARM`` (1 on a clean link, 13 at 20 %)."""
+        p = self.silent_fraction
+        return max(1, min(MAX_STALL_PROBES, math.ceil(math.log(STALL_FALSE_ALARM) / math.log(p))))
 
     # -- request/reply with retransmission -------------------------------------------------
     def request(self, msg, max_retransmissions: int | None = None):
@@ -95,14 +132,25 @@ class BenchClient:
 
     def _exchange(self, msg, seq: int, wire: bytes, budget: int):
         self.stats.requests += 1
-        t_sent = time.monotonic()
+        t_sent = self._clock()
         self._last_rx = t_sent
         self.transport.write(wire)
         rto = self.rto_s
         attempts = 0
+        silent_run = 0  # attempts in a row that got no byte back
+        # the stall threshold uses the link as measured before this request: a streak must not
+        # raise its own estimate (a dead device would then never be declared dead)
+        probes = self.stall_probes
         while True:
+            rx_before = self._rx_bytes
             reply = self._await(seq, rto)
-            now = time.monotonic()
+            now = self._clock()
+            self._attempts += 1
+            if self._rx_bytes > rx_before:
+                silent_run = 0
+            else:
+                self._silent += 1
+                silent_run += 1
             garbled = reply is _GARBLED
             if reply is not None and not garbled:
                 if attempts == 0:  # Karn: only unambiguous samples update the round-trip estimate
@@ -110,10 +158,12 @@ class BenchClient:
                 self.last_retransmissions = attempts
                 if isinstance(reply, Nak):
                     raise DeviceRefused(f"device refused {type(msg).__name__}: {reply.detail or reply.error.name}", int(reply.error))
+                self._check_answers(msg, reply)
                 return reply
-            if now - self._last_rx >= self.stall_s:
+            if now - self._last_rx >= self.stall_s and silent_run >= probes:
                 raise LinkTimeout(f"no answer from the device on {self.transport.description} to "
-                                  f"{type(msg).__name__} for {self.stall_s:.1f} s (stalled or gone)")
+                                  f"{type(msg).__name__} for {now - self._last_rx:.1f} s, {silent_run} attempts "
+                                  f"(stalled or gone)")
             if attempts >= budget:
                 st = self.conn.stats
                 raise LinkNoisy(f"gave up on {type(msg).__name__} after {attempts} retransmissions: link too noisy "
@@ -130,10 +180,21 @@ class BenchClient:
         st = self.conn.stats
         return st.get("crc_errors", 0) + st.get("cobs_errors", 0) + st.get("oversize", 0) + st.get("too_short", 0)
 
+    @staticmethod
+    def _check_answers(msg, reply) -> None:
+        """Defence in depth: a Data reply must be the samples asked for (never a wrong row)."""
+        if isinstance(msg, Read) and isinstance(reply, Data) and (reply.start != msg.start or len(reply.words) > msg.max_count):
+            raise LinkError(f"device answered Read(start={msg.start}, max_count={msg.max_count}) with "
+                            f"{len(reply.words)} samples from {reply.start}: protocol error")
+
     def _await(self, seq: int, timeout_s: float):
-        """The reply to ``seq``; None on timeout; _GARBLED when a damaged frame arrived instead."""
-        deadline = time.monotonic() + timeout_s
+        """The reply to ``seq``; None on timeout; _GARBLED when a damaged frame arrived instead.
+
+        The timeout restarts whenever bytes arrive while a frame is incomplete (a long reply in
+        flight), for at most one maximal frame's worth of bytes per wait."""
+        deadline = self._clock() + timeout_s
         errors = self.framing_errors
+        received = 0
         while True:
             ev = self.conn.next_event()
             while ev is not None:
@@ -142,13 +203,17 @@ class BenchClient:
                 ev = self.conn.next_event()
             if self.framing_errors > errors:
                 return _GARBLED
-            left = deadline - time.monotonic()
+            if received and self.conn.receiving and received <= MAX_WIRE_FRAME:
+                deadline = max(deadline, self._last_rx + timeout_s)  # part of a frame is in: wait for the rest
+            left = deadline - self._clock()
             if left <= 0:
                 return None
             data = self.transport.read_some(left)
             if data:
-                self._last_rx = time.monotonic()  # even corrupted bytes prove the device is alive
+                self._last_rx = self._clock()  # even corrupted bytes prove the device is alive
                 self.conn.receive_data(data)
+                received += len(data)
+                self._rx_bytes += len(data)
 
     # -- commands ------------------------------------------------------------------------------
     def hello(self) -> HelloReply:

@@ -185,10 +185,10 @@ def test_conversation_through_line_noise() -> None:
     assert host.stats["frames_ok"] == 5
 
 
-def test_seq_wraps_after_255() -> None:
-    host, dev = HostConnection(first_seq=250), MiniDevice()
+def test_seq_wraps_after_65535() -> None:
+    host, dev = HostConnection(first_seq=65530), MiniDevice()
     seqs = [transact(host, dev, GetStatus()).seq for _ in range(10)]
-    assert seqs == [250, 251, 252, 253, 254, 255, 0, 1, 2, 3]
+    assert seqs == [65530, 65531, 65532, 65533, 65534, 65535, 0, 1, 2, 3]
     assert len(dev.executed) == 10  # same bytes, different seq: executed every time
     assert host.next_seq == 4
 
@@ -394,7 +394,7 @@ def test_host_misuse() -> None:
         host.send(GetStatus())  # stop-and-wait
     with pytest.raises(LocalProtocolError):
         host.resend(seq + 1)
-    for bad in (-1, 256, True, "0"):
+    for bad in (-1, 65536, True, "0"):
         with pytest.raises(LocalProtocolError):
             HostConnection(first_seq=bad)
 

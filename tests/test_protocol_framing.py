@@ -100,8 +100,8 @@ def test_cobs_block_boundaries(n: int) -> None:
 
 
 def test_cobs_worst_case_fits_max_encoded() -> None:
-    assert len(cobs_encode(b"\x01" * MAX_BODY)) == MAX_ENCODED == 8232
-    assert MAX_WIRE_FRAME == 8234
+    assert len(cobs_encode(b"\x01" * MAX_BODY)) == MAX_ENCODED == 8233
+    assert MAX_WIRE_FRAME == 8235
 
 
 def test_cobs_decode_accepts_noncanonical_trailing_01() -> None:
@@ -141,23 +141,23 @@ def test_crc_matches_bitwise_reference(data: bytes) -> None:
 
 
 def test_frame_layout_worked_example() -> None:
-    # the example of docs/protocol.md: GetStatus (type 0x06), seq 0x2A, empty payload
-    body = encode_body(0x06, 0x2A, b"")
-    assert body[:3] == b"\x01\x06\x2a"
-    assert struct.unpack("<I", body[3:])[0] == zlib.crc32(b"\x01\x06\x2a")
-    wire = encode_frame(0x06, 0x2A)
+    # the example of docs/protocol.md: GetStatus (type 0x06), seq 0x012A, empty payload
+    body = encode_body(0x06, 0x012A, b"")
+    assert body[:4] == b"\x02\x06\x2a\x01"  # version 2, type, seq u16 little-endian
+    assert struct.unpack("<I", body[4:])[0] == zlib.crc32(b"\x02\x06\x2a\x01")
+    wire = encode_frame(0x06, 0x012A)
     assert wire == b"\x00" + cobs_encode(body) + b"\x00"
-    assert crc32_bitwise(b"\x01\x06\x2a") == 0x7362DD75
-    assert wire.hex(" ") == "00 08 01 06 2a 75 dd 62 73 00"
+    assert crc32_bitwise(b"\x02\x06\x2a\x01") == 0x97AC979B
+    assert wire.hex(" ") == "00 09 02 06 2a 01 9b 97 ac 97 00"
 
 
 def test_frame_layout_worked_example_with_zeros() -> None:
     # docs/protocol.md: Read(start=4096, max_count=1600), type 0x09, seq 0x2B
     payload = bytes.fromhex("00 10 00 00 00 00 00 00 40 06 00 00")
     body = encode_body(0x09, 0x2B, payload)
-    assert body.hex(" ") == "01 09 2b 00 10 00 00 00 00 00 00 40 06 00 00 5d 33 a6 a5"
+    assert body.hex(" ") == "02 09 2b 00 00 10 00 00 00 00 00 00 40 06 00 00 28 da 5a ae"
     wire = encode_frame(0x09, 0x2B, payload)
-    assert wire.hex(" ") == "00 04 01 09 2b 02 10 01 01 01 01 01 03 40 06 01 05 5d 33 a6 a5 00"
+    assert wire.hex(" ") == "00 04 02 09 2b 01 02 10 01 01 01 01 01 03 40 06 01 05 28 da 5a ae 00"
     assert feed_whole(wire)[0] == [Frame(0x09, 0x2B, payload)]
 
 
@@ -176,12 +176,12 @@ def test_decode_body_checks() -> None:
     with pytest.raises(RemoteProtocolError):
         decode_body(good[:6])
     with pytest.raises(RemoteProtocolError):
-        decode_body(encode_body(0x82, 7, b"abc", version=2))
+        decode_body(encode_body(0x82, 7, b"abc", version=1))  # a version-1 frame
 
 
 @pytest.mark.parametrize(
     "args",
-    [(256, 0, b""), (-1, 0, b""), (1, 256, b""), (1, -1, b""), (1, True, b""), (1, 0, bytes(MAX_PAYLOAD + 1))],
+    [(256, 0, b""), (-1, 0, b""), (1, 65536, b""), (1, -1, b""), (1, True, b""), (1, 0, bytes(MAX_PAYLOAD + 1))],
 )
 def test_encode_frame_rejects_bad_values(args) -> None:
     with pytest.raises(LocalProtocolError):
@@ -299,7 +299,7 @@ def test_receive_accepts_bytearray_and_memoryview() -> None:
 frames_st = st.builds(
     Frame,
     msg_type=st.integers(0, 255),
-    seq=st.integers(0, 255),
+    seq=st.integers(0, 65535),
     payload=st.binary(max_size=600),
 )
 

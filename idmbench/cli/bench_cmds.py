@@ -148,7 +148,11 @@ def _report(result, as_json: bool, title: str) -> None:
     rows = [
         ("samples", f"{s.samples} ({s.duration_s:.4f} s)"),
         ("net travel", output.fmt_m(s.net_travel_m)),
-        ("mean step / cycle", f"{output.fmt_m(s.mean_step_m)} +- {output.fmt_m(s.step_std_m)} (spread over {s.cycles} cycles)"),
+        ("mean step / cycle", f"{output.fmt_m(s.mean_step_m)} (net travel / {s.cycles} cycles)"),
+        ("first step", output.fmt_m(s.first_step_m) if s.first_step_m is not None else "- (no full cycle)"),
+        ("step pattern", (" / ".join(output.fmt_m(v) for v in s.step_pattern_m) + f" +- {output.fmt_m(s.step_std_m)} "
+                          f"({len(s.step_pattern_m)}-cycle pattern after the first, slider at rest before each fast edge)")
+         if s.step_pattern_m else "- (fewer than 3 cycles)"),
         ("faults", "; ".join(f"{f['what']} at tick {f['tick']} ({f['t_s']:.5f} s)" for f in result.faults) or "none"),
         ("recording", str(result.out) if result.out else "-"),
     ]

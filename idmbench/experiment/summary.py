@@ -1,21 +1,40 @@
-"""What a run did: net travel and the step per cycle (pure numerics)."""
+"""What a run did: net travel and the step per cycle (pure numerics).
+
+Steps are measured where the slider rests. In a stick-slip drive the slider sticks during the
+slow part of the waveform and moves (rings) only after each fast edge, so the position sampled
+just before a fast edge is a rest position; sampled at cycle starts instead, it is still
+moving and the per-cycle "steps" spread by hundreds of nm that are only the sampling phase.
+When the drive frequency is not a divisor of the sample rate (300 Hz at 20 kHz = 66.67 ticks
+per cycle) the fast edge falls on a different tick phase each cycle and the steps repeat in a
+short pattern (3 cycles there): :attr:`RunSummary.step_pattern_m` shows it.
+"""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from fractions import Fraction
 
 import numpy as np
 
 from idmbench.model.drive import WaveSpec
+
+MAX_PATTERN_CYCLES = 12
+"""Longest step pattern reported; a drive whose tick phase repeats more slowly gets one mean."""
 
 
 @dataclass(frozen=True)
 class RunSummary:
     """Summary of one recording (SI units).
 
-    ``mean_step_m`` is net travel / cycles; ``step_std_m`` is the spread of the per-cycle steps,
-    each measured between the samples at the starts of consecutive cycles (so a 300 Hz run at
-    20 kHz shows its real 3-cycle pattern in the spread, not noise).
+    ``mean_step_m`` is net travel / cycles (first sample to last: it includes the first cycle
+    and whatever the slider did after the last edge). ``steps_m`` are the rest-to-rest steps
+    (see :func:`rest_indices`): step k from just before cycle k's fast edge to just before cycle
+    k+1's. ``first_step_m`` is step 0 (the first cycle starts from rest, so it differs);
+    ``step_pattern_m[j]`` the mean of steps k >= 1 with k mod p = j, p = the cycles after which
+    the edge's tick phase repeats (:func:`pattern_cycles`: 3 for 300 Hz at 20 kHz); and
+    ``step_std_m`` the spread of the steps k >= 1 about their pattern value (what the bench
+    varies beyond the sampling pattern: noise, drift, quantisation of the position word).
     """
 
     samples: int
@@ -25,6 +44,8 @@ class RunSummary:
     mean_step_m: float
     step_std_m: float
     steps_m: tuple[float, ...]
+    first_step_m: float | None = None
+    step_pattern_m: tuple[float, ...] = ()
 
     def as_dict(self) -> dict:
         return {
@@ -34,6 +55,8 @@ class RunSummary:
             "cycles": self.cycles,
             "mean_step_m": self.mean_step_m,
             "step_std_m": self.step_std_m,
+            "first_step_m": self.first_step_m,
+            "step_pattern_m": list(self.step_pattern_m),
         }
 
 
@@ -47,20 +70,75 @@ def cycle_start_indices(spec: WaveSpec, n_samples: int, fs_hz: float) -> np.ndar
     return np.minimum(idx, max(0, n_samples - 1))
 
 
+def fast_edge_phase(spec: WaveSpec) -> float:
+    """Phase (fraction of a cycle, 0..1) where the fast edge of each cycle begins.
+
+    Sawtooth: the shorter of its two ramps is the fast one (duty 0.95: the fall at phase 0.95;
+    duty 0.05: the rise at phase 0). Square: its edge at phase 0. Other waves have no fast edge;
+    phase 0 (the cycle start) is used.
+    """
+    if spec.wave == "sawtooth" and spec.duty >= 0.5:
+        return float(spec.duty)
+    return 0.0
+
+
+def rest_indices(spec: WaveSpec, n_samples: int, fs_hz: float) -> np.ndarray:
+    """Sample index where the slider rests in each cycle: just before that cycle's fast edge.
+
+    The sample of tick i is taken before that tick's DA code is applied (ISR order word ->
+    buffer -> DA), so the first tick of a fast edge still shows the rest position. Only indices
+    inside the recording are returned (a run cut short keeps the edges it recorded). Steps are
+    ``np.diff(x[rest_indices(...)])``: step k spans cycle k's fast edge and the slow part that
+    follows it, so a run of C cycles gives C - 1 steps (after the last edge the drive holds or
+    stops: that motion is not a cycle's step). Units: ticks (= sample indices). For a multi-axis
+    drive call it per channel with that channel's spec.
+    """
+    if spec.wave == "table":
+        period = float(len(spec.table))
+    else:
+        period = fs_hz / spec.freq_hz
+    phase = fast_edge_phase(spec)
+    cycles = int(spec.cycles)
+    # first tick whose phase frac(i / period) reaches the edge phase (1e-9: exact ticks count)
+    edges = np.array([math.ceil((k + phase) * period - 1e-9) for k in range(cycles)], dtype=np.int64)
+    return edges[edges < n_samples]
+
+
+def pattern_cycles(spec: WaveSpec, fs_hz: float) -> int:
+    """Cycles after which the fast edge falls on the same tick phase again (3 for 300 Hz at
+    20 kHz); 1 when that is longer than MAX_PATTERN_CYCLES (the steps are then averaged)."""
+    if spec.wave == "table":
+        return 1
+    p = Fraction(fs_hz / spec.freq_hz).limit_denominator(10_000).denominator
+    return p if p <= MAX_PATTERN_CYCLES else 1
+
+
 def summarize(x_m: np.ndarray, spec: WaveSpec, fs_hz: float) -> RunSummary:
     """Summary of a run's positions (m); a run cut short by a fault counts only its whole cycles."""
     x = np.asarray(x_m, dtype=np.float64)
     n = len(x)
     net = float(x[-1] - x[0]) if n else 0.0
     starts = cycle_start_indices(spec, n, fs_hz) if n else np.zeros(1, np.int64)
-    steps = np.diff(x[starts]) if n else np.zeros(0)
     cycles = int(spec.cycles) if n >= spec.total_ticks(fs_hz) else max(1, len(starts) - 1)
+    rest = rest_indices(spec, n, fs_hz)
+    steps = np.diff(x[rest]) if len(rest) > 1 else np.zeros(0)
+    first = float(steps[0]) if len(steps) else None
+    later = steps[1:]
+    pattern: tuple[float, ...] = ()
+    spread = 0.0
+    if len(later):
+        p = min(pattern_cycles(spec, fs_hz), len(later))
+        k = np.arange(1, len(steps))
+        pattern = tuple(float(np.mean(later[k % p == j])) for j in range(p))
+        spread = float(np.std(later - np.asarray(pattern)[k % p]))
     return RunSummary(
         samples=n,
         duration_s=n / fs_hz,
         net_travel_m=net,
         cycles=cycles,
         mean_step_m=net / cycles,
-        step_std_m=float(np.std(steps)) if len(steps) else 0.0,
+        step_std_m=spread,
         steps_m=tuple(float(s) for s in steps),
+        first_step_m=first,
+        step_pattern_m=pattern,
     )

@@ -18,6 +18,7 @@ from idmbench.protocol.framing import (
     CRC_SIZE,
     FRAME_STAT_KEYS,
     HEADER_SIZE,
+    SEQ_MODULUS,
     MAX_BODY,
     MAX_ENCODED,
     MAX_PAYLOAD,
@@ -99,6 +100,7 @@ __all__ = [
     # framing
     "PROTOCOL_VERSION",
     "HEADER_SIZE",
+    "SEQ_MODULUS",
     "CRC_SIZE",
     "MAX_PAYLOAD",
     "MAX_BODY",

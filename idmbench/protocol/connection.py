@@ -30,7 +30,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from idmbench.protocol.errors import LocalProtocolError, RemoteProtocolError
-from idmbench.protocol.framing import Frame, FrameDecoder, encode_frame
+from idmbench.protocol.framing import SEQ_MODULUS, Frame, FrameDecoder, encode_frame
 from idmbench.protocol.messages import (
     MalformedMessage,
     Message,
@@ -90,14 +90,14 @@ def _decode_frame(frame: Frame, counters: dict[str, int]) -> Message:
 class HostConnection:
     """Host end of the link. One request outstanding at a time (stop-and-wait).
 
-    ``first_seq`` is the seq of the first request (0..255; later ones count up, wrapping at 256).
+    ``first_seq`` is the seq of the first request (0..65535; later ones count up, wrapping at 65536).
     A host session must begin with :class:`Hello`: it is harmless if the device answers it from
     its duplicate cache (left over from a previous session that ended with the same seq).
     """
 
     def __init__(self, first_seq: int = 0) -> None:
-        if isinstance(first_seq, bool) or not isinstance(first_seq, int) or not 0 <= first_seq <= 255:
-            raise LocalProtocolError(f"first_seq must be in 0..255, got {first_seq!r}")
+        if isinstance(first_seq, bool) or not isinstance(first_seq, int) or not 0 <= first_seq < SEQ_MODULUS:
+            raise LocalProtocolError(f"first_seq must be in 0..{SEQ_MODULUS - 1}, got {first_seq!r}")
         self._decoder = FrameDecoder()
         self._next_seq = first_seq
         self._outstanding: int | None = None
@@ -116,6 +116,11 @@ class HostConnection:
     def outstanding_request(self) -> RequestMessage | None:
         """The request awaiting its reply, or ``None``."""
         return self._outstanding_request
+
+    @property
+    def receiving(self) -> bool:
+        """True while bytes of an unterminated frame are buffered (a reply may be arriving)."""
+        return self._decoder.buffered > 0
 
     @property
     def next_seq(self) -> int:
@@ -146,7 +151,7 @@ class HostConnection:
         msg_type, payload = encode_message(request)
         seq = self._next_seq
         wire = encode_frame(msg_type, seq, payload)
-        self._next_seq = (seq + 1) & 0xFF
+        self._next_seq = (seq + 1) % SEQ_MODULUS
         self._outstanding = seq
         self._outstanding_request = request
         self._outstanding_wire = wire

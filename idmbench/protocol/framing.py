@@ -2,7 +2,7 @@
 
 On the wire every frame is ``0x00 || COBS(body) || 0x00`` where::
 
-    body = version:u8 | msg_type:u8 | seq:u8 | payload[0..MAX_PAYLOAD] | crc32:u32 LE
+    body = version:u8 | msg_type:u8 | seq:u16 LE | payload[0..MAX_PAYLOAD] | crc32:u32 LE
 
 and the CRC-32 is ``zlib.crc32(version | msg_type | seq | payload)`` (CRC-32/ISO-HDLC). The
 leading 0x00 terminates whatever garbage a receiver may have buffered, so the frame that follows
@@ -25,6 +25,7 @@ from idmbench.protocol.errors import LocalProtocolError, RemoteProtocolError
 __all__ = [
     "PROTOCOL_VERSION",
     "HEADER_SIZE",
+    "SEQ_MODULUS",
     "CRC_SIZE",
     "MAX_PAYLOAD",
     "MAX_BODY",
@@ -41,11 +42,15 @@ __all__ = [
     "encode_frame",
 ]
 
-PROTOCOL_VERSION = 1
-"""Value of the first header byte. Frames with any other value are dropped (``bad_version``)."""
+PROTOCOL_VERSION = 2
+"""Value of the first header byte. Frames with any other value are dropped (``bad_version``).
+Version 2 widened seq from 8 to 16 bits (docs/protocol.md, section 6)."""
 
-HEADER_SIZE = 3
-"""version, msg_type, seq."""
+HEADER_SIZE = 4
+"""version u8, msg_type u8, seq u16 little-endian."""
+
+SEQ_MODULUS = 1 << 16
+"""Sequence numbers count 0 .. SEQ_MODULUS - 1 and wrap."""
 
 CRC_SIZE = 4
 
@@ -53,16 +58,17 @@ MAX_PAYLOAD = 8192
 """Largest payload (bytes between header and CRC) a frame may carry."""
 
 MAX_BODY = HEADER_SIZE + MAX_PAYLOAD + CRC_SIZE
-"""8199: largest decoded frame body."""
+"""8200: largest decoded frame body."""
 
 MAX_ENCODED = MAX_BODY + MAX_BODY // 254 + 1
-"""8232: largest COBS encoding of a body (worst-case COBS overhead is 1 + n // 254 bytes)."""
+"""8233: largest COBS encoding of a body (worst-case COBS overhead is 1 + n // 254 bytes)."""
 
 MAX_WIRE_FRAME = MAX_ENCODED + 2
-"""8234: largest frame on the wire, both 0x00 delimiters included."""
+"""8235: largest frame on the wire, both 0x00 delimiters included."""
 
 _MIN_BODY = HEADER_SIZE + CRC_SIZE
 _CRC = struct.Struct("<I")
+_HEADER = struct.Struct("<BBH")
 
 FRAME_STAT_KEYS = (
     "frames_ok",
@@ -133,21 +139,21 @@ def cobs_decode(data: bytes) -> bytes:
 
 
 def encode_body(msg_type: int, seq: int, payload: bytes, version: int = PROTOCOL_VERSION) -> bytes:
-    """``version | msg_type | seq | payload | crc32 LE`` (the frame body before COBS)."""
-    for name, value in (("version", version), ("msg_type", msg_type), ("seq", seq)):
-        if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 255:
-            raise LocalProtocolError(f"frame {name} must be an int in 0..255, got {value!r}")
+    """``version | msg_type | seq (u16 LE) | payload | crc32 LE`` (the frame body before COBS)."""
+    for name, value, top in (("version", version, 255), ("msg_type", msg_type, 255), ("seq", seq, SEQ_MODULUS - 1)):
+        if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= top:
+            raise LocalProtocolError(f"frame {name} must be an int in 0..{top}, got {value!r}")
     payload = bytes(payload)
     if len(payload) > MAX_PAYLOAD:
         raise LocalProtocolError(f"payload of {len(payload)} bytes exceeds MAX_PAYLOAD={MAX_PAYLOAD}")
-    head = bytes((version, msg_type, seq)) + payload
+    head = _HEADER.pack(version, msg_type, seq) + payload
     return head + _CRC.pack(crc32(head))
 
 
 def encode_frame(msg_type: int, seq: int, payload: bytes = b"") -> bytes:
     """The complete wire bytes of one frame: ``0x00 || COBS(body) || 0x00``.
 
-    Raises :class:`LocalProtocolError` if ``msg_type`` or ``seq`` is not in 0..255 or the payload
+    Raises :class:`LocalProtocolError` if ``msg_type`` is not in 0..255, ``seq`` not in 0..65535, or the payload
     is longer than :data:`MAX_PAYLOAD`.
     """
     return b"\x00" + cobs_encode(encode_body(msg_type, seq, payload)) + b"\x00"
@@ -183,7 +189,8 @@ def _parse_body(body: bytes) -> Frame | str:
         return "crc_errors"
     if body[0] != PROTOCOL_VERSION:
         return "bad_version"
-    return Frame(msg_type=body[1], seq=body[2], payload=bytes(body[HEADER_SIZE : n - CRC_SIZE]))
+    _, msg_type, seq = _HEADER.unpack_from(body)
+    return Frame(msg_type=msg_type, seq=seq, payload=bytes(body[HEADER_SIZE : n - CRC_SIZE]))
 
 
 def decode_body(body: bytes) -> Frame:
