@@ -82,7 +82,7 @@ class NoisyChannel:
 
 class SimDevice:
     """The emulator's request loop (firmware_sim/shell.py _answer) on a DeviceSession, logging
-    every request it executes (``executed``: list of (seq, message))."""
+    every request it executes (``executed``: list of (seq, message, reply))."""
 
     def __init__(self, profile: DeviceProfile | None = None) -> None:
         self.session = DeviceSession(profile or DeviceProfile())
@@ -111,8 +111,9 @@ class SimDevice:
         self.conn.receive_data(data)
         out = bytearray()
         while (ev := self.conn.next_event()) is not None:
-            self.executed.append((ev.seq, ev.message))
-            out += self.conn.send_reply(ev.seq, self.session.handle(ev.message))
+            reply = self.session.handle(ev.message)
+            self.executed.append((ev.seq, ev.message, reply))
+            out += self.conn.send_reply(ev.seq, reply)
         out += self.conn.pending_output()
         return bytes(out)
 
