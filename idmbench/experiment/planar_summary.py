@@ -8,16 +8,16 @@ them. The first step (the plate starts from rest, the counter-masses too) is rep
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
-from fractions import Fraction
 
 import numpy as np
 
+from idmbench.experiment.summary import pattern_cycles, step_statistics
+from idmbench.experiment.summary import rest_indices as linear_rest_indices
+from idmbench.model.drive import WaveSpec
 from idmbench.model.planar_drive import ChannelSpec, PlanarDriveSpec
-
-PATTERN_MAX = 12
-"""Longest repeat (cycles) of the tick pattern shown as a step pattern (300 Hz at 20 kHz: 3)."""
 
 
 def reference_channel(spec: PlanarDriveSpec) -> ChannelSpec:
@@ -29,30 +29,21 @@ def reference_channel(spec: PlanarDriveSpec) -> ChannelSpec:
     return (saws or enabled)[0]
 
 
+def reference_wave(spec: PlanarDriveSpec) -> WaveSpec:
+    """The reference channel as a 1-D WaveSpec with the same fast edges.
+
+    An edge-aligned backward sawtooth is the mirror of the forward one of duty 1 - duty, so its
+    fast edge falls where that one's does."""
+    ch = reference_channel(spec)
+    wave = ch.wave_spec(int(spec.cycles))
+    if spec.align_edges and ch.is_backward_sawtooth:
+        wave = dataclasses.replace(wave, duty=1.0 - ch.duty)
+    return wave
+
+
 def rest_indices(spec: PlanarDriveSpec, n_samples: int, fs_hz: float) -> np.ndarray:
-    """Sample index just before the reference channel's fast edge in each cycle that lies in the recording."""
-    ch = reference_channel(spec)
-    period = ch.period_ticks(fs_hz)
-    if ch.wave == "sawtooth":
-        backward = ch.duty < 0.5
-        # forward: the fast fall starts at phase duty; backward: the fast rise starts at phase 0,
-        # or (edges aligned: the mirror of the forward wave of duty 1 - duty) at 1 - duty
-        edge = (1.0 - ch.duty if spec.align_edges else 0.0) if backward else ch.duty
-    else:
-        edge = 0.0
-    k = np.arange(int(spec.cycles))  # edges inside the driven part: the hold's 0 V step is not a cycle
-    idx = np.ceil((k + edge - ch.phase) * period - 1e-9).astype(np.int64)
-    idx = idx[(idx >= 0) & (idx < n_samples)]
-    return idx
-
-
-def pattern_length(spec: PlanarDriveSpec, fs_hz: float) -> int:
-    """Cycles after which the reference channel's tick pattern repeats (1 if longer than PATTERN_MAX)."""
-    ch = reference_channel(spec)
-    if ch.wave == "table":
-        return 1
-    q = Fraction(fs_hz / ch.freq_hz).limit_denominator(1000).denominator
-    return q if q <= PATTERN_MAX else 1
+    """Sample index just before the reference channel's fast edge in each cycle inside the recording."""
+    return linear_rest_indices(reference_wave(spec), n_samples, fs_hz, phase0=reference_channel(spec).phase)
 
 
 @dataclass(frozen=True)
@@ -61,7 +52,9 @@ class PlanarSummary:
 
     ``cycles`` is the run's number of drive cycles (the whole ones, for a run cut short);
     ``steps`` is (k, 3): dx_m, dy_m, dtheta_rad of each cycle between rest samples; ``first_step``
-    the first of them (from rest); the per-cycle mean and spread are over the others.
+    the first of them (from rest); the per-cycle mean is over the others, ``pattern`` their mean
+    by position in the tick-phase pattern (:func:`~idmbench.experiment.summary.pattern_cycles`),
+    and the spread their standard deviation about it.
     """
 
     samples: int
@@ -109,12 +102,11 @@ def summarize_planar(pose: np.ndarray, spec: PlanarDriveSpec, fs_hz: float) -> P
     idx = rest_indices(spec, n, fs_hz) if n else np.zeros(0, np.int64)
     steps = np.diff(p[idx], axis=0) if len(idx) > 1 else np.zeros((0, 3))
     zero = (0.0, 0.0, 0.0)
-    first = tuple(float(v) for v in steps[0]) if len(steps) else zero
-    rest = steps[1:]
-    mean = tuple(float(v) for v in rest.mean(axis=0)) if len(rest) else first
-    std = tuple(float(v) for v in rest.std(axis=0)) if len(rest) > 1 else zero
-    q = pattern_length(spec, fs_hz)
-    pattern = tuple(tuple(float(v) for v in rest[j::q].mean(axis=0)) for j in range(q) if len(rest[j::q])) if q > 1 else ()
+    first, pattern_arr, spread = step_statistics(steps, pattern_cycles(reference_wave(spec), fs_hz))
+    first = zero if first is None else tuple(float(v) for v in first)
+    mean = tuple(float(v) for v in steps[1:].mean(axis=0)) if len(steps) > 1 else first
+    std = zero if spread is None else tuple(float(v) for v in spread)
+    pattern = tuple(tuple(float(v) for v in row) for row in pattern_arr) if len(pattern_arr) > 1 else ()
     cycles = int(spec.cycles) if n >= spec.total_ticks(fs_hz) else max(0, len(idx) - 1)
     return PlanarSummary(samples=n, duration_s=n / fs_hz, cycles=cycles, net=net, first_step=first,
                          step_mean=mean, step_std=std, pattern=pattern, steps=steps)

@@ -82,7 +82,7 @@ def fast_edge_phase(spec: WaveSpec) -> float:
     return 0.0
 
 
-def rest_indices(spec: WaveSpec, n_samples: int, fs_hz: float) -> np.ndarray:
+def rest_indices(spec: WaveSpec, n_samples: int, fs_hz: float, phase0: float = 0.0) -> np.ndarray:
     """Sample index where the slider rests in each cycle: just before that cycle's fast edge.
 
     The sample of tick i is taken before that tick's DA code is applied (ISR order word ->
@@ -91,7 +91,8 @@ def rest_indices(spec: WaveSpec, n_samples: int, fs_hz: float) -> np.ndarray:
     ``np.diff(x[rest_indices(...)])``: step k spans cycle k's fast edge and the slow part that
     follows it, so a run of C cycles gives C - 1 steps (after the last edge the drive holds or
     stops: that motion is not a cycle's step). Units: ticks (= sample indices). For a multi-axis
-    drive call it per channel with that channel's spec.
+    drive call it per channel with that channel's spec; ``phase0`` (cycles) is a channel's phase
+    offset (its wave is advanced by it, so its edges come ``phase0`` cycles earlier).
     """
     if spec.wave == "table":
         period = float(len(spec.table))
@@ -100,8 +101,8 @@ def rest_indices(spec: WaveSpec, n_samples: int, fs_hz: float) -> np.ndarray:
     phase = fast_edge_phase(spec)
     cycles = int(spec.cycles)
     # first tick whose phase frac(i / period) reaches the edge phase (1e-9: exact ticks count)
-    edges = np.array([math.ceil((k + phase) * period - 1e-9) for k in range(cycles)], dtype=np.int64)
-    return edges[edges < n_samples]
+    edges = np.array([math.ceil((k + phase - phase0) * period - 1e-9) for k in range(cycles)], dtype=np.int64)
+    return edges[(edges >= 0) & (edges < n_samples)]
 
 
 def pattern_cycles(spec: WaveSpec, fs_hz: float) -> int:
@@ -113,6 +114,25 @@ def pattern_cycles(spec: WaveSpec, fs_hz: float) -> int:
     return p if p <= MAX_PATTERN_CYCLES else 1
 
 
+def step_statistics(steps: np.ndarray, period: int):
+    """(first step, pattern, spread) of rest-to-rest steps (k,) or (k, axes).
+
+    The first step (from rest) stands apart; ``pattern[j]`` is the mean of the later steps k >= 1
+    with k mod p = j (p = ``period`` cycles, at most their number); the spread is their standard
+    deviation about their pattern value. None / () / None where there are too few steps.
+    """
+    if len(steps) == 0:
+        return None, (), None
+    later = steps[1:]
+    if len(later) == 0:
+        return steps[0], (), None
+    p = min(period, len(later))
+    k = np.arange(1, len(steps))
+    pattern = tuple(np.mean(later[k % p == j], axis=0) for j in range(p))
+    spread = np.std(later - np.asarray(pattern)[k % p], axis=0)
+    return steps[0], pattern, spread
+
+
 def summarize(x_m: np.ndarray, spec: WaveSpec, fs_hz: float) -> RunSummary:
     """Summary of a run's positions (m); a run cut short by a fault counts only its whole cycles."""
     x = np.asarray(x_m, dtype=np.float64)
@@ -122,15 +142,10 @@ def summarize(x_m: np.ndarray, spec: WaveSpec, fs_hz: float) -> RunSummary:
     cycles = int(spec.cycles) if n >= spec.total_ticks(fs_hz) else max(1, len(starts) - 1)
     rest = rest_indices(spec, n, fs_hz)
     steps = np.diff(x[rest]) if len(rest) > 1 else np.zeros(0)
-    first = float(steps[0]) if len(steps) else None
-    later = steps[1:]
-    pattern: tuple[float, ...] = ()
-    spread = 0.0
-    if len(later):
-        p = min(pattern_cycles(spec, fs_hz), len(later))
-        k = np.arange(1, len(steps))
-        pattern = tuple(float(np.mean(later[k % p == j])) for j in range(p))
-        spread = float(np.std(later - np.asarray(pattern)[k % p]))
+    first, pattern, spread = step_statistics(steps, pattern_cycles(spec, fs_hz))
+    first = None if first is None else float(first)
+    pattern = tuple(float(v) for v in pattern)
+    spread = float(spread) if spread is not None else 0.0
     return RunSummary(
         samples=n,
         duration_s=n / fs_hz,
