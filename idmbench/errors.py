@@ -13,6 +13,8 @@
      +-- BenchFault                  the run stopped on a device fault (laser invalid, ...)
      +-- Interrupted                 Ctrl-C: drive set to 0 V, data kept (exit code 130)
      +-- SessionFailed               a scripted session had a failed or erroring step
+ +-- CameraError                 camera frames that cannot be read or written, or disagree (sizes, pixel size)
+ +-- TrackingError               frames that cannot be tracked (no target visible; frames that failed)
 
 Protocol-level errors live in :mod:`idmbench.protocol.errors` and derive from ``IdmbenchError``
 too (the protocol package must stay importable on its own, so the base class is defined there
@@ -36,6 +38,8 @@ __all__ = [
     "BenchFault",
     "Interrupted",
     "SessionFailed",
+    "CameraError",
+    "TrackingError",
 ]
 
 
@@ -87,3 +91,15 @@ class Interrupted(IdmbenchError):
 
 class SessionFailed(IdmbenchError):
     """A scripted session ran, and at least one step failed or errored (details in its report)."""
+
+
+class CameraError(IdmbenchError):
+    """Camera frames that cannot be read or written, or that disagree (mixed sizes, no pixel size)."""
+
+
+class TrackingError(IdmbenchError):
+    """Frames that cannot be tracked: no target visible, or frames whose pose could not be measured."""
+
+    def __init__(self, message: str, failed_frames: tuple[int, ...] = ()):
+        super().__init__(message)
+        self.failed_frames = failed_frames
