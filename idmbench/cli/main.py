@@ -27,10 +27,10 @@ def cli() -> None:
 
 
 def _register() -> None:
-    from idmbench.cli import bench_cmds, diagnose_cmd, ident_cmd, plot_cmd, session_cmd
+    from idmbench.cli import bench_cmds, diagnose_cmd, ident_cmd, plot_cmd, session_cmd, track_cmd
 
     for command in (bench_cmds.run, bench_cmds.sim, plot_cmd.plot, bench_cmds.info, ident_cmd.identify,
-                    diagnose_cmd.characterize, diagnose_cmd.diagnose, session_cmd.session):
+                    diagnose_cmd.characterize, diagnose_cmd.diagnose, session_cmd.session, track_cmd.track):
         cli.add_command(command)
 
 
