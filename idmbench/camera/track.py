@@ -28,6 +28,7 @@ centre pixel ``((W-1)/2, (H-1)/2)``): its displacement and the rotation about it
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Iterable, Iterator
@@ -333,7 +334,9 @@ def coarse_translation(ref: np.ndarray, img: np.ndarray, cu: float, cv: float, t
     win = _hann(ref.shape)
     a = (ref - ref.mean()) * win
     b = (img - img.mean()) * win
-    shift, error, _ = phase_cross_correlation(a, b, upsample_factor=upsample, normalization=None)
+    with warnings.catch_warnings():  # a blank frame: skimage warns, the refinement then fails cleanly
+        warnings.simplefilter("ignore", UserWarning)
+        shift, error, _ = phase_cross_correlation(a, b, upsample_factor=upsample, normalization=None)
     # skimage: the shift (rows, cols) that moves img onto ref, i.e. minus the content's motion
     du, dv = -float(shift[1]), -float(shift[0])
     h, w = ref.shape
