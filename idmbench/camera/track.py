@@ -45,6 +45,8 @@ SE_MAX_PX = 0.5         # a "pose" this uncertain is no measurement
 SMOOTH_PX = 1.0         # Gaussian pre-filter sigma of template and frames
 MAX_ITER = 40
 TOL_PX = 1e-4           # convergence: the update moves no pixel by more than this
+SYSTEMATIC_PX = 1e-3    # residual pixel-locking bias of the interpolation (worst over the sub-pixel
+                        # phases at 1 px optics blur, benchmarks/camera_accuracy.py), added to x/y SE
 BIN = 4                 # binning of the coarse Gauss-Newton level
 PC_BIN = 8              # binning of the phase correlation
 
@@ -115,7 +117,7 @@ def _keys6(t: float) -> float:
     return 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=True)
 def _accumulate(img, X, Y, f, sd, cu, cv, tx, ty, c, s, out):
     """One IC-GN pass: sample img at the warped template points (x' = R(theta) x + t, y up) with
     Keys' 6-point cubic convolution, and accumulate over the points inside the frame the sums the
@@ -281,7 +283,7 @@ def _icgn(tpl: _Template, img: np.ndarray, tx: float, ty: float, theta: float, m
         if ne is None:
             return _Fit(tx, ty, theta, nan3, float("nan"), cnt / n, it, False)
         H, b, sse, zncc = ne
-        if converged or it > max_iter:  # statistics at the final parameters
+        if it > max_iter:
             break
         try:
             dtx, dty, dth = (float(v) for v in np.linalg.solve(H, b))
@@ -291,12 +293,15 @@ def _icgn(tpl: _Template, img: np.ndarray, tx: float, ty: float, theta: float, m
         theta = theta - dth
         c, s = math.cos(theta), math.sin(theta)
         tx, ty = tx - (c * dtx - s * dty), ty - (s * dtx + c * dty)
+        # converged: the statistics of this pass stand for the final parameters (they moved < tol)
         converged = math.hypot(dtx, dty) + abs(dth) * tpl.r_max < tol_px
+        if converged:
+            break
     try:
         cov = sse / max(cnt - 5, 1) * np.linalg.inv(H)  # 3 pose + gain and offset of the normalisation
     except np.linalg.LinAlgError:
         cov = nan3
-    return _Fit(tx, ty, theta, cov, zncc, cnt / n, it - 1, converged)
+    return _Fit(tx, ty, theta, cov, zncc, cnt / n, it, converged)
 
 
 def _rotate_about(img: np.ndarray, cu: float, cv: float, theta: float) -> np.ndarray:
@@ -370,7 +375,7 @@ class Tracker:
     ``max_points`` caps the pixels used at full resolution (strongest gradients kept).
     """
 
-    def __init__(self, first: np.ndarray, centre_px: tuple[float, float] | None = None, max_points: int = 100_000,
+    def __init__(self, first: np.ndarray, centre_px: tuple[float, float] | None = None, max_points: int = 60_000,
                  zncc_min: float = ZNCC_MIN, smooth_px: float = SMOOTH_PX):
         img = _smooth(_as_float(first), smooth_px)
         if img.ndim != 2 or min(img.shape) < 32:
@@ -464,6 +469,7 @@ class Tracker:
         # the pre-filter correlates the noise over about 4 pi sigma^2 pixels: the residual-based
         # covariance, which assumes independent pixels, is too small by that factor
         cov = an.cov + fit.cov * max(1.0, 4 * math.pi * self.smooth_px**2)
+        cov = cov + np.diag([SYSTEMATIC_PX**2, SYSTEMATIC_PX**2, 0.0])
         se = np.sqrt(np.diag(cov))
         self._history = (self._history + [pose])[-2:]
         self._last_ok_image, self._last_ok_pose, self._last_ok_cov, self._last_ok_index = img, pose, cov, index
