@@ -1,6 +1,6 @@
 """Accuracy and speed of the camera tracker on emulated frames with known poses (not a test).
 
-    python benchmarks/camera_accuracy.py [--repeats 3] [--targets thesis,speckle] [--no-ecc]
+    python benchmarks/camera_accuracy.py [--repeats 3] [--targets thesis,speckle] [--no-ecc] [--blur-px 1.0]
 
 Frames: the default camera (1024 x 1024, 10 um/px, optics blur sigma 1 px, 20,000 e- full well,
 10 e- read noise, 12 bit, thesis target unless stated). Each repeat renders a fresh noisy frame
@@ -115,8 +115,8 @@ def fft_reference_s(repeats: int = 5) -> float:
     return statistics.median(ts)
 
 
-def run(target: str, repeats: int, do_ecc: bool) -> dict:
-    c = CameraConfig(target=target)
+def run(target: str, repeats: int, do_ecc: bool, blur_px: float = 1.0) -> dict:
+    c = CameraConfig(target=target, blur_sigma_px=blur_px)
     centre = c.centre
     rng = np.random.default_rng(2026)
     shift_err, shift_se, times = [], [], []
@@ -186,13 +186,14 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--targets", default="thesis,speckle")
     ap.add_argument("--no-ecc", action="store_true")
+    ap.add_argument("--blur-px", type=float, default=1.0, help="optics blur sigma (px) of the camera")
     args = ap.parse_args()
     fft_before = fft_reference_s()
-    results = [run(t, args.repeats, not args.no_ecc) for t in args.targets.split(",")]
+    results = [run(t, args.repeats, not args.no_ecc, args.blur_px) for t in args.targets.split(",")]
     fft_after = fft_reference_s()
     fft_ms = 1e3 * statistics.median([fft_before, fft_after])
 
-    print(f"## Camera tracking accuracy ({args.repeats} repeats, 1024 x 1024, default camera)\n")
+    print(f"## Camera tracking accuracy ({args.repeats} repeats, 1024 x 1024, default camera, optics blur {args.blur_px:g} px)\n")
     print("| target | method | translation rms (px) | worst bias over phases (px) | rotation rms (deg) | rms / stated SE | ms per frame |")
     print("|---|---|---|---|---|---|---|")
     for r in results:

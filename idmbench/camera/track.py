@@ -42,10 +42,10 @@ ZNCC_MIN = 0.5          # aligned frames correlating less than this are failed f
 OVERLAP_REANCHOR = 0.6  # re-anchor once less than this fraction of the anchor's pixels is in view
 OVERLAP_MIN = 0.15      # below this the pose is not trusted
 SE_MAX_PX = 0.5         # a "pose" this uncertain is no measurement
-SMOOTH_PX = 1.0         # Gaussian pre-filter sigma of template and frames
+SMOOTH_PX = 1.5         # Gaussian pre-filter sigma of template and frames
 MAX_ITER = 40
 TOL_PX = 1e-4           # convergence: the update moves no pixel by more than this
-SYSTEMATIC_PX = 1e-3    # residual pixel-locking bias of the interpolation (worst over the sub-pixel
+SYSTEMATIC_PX = 6e-4    # residual pixel-locking bias of the interpolation (worst over the sub-pixel
                         # phases at 1 px optics blur, benchmarks/camera_accuracy.py), added to x/y SE
 BIN = 4                 # binning of the coarse Gauss-Newton level
 PC_BIN = 8              # binning of the phase correlation
@@ -105,16 +105,30 @@ class _Fit:
 
 
 @njit(cache=True, inline="always")
-def _keys6(t: float) -> float:
-    # Keys (1981) 6-point cubic convolution kernel: 4th-order accurate (the 4-point one is 3rd)
-    t = abs(t)
-    if t < 1.0:
-        return ((4.0 / 3.0) * t - 7.0 / 3.0) * t * t + 1.0
-    if t < 2.0:
-        return ((-7.0 / 12.0 * t + 3.0) * t - 59.0 / 12.0) * t + 2.5
-    if t < 3.0:
-        return ((1.0 / 12.0 * t - 2.0 / 3.0) * t + 1.75) * t - 1.5
-    return 0.0
+def _k1(d: float) -> float:
+    return ((4.0 / 3.0) * d - 7.0 / 3.0) * d * d + 1.0        # |s| in [0, 1)
+
+
+@njit(cache=True, inline="always")
+def _k2(d: float) -> float:
+    return ((-7.0 / 12.0 * d + 3.0) * d - 59.0 / 12.0) * d + 2.5  # |s| in [1, 2)
+
+
+@njit(cache=True, inline="always")
+def _k3(d: float) -> float:
+    return ((1.0 / 12.0 * d - 2.0 / 3.0) * d + 1.75) * d - 1.5   # |s| in [2, 3)
+
+
+@njit(cache=True, inline="always")
+def _keys6_weights(t: float, w) -> None:
+    """Keys (1981) 6-point cubic convolution (4th-order accurate; the common 4-point one is 3rd)
+    for the samples at offsets -2..3 from floor(x), t = x - floor(x) in [0, 1)."""
+    w[0] = _k3(t + 2.0)
+    w[1] = _k2(t + 1.0)
+    w[2] = _k1(t)
+    w[3] = _k1(1.0 - t)
+    w[4] = _k2(2.0 - t)
+    w[5] = _k3(3.0 - t)
 
 
 @njit(cache=True, fastmath=True)
@@ -131,6 +145,7 @@ def _accumulate(img, X, Y, f, sd, cu, cv, tx, ty, c, s, out):
     out[:] = 0.0
     cnt = 0
     wu = np.empty(6)
+    wv = np.empty(6)
     for i in range(n):
         xp = c * X[i] - s * Y[i] + tx
         yp = s * X[i] + c * Y[i] + ty
@@ -142,15 +157,15 @@ def _accumulate(img, X, Y, f, sd, cu, cv, tx, ty, c, s, out):
         iv = int(math.floor(v))
         fu = u - iu
         fv = v - iv
-        for b in range(6):
-            wu[b] = _keys6(fu - (b - 2))
+        _keys6_weights(fu, wu)
+        _keys6_weights(fv, wv)
         g = 0.0
         for a in range(6):
             row = iv - 2 + a
             t = 0.0
             for b in range(6):
                 t += wu[b] * img[row, iu - 2 + b]
-            g += _keys6(fv - (a - 2)) * t
+            g += wv[a] * t
         fi = f[i]
         s0, s1, s2 = sd[i, 0], sd[i, 1], sd[i, 2]
         out[0] += fi
