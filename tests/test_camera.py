@@ -173,6 +173,25 @@ def test_phase_correlation_shift_wraps_and_unwraps():
     assert abs(tx - 100.0) < 0.6
 
 
+def test_phase_correlation_without_phase_normalisation_on_dim_frames():
+    """The trap: skimage's default normalization="phase" whitens the noise with the signal; on a
+    dim 8-bit frame it scatters several times more than plain cross-correlation (which we use)."""
+    from skimage.registration import phase_cross_correlation
+
+    rng = np.random.default_rng(0)
+    c = CameraConfig(full_well_e=300, read_noise_e=30, bit_depth=8, **SMALL)
+    e0, e1 = irradiance(c, np.zeros((1, 3))), irradiance(c, np.array([[13.3 * PX, -7.6 * PX, 0]]))
+    ours, phase = [], []
+    for _ in range(6):
+        a, b = expose(c, e0, rng).astype(np.float32), expose(c, e1, rng).astype(np.float32)
+        tx, ty, _ = coarse_translation(a, b, 127.5, 127.5)
+        ours.append(math.hypot(tx - 13.3, ty + 7.6))
+        w = np.hanning(256)[:, None] * np.hanning(256)[None, :]
+        sh, _, _ = phase_cross_correlation((a - a.mean()) * w, (b - b.mean()) * w, upsample_factor=10)
+        phase.append(math.hypot(-sh[1] - 13.3, -sh[0] - 7.6))
+    assert max(ours) < 0.25 and np.median(phase) > 2 * np.median(ours)
+
+
 def test_blank_and_foreign_frames_are_flagged_not_guessed():
     rng = np.random.default_rng(5)
     c = CameraConfig(**SMALL)
@@ -260,8 +279,9 @@ def _cli(capsys, *args):
 
 def test_cli_tracks_a_stack(tmp_path, capsys):
     path, frames = _stack(tmp_path, n=4, shift_px=0.5)
-    code, out, err = _cli(capsys, "track", path, "--json", "--out", tmp_path / "p.csv")
+    code, out, err = _cli(capsys, "track", path, "--json", "--out", tmp_path / "p.csv", "--plot", tmp_path / "p.png")
     assert code == 0, err
+    assert (tmp_path / "p.png").stat().st_size > 1000
     s = json.loads(out)
     assert s["frames"] == 4 and s["failed"] == []
     true_dx = frames[-1].true_pose[0] - frames[0].true_pose[0]

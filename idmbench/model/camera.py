@@ -335,7 +335,7 @@ _SPECKLE_TEXEL_PX = 0.5  # texture sampling (px): the blurred speckle is band-li
 
 @lru_cache(maxsize=2)
 def _speckle_coefficients(size_px: float, blur_px: float, period_texels: int, seed: int) -> np.ndarray:
-    """Periodic speckle coverage (blurred by blur_px), as cubic B-spline coefficients (float64).
+    """Periodic speckle coverage (blurred by blur_px), as cubic B-spline coefficients (float32).
 
     Random field: white noise low-passed to speckles of about size_px, passed through a soft
     threshold (black blobs on white) and then blurred in Fourier space, so it is smooth at the
@@ -345,18 +345,20 @@ def _speckle_coefficients(size_px: float, blur_px: float, period_texels: int, se
 
     rng = np.random.default_rng([seed, 0x5BEC])
     n = period_texels
-    f = fft.rfftfreq(n)  # cycles per texel
-    fy = fft.fftfreq(n)[:, None]
+    f = fft.rfftfreq(n).astype(np.float32)  # cycles per texel
+    fy = fft.fftfreq(n).astype(np.float32)[:, None]
     f2 = f[None, :] ** 2 + fy**2
     s_field = 0.25 * size_px / _SPECKLE_TEXEL_PX
     noise = rng.standard_normal((n, n)).astype(np.float32)
-    field = fft.irfft2(fft.rfft2(noise, workers=1) * np.exp(-2 * math.pi**2 * s_field**2 * f2), s=(n, n), workers=1)
+    field = fft.irfft2(fft.rfft2(noise, workers=1) * np.exp(np.float32(-2 * math.pi**2 * s_field**2) * f2),
+                       s=(n, n), workers=1)
     field /= field.std()
     cover = 0.5 * (1.0 + np.tanh(2.5 * (field - 0.3)))  # ~40 % ink
     s_blur = blur_px / _SPECKLE_TEXEL_PX
-    cover = fft.irfft2(fft.rfft2(cover, workers=1) * np.exp(-2 * math.pi**2 * s_blur**2 * f2), s=(n, n), workers=1)
+    cover = fft.irfft2(fft.rfft2(cover, workers=1) * np.exp(np.float32(-2 * math.pi**2 * s_blur**2) * f2),
+                       s=(n, n), workers=1)
     # the irradiance is white - (white - black) * cover: store 1 - cover so the kernel reads "keep"
-    coef = ndimage.spline_filter(1.0 - cover.astype(np.float64), order=3, mode="grid-wrap")
+    coef = ndimage.spline_filter(1.0 - cover, order=3, mode="grid-wrap", output=np.float32)
     coef.setflags(write=False)
     return coef
 
