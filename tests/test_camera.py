@@ -70,6 +70,32 @@ def test_subpixel_motion_changes_the_image_smoothly():
     np.testing.assert_allclose(two, 0.5 * (a + irradiance(c, np.array([[1 * PX, 0, 0]]))), rtol=1e-12)
 
 
+def test_effects_off_by_default_and_as_stated():
+    base = CameraConfig(**SMALL)
+    a = irradiance(base, np.zeros((1, 3)))
+    # illumination: +20 % at the right edge, -20 % at the left, linear in x
+    g = irradiance(CameraConfig(illumination_gradient=0.2, **SMALL), np.zeros((1, 3)))
+    np.testing.assert_allclose(g[:, -1] / a[:, -1], 1.2, rtol=1e-12)
+    np.testing.assert_allclose(g[:, 0] / a[:, 0], 0.8, rtol=1e-12)
+    # defocus widens every edge: less contrast in the gradient
+    d = irradiance(CameraConfig(defocus_px=2.0, **SMALL), np.zeros((1, 3)))
+    assert np.abs(np.diff(d, axis=1)).max() < 0.6 * np.abs(np.diff(a, axis=1)).max()
+    # radial distortion: the centre stays, the corners move (barrel for k1 < 0)
+    k = irradiance(CameraConfig(distortion_k1=-0.05, **SMALL), np.zeros((1, 3)))
+    np.testing.assert_allclose(k[120:136, 120:136], a[120:136, 120:136], rtol=1e-3)
+    assert np.abs(k[:20] - a[:20]).max() > 0.3 * a.max()  # the grid lines near the top edge moved
+
+
+def test_collector_listed_triggers():
+    c = CameraConfig(width=32, height=32, trigger_ticks=(3, 40, 41 + 20), exposure_s=0.001, every_ticks=None,
+                     **{k: v for k, v in SMALL.items() if k not in ("width", "height")})
+    fc = FrameCollector(c, 20000.0, start_tick=10)  # tick 3 has passed before the run starts
+    frames = fc.feed(10, np.zeros((60, 3))) + fc.feed(70, np.zeros((20, 3)))
+    assert [f.trigger_tick for f in frames] == [40, 61] and [f.frame_id for f in frames] == [0, 1]
+    with pytest.raises(ValueError, match="closer than the exposure"):
+        FrameCollector(CameraConfig(trigger_ticks=(0, 5), every_ticks=None), 20000.0)
+
+
 def test_collector_is_chunk_invariant():
     c = CameraConfig(width=64, height=64, every_ticks=50, exposure_s=0.001, **{k: v for k, v in SMALL.items() if k not in ("width", "height")})
     n = 400
