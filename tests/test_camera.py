@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from idmbench.camera.tiff import FrameStackWriter, read_frames, write_stack
+from idmbench.camera.tiff import FrameStackWriter, read_frames
 from idmbench.camera.track import Tracker, coarse_translation, track_frames
 from idmbench.model.camera import CameraConfig, FrameCollector, expose, irradiance, render_frame
 

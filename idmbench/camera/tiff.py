@@ -34,7 +34,7 @@ IMAGE_SUFFIXES = (".tif", ".tiff", ".png")
 
 @dataclass
 class FrameStack:
-    """Frames read from disk: ``images`` (a list of 2-D arrays, or a lazy sequence), metadata."""
+    """Frames read from disk: ``images`` (2-D arrays; memory-mapped for our stacks), metadata."""
 
     images: list[np.ndarray]
     frame_meta: list[dict[str, Any]]
@@ -174,7 +174,10 @@ def _read_tiff(p: Path) -> FrameStack:
         with tifffile.TiffFile(p) as tif:
             ij = tif.imagej_metadata or {}
             if ij and len(tif.series) == 1:
-                data = tif.series[0].asarray()
+                try:  # a long run does not fit in memory: map the (uncompressed, contiguous) frames
+                    data = tifffile.memmap(p, mode="r")
+                except ValueError:
+                    data = tif.series[0].asarray()
                 images = [data] if data.ndim == 2 else list(data.reshape(-1, *data.shape[-2:]))
                 labels = ij.get("Labels") or []
                 frame_meta = [_loads(lb) for lb in labels] if len(labels) == len(images) else [{} for _ in images]
