@@ -19,6 +19,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", metavar="FILE", default=None, help="device profile (TOML)")
     p.add_argument("--stage", choices=["linear", "planar"], default=None,
                    help="without --device: the nominal linear bench (default) or the nominal planar stage")
+    p.add_argument("--camera-dir", metavar="DIR", default=None,
+                   help="planar stage: attach the emulated camera, its frames written into DIR (docs/camera.md)")
     p.add_argument("--realtime", action="store_true", help="pace ticks to the wall clock and report overruns")
     p.add_argument("--substeps", type=int, default=None,
                    help="plant sub-steps per tick (accuracy; default: 8 for the linear plant, the planar plant's own choice)")
@@ -39,7 +41,9 @@ def main(argv: list[str] | None = None) -> None:
             import dataclasses
 
             profile = dataclasses.replace(profile, stage=StageConfig("planar"), source="<nominal planar>")
-        serve(args.serial, profile, realtime=args.realtime, substeps=args.substeps, can=args.can)
+        if args.camera_dir and not profile.is_planar:
+            raise ProfileError("--camera-dir: the camera looks at the planar stage; give a planar profile or --stage planar")
+        serve(args.serial, profile, realtime=args.realtime, substeps=args.substeps, can=args.can, camera_dir=args.camera_dir)
     except (ProfileError, ShellError) as exc:
         print(f"firmware-sim: error: {exc}", file=sys.stderr)
         sys.exit(1)

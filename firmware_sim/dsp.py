@@ -90,7 +90,7 @@ class DspCore:
         planar plant chooses its own when None
     """
 
-    def __init__(self, profile: DeviceProfile, substeps: int | None = None):
+    def __init__(self, profile: DeviceProfile, substeps: int | None = None, camera_store=None):
         self.profile = profile
         self.planar = profile.is_planar
         self.substeps = substeps
@@ -105,6 +105,9 @@ class DspCore:
         block = profile.faults.beam_block_at_s
         self._block_tick = None if block is None else int(round(block * self.fs_hz))
         self._block_axis = AXES.index(profile.faults.beam_block_axis) if self.planar else 0
+        self.camera_store = camera_store  # firmware_sim.camera_store.FrameStore, or None: no camera attached
+        self.camera_trigger: tuple[int, int, int] | None = None  # (every_ticks, exposure_ticks, max_frames)
+        self._camera = None
 
     def configure(self, spec: WaveSpec | PlanarDriveSpec, setup: str) -> None:
         """A WaveSpec and setup ``idm``/``piezo`` on a linear bench, a PlanarDriveSpec on a planar one."""
@@ -133,8 +136,29 @@ class DspCore:
         assert self.spec is not None and self._bench is not None
         self._bench.reset()
         self.buffer.clear()
+        self._camera = self._start_camera()
         self.run = RunState(total_ticks=self.spec.total_ticks(self.fs_hz))
         self.running = self.run.total_ticks > 0
+
+    def _start_camera(self):
+        """The camera's frame collector for this run (None without a trigger or a store)."""
+        if self.camera_trigger is None or self.camera_store is None:
+            return None
+        import dataclasses
+
+        from idmbench.model.camera import CameraConfig, FrameCollector
+
+        every, exposure, max_frames = self.camera_trigger
+        config = dataclasses.replace(self.profile.camera or CameraConfig(), every_ticks=every, trigger_ticks=(),
+                                     exposure_s=exposure / self.fs_hz)
+        self.camera_store.clear()
+        return FrameCollector(config, self.fs_hz, max_frames=max_frames or None)
+
+    def _expose(self, start: int, n: int) -> None:
+        """The camera sees the plate's true poses of the ticks just run."""
+        if self._camera is not None and n > 0:
+            for exposure in self._camera.feed_exposures(start, self._bench.last_poses[:n]):
+                self.camera_store.submit(self._camera, exposure)
 
     def stop(self, reason: str = "aborted") -> None:
         """End the run now; the drive goes to 0 V. Samples already stored stay readable."""
@@ -168,6 +192,7 @@ class DspCore:
         if bad.size:
             n_ok = int(bad[0])
             self.buffer.append(words[:n_ok], codes[:n_ok])
+            self._expose(start, n_ok)
             run.tick = start + n_ok
             self.running = False
             run.fault = "laser_invalid"
@@ -175,6 +200,7 @@ class DspCore:
             self.last_code = 0  # drive to 0 V
             return n_ok
         self.buffer.append(words, codes)
+        self._expose(start, n)
         run.tick = start + n
         self.last_code = codes[-1].tolist()
         if run.tick >= run.total_ticks:

@@ -28,6 +28,7 @@ from idmbench.protocol import (
     ChannelWave,
     ClearFault,
     Configure,
+    ConfigureCamera,
     ConfigurePlanar,
     Data,
     DataPlanar,
@@ -65,9 +66,10 @@ _FAULTS = {"": FaultCode.NONE, "laser_invalid": FaultCode.LASER_INVALID, "aborte
 class DeviceSession:
     """Handles requests for one emulated device (state survives host reconnects)."""
 
-    def __init__(self, profile: DeviceProfile, substeps: int | None = None):
+    def __init__(self, profile: DeviceProfile, substeps: int | None = None, camera_store=None):
         self.profile = profile
-        self.core = DspCore(profile, substeps)
+        self.camera_store = camera_store
+        self.core = DspCore(profile, substeps, camera_store)
         self.state = DeviceState.IDLE
         self.table = bytearray()
         self.channel_tables = [bytearray() for _ in range(PLANAR_CHANNELS)]
@@ -95,7 +97,7 @@ class DeviceSession:
 
     # -- requests ----------------------------------------------------------------------------
     _LINEAR_ONLY = (Configure, UploadTable, Read)
-    _PLANAR_ONLY = (ConfigurePlanar, UploadChannelTable, ReadPlanar)
+    _PLANAR_ONLY = (ConfigurePlanar, UploadChannelTable, ReadPlanar, ConfigureCamera)
 
     def handle(self, msg):
         """Reply to one request message."""
@@ -185,7 +187,21 @@ class DeviceSession:
         except ValueError as exc:
             return Nak(ErrorCode.BAD_PARAMETER, str(exc)[:200])
         self.core.configure(spec, "planar")
+        self.core.camera_trigger = None  # a camera run sends ConfigureCamera after this
         self.state = DeviceState.CONFIGURED
+        return Ack()
+
+    def _on_ConfigureCamera(self, msg: ConfigureCamera):
+        if (nak := self._refuse_busy()) is not None:
+            return nak
+        if msg.every_ticks == 0:
+            self.core.camera_trigger = None
+            return Ack()
+        if self.camera_store is None:
+            return Nak(ErrorCode.BAD_STATE, "no camera attached (start firmware-sim with --camera-dir DIR)")
+        if msg.exposure_ticks < 1 or msg.exposure_ticks > msg.every_ticks:
+            return Nak(ErrorCode.BAD_PARAMETER, f"exposure {msg.exposure_ticks} ticks outside 1..every_ticks ({msg.every_ticks})")
+        self.core.camera_trigger = (msg.every_ticks, msg.exposure_ticks, msg.max_frames)
         return Ack()
 
     def _on_UploadTable(self, msg: UploadTable):
@@ -253,7 +269,7 @@ class DeviceSession:
 
     def _on_Reset(self, msg: Reset):
         self.core.stop("aborted")
-        self.core = DspCore(self.profile, self.core.substeps)
+        self.core = DspCore(self.profile, self.core.substeps, self.camera_store)
         self.table = bytearray()
         self.channel_tables = [bytearray() for _ in range(PLANAR_CHANNELS)]
         self.state = DeviceState.IDLE

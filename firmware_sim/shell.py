@@ -48,10 +48,26 @@ def _warm_up(profile: DeviceProfile, substeps: int | None) -> None:
         BenchModel(profile, setup, substeps or DEFAULT_SUBSTEPS).step(np.zeros(4, dtype=np.uint8))
 
 
+def _warm_up_camera(profile: DeviceProfile) -> None:
+    # the camera's rendering kernels too, on a tiny frame of the profile's target
+    import dataclasses
+
+    from idmbench.model.camera import CameraConfig, render_frame
+
+    config = dataclasses.replace(profile.camera or CameraConfig(), width=16, height=16, centre_px=None)
+    render_frame(config, np.zeros((2, 3)), np.random.default_rng(0))
+
+
 def serve(serial: str, profile: DeviceProfile, realtime: bool = False, substeps: int | None = None,
-          can: str | None = None) -> None:
+          can: str | None = None, camera_dir: str | None = None) -> None:
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
-    session = DeviceSession(profile, substeps)
+    store = None
+    if camera_dir is not None:
+        from firmware_sim.camera_store import FrameStore
+
+        store = FrameStore(camera_dir)
+        _warm_up_camera(profile)
+    session = DeviceSession(profile, substeps, store)
     if can is not None:
         from firmware_sim.slcan import open_slcan_pty  # the emulator as an SLCAN adapter (docs/can.md)
 
@@ -170,7 +186,9 @@ def serve_link(link, session: DeviceSession, realtime: bool) -> None:
                 pacer.run(session, batch)
             else:
                 session.advance(batch)
-            if time.monotonic() - last_rx > HOST_TIMEOUT_S:
+            # silent that long, and nothing waiting either: a long batch (camera frames rendered in
+            # it) must not count the host's requests queued meanwhile as silence
+            if time.monotonic() - last_rx > HOST_TIMEOUT_S and not select.select([link], [], [], 0)[0]:
                 session.host_lost()
         elif pacer:
             pacer.report()

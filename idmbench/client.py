@@ -33,6 +33,7 @@ from idmbench.protocol import (
     ChannelWave,
     ClearFault,
     Configure,
+    ConfigureCamera,
     ConfigurePlanar,
     Data,
     DataPlanar,
@@ -260,6 +261,11 @@ class BenchClient:
                            f"freq{ch}_hz": float(c.freq_hz), f"duty{ch}": float(c.duty), f"phase{ch}": float(c.phase)})
         self.request(ConfigurePlanar(cycles=int(spec.cycles), hold_ticks=spec.hold_ticks(fs_hz),
                                      align_edges=int(bool(spec.align_edges)), **fields))
+
+    def configure_camera(self, every_ticks: int, exposure_ticks: int, max_frames: int = 0) -> None:
+        """Trigger the planar stage's camera every ``every_ticks`` in the next run (0: none)."""
+        self.request(ConfigureCamera(every_ticks=int(every_ticks), exposure_ticks=int(exposure_ticks),
+                                     max_frames=int(max_frames)))
 
     def upload_table(self, table: bytes, chunk: int = 4096, channel: int | None = None) -> None:
         """Upload a DA table: the linear bench's, or planar channel ``channel``'s (1..3)."""

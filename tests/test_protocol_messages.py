@@ -21,6 +21,7 @@ from idmbench.protocol import (
     ChannelWave,
     ClearFault,
     Configure,
+    ConfigureCamera,
     ConfigurePlanar,
     Data,
     DataPlanar,
@@ -116,6 +117,7 @@ MESSAGE_STRATEGIES = {
                                **_channel_kw(1), **_channel_kw(2), **_channel_kw(3)),
     UploadChannelTable: st.builds(UploadChannelTable, channel=u8, offset=u32, codes=st.binary(max_size=MAX_TABLE_CHUNK - 1)),
     ReadPlanar: st.builds(ReadPlanar, start=u64, max_count=u32),
+    ConfigureCamera: st.builds(ConfigureCamera, every_ticks=u32, exposure_ticks=u32, max_frames=u32),
     HelloReply: st.builds(
         HelloReply,
         protocol_version=u8,
@@ -177,6 +179,7 @@ def test_type_bytes_and_directions() -> None:
         ConfigurePlanar: 0x0A,
         UploadChannelTable: 0x0B,
         ReadPlanar: 0x0C,
+        ConfigureCamera: 0x0D,
         DataPlanar: 0x86,
     }
     assert {spec.cls: spec.type_byte for spec in MESSAGE_SPECS} == expected
@@ -252,6 +255,7 @@ FIXED_SIZES = {
     ConfigurePlanar(1, 0, 1, *([ChannelWave.SAWTOOTH, 1.0, 1.0, 0.5, 0.0] * 3)): 9 + 3 * 33,
     UploadChannelTable(1, 0, b""): 7,
     ReadPlanar(0, 0): 12,
+    ConfigureCamera(2000, 200, 0): 12,
     DataPlanar(0, (), b""): 10,
 }
 

@@ -51,9 +51,16 @@ def write_poses_csv(path: str | os.PathLike, rows: list[dict[str, Any]], meta: d
     return p
 
 
-def summary(rows: list[dict[str, Any]], names: Sequence[str], cycles: float | None, pixel_size_m: float) -> dict[str, Any]:
-    """Totals (first to last good frame), per-cycle steps when the cycle count is known, precision."""
+def summary(rows: list[dict[str, Any]], names: Sequence[str], cycles: float | None, pixel_size_m: float,
+            freq_hz: float | None = None) -> dict[str, Any]:
+    """Totals (first to last good frame), per-cycle steps when the cycle count is known, precision.
+
+    With the drive frequency ``freq_hz`` and frame times, the cycles are those between the first
+    and the last good frame; else ``cycles`` (the run's count) is taken as spanned by them.
+    """
     good = [r for r in rows if r["ok"]]
+    if freq_hz and len(good) >= 2 and good[0].get("t_s") is not None and good[-1].get("t_s") is not None:
+        cycles = (float(good[-1]["t_s"]) - float(good[0]["t_s"])) * float(freq_hz)
     failed = [{"frame": r["frame"], "name": names[r["frame"]] if r["frame"] < len(names) else "", "reason": r["reason"]}
               for r in rows if not r["ok"]]
     out: dict[str, Any] = {"frames": len(rows), "ok_frames": len(good), "pixel_size_m": pixel_size_m,

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import datetime as _dt
 import functools
 import os
 import platform
+import tempfile
+from pathlib import Path
 
 import click
 
@@ -113,7 +117,9 @@ def _request(kw: dict, command: str) -> RunRequest:
             freq_hz=kw["freq_hz"], duty=kw["duty"], cycles=kw["cycles"], hold_s=kw["hold_s"], raw_phases=kw["raw_phases"])
         out = kw["out_file"] or default_out_path(kw["move"] or "planar", command)
         return RunRequest.for_planar(spec, device_file=kw["device_file"], out=out, plot=kw["plot_file"],
-                                     max_amp_v=kw["max_amp_v"], max_freq_hz=kw["max_freq_hz"], move=kw["move"])
+                                     max_amp_v=kw["max_amp_v"], max_freq_hz=kw["max_freq_hz"], move=kw["move"],
+                                     camera_fps=kw.get("camera_fps"), camera_out=kw.get("camera_out"),
+                                     camera_dir=kw.get("camera_dir"))
     given = [name for key, default, name in PLANAR_ONLY if kw[key] != default]
     if given:
         raise ConfigError(f"{', '.join(given)}: planar option(s) for a linear bench (add --stage planar with a planar device)")
@@ -134,20 +140,41 @@ def default_out_path(wave: str, command: str) -> str:
 @wave_options
 @click.option("--port", default=None, help="Device port: a path (/dev/ttyUSB0) or a pyserial URL (socket://host:port). Default: start the emulator.")
 @click.option("--realtime", is_flag=True, help="Auto-started emulator paces ticks to the wall clock.")
+@click.option("--camera", "camera_fps", type=float, default=None, metavar="FPS",
+              help="Planar: record camera frames at FPS beside the laser (a TIFF stack beside --out).")
+@click.option("--camera-out", type=click.Path(dir_okay=False), default=None, help="Planar: the camera's TIFF stack (default: --out with .tif).")
+@click.option("--camera-dir", type=click.Path(file_okay=False), default=None,
+              help="Planar, with --port: the folder the camera leaves its frames in (firmware-sim --camera-dir).")
 @link_options
-def run(port, realtime, link, **kw):
+def run(port, realtime, camera_fps, camera_out, camera_dir, link, **kw):
     """Run a waveform on the bench and record the laser position."""
+    if (camera_fps is not None or camera_out or camera_dir) and _stage(kw) != "planar":
+        raise ConfigError("--camera, --camera-out and --camera-dir are for the planar stage (--stage planar)")
+    if camera_fps is None and (camera_out or camera_dir):
+        raise ConfigError("--camera-out and --camera-dir need --camera FPS")
+    if camera_fps is not None and port is not None and camera_dir is None:
+        raise ConfigError("--camera with --port needs --camera-dir (the folder where the camera leaves its frames)")
+    kw = {**kw, "camera_fps": camera_fps, "camera_out": camera_out, "camera_dir": camera_dir}
     req = _request(kw, "run")  # everything is validated before the bench is touched
-    with output.progress(enabled=not kw["as_json"]) as prog:
+    with contextlib.ExitStack() as stack:
+        if req.camera is not None and req.camera.folder is None:  # the emulator started here gets a camera
+            folder = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="idmbench-camera-")))
+            req = dataclasses.replace(req, camera=dataclasses.replace(req.camera, folder=folder))
+        _run(req, port, realtime, link, kw["as_json"])
+
+
+def _run(req: RunRequest, port, realtime: bool, link: dict, as_json: bool) -> None:
+    emulator_camera = req.camera.folder if (req.camera is not None and port is None) else None
+    with output.progress(enabled=not as_json) as prog:
         task = prog.add_task("running", total=req.total_ticks)
         with open_bench(port=port, device_file=req.device_file, realtime=realtime, stage="planar" if req.planar else None,
-                        **link) as bench:
+                        camera_dir=emulator_camera, **link) as bench:
             try:
                 result = bench.run(req, progress=lambda done, total: prog.update(task, completed=done, total=total))
             except BenchFault as fault:
-                _report(fault.result, kw["as_json"], title="run (faulted)")
+                _report(fault.result, as_json, title="run (faulted)")
                 raise
-    _report(result, kw["as_json"], title="run")
+    _report(result, as_json, title="run")
 
 
 @click.command()
@@ -226,6 +253,8 @@ def _report_planar(result, title: str) -> None:
         ("faults", "; ".join(f"{f['what']} at tick {f['tick']} ({f['t_s']:.5f} s)" for f in result.faults) or "none"),
         ("recording", str(result.out) if result.out else "-"),
     ]
+    if result.camera is not None:
+        rows.append(("camera", f"{result.camera['frames']} frames in {result.camera['out'] or '-'}"))
     if s.pattern:
         rows.insert(5, ("step pattern", " / ".join(f"({output.fmt_m(p[0])}, {output.fmt_m(p[1])})" for p in s.pattern)))
     if result.plot:

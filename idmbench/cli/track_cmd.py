@@ -68,7 +68,8 @@ def track(frames, pixel_size_um, centre_px, as_json, out_file, plot_file):
     times = [m.get("t_s") for m in stack.frame_meta]
     rows = pose_rows(poses, px, times)
     cycles = stack.run_meta.get("cycles")
-    summ = summary(rows, stack.names, float(cycles) if cycles else None, px)
+    freq = stack.run_meta.get("freq_hz")
+    summ = summary(rows, stack.names, float(cycles) if cycles else None, px, float(freq) if freq else None)
     if out_file:
         meta = {"source": "idmbench track", "frames_source": stack.source, "pixel_size_m": px,
                 "centre_px": "%g,%g" % tracker.centre, "frames": len(rows), "failed": len(summ["failed"]),

@@ -17,7 +17,7 @@ import numpy as np
 
 from idmbench.client import BenchClient
 from idmbench.errors import BenchFault, ConfigError, IdmbenchError, Interrupted, LinkError
-from idmbench.experiment.planar_summary import PlanarSummary, summarize_planar
+from idmbench.experiment.planar_summary import PlanarSummary, reference_channel, summarize_planar
 from idmbench.experiment.runner import RunOutcome, device_dict, run_on_bench
 from idmbench.experiment.summary import RunSummary, summarize
 from idmbench.model.constants import FS_HZ, V_MAX
@@ -30,6 +30,39 @@ from idmbench.recording import (LINEAR_EXTRA_COLUMNS, PLANAR_EXTRA_COLUMNS, Plan
                                 raw_columns, read_recording, write_recording)
 from idmbench.transport.serial_link import SerialTransport
 from idmbench.transport.spawn import EmulatorProcess
+
+
+@dataclass(frozen=True)
+class CameraRequest:
+    """The planar stage's camera in a run: a frame every ``every_ticks``, exposed ``exposure_ticks``.
+
+    ``out``: the TIFF stack written after the run; ``folder``: where the camera leaves its frames
+    (``firmware-sim --camera-dir``; None: a temporary folder for the emulator started by the run).
+    """
+
+    every_ticks: int
+    exposure_ticks: int
+    out: Path
+    folder: Path | None = None
+
+    @classmethod
+    def from_options(cls, fps: float, profile: DeviceProfile, recording: Path | None, out: str | None,
+                     folder: str | None) -> "CameraRequest":
+        if not (fps > 0 and fps <= FS_HZ / 2):
+            raise ConfigError(f"--camera {fps:g} fps: must be in (0, {FS_HZ // 2}] frames per second")
+        every = int(round(FS_HZ / fps))
+        exposure_s = profile.camera.exposure_s if profile.camera is not None else 0.01
+        exposure = max(1, min(every, int(round(exposure_s * FS_HZ))))
+        if out is None:
+            if recording is None:
+                raise ConfigError("--camera needs --out (the frames go beside the recording) or --camera-out FILE.tif")
+            path = recording.with_suffix(".tif")
+        else:
+            path = Path(out)
+        if path.suffix.lower() not in (".tif", ".tiff"):
+            raise ConfigError(f"--camera-out {path}: a frame stack is a .tif or .tiff file")
+        check_writable(path)
+        return cls(every, exposure, path, Path(folder) if folder else None)
 
 
 @dataclass(frozen=True)
@@ -47,6 +80,7 @@ class RunRequest:
     out: Path | None
     plot: Path | None
     move: str | None = None
+    camera: CameraRequest | None = None
 
     @property
     def planar(self) -> bool:
@@ -58,7 +92,8 @@ class RunRequest:
 
     @classmethod
     def for_planar(cls, spec: PlanarDriveSpec | None, *, device_file, out, plot, max_amp_v: float = V_MAX,
-                   max_freq_hz: float = MAX_FREQ_HZ, move: str | None = None) -> "RunRequest":
+                   max_freq_hz: float = MAX_FREQ_HZ, move: str | None = None, camera_fps: float | None = None,
+                   camera_out: str | None = None, camera_dir: str | None = None) -> "RunRequest":
         """Validate a planar run (ranges, host limits, a planar profile, files) before the bench is touched.
 
         ``spec`` None: a replay (``sim --drive``), whose drive comes from the recording."""
@@ -79,7 +114,8 @@ class RunRequest:
         if out_p is not None:
             check_writable(out_p)
         plot_p = check_plot_path(plot) if plot else None
-        return cls(spec, "planar", device_file, profile, out_p, plot_p, move)
+        camera = None if camera_fps is None else CameraRequest.from_options(camera_fps, profile, out_p, camera_out, camera_dir)
+        return cls(spec, "planar", device_file, profile, out_p, plot_p, move, camera)
 
     @classmethod
     def from_options(cls, *, wave, amp_v, freq_hz, duty, cycles, hold_s, table_file, setup, device_file, out, plot,
@@ -265,11 +301,15 @@ class RunResult:
     device: dict = field(default_factory=dict)
     link: dict = field(default_factory=dict)
     complete: bool = True
+    camera: dict | None = None
 
     def as_json(self) -> dict:
-        return {**self.summary.as_dict(), "faults": self.faults, "out": str(self.out) if self.out else None,
-                "plot": str(self.plot) if self.plot else None, "complete": self.complete, "device": self.device,
-                "link": self.link}
+        obj = {**self.summary.as_dict(), "faults": self.faults, "out": str(self.out) if self.out else None,
+               "plot": str(self.plot) if self.plot else None, "complete": self.complete, "device": self.device,
+               "link": self.link}
+        if self.camera is not None:
+            obj["camera"] = self.camera
+        return obj
 
 
 class Bench:
@@ -295,8 +335,11 @@ class Bench:
         extra = PLANAR_EXTRA_COLUMNS if req.planar else LINEAR_EXTRA_COLUMNS
         writer = (RecordingWriter(req.out, meta, extra, fs_hz=info.fs_hz, stage="planar" if req.planar else "linear")
                   if req.out else None)
+        cam = req.camera
+        arm = (lambda: self.client.configure_camera(cam.every_ticks, cam.exposure_ticks)) if cam else None
         try:
-            outcome = run_on_bench(self.client, req.spec, req.setup, writer, progress, geometry=req.profile.planar_laser)
+            outcome = run_on_bench(self.client, req.spec, req.setup, writer, progress, geometry=req.profile.planar_laser,
+                                   before_start=arm)
         except BenchFault as fault:
             outcome = fault.outcome
             kept = writer.abandon(fault.args[0]) if writer else None
@@ -305,8 +348,11 @@ class Bench:
         except KeyboardInterrupt:
             kept = writer.abandon("interrupted") if writer else None
             where = f"; the {writer.rows} samples received are kept in {kept}" if writer else ""
+            frames = self._stack_frames(req, writer.rows if writer else 0, complete=False, wait=False)
+            where += f"; {frames['frames']} camera frames in {frames['out']}" if frames and frames["frames"] else ""
             raise Interrupted(f"interrupted: drive set to 0 V{where}") from None
         except BaseException as exc:
+            self._stack_frames(req, writer.rows if writer else 0, complete=False, wait=False)
             if writer:
                 kept = writer.abandon(str(exc) or type(exc).__name__)
                 if isinstance(exc, IdmbenchError):
@@ -315,6 +361,27 @@ class Bench:
         path = writer.finalize(samples=len(outcome.words)) if writer else None
         return self._result(req, outcome, path, complete=True)
 
+    def _stack_frames(self, req: RunRequest, n_ticks: int, complete: bool, wait: bool = True) -> dict | None:
+        """The camera's frames of the run as one TIFF stack beside the recording (also after a fault).
+
+        The camera renders its frames after their exposure: ``wait`` for those of the ``n_ticks``
+        recorded, up to a few seconds a frame."""
+        cam = req.camera
+        if cam is None or cam.folder is None:
+            return None
+        from idmbench.camera.beside import expected_frames, stack_frames, wait_for_frames
+
+        if wait:
+            want = expected_frames(n_ticks, cam.every_ticks, cam.exposure_ticks)
+            wait_for_frames(cam.folder, want, timeout_s=10.0 + 3.0 * want)
+        run_meta = {"source": "idmbench run --camera", "recording": str(req.out) if req.out else None,
+                    "every_ticks": cam.every_ticks, "exposure_ticks": cam.exposure_ticks, "fs_hz": int(FS_HZ),
+                    "complete": complete, "cycles": req.spec.cycles, "move": req.move,
+                    "freq_hz": reference_channel(req.spec).freq_hz}
+        path, count = stack_frames(cam.folder, cam.out, run_meta)
+        return {"frames": count, "out": str(path) if path else None, "every_ticks": cam.every_ticks,
+                "exposure_ticks": cam.exposure_ticks}
+
     def _result(self, req: RunRequest, outcome: RunOutcome, path: Path | None, complete: bool) -> RunResult:
         summary = summarize_run(req, outcome.pose if req.planar else outcome.x_m)
         plot = None
@@ -322,7 +389,8 @@ class Bench:
             plot = plot_run(path, req.plot)
         link = {"url": self.url, "requests": self.client.stats.requests, "retransmissions": self.client.stats.retransmissions,
                 "framing_errors": self.client.framing_errors}
-        return RunResult(summary, outcome.faults, path, plot, outcome.device, link, complete)
+        camera = self._stack_frames(req, len(outcome.words), complete)
+        return RunResult(summary, outcome.faults, path, plot, outcome.device, link, complete, camera)
 
     def close(self) -> None:
         self.client.transport.close()
@@ -361,10 +429,11 @@ def plot_run(path: Path, plot: Path) -> Path:
 def open_bench(port: str | None = None, device_file: str | None = None, realtime: bool = False,
                stall_s: float = 1.0, link: str = "serial", can_interface: str | None = None, channel: str | None = None,
                bitrate: int | None = None, fd: bool | None = None, data_bitrate: int | None = None,
-               stage: str | None = None) -> Iterator[Bench]:
+               stage: str | None = None, camera_dir: str | os.PathLike | None = None) -> Iterator[Bench]:
     """Connect to ``port``, or start the emulator (with ``device_file``) and connect to it.
 
-    ``stage="planar"`` without a device file starts the emulator as the nominal planar stage.
+    ``stage="planar"`` without a device file starts the emulator as the nominal planar stage;
+    ``camera_dir`` attaches its camera, writing frames there.
 
     ``link="can"``: over python-can instead (``can_interface``, ``channel``, ``bitrate`` and
     ``data_bitrate`` in bit/s, ``fd``; what is not given comes from python-can's configuration,
@@ -374,6 +443,7 @@ def open_bench(port: str | None = None, device_file: str | None = None, realtime
     emulator = None
     emu_args = (["--device", str(device_file)] if device_file else (["--stage", stage] if stage else []))
     emu_args += ["--realtime"] if realtime else []
+    emu_args += ["--camera-dir", str(camera_dir)] if camera_dir is not None else []
     if link == "can":
         from idmbench.transport.can_link import CanTransport, resolve_settings  # python-can costs ~55 ms to import
 

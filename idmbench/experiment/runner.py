@@ -85,12 +85,14 @@ def run_on_bench(
     sink: SampleSink | None = None,
     progress: Callable[[int, int], None] | None = None,
     geometry: LaserGeometry | None = None,
+    before_start: Callable[[], None] | None = None,
 ) -> RunOutcome:
     """Configure, start, stream every sample to ``sink``; stop the device on any exit.
 
     A PlanarDriveSpec runs on a planar device; its three laser axes are turned into plate poses
     with ``geometry`` (the bench's, from its profile). Raises :class:`BenchFault` (after all
     samples before the fault are delivered) when the device stopped the run on a fault.
+    ``before_start`` runs between Configure and Start (e.g. to arm the camera's trigger).
     """
     info = client.info or client.hello()
     fs = float(info.fs_hz)
@@ -113,6 +115,8 @@ def run_on_bench(
     if st.state == DeviceState.FAULT:
         client.clear_fault()
     client.configure(spec, setup, fs)
+    if before_start is not None:
+        before_start()
     client.start()
     try:
         # execute: stream

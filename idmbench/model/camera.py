@@ -465,6 +465,31 @@ class CameraFrame:
                 "bit_depth": self.bit_depth}
 
 
+@dataclass(frozen=True)
+class Exposure:
+    """One exposure the trigger has completed, not yet rendered: the true poses (m, 3) of its ticks."""
+
+    frame_id: int
+    trigger_tick: int
+    poses: np.ndarray
+
+
+def render_exposure(config: CameraConfig, fs_hz: float, exposure_ticks: int, exposure: Exposure) -> CameraFrame:
+    """The frame of one exposure (a pure function: an emulator may run it in another process)."""
+    c = config
+    k = min(c.exposure_samples, exposure.poses.shape[0])
+    # the mean pose over each of k equal parts of the exposure stands for that part
+    parts = np.array_split(exposure.poses, k)
+    samples = np.array([p.mean(axis=0) for p in parts])
+    rng = np.random.default_rng([c.seed, exposure.frame_id])
+    image = render_frame(c, samples, rng)
+    mean_pose = exposure.poses.mean(axis=0)
+    return CameraFrame(frame_id=exposure.frame_id, trigger_tick=exposure.trigger_tick, exposure_ticks=exposure_ticks,
+                       exposure_s=exposure_ticks / fs_hz, fs_hz=fs_hz, image=image,
+                       true_pose=(float(mean_pose[0]), float(mean_pose[1]), float(mean_pose[2])),
+                       pixel_size_m=c.pixel_size_m, gain_dn_per_e=c.gain_dn_per_e, bit_depth=c.bit_depth)
+
+
 class FrameCollector:
     """The camera on the DSP's tick counter: feed it the plate poses tick by tick, chunk by chunk.
 
@@ -511,6 +536,13 @@ class FrameCollector:
         return c.trigger_ticks[k] if k < len(c.trigger_ticks) else None
 
     def feed(self, first_tick: int, poses: np.ndarray) -> list[CameraFrame]:
+        return [self.render(e) for e in self.feed_exposures(first_tick, poses)]
+
+    def render(self, exposure: Exposure) -> CameraFrame:
+        return render_exposure(self.config, self.fs_hz, self.exposure_ticks, exposure)
+
+    def feed_exposures(self, first_tick: int, poses: np.ndarray) -> list[Exposure]:
+        """As :meth:`feed`, but the completed exposures are returned unrendered (see :func:`render_exposure`)."""
         poses = np.asarray(poses, dtype=np.float64)
         if poses.ndim != 2 or poses.shape[1] != 3:
             raise ValueError(f"poses must be (n, 3), got shape {poses.shape}")
@@ -527,7 +559,7 @@ class FrameCollector:
             self._open.append((self._frame_id, t, []))
             self._frame_id += 1
             self._k += 1
-        done: list[CameraFrame] = []
+        done: list[Exposure] = []
         still: list[tuple[int, int, list[np.ndarray]]] = []
         for fid, t0, chunks in self._open:
             t1 = t0 + self.exposure_ticks
@@ -535,22 +567,8 @@ class FrameCollector:
             if b > a:
                 chunks.append(poses[a - first_tick : b - first_tick].copy())
             if t1 <= end:
-                done.append(self._render(fid, t0, np.concatenate(chunks)))
+                done.append(Exposure(fid, t0, np.concatenate(chunks)))
             else:
                 still.append((fid, t0, chunks))
         self._open = still
         return done
-
-    def _render(self, frame_id: int, tick: int, exposure_poses: np.ndarray) -> CameraFrame:
-        c = self.config
-        k = min(c.exposure_samples, exposure_poses.shape[0])
-        # the mean pose over each of k equal parts of the exposure stands for that part
-        parts = np.array_split(exposure_poses, k)
-        samples = np.array([p.mean(axis=0) for p in parts])
-        rng = np.random.default_rng([c.seed, frame_id])
-        image = render_frame(c, samples, rng)
-        mean_pose = exposure_poses.mean(axis=0)
-        return CameraFrame(frame_id=frame_id, trigger_tick=tick, exposure_ticks=self.exposure_ticks,
-                           exposure_s=self.exposure_ticks / self.fs_hz, fs_hz=self.fs_hz, image=image,
-                           true_pose=(float(mean_pose[0]), float(mean_pose[1]), float(mean_pose[2])),
-                           pixel_size_m=c.pixel_size_m, gain_dn_per_e=c.gain_dn_per_e, bit_depth=c.bit_depth)

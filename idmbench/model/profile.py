@@ -14,6 +14,8 @@ Tables (every table and key optional; what is left out takes the nominal default
               (plate M, I, R, mu, g, amp_cutoff_hz, friction, moment_factor; per-actuator m, k,
               c, r, phi_deg, d as a number for all three or a list of three)
 ``[planar_laser]`` planar stage only: ``baseline_m`` (distance of the two y beams), ``mirror_offset_m``
+``[camera]``  planar stage only: the emulated camera looking at the plate
+              (:class:`~idmbench.model.camera.CameraConfig`; docs/camera.md)
 ``[faults]``  ``beam_block_at_s`` (laser word invalid from that time on), ``crash_at_s`` (the
               emulator process dies), ``stall_at_s`` (it stops answering), times in s of bench
               time; ``beam_block_axis`` (planar: which axis is blocked, ``x``, ``y1`` or ``y2``);
@@ -30,7 +32,7 @@ import math
 import sys
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -43,6 +45,9 @@ from idmbench.model.effects import EffectSet, effects_from_dict
 from idmbench.model.params import PlantParams
 from idmbench.model.planar_params import PlanarParams
 from idmbench.model.planar_sensor import AXES, LaserGeometry
+
+if TYPE_CHECKING:  # pragma: no cover
+    from idmbench.model.camera import CameraConfig
 
 STAGE_KINDS = ("linear", "planar")
 
@@ -108,6 +113,8 @@ class DeviceProfile:
     stage: StageConfig = field(default_factory=StageConfig)
     planar: PlanarParams = field(default_factory=PlanarParams)
     planar_laser: LaserGeometry = field(default_factory=LaserGeometry)
+    camera: "CameraConfig | None" = None
+    """The ``[camera]`` table (None: no table; a camera run then uses the defaults)."""
     plant: PlantParams = field(default_factory=PlantParams)
     sensor: SensorConfig = field(default_factory=SensorConfig)
     device: DeviceConfig = field(default_factory=DeviceConfig)
@@ -147,7 +154,7 @@ def _check_table(table_name: str, raw: Any, cls: type) -> dict[str, Any]:
 
 _TABLES = {"stage": StageConfig, "plant": PlantParams, "sensor": SensorConfig, "device": DeviceConfig,
            "faults": FaultConfig, "planar_laser": LaserGeometry}
-_PLANAR_ONLY = ("planar", "planar_laser")
+_PLANAR_ONLY = ("planar", "planar_laser", "camera")
 
 
 def parse_profile(text: str, source: str = "<string>") -> DeviceProfile:
@@ -157,8 +164,8 @@ def parse_profile(text: str, source: str = "<string>") -> DeviceProfile:
     except tomllib.TOMLDecodeError as exc:
         raise ProfileError(f"not valid TOML: {exc}") from None
     for table in doc:
-        if table not in _TABLES and table not in ("effects", "planar"):
-            raise ProfileError(f"[{table}]: unknown table (known: {', '.join(_TABLES)}, planar, effects)")
+        if table not in _TABLES and table not in ("effects", "planar", "camera"):
+            raise ProfileError(f"[{table}]: unknown table (known: {', '.join(_TABLES)}, planar, camera, effects)")
     try:
         effects = effects_from_dict(doc.get("effects", {}))
     except ValueError as exc:
@@ -184,6 +191,14 @@ def parse_profile(text: str, source: str = "<string>") -> DeviceProfile:
         parts["planar"] = PlanarParams.from_dict(planar_raw)
     except ValueError as exc:
         raise ProfileError(_table_message("planar", exc)) from None
+    parts["camera"] = None
+    if "camera" in doc:  # the camera module compiles numba kernels: imported only when used
+        from idmbench.model.camera import CameraConfig
+
+        try:
+            parts["camera"] = CameraConfig.from_dict(doc["camera"])
+        except ValueError as exc:
+            raise ProfileError(_table_message("camera", exc)) from None
     s, d, f = parts["sensor"], parts["device"], parts["faults"]
     if f.beam_block_axis not in AXES:
         raise ProfileError(f"[faults] beam_block_axis: must be one of {', '.join(AXES)}, got {f.beam_block_axis!r}")
@@ -203,7 +218,7 @@ def parse_profile(text: str, source: str = "<string>") -> DeviceProfile:
     for key in ("corrupt_rate", "drop_rate"):
         if not 0 <= getattr(f, key) < 0.5:
             raise ProfileError(f"[faults] {key}: must be in [0, 0.5), got {getattr(f, key)}")
-    return DeviceProfile(stage=parts["stage"], planar=parts["planar"], planar_laser=parts["planar_laser"],
+    return DeviceProfile(stage=parts["stage"], planar=parts["planar"], planar_laser=parts["planar_laser"], camera=parts["camera"],
                          plant=parts["plant"], sensor=s, device=d, faults=f, effects=effects, source=source)
 
 

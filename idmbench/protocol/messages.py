@@ -62,6 +62,7 @@ __all__ = [
     "UploadChannelTable",
     "ReadPlanar",
     "DataPlanar",
+    "ConfigureCamera",
     "MAX_PLANAR_SAMPLES",
     "PLANAR_AXES",
     "PLANAR_CHANNELS",
@@ -392,6 +393,20 @@ class ReadPlanar(RequestMessage):
 
 
 @dataclass(frozen=True)
+class ConfigureCamera(RequestMessage):
+    """Trigger the planar stage's camera from the tick counter in the next run. Reply: Ack or Nak.
+
+    A frame every ``every_ticks`` ticks from tick 0 (0: no camera in the next run), each exposed
+    for ``exposure_ticks``, at most ``max_frames`` (0: no limit). Send it after ConfigurePlanar
+    (which clears it) and before Start. Where the frames go is the camera's business, beside the
+    link (docs/camera.md, "Frames beside the link")."""
+
+    every_ticks: int
+    exposure_ticks: int
+    max_frames: int
+
+
+@dataclass(frozen=True)
 class DataPlanar(ReplyMessage):
     """Samples ``start ..``: per sample the three laser words (x, y1, y2) and three DA codes (1, 2, 3),
     interleaved: ``words[3 i + a]`` is axis a of sample i, ``codes[3 i + c]`` channel c + 1."""
@@ -691,6 +706,8 @@ MESSAGE_SPECS: tuple[MessageSpec, ...] = (
     MessageSpec(0x0B, UploadChannelTable, (_f("channel", U8), _f("offset", U32), _f("codes", _Bytes16(MAX_TABLE_CHUNK - 1))),
                 reply=Ack),
     MessageSpec(0x0C, ReadPlanar, (_f("start", U64), _f("max_count", U32)), reply=DataPlanar),
+    MessageSpec(0x0D, ConfigureCamera, (_f("every_ticks", U32), _f("exposure_ticks", U32), _f("max_frames", U32)),
+                reply=Ack),
     # device -> host
     MessageSpec(
         0x81,
