@@ -150,7 +150,7 @@ class CanTransport(Transport):
                 self.bus.send(can.Message(arbitration_id=ids.h2d, data=seg, is_extended_id=False,
                                           is_fd=self.fd, bitrate_switch=self.fd), timeout=1.0)
         except can.CanError as exc:
-            raise DeviceGone(f"link to the device on {self.description} lost while writing: {_reason(exc)}") from None
+            raise DeviceGone(f"device on {self.description} is gone (lost while writing: {_reason(exc)})") from None
 
     def read_some(self, timeout_s: float) -> bytes:
         """Stream bytes of the device's frames that arrived within ``timeout_s`` seconds (b"" if none)."""

@@ -35,7 +35,7 @@ class SerialTransport(Transport):
         try:
             self._port.write(data)
         except (serial.SerialException, OSError) as exc:
-            raise DeviceGone(f"link to {self.description} lost while writing: {_reason(exc)}") from None
+            raise DeviceGone(f"device on {self.description} is gone (lost while writing: {_reason(exc)})") from None
 
     def read_some(self, timeout_s: float) -> bytes:
         try:
