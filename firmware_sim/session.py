@@ -55,7 +55,7 @@ from idmbench.protocol import (
 )
 from idmbench.protocol.messages import MAX_DATA_SAMPLES, MAX_PLANAR_SAMPLES, PROTOCOL_VERSION
 
-from firmware_sim.dsp import DspCore
+from firmware_sim.closed_loop import ClosedLoopCore, ClosedLoopRequests
 
 FIRMWARE_VERSION = "0.1.0"
 TABLE_CAPACITY = 65536
@@ -63,13 +63,16 @@ _FAULTS = {"": FaultCode.NONE, "laser_invalid": FaultCode.LASER_INVALID, "aborte
            "host_lost": FaultCode.HOST_LOST, "overrun": FaultCode.OVERRUN}
 
 
-class DeviceSession:
-    """Handles requests for one emulated device (state survives host reconnects)."""
+class DeviceSession(ClosedLoopRequests):
+    """Handles requests for one emulated device (state survives host reconnects).
+
+    Closed-loop moves (UploadStepMap, ConfigureMove, GetMoveStatus): firmware_sim/closed_loop.py.
+    """
 
     def __init__(self, profile: DeviceProfile, substeps: int | None = None, camera_store=None):
         self.profile = profile
         self.camera_store = camera_store
-        self.core = DspCore(profile, substeps, camera_store)
+        self.core = ClosedLoopCore(profile, substeps, camera_store)
         self.state = DeviceState.IDLE
         self.table = bytearray()
         self.channel_tables = [bytearray() for _ in range(PLANAR_CHANNELS)]
@@ -229,13 +232,14 @@ class DeviceSession:
             return Nak(ErrorCode.BUSY, "already running")
         if self.state == DeviceState.FAULT:
             return Nak(ErrorCode.FAULT_ACTIVE, "fault active: ClearFault first")
-        if self.core.spec is None:
+        if self.core.spec is None and self.core.move is None:
             return Nak(ErrorCode.NOT_CONFIGURED, "configure a run first")
         if self.profile.is_planar:
             return self._start_planar()
-        if self.core.spec.wave == "table" and not self.table:
+        is_table = self.core.spec is not None and self.core.spec.wave == "table"
+        if is_table and not self.table:
             return Nak(ErrorCode.NOT_CONFIGURED, "wave table: no table uploaded")
-        if self.core.spec.wave == "table":  # the table in force is the one uploaded last
+        if is_table:  # the table in force is the one uploaded last
             self.core.configure(dataclasses.replace(self.core.spec, table=bytes(self.table)), self.core.setup)
         self.core.start()
         self.state = DeviceState.RUNNING if self.core.running else DeviceState.DONE
@@ -269,9 +273,10 @@ class DeviceSession:
 
     def _on_Reset(self, msg: Reset):
         self.core.stop("aborted")
-        self.core = DspCore(self.profile, self.core.substeps, self.camera_store)
+        self.core = ClosedLoopCore(self.profile, self.core.substeps, self.camera_store)
         self.table = bytearray()
         self.channel_tables = [bytearray() for _ in range(PLANAR_CHANNELS)]
+        self.step_map = None
         self.state = DeviceState.IDLE
         return Ack()
 

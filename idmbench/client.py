@@ -37,6 +37,10 @@ from idmbench.protocol import (
     ConfigurePlanar,
     Data,
     DataPlanar,
+    ConfigureMove,
+    Data,
+    GetMoveStatus,
+    MoveStatus,
     GetStatus,
     Hello,
     HelloReply,
@@ -52,6 +56,7 @@ from idmbench.protocol import (
     Status,
     Stop,
     UploadChannelTable,
+    UploadStepMap,
     UploadTable,
     Wave,
 )
@@ -292,6 +297,20 @@ class BenchClient:
         """Samples from ``start``: Read on a linear device, ReadPlanar on a planar one."""
         req = ReadPlanar if self.planar else Read
         return self.request(req(start=start, max_count=max_count), max_retransmissions)
+
+    # -- closed-loop moves (docs/closed-loop.md) --------------------------------------------------
+    def upload_step_map(self, step_map) -> None:
+        """Send a :class:`~idmbench.control.stepmap.StepMap` to the device (used by the next moves)."""
+        m = step_map
+        self.request(UploadStepMap(freq_hz=float(m.freq_hz), settle_ticks=int(m.settle_ticks),
+                                   average_ticks=int(m.average_ticks), amp_v=m.amp_v, forward_m=m.forward_m,
+                                   backward_m=m.backward_m))
+
+    def configure_move(self, msg: ConfigureMove) -> None:
+        self.request(msg)
+
+    def move_status(self) -> MoveStatus:
+        return self.request(GetMoveStatus())
 
 
 def data_arrays(data: Data | DataPlanar) -> tuple[np.ndarray, np.ndarray]:

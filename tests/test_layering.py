@@ -40,11 +40,24 @@ def test_idmbench_never_imports_firmware_sim():
         assert not any(n.split(".")[0] == "firmware_sim" for n in _imports(f)), f
 
 
-def test_firmware_sim_uses_only_protocol_and_model():
+def test_firmware_sim_uses_only_protocol_model_and_control():
     for f in _files("firmware_sim"):
         for name in _imports(f):
             if name.split(".")[0] == "idmbench":
-                assert name.startswith(("idmbench.model", "idmbench.protocol")), f"{f.relative_to(ROOT)} imports {name}"
+                assert name.startswith(("idmbench.model", "idmbench.protocol", "idmbench.control")), \
+                    f"{f.relative_to(ROOT)} imports {name}"
+
+
+def test_control_is_pure_code_a_dsp_could_run():
+    # the closed-loop controller runs inside the emulator: numpy, the standard library, model, protocol
+    for f in _files("idmbench/control"):
+        for name in _imports(f):
+            top = name.split(".")[0]
+            assert top not in {"socket", "serial", "can", "subprocess", "select", "click", "rich", "matplotlib",
+                               "scipy", "time", "os"}, f"{f.relative_to(ROOT)} imports {name}"
+            if top == "idmbench":
+                assert name.startswith(("idmbench.control", "idmbench.model", "idmbench.protocol")), \
+                    f"{f.relative_to(ROOT)} imports {name}"
 
 
 def test_only_the_cli_imports_rich():

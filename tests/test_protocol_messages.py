@@ -49,6 +49,12 @@ from idmbench.protocol import (
     UploadChannelTable,
     UploadTable,
     Wave,
+    ConfigureMove,
+    GetMoveStatus,
+    MoveFail,
+    MoveState,
+    MoveStatus,
+    UploadStepMap,
     clip_utf8,
     decode_message,
     encode_message,
@@ -149,6 +155,19 @@ MESSAGE_STRATEGIES = {
     DataPlanar: data_planar_msgs(),
 }
 
+# closed-loop positioning (0x10-0x17 / 0x90-0x97)
+_f64s = st.lists(f64, max_size=12).map(tuple)
+MESSAGE_STRATEGIES.update({
+    UploadStepMap: st.builds(UploadStepMap, freq_hz=f64, settle_ticks=u16, average_ticks=u16, amp_v=_f64s,
+                             forward_m=_f64s, backward_m=_f64s),
+    ConfigureMove: st.builds(ConfigureMove, target_counts=f64, tol_counts=f64, dwell_ticks=u32, timeout_ticks=u32,
+                             hold_ticks=u32, max_amp_v=f64, freq_hz=f64),
+    GetMoveStatus: st.just(GetMoveStatus()),
+    MoveStatus: st.builds(MoveStatus, state=st.sampled_from(MoveState), reason=st.sampled_from(MoveFail), state_tick=u64,
+                          tick=u64, steps=u32, last_error_counts=f64, settled=u8, settled_tick=u64,
+                          max_hold_error_counts=f64),
+})
+
 any_message = st.one_of(*MESSAGE_STRATEGIES.values())
 
 
@@ -182,6 +201,7 @@ def test_type_bytes_and_directions() -> None:
         ConfigureCamera: 0x0D,
         DataPlanar: 0x86,
     }
+    expected.update({UploadStepMap: 0x10, ConfigureMove: 0x11, GetMoveStatus: 0x12, MoveStatus: 0x90})  # closed loop
     assert {spec.cls: spec.type_byte for spec in MESSAGE_SPECS} == expected
     for cls, t in expected.items():
         assert message_type(cls) == t and is_known_type(t)

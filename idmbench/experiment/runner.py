@@ -96,8 +96,37 @@ def run_on_bench(
     """
     info = client.info or client.hello()
     fs = float(info.fs_hz)
+    # startup
+    make_ready(client)
+    client.configure(spec, setup, fs)
+    if before_start is not None:
+        before_start()
+    return start_and_stream(client, spec.total_ticks(fs), sink, progress, isinstance(spec, PlanarDriveSpec), geometry)
+
+
+def make_ready(client: BenchClient) -> None:
+    """Leave the device ready to be configured: stop a run in progress, clear a fault."""
+    st = client.status()
+    if st.state == DeviceState.RUNNING:
+        client.stop()
+    if st.state == DeviceState.FAULT:
+        client.clear_fault()
+
+
+def start_and_stream(
+    client: BenchClient,
+    total: int,
+    sink: SampleSink | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    planar: bool = False,
+    geometry: LaserGeometry | None = None,
+) -> RunOutcome:
+    """Start the configured run (a waveform, or a closed-loop move) and stream every sample to
+    ``sink`` until it ends; stop the device on any exit. Raises :class:`BenchFault` as
+    :func:`run_on_bench` does."""
+    info = client.info or client.hello()
+    fs = float(info.fs_hz)
     optics_n = int(info.optics_n)
-    planar = isinstance(spec, PlanarDriveSpec)
     geometry = geometry or LaserGeometry()
 
     def positions(words: np.ndarray) -> np.ndarray:
@@ -106,17 +135,7 @@ def run_on_bench(
 
     words_parts: list[np.ndarray] = []
     codes_parts: list[np.ndarray] = []
-    total = spec.total_ticks(fs)
     finished = False
-    # startup
-    st = client.status()
-    if st.state == DeviceState.RUNNING:
-        client.stop()
-    if st.state == DeviceState.FAULT:
-        client.clear_fault()
-    client.configure(spec, setup, fs)
-    if before_start is not None:
-        before_start()
     client.start()
     try:
         # execute: stream

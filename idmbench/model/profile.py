@@ -5,7 +5,8 @@ Tables (every table and key optional; what is left out takes the nominal default
 ``[plant]``   the :class:`~idmbench.model.params.PlantParams` fields (SI units)
 ``[sensor]``  ``optics_n`` (64/128/256), ``noise_m`` (rms position noise before quantisation, m),
               ``seed`` (noise generator seed)
-``[device]``  ``name``, ``buffer_capacity`` (samples), ``max_amp_v``, ``max_freq_hz``
+``[device]``  ``name``, ``buffer_capacity`` (samples), ``max_amp_v``, ``max_freq_hz``, ``travel_m``
+              (closed-loop targets are refused beyond +-travel_m from the laser's zero)
 ``[effects.NAME]`` one table per effect of :mod:`idmbench.model.effects` with its parameters,
               e.g. ``[effects.tilt] angle_deg = 0.5`` (what the nominal model leaves out)
 ``[stage]``   ``kind``: ``"linear"`` (the 1-D bench, default) or ``"planar"`` (the 2-D three-actuator
@@ -70,12 +71,14 @@ class SensorConfig:
 
 @dataclass(frozen=True)
 class DeviceConfig:
-    """Device identity and limits: buffer in samples, maximum voltage (V) and frequency (Hz)."""
+    """Device identity and limits: buffer in samples, maximum voltage (V) and frequency (Hz),
+    travel of the slider either side of the laser's zero (m, for closed-loop targets)."""
 
     name: str = "firmware_sim"
     buffer_capacity: int = 16384
     max_amp_v: float = V_MAX
     max_freq_hz: float = MAX_FREQ_HZ
+    travel_m: float = 0.01
 
 
 @dataclass(frozen=True)
@@ -143,7 +146,7 @@ def _check_table(table_name: str, raw: Any, cls: type) -> dict[str, Any]:
         if isinstance(default, str):
             if not isinstance(value, str):
                 raise ProfileError(f"[{table_name}] {key}: must be a string")
-        elif isinstance(default, int) and not isinstance(default, bool) and key not in ("max_amp_v", "max_freq_hz"):
+        elif isinstance(default, int) and not isinstance(default, bool) and key not in ("max_amp_v", "max_freq_hz", "travel_m"):
             if not isinstance(value, int) or isinstance(value, bool):
                 raise ProfileError(f"[{table_name}] {key}: must be an integer, got {value!r}")
         elif not _is_number(value) or not math.isfinite(value):
@@ -212,6 +215,8 @@ def parse_profile(text: str, source: str = "<string>") -> DeviceProfile:
         raise ProfileError(f"[device] max_amp_v: must be in (0, {V_MAX:g}] V, got {d.max_amp_v}")
     if not 0 < d.max_freq_hz <= MAX_FREQ_HZ:
         raise ProfileError(f"[device] max_freq_hz: must be in (0, {MAX_FREQ_HZ:g}] Hz, got {d.max_freq_hz}")
+    if not 0 < d.travel_m <= 1.0:
+        raise ProfileError(f"[device] travel_m: must be in (0, 1] m, got {d.travel_m}")
     for key in ("beam_block_at_s", "crash_at_s", "stall_at_s"):
         if getattr(f, key) is not None and getattr(f, key) < 0:
             raise ProfileError(f"[faults] {key}: must be >= 0, got {getattr(f, key)}")

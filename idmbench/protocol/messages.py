@@ -66,6 +66,13 @@ __all__ = [
     "MAX_PLANAR_SAMPLES",
     "PLANAR_AXES",
     "PLANAR_CHANNELS",
+    "MoveState",
+    "MoveFail",
+    "UploadStepMap",
+    "ConfigureMove",
+    "GetMoveStatus",
+    "MoveStatus",
+    "MAX_STEP_MAP_POINTS",
     "UnknownMessage",
     "MalformedMessage",
     "MessageSpec",
@@ -104,6 +111,8 @@ PLANAR_CHANNELS = 3
 
 MAX_PLANAR_SAMPLES = 512
 """Most samples in one :class:`DataPlanar` reply (payload 10 + 15 * 512 = 7690 bytes)."""
+MAX_STEP_MAP_POINTS = 256
+"""Most amplitudes in one :class:`UploadStepMap` (3 x 256 f64 = 6144 bytes of arrays)."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -181,6 +190,27 @@ class FaultCode(IntEnum):
     LASER_INVALID = 1
     OVERRUN = 2
     HOST_LOST = 3
+    ABORTED = 4
+
+
+class MoveState(IntEnum):
+    """State of the closed-loop move (docs/closed-loop.md); NONE: no move since the last Reset."""
+
+    NONE = 0
+    MOVING = 1
+    IN_WINDOW = 2
+    SETTLED = 3
+    HOLDING = 4
+    FAILED = 5
+
+
+class MoveFail(IntEnum):
+    """Why a move failed (MoveState.FAILED); NONE otherwise."""
+
+    NONE = 0
+    TIMEOUT = 1
+    NO_MOTION = 2
+    LASER_FAULT = 3
     ABORTED = 4
 
 
@@ -421,6 +451,64 @@ class DataPlanar(ReplyMessage):
 
 
 @dataclass(frozen=True)
+class UploadStepMap(RequestMessage):
+    """The step-size map the next moves use (replaces the previous one). Reply: Ack or Nak.
+
+    ``amp_v`` (V, increasing), ``forward_m`` / ``backward_m`` (signed single-step displacement, m)
+    at ``freq_hz``, measured with ``settle_ticks`` of rest after each step and readings averaged
+    over ``average_ticks`` (docs/closed-loop.md)."""
+
+    freq_hz: float
+    settle_ticks: int
+    average_ticks: int
+    amp_v: tuple[float, ...]
+    forward_m: tuple[float, ...]
+    backward_m: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        for name in ("amp_v", "forward_m", "backward_m"):
+            object.__setattr__(self, name, _as_tuple(getattr(self, name)))
+
+
+@dataclass(frozen=True)
+class ConfigureMove(RequestMessage):
+    """Configure a closed-loop move as the next run (Start starts it). Reply: Ack or Nak.
+
+    Target and window in laser counts; times in ticks; ``freq_hz`` must be the step map's."""
+
+    target_counts: float
+    tol_counts: float
+    dwell_ticks: int
+    timeout_ticks: int
+    hold_ticks: int
+    max_amp_v: float
+    freq_hz: float
+
+
+@dataclass(frozen=True)
+class GetMoveStatus(RequestMessage):
+    """Reply: MoveStatus."""
+
+
+@dataclass(frozen=True)
+class MoveStatus(ReplyMessage):
+    """The last (or current) move: its state and the tick it began, why it failed, ticks run,
+    steps taken (single steps and coarse cycles), the last averaged error (counts, target minus
+    position; 0 before the first reading), whether and when it first settled, and the largest
+    averaged error after that (counts)."""
+
+    state: MoveState
+    reason: MoveFail
+    state_tick: int
+    tick: int
+    steps: int
+    last_error_counts: float
+    settled: int
+    settled_tick: int
+    max_hold_error_counts: float
+
+
+@dataclass(frozen=True)
 class UnknownMessage(Message):
     """Stand-in for a frame whose type byte is not in :data:`MESSAGE_SPECS` (never encodable).
 
@@ -631,6 +719,34 @@ class _Samples(_Codec):
         return (words, codes), pos + n
 
 
+class _F64Array(_Codec):
+    """u16 n, then n f64."""
+
+    c_type = "u16 n, f64[n]"
+
+    def __init__(self, max_len: int) -> None:
+        self.max_len = max_len
+
+    def pack(self, values, where, out):
+        v = values[0]
+        if not isinstance(v, tuple) or len(v) > self.max_len:
+            raise LocalProtocolError(f"{where}: expected a sequence of at most {self.max_len} floats")
+        out += struct.pack("<H", len(v))
+        for i, x in enumerate(v):
+            F64.pack((x,), f"{where}[{i}]", out)
+
+    def unpack(self, buf, pos, where):
+        self._need(buf, pos, 2, where)
+        (n,) = struct.unpack_from("<H", buf, pos)
+        if n > self.max_len:
+            raise RemoteProtocolError(f"{where}: count {n} exceeds {self.max_len}")
+        self._need(buf, pos + 2, 8 * n, where)
+        vals = struct.unpack_from(f"<{n}d", buf, pos + 2)
+        if not all(math.isfinite(x) for x in vals):
+            raise RemoteProtocolError(f"{where}: non-finite float")
+        return (vals,), pos + 2 + 8 * n
+
+
 U8 = _UInt("B")
 U16 = _UInt("H")
 U32 = _UInt("I")
@@ -744,6 +860,50 @@ MESSAGE_SPECS: tuple[MessageSpec, ...] = (
     ),
     MessageSpec(0x85, Data, (_f("start", U64), _f("words codes", _Samples(MAX_DATA_SAMPLES)))),
     MessageSpec(0x86, DataPlanar, (_f("start", U64), _f("words codes", _Samples(MAX_PLANAR_SAMPLES, width=PLANAR_AXES)))),
+    # closed-loop positioning (docs/protocol.md section 12, docs/closed-loop.md)
+    MessageSpec(
+        0x10,
+        UploadStepMap,
+        (
+            _f("freq_hz", F64),
+            _f("settle_ticks", U16),
+            _f("average_ticks", U16),
+            _f("amp_v", _F64Array(MAX_STEP_MAP_POINTS)),
+            _f("forward_m", _F64Array(MAX_STEP_MAP_POINTS)),
+            _f("backward_m", _F64Array(MAX_STEP_MAP_POINTS)),
+        ),
+        reply=Ack,
+    ),
+    MessageSpec(
+        0x11,
+        ConfigureMove,
+        (
+            _f("target_counts", F64),
+            _f("tol_counts", F64),
+            _f("dwell_ticks", U32),
+            _f("timeout_ticks", U32),
+            _f("hold_ticks", U32),
+            _f("max_amp_v", F64),
+            _f("freq_hz", F64),
+        ),
+        reply=Ack,
+    ),
+    MessageSpec(0x12, GetMoveStatus, (), reply=MoveStatus),
+    MessageSpec(
+        0x90,
+        MoveStatus,
+        (
+            _f("state", _Enum8(MoveState)),
+            _f("reason", _Enum8(MoveFail)),
+            _f("state_tick", U64),
+            _f("tick", U64),
+            _f("steps", U32),
+            _f("last_error_counts", F64),
+            _f("settled", U8),
+            _f("settled_tick", U64),
+            _f("max_hold_error_counts", F64),
+        ),
+    ),
 )
 
 _BY_TYPE: dict[int, MessageSpec] = {}

@@ -1,0 +1,308 @@
+"""The closed-loop move controller: per tick, laser word in, DA code out (pure, deterministic).
+
+The interrupt service routine of the DSP, once per tick (50 us)::
+
+    word = read_laser()                 # sample-and-hold, 32-bit HP10885A word
+    if not valid(word): da(0); stop     # the MSB check: a laser fault ends the move at 0 V
+    da(ctl.code())                      # the code decided before this tick (jitter-free output)
+    ctl.update(word)                    # then the controller sees this tick's word
+
+The controller works in **segments**: a run of DA codes fixed at its start (a step and its
+settling wait, one coarse cycle, or a measuring block at rest), with a decision at its end from
+the words read during it. Nothing a word says changes the codes of the segment it falls in (a
+laser fault aside, which stops everything), so a segment can be run tick by tick or in chunks of
+any size with exactly the same result: :meth:`pending` gives the codes still to come,
+:meth:`update_words` takes their words (any prefix of them).
+
+States (docs/closed-loop.md), each with the tick it began (``transitions``):
+
+* ``MOVING``: out of the window, stepping toward the target (coarse cycles, then single steps);
+* ``IN_WINDOW``: the measured error is within the tolerance; the dwell is running;
+* ``SETTLED``: in the window for the whole dwell (only then: never "reached" before settled);
+* ``HOLDING``: after settling, drift took the slider out of the window (or back in, dwell not
+  yet over): the controller corrects with single steps;
+* ``FAILED``: ``TIMEOUT`` (not settled in time), ``NO_MOTION`` (steps that do not move the
+  slider), ``LASER_FAULT`` (invalid word), ``ABORTED`` (host Stop). The drive is at 0 V.
+
+The move ends (``finished``) when it failed, or ``hold_ticks`` after it first settled.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+import numpy as np
+
+from idmbench.control.stepmap import StepTables
+from idmbench.control.steps import coarse_cycle, single_step
+from idmbench.model.sensor import decode_words
+from idmbench.protocol.messages import MoveFail, MoveState
+
+COARSE_ENTRY_STEPS = 3.0  # coarse cycles when the error exceeds this many full single steps
+COARSE_STOP_CYCLES = 2.2  # ... until this many cycles of progress away (the last reading of a cycle lags
+# its fast edge, and the slider coasts on: about 1.7 cycles of progress after the last reading)
+NO_MOTION_CYCLES = 20  # coarse: look at the progress over this many cycles
+NO_MOTION_FRACTION = 0.05  # ... less than this fraction of the full single step per cycle: no motion
+DEAD_STEP_FRACTION = 0.1  # single step that moved less than this fraction of its prediction
+DEAD_STEPS = 8  # ... this many in a row: no motion
+MIN_PREDICTED_COUNTS = 10.0  # steps smaller than this are too noisy to judge motion or adapt the gain
+GAIN_LIMITS = (0.25, 4.0)
+
+
+FailReason = MoveFail  # the protocol's enums are the controller's states, one definition
+
+
+@dataclass(frozen=True)
+class MoveConfig:
+    """One closed-loop move, in the device's units (laser counts, ticks, DA codes).
+
+    Attributes
+    ----------
+    target_counts : target position, laser counts (may be fractional: positions are averaged)
+    tol_counts : half-width of the window around the target, counts (>= 1)
+    dwell_ticks : ticks inside the window before the move counts as settled
+    timeout_ticks : the move fails if not settled within this many ticks
+    hold_ticks : ticks to keep holding after it first settled (0: end when settled)
+    max_code : largest DA code of any step (maximum amplitude)
+    period_ticks : ticks of one step period (the step frequency)
+    settle_ticks : ticks at rest after a step before its result is read (and at a backward peak)
+    average_ticks : ticks averaged per position reading
+    """
+
+    target_counts: float
+    tol_counts: float
+    dwell_ticks: int
+    timeout_ticks: int
+    hold_ticks: int = 0
+    max_code: int = 255
+    period_ticks: int = 40
+    settle_ticks: int = 40
+    average_ticks: int = 32
+
+    def validate(self) -> "MoveConfig":
+        """Raise ValueError (one sentence) for a move that cannot be run."""
+        if not math.isfinite(self.target_counts):
+            raise ValueError("target is not a finite number")
+        if not (math.isfinite(self.tol_counts) and self.tol_counts >= 1.0):
+            raise ValueError(f"tolerance {self.tol_counts:g} counts is below one laser count")
+        for name in ("dwell_ticks", "timeout_ticks", "hold_ticks", "settle_ticks", "average_ticks", "period_ticks"):
+            if int(getattr(self, name)) < 0:
+                raise ValueError(f"{name} must be >= 0")
+        if self.timeout_ticks < 1 or self.average_ticks < 1 or self.period_ticks < 8:
+            raise ValueError("timeout and average_ticks must be >= 1 tick, period_ticks >= 8")
+        if not 1 <= int(self.max_code) <= 255:
+            raise ValueError(f"max_code {self.max_code} outside 1..255")
+        return self
+
+
+@dataclass
+class _Segment:
+    kind: str  # "measure" | "step" | "coarse"
+    codes: np.ndarray
+    measure_from: int  # words at this index and later are averaged for the decision
+
+
+class MoveController:
+    """Closed-loop move toward ``cfg.target_counts`` with single steps from ``tables``."""
+
+    def __init__(self, cfg: MoveConfig, tables: StepTables):
+        self.cfg = cfg.validate()
+        self.tables = tables
+        self.tick = 0
+        self.state = MoveState.MOVING
+        self.state_tick = 0
+        self.reason = FailReason.NONE
+        self.transitions: list[tuple[str, int]] = [(self.state.name.lower(), 0)]
+        self.finished = False
+        self.steps = 0
+        self.last_error = math.nan  # counts, target - position
+        self.position = math.nan  # counts, last averaged reading
+        self.settled_tick = -1
+        self.window_tick = -1  # start of the current stretch inside the window
+        self.max_hold_error = 0.0  # counts, over the readings after the first settle
+        self.gain = {+1: 1.0, -1: 1.0}
+        self._dead = 0
+        self._step: tuple[float, float, float] | None = None  # (position before, predicted, gain used)
+        self._coarse: dict | None = None
+        self._measure(settle=False)
+
+    # -- the per-tick interface ---------------------------------------------------------------
+    def code(self) -> int:
+        """DA code to hold over the current tick (0 once finished)."""
+        return 0 if self.finished else int(self._seg.codes[self._pos])
+
+    def update(self, word: int) -> None:
+        """The laser word read at the current tick; advances one tick."""
+        self.update_words(np.asarray([word], dtype=np.uint32))
+
+    # -- the same, chunked ------------------------------------------------------------------------
+    def pending(self) -> np.ndarray:
+        """DA codes of the ticks up to the next decision, fixed whatever is read meanwhile."""
+        return np.zeros(0, np.uint8) if self.finished else self._seg.codes[self._pos :]
+
+    def update_words(self, words: np.ndarray) -> int:
+        """Words of the next ``len(words)`` ticks (at most ``len(pending())``); returns how many were
+        taken: all, or those before the first invalid word (which fails the move: laser fault)."""
+        words = np.asarray(words, dtype=np.uint32)
+        if self.finished or len(words) == 0:
+            return 0
+        if len(words) > len(self._seg.codes) - self._pos:
+            raise ValueError("more words than ticks before the next decision")
+        counts, valid = decode_words(words)
+        n_ok = len(words) if valid.all() else int(np.argmin(valid))
+        seg, p = self._seg, self._pos
+        lo = max(0, seg.measure_from - p)
+        if n_ok > lo:
+            self._sum += int(counts[lo:n_ok].sum())
+            self._n += n_ok - lo
+        if n_ok:
+            self._last = int(counts[n_ok - 1])
+        self.tick += n_ok
+        self._pos += n_ok
+        if n_ok < len(words):
+            self.fail(FailReason.LASER_FAULT)
+        elif self._pos == len(seg.codes):
+            self._decide()
+        return n_ok
+
+    # -- ending -------------------------------------------------------------------------------------
+    def fail(self, reason: FailReason) -> None:
+        """End the move now as FAILED (drive 0 V from here on)."""
+        if not self.finished:
+            self._set(MoveState.FAILED)
+            self.reason = FailReason(reason)
+            self.finished = True
+
+    def abort(self) -> None:
+        self.fail(FailReason.ABORTED)
+
+    # -- decisions ------------------------------------------------------------------------------------
+    def _set(self, state: MoveState) -> None:
+        if state != self.state:
+            self.state, self.state_tick = state, self.tick
+            self.transitions.append((state.name.lower(), self.tick))
+
+    def _begin(self, kind: str, codes: np.ndarray, measure_from: int) -> None:
+        self._seg = _Segment(kind, np.ascontiguousarray(codes, dtype=np.uint8), int(measure_from))
+        self._pos = 0
+        self._sum = 0
+        self._n = 0
+
+    def _measure(self, settle: bool) -> None:
+        c = self.cfg
+        wait = c.settle_ticks if settle else 0
+        self._begin("measure", np.zeros(wait + c.average_ticks, np.uint8), wait)
+
+    def _decide(self) -> None:
+        kind = self._seg.kind
+        if kind == "coarse":
+            self._coarse_cycle_done()
+            return
+        x = self._sum / self._n
+        if kind == "step":
+            self._judge_step(x)
+            if self.finished:
+                return
+        self._evaluate(x)
+
+    def _evaluate(self, x: float) -> None:
+        c = self.cfg
+        e = c.target_counts - x
+        self.position, self.last_error = x, e
+        settled_once = self.settled_tick >= 0
+        if settled_once:
+            self.max_hold_error = max(self.max_hold_error, abs(e))
+            if self.tick - self.settled_tick >= c.hold_ticks:
+                self.finished = True
+                return
+        elif self.tick >= c.timeout_ticks:
+            self.fail(FailReason.TIMEOUT)
+            return
+        if abs(e) <= c.tol_counts:
+            if self.window_tick < 0:
+                self.window_tick = self.tick - self._n  # the reading that found it inside began here
+            if self.tick - self.window_tick >= c.dwell_ticks:
+                self._set(MoveState.SETTLED)
+                if not settled_once:
+                    self.settled_tick = self.tick
+                    if c.hold_ticks == 0:
+                        self.finished = True
+                        return
+            else:
+                self._set(MoveState.HOLDING if settled_once else MoveState.IN_WINDOW)
+            self._measure(settle=False)
+            return
+        self.window_tick = -1
+        self._set(MoveState.HOLDING if settled_once else MoveState.MOVING)
+        direction = 1 if e > 0 else -1
+        if abs(e) > COARSE_ENTRY_STEPS * self.tables.largest(direction, c.max_code):
+            self._start_coarse(direction, x)
+        else:
+            self._single_step(direction, abs(e), x)
+
+    def _single_step(self, direction: int, distance: float, x: float) -> None:
+        c = self.cfg
+        g = self.gain[direction]
+        code, predicted = self.tables.choose(direction, distance, c.max_code, g)
+        if code == 0:  # the map knows no amplitude that moves the slider this way
+            self.fail(FailReason.NO_MOTION)
+            return
+        codes = single_step(code, c.period_ticks, direction, c.settle_ticks)
+        self._step = (x, predicted, g)
+        self.steps += 1
+        self._begin("step", np.concatenate([codes, np.zeros(c.average_ticks, np.uint8)]), len(codes))
+
+    def _judge_step(self, x: float) -> None:
+        """After a single step: adapt the gain of its direction; count steps that did not move."""
+        before, predicted, g = self._step
+        self._step = None
+        if abs(predicted) < MIN_PREDICTED_COUNTS:
+            return
+        ratio = (x - before) / predicted
+        self._dead = self._dead + 1 if ratio < DEAD_STEP_FRACTION else 0
+        if self._dead >= DEAD_STEPS:
+            self.fail(FailReason.NO_MOTION)
+            return
+        if ratio > 0:
+            d = 1 if predicted > 0 else -1
+            lo, hi = GAIN_LIMITS
+            self.gain[d] = min(hi, max(lo, 0.5 * g + 0.5 * g * ratio))
+
+    def _start_coarse(self, direction: int, x: float) -> None:
+        self._coarse = {"dir": direction, "start": x, "ref": x, "cycles": 0}
+        self._coarse_cycle()
+
+    def _coarse_cycle(self) -> None:
+        c = self.cfg
+        codes = coarse_cycle(c.max_code, c.period_ticks, self._coarse["dir"])
+        self.steps += 1
+        self._begin("coarse", codes, len(codes) - 1)
+
+    def _coarse_cycle_done(self) -> None:
+        c, k = self.cfg, self._coarse
+        d, x = k["dir"], float(self._last)
+        k["cycles"] += 1
+        self.position, self.last_error = x, c.target_counts - x
+        if self.settled_tick < 0 and self.tick >= c.timeout_ticks:
+            self.fail(FailReason.TIMEOUT)
+            return
+        if k["cycles"] % NO_MOTION_CYCLES == 0:
+            expected = NO_MOTION_CYCLES * self.tables.largest(d, c.max_code)
+            if (x - k["ref"]) * d < NO_MOTION_FRACTION * expected:
+                self.fail(FailReason.NO_MOTION)
+                return
+            k["ref"] = x
+        rate = (x - k["start"]) * d / k["cycles"]
+        remaining = (c.target_counts - x) * d
+        if remaining <= COARSE_STOP_CYCLES * max(rate, 0.0):
+            self._coarse = None
+            self._measure(settle=True)
+        else:
+            self._coarse_cycle()
+
+    # -- what the device reports -------------------------------------------------------------------
+    def status(self) -> dict:
+        """State, the tick it began, steps, last error (counts) and the rest of MoveStatus."""
+        return {"state": self.state, "state_tick": self.state_tick, "reason": self.reason, "tick": self.tick,
+                "steps": self.steps, "last_error_counts": self.last_error, "settled_tick": self.settled_tick,
+                "window_tick": self.window_tick, "max_hold_error_counts": self.max_hold_error, "finished": self.finished}

@@ -1,0 +1,209 @@
+"""The step-size map: single-step size against amplitude, forward and backward.
+
+File format (CSV with a ``#`` metadata header, like recordings)::
+
+    # idmbench step-size map
+    # freq_hz: 500
+    # settle_ticks: 40
+    # average_ticks: 32
+    # optics_n: 128
+    # source: idmbench calibrate steps --model
+    amp_v,forward_m,backward_m
+    0.3922,0,0
+    ...
+
+``amp_v`` is the step amplitude at the piezo (V, increasing), ``forward_m`` / ``backward_m`` the
+signed displacement of one single step from rest (m; forward positive, backward negative where
+the step works). The map is only valid for the step shapes it was measured with (``freq_hz``,
+``settle_ticks``; :mod:`idmbench.control.steps`).
+
+:class:`StepTables` is what the controller uses: the map interpolated linearly onto every DA code
+(0 below the first amplitude, the last value above it), in laser counts.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from idmbench.model.constants import count_m
+
+HEADER = "idmbench step-size map"
+COLUMNS = ("amp_v", "forward_m", "backward_m")
+MAX_POINTS = 256
+
+
+class StepMapError(ValueError):
+    """A step-size map that cannot be used (the message says why, and where)."""
+
+
+@dataclass(frozen=True)
+class StepMap:
+    """Single-step displacement (m) against amplitude (V), both directions, and how it was measured.
+
+    Attributes
+    ----------
+    amp_v : amplitudes, V, strictly increasing, 0 < a <= 100
+    forward_m, backward_m : signed displacement of one forward / backward single step, m
+    freq_hz : step frequency (the period of one step), Hz
+    settle_ticks : ticks waited at rest after a step (and at the peak of a backward step)
+    average_ticks : ticks averaged to read a position
+    meta : other metadata (source, optics_n, ...)
+    """
+
+    amp_v: tuple[float, ...]
+    forward_m: tuple[float, ...]
+    backward_m: tuple[float, ...]
+    freq_hz: float = 500.0
+    settle_ticks: int = 40
+    average_ticks: int = 32
+    meta: dict = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        for name in ("amp_v", "forward_m", "backward_m"):
+            object.__setattr__(self, name, tuple(float(v) for v in getattr(self, name)))
+        self.validate()
+
+    def validate(self) -> "StepMap":
+        a = np.asarray(self.amp_v)
+        if not 1 <= len(a) <= MAX_POINTS:
+            raise StepMapError(f"step map: needs 1..{MAX_POINTS} amplitudes, got {len(a)}")
+        if len(self.forward_m) != len(a) or len(self.backward_m) != len(a):
+            raise StepMapError("step map: amp_v, forward_m and backward_m differ in length")
+        vals = np.concatenate([a, self.forward_m, self.backward_m])
+        if not np.all(np.isfinite(vals)):
+            raise StepMapError("step map: non-finite value")
+        if a[0] <= 0 or a[-1] > 100.0 or np.any(np.diff(a) <= 0):
+            raise StepMapError("step map: amp_v must increase strictly within (0, 100] V")
+        if np.max(np.abs(vals[len(a):])) > 1e-4:
+            raise StepMapError("step map: a step of more than 100 um is not a single step")
+        if not (math.isfinite(self.freq_hz) and 0 < self.freq_hz <= 5000.0):
+            raise StepMapError(f"step map: freq_hz {self.freq_hz!r} outside (0, 5000]")
+        if not (1 <= int(self.settle_ticks) <= 10000 and 1 <= int(self.average_ticks) <= 10000):
+            raise StepMapError("step map: settle_ticks and average_ticks must be in 1..10000")
+        if not any(f > 0 for f in self.forward_m) or not any(b < 0 for b in self.backward_m):
+            raise StepMapError("step map: no amplitude moves the slider forward and backward")
+        return self
+
+    # -- file ---------------------------------------------------------------------------------
+    def to_csv(self) -> str:
+        buf = io.StringIO()
+        buf.write(f"# {HEADER}\n")
+        meta = {"freq_hz": f"{self.freq_hz:g}", "settle_ticks": self.settle_ticks, "average_ticks": self.average_ticks,
+                **{k: v for k, v in self.meta.items() if k not in ("freq_hz", "settle_ticks", "average_ticks")}}
+        for k, v in meta.items():
+            buf.write(f"# {k}: {str(v).replace(chr(10), ' ')}\n")
+        buf.write(",".join(COLUMNS) + "\n")
+        for a, f, b in zip(self.amp_v, self.forward_m, self.backward_m):
+            buf.write(f"{a:.6g},{f:.6e},{b:.6e}\n")
+        return buf.getvalue()
+
+    def write(self, path: str | Path) -> Path:
+        p = Path(path)
+        try:
+            p.parent.mkdir(parents=True, exist_ok=True)
+            tmp = p.with_name(p.name + ".tmp")
+            tmp.write_text(self.to_csv(), encoding="utf-8")
+            tmp.replace(p)
+        except OSError as exc:
+            raise StepMapError(f"cannot write step map {p}: {exc.strerror or exc}") from None
+        return p
+
+    @classmethod
+    def parse(cls, text: str, source: str = "<string>") -> "StepMap":
+        meta: dict[str, str] = {}
+        header = None
+        rows = []
+        for lineno, line in enumerate(text.splitlines(), 1):
+            s = line.strip()
+            if not s:
+                continue
+            if s.startswith("#"):
+                key, sep, value = s[1:].partition(":")
+                if sep and header is None:
+                    meta[key.strip().lower()] = value.strip()
+                continue
+            if header is None:
+                header = [h.strip().lower() for h in s.split(",")]
+                if any(c not in header for c in COLUMNS):
+                    raise StepMapError(f"{source}: header must have columns {', '.join(COLUMNS)} (line {lineno})")
+                continue
+            parts = s.split(",")
+            try:
+                rows.append([float(parts[header.index(c)]) for c in COLUMNS])
+            except (ValueError, IndexError):
+                raise StepMapError(f"{source}: line {lineno} is not three numbers") from None
+        if header is None or not rows:
+            raise StepMapError(f"{source}: no step-size rows (amp_v,forward_m,backward_m)")
+        try:
+            freq = float(meta.pop("freq_hz"))
+            settle = int(meta.pop("settle_ticks", 40))
+            average = int(meta.pop("average_ticks", 32))
+        except KeyError:
+            raise StepMapError(f"{source}: metadata lacks '# freq_hz: ...'") from None
+        except ValueError:
+            raise StepMapError(f"{source}: freq_hz, settle_ticks or average_ticks is not a number") from None
+        arr = np.asarray(rows)
+        try:
+            return cls(tuple(arr[:, 0]), tuple(arr[:, 1]), tuple(arr[:, 2]), freq, settle, average, meta)
+        except StepMapError as exc:
+            raise StepMapError(f"{source}: {exc}") from None
+
+    @classmethod
+    def read(cls, path: str | Path) -> "StepMap":
+        p = Path(path)
+        try:
+            text = p.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise StepMapError(f"cannot read step map {p}: {exc.strerror or exc}") from None
+        return cls.parse(text, str(p))
+
+    def tables(self, optics_n: int) -> "StepTables":
+        return StepTables.from_map(self, optics_n)
+
+
+@dataclass(frozen=True)
+class StepTables:
+    """The map on every DA code, in laser counts: ``forward[c]``, ``backward[c]`` (signed)."""
+
+    forward: np.ndarray
+    backward: np.ndarray
+
+    @classmethod
+    def from_map(cls, m: StepMap, optics_n: int) -> "StepTables":
+        code_v = np.arange(256) * 100.0 / 255.0
+        a = np.asarray(m.amp_v)
+        cm = count_m(optics_n)
+        fwd = np.interp(code_v, a, np.asarray(m.forward_m) / cm, left=0.0)
+        bwd = np.interp(code_v, a, np.asarray(m.backward_m) / cm, left=0.0)
+        fwd[code_v < a[0]] = code_v[code_v < a[0]] / a[0] * m.forward_m[0] / cm  # linear from 0 V
+        bwd[code_v < a[0]] = code_v[code_v < a[0]] / a[0] * m.backward_m[0] / cm
+        return cls(fwd, bwd)
+
+    def signed(self, direction: int) -> np.ndarray:
+        return self.forward if direction > 0 else self.backward
+
+    def largest(self, direction: int, max_code: int) -> float:
+        """The largest step (counts, > 0) in ``direction`` with codes up to ``max_code``; 0 if none."""
+        s = self.signed(direction)[: max_code + 1] * direction
+        return float(max(0.0, s.max()))
+
+    def choose(self, direction: int, distance: float, max_code: int, gain: float = 1.0) -> tuple[int, float]:
+        """DA code whose predicted step (x ``gain``) best covers ``distance`` counts (> 0) in ``direction``.
+
+        Beyond the largest step the distance is split into equal steps (the remaining error divided
+        by the predicted step). Returns ``(code, predicted signed step in counts)``; code 0 when no
+        amplitude moves that way.
+        """
+        s = self.signed(direction)[: max_code + 1] * direction * gain
+        usable = np.flatnonzero(s > 0)
+        if usable.size == 0:
+            return 0, 0.0
+        n = max(1, math.ceil(distance / float(s[usable].max())))
+        want = distance / n
+        c = int(usable[np.argmin(np.abs(s[usable] - want))])
+        return c, float(s[c]) * direction

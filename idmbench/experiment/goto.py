@@ -1,0 +1,405 @@
+"""``idmbench goto`` and ``idmbench calibrate steps``: closed-loop moves on the bench or its model.
+
+Nothing moves before a :class:`GotoRequest` exists (targets inside the profile's travel, a window
+of at least one laser count, sane times). On the bench the step map is sent to the device, then
+each target is one device run (ConfigureMove, Start, the samples streamed into a recording like
+every run, MoveStatus). The host model runs the same controller on the host's BenchModel and
+gives the emulator's recording bit for bit (tests/test_closed_loop.py).
+
+Figures of a move come from its recording (the laser words), not from the controller's word:
+readings are averaged over the controller's ``average_ticks`` (a sliding mean), so 2 nm of
+sensor noise does not count as error.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from idmbench.control.stepmap import StepMap, StepMapError
+from idmbench.errors import BenchFault, ConfigError, IdmbenchError, Interrupted
+from idmbench.model.constants import FS_HZ, V_MAX, count_m
+from idmbench.model.drive import WaveSpec, codes_to_volts
+from idmbench.model.profile import DeviceProfile, ProfileError, load_profile
+from idmbench.model.sensor import counts_to_m, decode_words
+from idmbench.protocol import ConfigureMove, MoveFail, MoveState
+from idmbench.recording import RecordingWriter
+
+DEFAULT_FREQ_HZ = 500.0
+DEFAULT_TOL_M = 5e-9
+DEFAULT_DWELL_S = 0.05
+DEFAULT_TIMEOUT_S = 5.0
+
+
+class MoveFailed(IdmbenchError):
+    """A closed-loop move ended FAILED (timeout, no motion); its recording is kept."""
+
+
+# ------------------------------------------------------------------------------------ the request
+
+
+@dataclass(frozen=True)
+class GotoRequest:
+    """Closed-loop moves, fully validated (SI units)."""
+
+    targets_m: tuple[float, ...]
+    tol_m: float = DEFAULT_TOL_M
+    dwell_s: float = DEFAULT_DWELL_S
+    timeout_s: float = DEFAULT_TIMEOUT_S
+    hold_s: float = 0.0
+    max_amp_v: float = V_MAX
+    freq_hz: float = DEFAULT_FREQ_HZ
+    step_map: StepMap | None = None  # None: measure it on the bench (or model) first
+    step_map_file: str | None = None
+    device_file: str | None = None
+    profile: DeviceProfile = field(default_factory=DeviceProfile)
+    out: Path | None = None
+
+    @classmethod
+    def from_options(cls, *, targets_m, tol_m=DEFAULT_TOL_M, dwell_s=DEFAULT_DWELL_S, timeout_s=DEFAULT_TIMEOUT_S,
+                     hold_s=0.0, max_amp_v=V_MAX, freq_hz=None, step_map_file=None, device_file=None,
+                     out=None) -> "GotoRequest":
+        """Validate everything before the bench is touched; ConfigError (one line) otherwise."""
+        try:
+            profile = load_profile(device_file)
+        except ProfileError as exc:
+            raise ConfigError(str(exc)) from None
+        step_map = None
+        if step_map_file:
+            try:
+                step_map = StepMap.read(step_map_file)
+            except StepMapError as exc:
+                raise ConfigError(str(exc)) from None
+            if freq_hz is not None and not math.isclose(freq_hz, step_map.freq_hz):
+                raise ConfigError(f"--freq {freq_hz:g} Hz: the step map {step_map_file} was measured at "
+                                  f"{step_map.freq_hz:g} Hz")
+            freq_hz = step_map.freq_hz
+        freq_hz = DEFAULT_FREQ_HZ if freq_hz is None else float(freq_hz)
+        req = cls(tuple(float(t) for t in targets_m), float(tol_m), float(dwell_s), float(timeout_s), float(hold_s),
+                  float(max_amp_v), freq_hz, step_map, step_map_file, device_file, profile, Path(out) if out else None)
+        req.check(profile.sensor.optics_n, profile.device.travel_m, profile.device.max_amp_v)
+        if req.out is not None:
+            from idmbench.experiment.bench import check_writable
+
+            check_writable(req.out)
+        return req
+
+    def check(self, optics_n: int, travel_m: float | None, max_amp_v: float) -> None:
+        """Refuse (ConfigError) what the bench could not do; called again with the device's HELLO."""
+        from idmbench.control.steps import period_ticks
+
+        if not self.targets_m:
+            raise ConfigError("no target given")
+        for t in self.targets_m:
+            if not math.isfinite(t):
+                raise ConfigError(f"target {t!r} is not a finite number")
+            if travel_m is not None and abs(t) > travel_m:
+                raise ConfigError(f"target {fmt_m(t)} beyond the travel +-{fmt_m(travel_m)} of the device profile; "
+                                  f"nothing moved")
+        one = count_m(optics_n)
+        if not (math.isfinite(self.tol_m) and self.tol_m >= one):
+            raise ConfigError(f"--tol {fmt_m(self.tol_m)} is below one laser count ({fmt_m(one)} at N = {optics_n}); "
+                              f"nothing moved")
+        for name, v, lo in (("--dwell", self.dwell_s, 0.0), ("--hold", self.hold_s, 0.0)):
+            if not (math.isfinite(v) and v >= lo):
+                raise ConfigError(f"{name} {v:g} s must be >= 0")
+        if not (math.isfinite(self.timeout_s) and 0 < self.timeout_s <= 3600):
+            raise ConfigError(f"--timeout {self.timeout_s:g} s must be in (0, 3600] s")
+        if not (math.isfinite(self.max_amp_v) and 0 < self.max_amp_v <= max_amp_v):
+            raise ConfigError(f"--max-amp {self.max_amp_v:g} V outside (0, {max_amp_v:g}] V")
+        try:
+            period_ticks(self.freq_hz)
+        except ValueError as exc:
+            raise ConfigError(f"--freq: {exc}") from None
+
+    def request(self, target_m: float, optics_n: int, fs_hz: float = FS_HZ) -> ConfigureMove:
+        """The ConfigureMove message of one target."""
+        one = count_m(optics_n)
+        ticks = lambda s: int(round(s * fs_hz))  # noqa: E731
+        return ConfigureMove(target_counts=target_m / one, tol_counts=self.tol_m / one, dwell_ticks=ticks(self.dwell_s),
+                             timeout_ticks=max(1, ticks(self.timeout_s)), hold_ticks=ticks(self.hold_s),
+                             max_amp_v=self.max_amp_v, freq_hz=self.freq_hz)
+
+    def meta(self, target_m: float, index: int) -> dict:
+        return {"mode": "goto", "setup": "idm", "fs_hz": int(FS_HZ), "target_m": repr(target_m), "move": index,
+                "tol_m": repr(self.tol_m), "dwell_s": self.dwell_s, "timeout_s": self.timeout_s, "hold_s": self.hold_s,
+                "max_amp_v": self.max_amp_v, "freq_hz": self.freq_hz, "step_map": self.step_map_file or "measured now"}
+
+    def out_path(self, index: int) -> Path | None:
+        if self.out is None:
+            return None
+        if len(self.targets_m) == 1:
+            return self.out
+        return self.out.with_name(f"{self.out.stem}-{index + 1:03d}{self.out.suffix or '.csv'}")
+
+
+def fmt_m(x: float) -> str:
+    a = abs(x)
+    if a >= 1e-3:
+        return f"{x * 1e3:.4g} mm"
+    if a >= 1e-6:
+        return f"{x * 1e6:.4g} um"
+    return f"{x * 1e9:.4g} nm"
+
+
+def read_targets(path: str) -> list[float]:
+    """Targets from a text file: one length with its unit per line (``12.5um``); ``#`` comments."""
+    from idmbench.units import parse_length
+
+    try:
+        lines = Path(path).read_text(encoding="utf-8").splitlines()
+    except OSError as exc:
+        raise ConfigError(f"cannot read targets {path}: {exc.strerror or exc}") from None
+    out = []
+    for i, line in enumerate(lines, 1):
+        s = line.split("#", 1)[0].strip()
+        for tok in s.replace(",", " ").split():
+            out.append(parse_length(tok, f"{path} line {i}: target"))
+    if not out:
+        raise ConfigError(f"{path}: no targets")
+    return out
+
+
+# ------------------------------------------------------------------------------------ results
+
+
+@dataclass
+class MoveResult:
+    """One move, as its recording shows it (SI units)."""
+
+    target_m: float
+    status: str  # settled | holding | in_window | moving | failed
+    reason: str  # "" or timeout | no_motion | laser_fault | aborted
+    final_error_m: float | None
+    settle_time_s: float | None
+    steps: int
+    overshoot_m: float | None
+    max_error_while_holding_m: float | None
+    samples: int
+    out: Path | None = None
+    transitions: list | None = None
+    complete: bool = True
+
+    def as_json(self) -> dict:
+        d = {k: getattr(self, k) for k in ("target_m", "status", "reason", "final_error_m", "settle_time_s", "steps",
+                                            "overshoot_m", "max_error_while_holding_m", "samples", "complete")}
+        d["out"] = str(self.out) if self.out else None
+        if self.transitions is not None:
+            d["transitions"] = [{"state": s, "t_s": t / FS_HZ} for s, t in self.transitions]
+        return d
+
+
+def sliding_mean(counts: np.ndarray, n: int) -> np.ndarray:
+    """Means of every ``n`` consecutive samples (len - n + 1 of them; empty if shorter)."""
+    c = np.asarray(counts, dtype=np.float64)
+    if len(c) < n:
+        return np.zeros(0)
+    s = np.concatenate([[0.0], np.cumsum(c)])
+    return (s[n:] - s[:-n]) / n
+
+
+def move_result(counts: np.ndarray, target_m: float, optics_n: int, average_ticks: int, status: dict,
+                fs_hz: float = FS_HZ) -> MoveResult:
+    """Figures of one move from its recorded counts and the device's MoveStatus (as a dict)."""
+    one = count_m(optics_n)
+    target = target_m / one
+    state = MoveState(status["state"])
+    reason = MoveFail(status["reason"])
+    settled = status["settled_tick"] if status["settled"] else None
+    sm = sliding_mean(counts, average_ticks)
+    final = float(sm[-1] - target) * one if len(sm) else None
+    overshoot = None
+    if len(sm):
+        direction = 1.0 if target >= sm[0] else -1.0
+        overshoot = max(0.0, float(np.max((sm - target) * direction))) * one
+    hold_err = None
+    if settled is not None and len(sm) > settled:
+        hold_err = float(np.max(np.abs(sm[settled:] - target))) * one  # windows that start at or after settling
+    return MoveResult(target_m, state.name.lower(), "" if reason == MoveFail.NONE else reason.name.lower(), final,
+                      None if settled is None else settled / fs_hz, int(status["steps"]), overshoot, hold_err,
+                      len(counts))
+
+
+def status_dict(st) -> dict:
+    return {"state": st.state, "reason": st.reason, "steps": st.steps, "settled": st.settled,
+            "settled_tick": st.settled_tick, "tick": st.tick}
+
+
+# ------------------------------------------------------------------------------------ calibration
+
+
+@dataclass(frozen=True)
+class CalibrationPlan:
+    freq_hz: float = DEFAULT_FREQ_HZ
+    settle_ticks: int = 40
+    average_ticks: int = 32
+
+    def table(self):
+        from idmbench.control.calibrate import calibration_table
+
+        return calibration_table(self.freq_hz, self.settle_ticks, self.average_ticks)
+
+    def analyse(self, counts, readings, optics_n: int, source: str) -> StepMap:
+        from idmbench.control.calibrate import analyse
+
+        return analyse(counts, readings, self.freq_hz, optics_n, self.settle_ticks, self.average_ticks,
+                       meta={"source": source})
+
+
+def calibrate_on_model(profile: DeviceProfile, plan: CalibrationPlan, bench=None) -> StepMap:
+    """The step map measured on the host model (a fresh bench unless ``bench`` is given)."""
+    from idmbench.model.bench import BenchModel
+
+    table, readings = plan.table()
+    bench = bench or BenchModel(profile, "idm")
+    bench.reset()  # as a device run starts from rest
+    counts = bench.step(table)
+    return plan.analyse(counts, readings, profile.sensor.optics_n, f"idmbench calibrate steps --model ({profile.source})")
+
+
+def calibrate_on_bench(bench, plan: CalibrationPlan, out_csv: Path | None = None) -> StepMap:
+    """The step map measured on the connected bench: one DA-table run (recorded to ``out_csv``)."""
+    from idmbench.experiment.runner import make_ready, start_and_stream
+
+    client = bench.client
+    info = client.info or client.hello()
+    table, readings = plan.table()
+    if len(table) > info.table_capacity:
+        raise ConfigError(f"the calibration table ({len(table)} codes) exceeds the device's {info.table_capacity}")
+    spec = WaveSpec(wave="table", cycles=1, table=table.tobytes())
+    meta = {"mode": "calibrate_steps", "setup": "idm", "fs_hz": int(info.fs_hz), "optics_n": info.optics_n,
+            "wave": "table", "freq_hz": plan.freq_hz, "settle_ticks": plan.settle_ticks}
+    writer = RecordingWriter(out_csv, meta, ("da_code", "word"), fs_hz=info.fs_hz) if out_csv else None
+    make_ready(client)
+    client.configure(spec, "idm", info.fs_hz)
+    try:
+        outcome = start_and_stream(client, len(table), writer)
+    except KeyboardInterrupt:
+        if writer:
+            writer.abandon("interrupted")
+        raise Interrupted("interrupted: drive set to 0 V") from None
+    except BaseException as exc:
+        if writer:
+            writer.abandon(str(exc) or type(exc).__name__)
+        raise
+    if writer:
+        writer.finalize(samples=len(outcome.words))
+    counts, _ = decode_words(outcome.words)
+    return plan.analyse(counts, readings, int(info.optics_n), f"idmbench calibrate steps ({info.device_name} "
+                                                              f"{info.firmware_version})")
+
+
+# ------------------------------------------------------------------------------------ running
+
+
+def goto_on_bench(bench, req: GotoRequest, progress: Callable[[int, int], None] | None = None) -> list[MoveResult]:
+    """The moves on the connected bench, one recording each; MoveFailed / BenchFault after the
+    results (``.results``) of all moves run so far, recordings kept."""
+    from idmbench.experiment.runner import make_ready, start_and_stream
+
+    client = bench.client
+    info = client.info or client.hello()
+    req.check(int(info.optics_n), req.profile.device.travel_m if bench.emulator else None, float(info.max_amp_v))
+    step_map = req.step_map or calibrate_on_bench(bench, CalibrationPlan(req.freq_hz))
+    make_ready(client)
+    client.upload_step_map(step_map)
+    results: list[MoveResult] = []
+    for i, target in enumerate(req.targets_m):
+        msg = req.request(target, int(info.optics_n), info.fs_hz)
+        client.configure_move(msg)  # the device checks travel, window and limits again (Nak: nothing moves)
+        path = req.out_path(i)
+        meta = {**req.meta(target, i + 1), "optics_n": info.optics_n,
+                "source": f"idmbench goto ({info.device_name} {info.firmware_version})"}
+        writer = RecordingWriter(path, meta, ("da_code", "word"), fs_hz=info.fs_hz) if path else None
+        try:
+            outcome = start_and_stream(client, msg.timeout_ticks + msg.hold_ticks, writer, progress)
+        except BenchFault as fault:
+            kept = writer.abandon(fault.args[0]) if writer else None
+            res = _bench_result(client, fault.outcome.words, target, info, step_map, kept, complete=False)
+            fault.results = results + [res]
+            raise
+        except KeyboardInterrupt:
+            kept = writer.abandon("interrupted") if writer else None
+            where = f"; the {writer.rows} samples received are kept in {kept}" if writer else ""
+            raise Interrupted(f"interrupted: drive set to 0 V{where}") from None
+        except BaseException as exc:
+            if writer:
+                kept = writer.abandon(str(exc) or type(exc).__name__)
+                if isinstance(exc, IdmbenchError):
+                    raise type(exc)(f"{exc}; the {writer.rows} samples received are kept in {kept}") from None
+            raise
+        res = _bench_result(client, outcome.words, target, info, step_map, None, complete=True)
+        if writer:
+            res.out = writer.finalize(samples=len(outcome.words), status=res.status, reason=res.reason or "none",
+                                      settle_time_s=res.settle_time_s, steps=res.steps, final_error_m=res.final_error_m)
+        results.append(res)
+        if res.status == "failed":
+            err = MoveFailed(f"move {i + 1} to {fmt_m(target)} failed: {res.reason} after {res.steps} steps "
+                             f"({res.samples / info.fs_hz:.3f} s); recording kept")
+            err.results = results
+            raise err
+    return results
+
+
+def _bench_result(client, words, target, info, step_map, kept, complete) -> MoveResult:
+    counts, _ = decode_words(words)
+    st = client.move_status()
+    res = move_result(counts, target, int(info.optics_n), step_map.average_ticks, status_dict(st), info.fs_hz)
+    res.out, res.complete = kept, complete
+    return res
+
+
+def simulate_goto(req: GotoRequest, substeps: int = 8, bench=None,
+                  record: Callable[[int, np.ndarray, np.ndarray], None] | None = None) -> tuple[StepMap, list[MoveResult]]:
+    """The same moves on the host model: exactly what the emulator records for ``req``.
+
+    ``record(index, words, codes)`` receives each move's samples (the benchmark and tests use it).
+    """
+    from idmbench.control import MoveController
+    from idmbench.control.loop import MoveLoop
+    from idmbench.control.request import move_config
+    from idmbench.model.bench import BenchModel
+
+    profile = req.profile
+    n = profile.sensor.optics_n
+    bench = bench or BenchModel(profile, "idm", substeps)
+    step_map = req.step_map or calibrate_on_model(profile, CalibrationPlan(req.freq_hz), bench)
+    tables = step_map.tables(n)
+    block = profile.faults.beam_block_at_s
+    block_tick = None if block is None else int(round(block * FS_HZ))
+    results = []
+    for i, target in enumerate(req.targets_m):
+        cfg = move_config(req.request(target, n), step_map)
+        ctl = MoveController(cfg, tables)
+        words, codes = MoveLoop(ctl, bench.step, block_tick).advance(cfg.timeout_ticks + cfg.hold_ticks + 10**6)
+        if record:
+            record(i, words, codes)
+        counts, _ = decode_words(words)
+        st = ctl.status()
+        st["settled"] = int(st["settled_tick"] >= 0)
+        res = move_result(counts, target, n, cfg.average_ticks, st)
+        res.transitions = list(ctl.transitions)
+        res.complete = st["reason"] != MoveFail.LASER_FAULT
+        if req.out is not None:
+            path = req.out_path(i)
+            meta = {**req.meta(target, i + 1), "optics_n": n, "source": "idmbench goto --model (host model)"}
+            w = RecordingWriter(path, meta, ("da_code", "word"))
+            counts_m = counts_to_m(counts, n)
+            w.append(codes_to_volts(codes), counts_m, da_code=codes, word=words)
+            if res.complete:
+                res.out = w.finalize(samples=len(words), status=res.status, reason=res.reason or "none",
+                                     settle_time_s=res.settle_time_s, steps=res.steps, final_error_m=res.final_error_m)
+            else:
+                res.out = w.abandon("laser position word invalid (MSB = 0)")
+        results.append(res)
+        if res.status == "failed":
+            break
+    return step_map, results
+
+
+__all__ = ["GotoRequest", "MoveResult", "MoveFailed", "CalibrationPlan", "calibrate_on_model", "calibrate_on_bench",
+           "goto_on_bench", "simulate_goto", "read_targets", "move_result", "replace"]

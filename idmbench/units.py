@@ -1,0 +1,43 @@
+"""Quantities with units on the command line and in session files: ``12.5um``, ``5nm``, ``50ms``.
+
+A bare number is refused (is ``5`` nm or um?): every length and time says its unit.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+
+from idmbench.errors import ConfigError
+
+# decimal exponents, so "12.5um" is the float nearest to 12.5e-6 (no product rounding)
+LENGTH_UNITS = {"m": 0, "mm": -3, "um": -6, "µm": -6, "nm": -9, "pm": -12}
+TIME_UNITS = {"s": 0, "ms": -3, "us": -6, "µs": -6}
+_NUMBER = re.compile(r"^\s*([+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?)\s*([a-zA-Zµ]*)\s*$")
+
+
+def _parse(text: str, units: dict[str, int], what: str) -> float:
+    m = _NUMBER.match(str(text))
+    if not m:
+        raise ConfigError(f"{what} {text!r}: expected a number with a unit ({', '.join(units)}), e.g. "
+                          f"{'12.5um' if 'um' in units else '50ms'}")
+    value, unit = float(m.group(1)), m.group(2)
+    if not unit:
+        raise ConfigError(f"{what} {text!r}: give a unit ({', '.join(units)}), e.g. {m.group(1)}"
+                          f"{'um' if 'um' in units else 'ms'}")
+    if unit not in units:
+        raise ConfigError(f"{what} {text!r}: unknown unit {unit!r} (use {', '.join(units)})")
+    out = float(f"{m.group(1)}e{units[unit]}") if "e" not in m.group(1).lower() else value * 10.0 ** units[unit]
+    if not math.isfinite(out):
+        raise ConfigError(f"{what} {text!r}: not a finite number")
+    return out
+
+
+def parse_length(text: str, what: str = "length") -> float:
+    """``'12.5um'`` -> 1.25e-05 (m). ConfigError names ``what`` for anything else."""
+    return _parse(text, LENGTH_UNITS, what)
+
+
+def parse_duration(text: str, what: str = "time") -> float:
+    """``'50ms'`` -> 0.05 (s). ConfigError names ``what`` for anything else."""
+    return _parse(text, TIME_UNITS, what)
