@@ -27,12 +27,13 @@ def cli() -> None:
 
 
 def _register() -> None:
-    from idmbench.cli import bench_cmds, diagnose_cmd, ident_cmd, planar_cmds, plot_cmd, session_cmd, track_cmd
+    from idmbench.cli import bench_cmds, diagnose_cmd, goto_cmd, ident_cmd, planar_cmds, plot_cmd, session_cmd, track_cmd
 
     for command in (bench_cmds.run, bench_cmds.sim, plot_cmd.plot, bench_cmds.info, ident_cmd.identify,
                     diagnose_cmd.characterize, diagnose_cmd.diagnose, session_cmd.session, planar_cmds.balance,
                     planar_cmds.thesis, track_cmd.track):
         cli.add_command(command)
+    cli.add_command(goto_cmd.goto), cli.add_command(goto_cmd.calibrate)  # closed loop (docs/closed-loop.md)
 
 
 _register()

@@ -1,0 +1,161 @@
+"""``idmbench goto`` (closed-loop moves) and ``idmbench calibrate steps`` (the step-size map)."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+
+import click
+
+from idmbench.cli import output
+from idmbench.cli.bench_cmds import link_options
+from idmbench.errors import BenchFault, ConfigError
+
+
+def _stamp() -> str:
+    return _dt.datetime.now().strftime("%Y%m%d-%H%M%S-%f")[:-3]
+
+
+def _bench_options(f):
+    opts = [
+        click.option("--model", "use_model", is_flag=True, help="Run on the host's own model of the bench (no link)."),
+        click.option("--device", "device_file", type=click.Path(dir_okay=False), default=None,
+                     help="Device profile TOML (emulator / model)."),
+        click.option("--port", default=None, help="Device port or pyserial URL. Default: start the emulator."),
+        click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of the table."),
+    ]
+    for o in reversed(opts):
+        f = o(f)
+    return f
+
+
+@click.command(context_settings={"ignore_unknown_options": True})
+@click.argument("targets", nargs=-1)
+@click.option("--targets", "targets_file", type=click.Path(dir_okay=False), default=None,
+              help="A file of targets, one per line (12.5um), moved to in order.")
+@click.option("--tol", default="5nm", show_default=True, help="Window half-width around the target (>= one laser count).")
+@click.option("--dwell", default="50ms", show_default=True, help="Time inside the window before the move counts as settled.")
+@click.option("--timeout", default="5s", show_default=True, help="The move fails if not settled by then.")
+@click.option("--hold", default="0s", show_default=True, help="Keep holding the target this long after settling.")
+@click.option("--max-amp", "max_amp_v", type=float, default=100.0, show_default=True, help="Largest step amplitude, V.")
+@click.option("--freq", "freq_hz", type=float, default=None, help="Step frequency, Hz (default: the step map's, else 500).")
+@click.option("--map", "map_file", type=click.Path(dir_okay=False), default=None,
+              help="Step-size map CSV (idmbench calibrate steps); default: measure it first.")
+@click.option("--out", "out_file", type=click.Path(dir_okay=False), default=None,
+              help="Recording CSV (several targets: NAME-001.csv, ...; default runs/<time>-goto.csv).")
+@_bench_options
+@link_options
+def goto(targets, targets_file, tol, dwell, timeout, hold, max_amp_v, freq_hz, map_file, out_file, use_model,
+         device_file, port, as_json, link):
+    """Move to TARGET (12.5um, -3mm, ...) in closed loop on the laser and hold it."""
+    from idmbench.experiment.goto import GotoRequest, MoveFailed, read_targets
+    from idmbench.units import parse_duration, parse_length
+
+    bad = [t for t in targets if t.startswith("--")]
+    if bad:
+        raise ConfigError(f"no such option: {bad[0]}")
+    values = [parse_length(t, "target") for t in targets]
+    if targets_file:
+        values += read_targets(targets_file)
+    if not values:
+        raise ConfigError("give a TARGET (e.g. idmbench goto 12.5um) or --targets FILE")
+    req = GotoRequest.from_options(
+        targets_m=values, tol_m=parse_length(tol, "--tol"), dwell_s=parse_duration(dwell, "--dwell"),
+        timeout_s=parse_duration(timeout, "--timeout"), hold_s=parse_duration(hold, "--hold"), max_amp_v=max_amp_v,
+        freq_hz=freq_hz, step_map_file=map_file, device_file=device_file,
+        out=out_file or os.path.join("runs", f"{_stamp()}-goto.csv"))
+    if use_model:
+        from idmbench.experiment.goto import simulate_goto
+
+        _, results = simulate_goto(req)
+        _report(results, as_json, "goto (host model)")
+        if results[-1].status == "failed":
+            raise MoveFailed(f"move to {results[-1].target_m:g} m failed: {results[-1].reason}")
+        return
+    from idmbench.experiment.bench import open_bench
+    from idmbench.experiment.goto import goto_on_bench
+
+    with output.progress(enabled=not as_json) as prog:
+        task = prog.add_task("moving", total=None)
+        with open_bench(port=port, device_file=device_file, **link) as bench:
+            try:
+                results = goto_on_bench(bench, req, progress=lambda done, total: prog.update(task, completed=done, total=total))
+            except (MoveFailed, BenchFault) as exc:
+                if getattr(exc, "results", None):
+                    _report(exc.results, as_json, "goto (failed)")
+                raise
+    _report(results, as_json, "goto")
+
+
+def _report(results, as_json: bool, title: str) -> None:
+    if as_json:
+        if len(results) == 1:
+            output.print_json(results[0].as_json())
+        else:
+            output.print_json({"moves": [r.as_json() for r in results],
+                               "settled": sum(r.status in ("settled", "holding") for r in results),
+                               "max_abs_final_error_m": max((abs(r.final_error_m) for r in results
+                                                             if r.final_error_m is not None), default=None)})
+        return
+    from rich.table import Table
+
+    t = Table(title=title, title_justify="left")
+    for col in ("target", "status", "final error", "settle time", "steps", "overshoot", "max error holding", "recording"):
+        t.add_column(col)
+    for r in results:
+        t.add_row(output.fmt_m(r.target_m), r.status + (f" ({r.reason})" if r.reason else ""),
+                  output.fmt_m(r.final_error_m), "-" if r.settle_time_s is None else f"{r.settle_time_s:.4f} s",
+                  str(r.steps), output.fmt_m(r.overshoot_m), output.fmt_m(r.max_error_while_holding_m),
+                  str(r.out) if r.out else "-")
+    output.out.print(t)
+
+
+@click.group()
+def calibrate() -> None:
+    """Calibrations the other commands use."""
+
+
+@calibrate.command("steps")
+@click.option("--out", "out_file", type=click.Path(dir_okay=False), default=None,
+              help="Step-size map CSV to write (default runs/<time>-stepmap.csv).")
+@click.option("--freq", "freq_hz", type=float, default=500.0, show_default=True, help="Step frequency, Hz.")
+@click.option("--record", "record_file", type=click.Path(dir_okay=False), default=None,
+              help="Also keep the calibration run's recording (bench only).")
+@_bench_options
+@link_options
+def steps(out_file, freq_hz, record_file, use_model, device_file, port, as_json, link):
+    """Measure the step-size map (single-step size vs amplitude, forward and backward)."""
+    from pathlib import Path
+
+    from idmbench.experiment.bench import check_writable
+    from idmbench.experiment.goto import CalibrationPlan, calibrate_on_bench, calibrate_on_model
+    from idmbench.model.profile import ProfileError, load_profile
+
+    out = Path(out_file or os.path.join("runs", f"{_stamp()}-stepmap.csv"))
+    check_writable(out)
+    plan = CalibrationPlan(freq_hz)
+    try:
+        plan.table()
+    except ValueError as exc:
+        raise ConfigError(f"--freq: {exc}") from None
+    if use_model:
+        try:
+            profile = load_profile(device_file)
+        except ProfileError as exc:
+            raise ConfigError(str(exc)) from None
+        m = calibrate_on_model(profile, plan)
+    else:
+        from idmbench.experiment.bench import open_bench
+
+        with open_bench(port=port, device_file=device_file, **link) as bench:
+            m = calibrate_on_bench(bench, plan, Path(record_file) if record_file else None)
+    m.write(out)
+    fwd, bwd = max(m.forward_m), min(m.backward_m)
+    obj = {"out": str(out), "freq_hz": m.freq_hz, "points": len(m.amp_v), "largest_forward_m": fwd,
+           "largest_backward_m": bwd, "source": m.meta.get("source", "")}
+    if as_json:
+        output.print_json(obj)
+        return
+    output.out.print(output.summary_table("calibrate steps", [
+        ("step map", str(out)), ("step frequency", f"{m.freq_hz:g} Hz"), ("amplitudes", str(len(m.amp_v))),
+        ("largest forward step", output.fmt_m(fwd)), ("largest backward step", output.fmt_m(bwd))]))
