@@ -41,12 +41,12 @@ from idmbench.protocol.messages import MoveFail, MoveState
 COARSE_ENTRY_STEPS = 3.0  # coarse cycles when the error exceeds this many full single steps
 COARSE_STOP_CYCLES = 2.2  # ... until this many cycles of progress away (the last reading of a cycle lags
 # its fast edge, and the slider coasts on: about 1.7 cycles of progress after the last reading)
-NO_MOTION_CYCLES = 20  # coarse: look at the progress over this many cycles
-NO_MOTION_FRACTION = 0.05  # ... less than this fraction of the full single step per cycle: no motion
+COARSE_CHECK_CYCLES = 10  # coarse: compare the progress of this many cycles with single steps
 DEAD_STEP_FRACTION = 0.1  # single step that moved less than this fraction of its prediction
-DEAD_STEPS = 8  # ... this many in a row: no motion
+DEAD_STEPS = 8  # ... this many in a row at full amplitude: no motion
 MIN_PREDICTED_COUNTS = 10.0  # steps smaller than this are too noisy to judge motion or adapt the gain
-GAIN_LIMITS = (0.25, 4.0)
+GAIN_LIMITS = (0.02, 4.0)
+WINDOW_EXIT_READINGS = 2
 
 
 FailReason = MoveFail  # the protocol's enums are the controller's states, one definition
@@ -122,8 +122,10 @@ class MoveController:
         self.max_hold_error = 0.0  # counts, over the readings after the first settle
         self.gain = {+1: 1.0, -1: 1.0}
         self._dead = 0
-        self._step: tuple[float, float, float] | None = None  # (position before, predicted, gain used)
+        self._outside = 0  # readings outside the window in a row, since it was last inside
+        self._step: tuple | None = None  # (position before, predicted, gain used, code)
         self._coarse: dict | None = None
+        self._coarse_off: set[int] = set()  # directions where coarse cycles proved slower than single steps
         self._measure(settle=False)
 
     # -- the per-tick interface ---------------------------------------------------------------
@@ -218,7 +220,16 @@ class MoveController:
         elif self.tick >= c.timeout_ticks:
             self.fail(FailReason.TIMEOUT)
             return
-        if abs(e) <= c.tol_counts:
+        inside = abs(e) <= c.tol_counts
+        if not inside and self.window_tick >= 0:
+            # once inside, leaving takes WINDOW_EXIT_READINGS readings outside in a row: sensor noise
+            # near the edge flips single readings, drift persists
+            self._outside += 1
+            if self._outside < WINDOW_EXIT_READINGS:
+                self._measure(settle=False)
+                return
+        self._outside = 0
+        if inside:
             if self.window_tick < 0:
                 self.window_tick = self.tick - self._n  # the reading that found it inside began here
             if self.tick - self.window_tick >= c.dwell_ticks:
@@ -235,7 +246,8 @@ class MoveController:
         self.window_tick = -1
         self._set(MoveState.HOLDING if settled_once else MoveState.MOVING)
         direction = 1 if e > 0 else -1
-        if abs(e) > COARSE_ENTRY_STEPS * self.tables.largest(direction, c.max_code):
+        full_step = self.tables.largest(direction, c.max_code) * self.gain[direction]
+        if direction not in self._coarse_off and abs(e) > COARSE_ENTRY_STEPS * full_step:
             self._start_coarse(direction, x)
         else:
             self._single_step(direction, abs(e), x)
@@ -248,25 +260,34 @@ class MoveController:
             self.fail(FailReason.NO_MOTION)
             return
         codes = single_step(code, c.period_ticks, direction, c.settle_ticks)
-        self._step = (x, predicted, g)
+        self._step = (x, predicted, g, code)
         self.steps += 1
         self._begin("step", np.concatenate([codes, np.zeros(c.average_ticks, np.uint8)]), len(codes))
 
     def _judge_step(self, x: float) -> None:
-        """After a single step: adapt the gain of its direction; count steps that did not move."""
-        before, predicted, g = self._step
+        """After a single step: adapt the gain of its direction (a step that fell short or went the
+        wrong way halves it, so the next step is larger); full-amplitude steps that do not move the
+        slider, DEAD_STEPS in a row, fail the move (no motion)."""
+        before, predicted, g, code = self._step
         self._step = None
         if abs(predicted) < MIN_PREDICTED_COUNTS:
             return
+        d = 1 if predicted > 0 else -1
         ratio = (x - before) / predicted
-        self._dead = self._dead + 1 if ratio < DEAD_STEP_FRACTION else 0
-        if self._dead >= DEAD_STEPS:
-            self.fail(FailReason.NO_MOTION)
+        lo, hi = GAIN_LIMITS
+        # judged against the map itself, not the adapted gain: a slider that keeps shrinking its
+        # full steps (a cable at the end of its reach) must end in NO_MOTION, not in a timeout
+        if code >= self.cfg.max_code and (x - before) * d < DEAD_STEP_FRACTION * abs(predicted) / g:
+            self._dead += 1
+            if self._dead >= DEAD_STEPS:
+                self.fail(FailReason.NO_MOTION)
+                return
+        else:
+            self._dead = 0
+        if ratio < DEAD_STEP_FRACTION:
+            self.gain[d] = max(lo, 0.5 * g)
             return
-        if ratio > 0:
-            d = 1 if predicted > 0 else -1
-            lo, hi = GAIN_LIMITS
-            self.gain[d] = min(hi, max(lo, 0.5 * g + 0.5 * g * ratio))
+        self.gain[d] = min(hi, max(lo, 0.5 * g + 0.5 * g * ratio))
 
     def _start_coarse(self, direction: int, x: float) -> None:
         self._coarse = {"dir": direction, "start": x, "ref": x, "cycles": 0}
@@ -286,19 +307,29 @@ class MoveController:
         if self.settled_tick < 0 and self.tick >= c.timeout_ticks:
             self.fail(FailReason.TIMEOUT)
             return
-        if k["cycles"] % NO_MOTION_CYCLES == 0:
-            expected = NO_MOTION_CYCLES * self.tables.largest(d, c.max_code)
-            if (x - k["ref"]) * d < NO_MOTION_FRACTION * expected:
-                self.fail(FailReason.NO_MOTION)
+        remaining = (c.target_counts - x) * d
+        if k["cycles"] % COARSE_CHECK_CYCLES == 0:
+            # cycles slower than single steps (a force against the motion makes the ringing of one
+            # cycle spoil the next): single steps for the rest of this move, in this direction
+            per_tick = (x - k["ref"]) * d / (COARSE_CHECK_CYCLES * c.period_ticks)
+            if per_tick < self._single_step_speed(d):
+                self._coarse_off.add(d)
+                self._coarse = None
+                self._measure(settle=True)
                 return
             k["ref"] = x
         rate = (x - k["start"]) * d / k["cycles"]
-        remaining = (c.target_counts - x) * d
         if remaining <= COARSE_STOP_CYCLES * max(rate, 0.0):
             self._coarse = None
             self._measure(settle=True)
         else:
             self._coarse_cycle()
+
+    def _single_step_speed(self, d: int) -> float:
+        """Counts per tick of full-amplitude single steps in direction ``d`` (map x gain)."""
+        c = self.cfg
+        ticks = c.period_ticks + c.settle_ticks * (1 if d > 0 else 2) + c.average_ticks
+        return self.tables.largest(d, c.max_code) * self.gain[d] / ticks
 
     # -- what the device reports -------------------------------------------------------------------
     def status(self) -> dict:

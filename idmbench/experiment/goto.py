@@ -7,8 +7,8 @@ every run, MoveStatus). The host model runs the same controller on the host's Be
 gives the emulator's recording bit for bit (tests/test_closed_loop.py).
 
 Figures of a move come from its recording (the laser words), not from the controller's word:
-readings are averaged over the controller's ``average_ticks`` (a sliding mean), so 2 nm of
-sensor noise does not count as error.
+readings are sliding means over the controller's ``average_ticks`` (over HOLD_AVERAGE_TICKS for
+the error while holding), so 2 nm of sensor noise does not count as error.
 """
 
 from __future__ import annotations
@@ -33,6 +33,9 @@ DEFAULT_FREQ_HZ = 500.0
 DEFAULT_TOL_M = 5e-9
 DEFAULT_DWELL_S = 0.05
 DEFAULT_TIMEOUT_S = 5.0
+HOLD_AVERAGE_TICKS = 256
+"""The hold is judged on 12.8 ms sliding means of the laser words: drift is slow, and the 32-tick
+readings of the controller still carry about 0.4 nm of the 2 nm sensor noise."""
 
 
 class MoveFailed(IdmbenchError):
@@ -217,8 +220,9 @@ def move_result(counts: np.ndarray, target_m: float, optics_n: int, average_tick
         direction = 1.0 if target >= sm[0] else -1.0
         overshoot = max(0.0, float(np.max((sm - target) * direction))) * one
     hold_err = None
-    if settled is not None and len(sm) > settled:
-        hold_err = float(np.max(np.abs(sm[settled:] - target))) * one  # windows that start at or after settling
+    hold = sliding_mean(counts[settled:], HOLD_AVERAGE_TICKS) if settled is not None else np.zeros(0)
+    if len(hold):
+        hold_err = float(np.max(np.abs(hold - target))) * one  # means of the samples after settling
     return MoveResult(target_m, state.name.lower(), "" if reason == MoveFail.NONE else reason.name.lower(), final,
                       None if settled is None else settled / fs_hz, int(status["steps"]), overshoot, hold_err,
                       len(counts))
@@ -354,10 +358,12 @@ def _bench_result(client, words, target, info, step_map, kept, complete) -> Move
 
 
 def simulate_goto(req: GotoRequest, substeps: int = 8, bench=None,
-                  record: Callable[[int, np.ndarray, np.ndarray], None] | None = None) -> tuple[StepMap, list[MoveResult]]:
+                  record: Callable[[int, np.ndarray, np.ndarray], None] | None = None,
+                  stop_on_failure: bool = True) -> tuple[StepMap, list[MoveResult]]:
     """The same moves on the host model: exactly what the emulator records for ``req``.
 
     ``record(index, words, codes)`` receives each move's samples (the benchmark and tests use it).
+    Like the bench, the moves stop at the first failed one unless ``stop_on_failure`` is False.
     """
     from idmbench.control import MoveController
     from idmbench.control.loop import MoveLoop
@@ -396,7 +402,7 @@ def simulate_goto(req: GotoRequest, substeps: int = 8, bench=None,
             else:
                 res.out = w.abandon("laser position word invalid (MSB = 0)")
         results.append(res)
-        if res.status == "failed":
+        if res.status == "failed" and stop_on_failure:
             break
     return step_map, results
 
