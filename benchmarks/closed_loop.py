@@ -83,7 +83,7 @@ def closed_loop(profile, targets, args, hold_s):
     step_map = calibrate_on_model(profile, CalibrationPlan(args.freq), bench)
     tap.take()
     req = GotoRequest.from_options(targets_m=targets, tol_m=one, dwell_s=args.dwell_ms / 1e3, timeout_s=5.0,
-                                   hold_s=hold_s, freq_hz=args.freq)
+                                   hold_s=hold_s, freq_hz=args.freq, profile=profile)
     req = GotoRequest(**{**req.__dict__, "step_map": step_map})
     rows = []
 
@@ -135,6 +135,28 @@ def open_loop(profile, targets, freq):
     return np.array(errs), mean
 
 
+def reach(profile, freq):
+    """How far full-amplitude single steps carry the slider from 0 each way (m): where 100 of
+    them in a row gain less than one count (a cable's pull grows until the steps vanish)."""
+    from idmbench.control.steps import single_step
+
+    out = {}
+    for d in (+1, -1):
+        bench = BenchModel(profile, "idm")
+        tap = TruePosition(bench.sensor)
+        bench.sensor = tap
+        step = np.tile(single_step(255, period_ticks(freq), d, 40), 100)
+        last = 0.0
+        for _ in range(40):  # up to 4000 steps, i.e. far beyond +-200 um at ~1 um a step
+            bench.step(step)
+            x = tap.take()[-1]
+            if abs(x - last) < count_m(profile.sensor.optics_n):
+                break
+            last = x
+        out[d] = last
+    return out
+
+
 def settle_times(profile, args):
     bench_targets = []
     rng = np.random.default_rng(args.seed + 99)
@@ -146,7 +168,7 @@ def settle_times(profile, args):
     step_map = calibrate_on_model(profile, CalibrationPlan(args.freq), bench)
     # first move to the base, then 20 moves of exactly 100 um
     req = GotoRequest.from_options(targets_m=[base] + bench_targets, tol_m=one, dwell_s=args.dwell_ms / 1e3,
-                                   timeout_s=5.0, hold_s=0.0, freq_hz=args.freq)
+                                   timeout_s=5.0, hold_s=0.0, freq_hz=args.freq, profile=profile)
     req = GotoRequest(**{**req.__dict__, "step_map": step_map})
     _, results = simulate_goto(req, bench=bench, stop_on_failure=False)
     return [r.settle_time_s for r in results[1:] if r.settle_time_s is not None], sum(r.status == "failed" for r in results)
@@ -170,8 +192,9 @@ def main() -> None:
           f"hold {args.hold_s:g} s, steps at {args.freq:g} Hz, 2 nm sensor noise\n")
     print("| bench | N | count (nm) | final \\|err\\| <= 1 count (true) | (laser) | median \\|err\\| (nm) | max \\|err\\| (nm) "
           "| in window all hold (laser) | (true) | moves that corrected in hold | failed | median steps | "
-          "median settle 100 um (s) | open loop \\|err\\| median (nm) | open loop <= 1 count |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "median settle 100 um (s) | open loop \\|err\\| median (nm) | open loop <= 1 count | reach (um) "
+          "| <= 1 count, targets in reach |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for n in args.optics:
         for name in args.profiles:
             prof = profile_for(name, n)
@@ -189,12 +212,16 @@ def main() -> None:
             in_hold_l = sum(m["hold_laser"] is not None and m["hold_laser"] <= one for m in moves)
             in_hold_t = sum(m["hold_true"] is not None and m["hold_true"] <= one for m in moves)
             settles, failed100 = settle_times(prof, args)
+            r = reach(prof, args.freq)
+            inside = [r[-1] < t < r[1] for t in targets]
+            ok_inside = sum(a and abs(m["final_true"]) <= one for a, m in zip(inside, moves))
             ol, mean = open_loop(prof, targets, args.freq)
             print(f"| {PROFILES[name][0]} | {n} | {one * 1e9:.2f} | {np.mean(ft <= one) * 100:.0f} % | {np.mean(fl <= one) * 100:.0f} % "
                   f"| {np.median(ft) * 1e9:.2f} | {ft.max() * 1e9:.2f} | {in_hold_l}/{len(moves)} | {in_hold_t}/{len(moves)} "
                   f"| {sum(m['holding'] for m in moves)} | {len(moves) - len(ok)} + {failed100} "
                   f"| {statistics.median(m['steps'] for m in moves):.0f} "
-                  f"| {statistics.median(settles):.4f} | {np.median(np.abs(ol)) * 1e9:.0f} | {np.mean(np.abs(ol) <= one) * 100:.0f} % |",
+                  f"| {statistics.median(settles):.4f} | {np.median(np.abs(ol)) * 1e9:.0f} | {np.mean(np.abs(ol) <= one) * 100:.0f} % "
+                  f"| {r[-1] * 1e6:+.0f} .. {r[1] * 1e6:+.0f} | {ok_inside}/{sum(inside)} |",
                   flush=True)
             print(f"<!-- {name} N={n}: {time.perf_counter() - t1:.1f} s; mean step fwd {mean[1] * 1e6:.4f} um, "
                   f"bwd {mean[-1] * 1e6:.4f} um; max settle 100 um {max(settles):.4f} s -->", flush=True)

@@ -42,8 +42,9 @@ COARSE_ENTRY_STEPS = 3.0  # coarse cycles when the error exceeds this many full 
 COARSE_STOP_CYCLES = 2.2  # ... until this many cycles of progress away (the last reading of a cycle lags
 # its fast edge, and the slider coasts on: about 1.7 cycles of progress after the last reading)
 COARSE_CHECK_CYCLES = 10  # coarse: compare the progress of this many cycles with single steps
-DEAD_STEP_FRACTION = 0.1  # single step that moved less than this fraction of its prediction
-DEAD_STEPS = 8  # ... this many in a row at full amplitude: no motion
+SHORT_STEP_FRACTION = 0.1  # a step that moved less than this of its prediction halves the gain
+NO_MOTION_FRACTION = 0.02  # a step that moved less than this of what the map predicts is dead
+DEAD_STEPS = 8  # ... this many in a row: no motion
 MIN_PREDICTED_COUNTS = 10.0  # steps smaller than this are too noisy to judge motion or adapt the gain
 GAIN_LIMITS = (0.02, 4.0)
 WINDOW_EXIT_READINGS = 2
@@ -266,28 +267,27 @@ class MoveController:
 
     def _judge_step(self, x: float) -> None:
         """After a single step: adapt the gain of its direction (a step that fell short or went the
-        wrong way halves it, so the next step is larger); full-amplitude steps that do not move the
-        slider, DEAD_STEPS in a row, fail the move (no motion)."""
+        wrong way halves it, so the next step is larger); steps that moved the slider by almost
+        nothing of what the map predicts, DEAD_STEPS in a row, fail the move (no motion)."""
         before, predicted, g, code = self._step
         self._step = None
-        if abs(predicted) < MIN_PREDICTED_COUNTS:
+        raw = abs(predicted) / g  # what the map itself predicts for this code
+        if raw < MIN_PREDICTED_COUNTS:
             return
         d = 1 if predicted > 0 else -1
-        ratio = (x - before) / predicted
-        lo, hi = GAIN_LIMITS
-        # judged against the map itself, not the adapted gain: a slider that keeps shrinking its
-        # full steps (a cable at the end of its reach) must end in NO_MOTION, not in a timeout
-        if code >= self.cfg.max_code and (x - before) * d < DEAD_STEP_FRACTION * abs(predicted) / g:
-            self._dead += 1
-            if self._dead >= DEAD_STEPS:
-                self.fail(FailReason.NO_MOTION)
-                return
-        else:
-            self._dead = 0
-        if ratio < DEAD_STEP_FRACTION:
-            self.gain[d] = max(lo, 0.5 * g)
+        moved = (x - before) * d
+        # judged against the map, not the adapted gain: a slider whose steps keep shrinking (blocked,
+        # a cable at the end of its reach) ends in NO_MOTION, not in a timeout
+        self._dead = self._dead + 1 if moved < NO_MOTION_FRACTION * raw else 0
+        if self._dead >= DEAD_STEPS:
+            self.fail(FailReason.NO_MOTION)
             return
-        self.gain[d] = min(hi, max(lo, 0.5 * g + 0.5 * g * ratio))
+        lo, hi = GAIN_LIMITS
+        ratio = moved / abs(predicted)
+        if ratio < SHORT_STEP_FRACTION:
+            self.gain[d] = max(lo, 0.5 * g)
+        else:
+            self.gain[d] = min(hi, max(lo, 0.5 * g + 0.5 * g * ratio))
 
     def _start_coarse(self, direction: int, x: float) -> None:
         self._coarse = {"dir": direction, "start": x, "ref": x, "cycles": 0}

@@ -65,10 +65,12 @@ class GotoRequest:
     @classmethod
     def from_options(cls, *, targets_m, tol_m=DEFAULT_TOL_M, dwell_s=DEFAULT_DWELL_S, timeout_s=DEFAULT_TIMEOUT_S,
                      hold_s=0.0, max_amp_v=V_MAX, freq_hz=None, step_map_file=None, device_file=None,
-                     out=None) -> "GotoRequest":
-        """Validate everything before the bench is touched; ConfigError (one line) otherwise."""
+                     out=None, profile: DeviceProfile | None = None) -> "GotoRequest":
+        """Validate everything before the bench is touched; ConfigError (one line) otherwise.
+
+        ``profile``: the bench's profile when it is not read from ``device_file`` (benchmarks)."""
         try:
-            profile = load_profile(device_file)
+            profile = profile or load_profile(device_file)
         except ProfileError as exc:
             raise ConfigError(str(exc)) from None
         step_map = None
