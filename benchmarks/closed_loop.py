@@ -137,7 +137,8 @@ def open_loop(profile, targets, freq):
 
 def reach(profile, freq):
     """How far full-amplitude single steps carry the slider from 0 each way (m): where 100 of
-    them in a row gain less than one count (a cable's pull grows until the steps vanish)."""
+    them in a row gain less than one count (a cable's pull grows until the steps vanish);
+    infinite when they still move beyond 1 mm."""
     from idmbench.control.steps import single_step
 
     out = {}
@@ -146,15 +147,21 @@ def reach(profile, freq):
         tap = TruePosition(bench.sensor)
         bench.sensor = tap
         step = np.tile(single_step(255, period_ticks(freq), d, 40), 100)
-        last = 0.0
-        for _ in range(40):  # up to 4000 steps, i.e. far beyond +-200 um at ~1 um a step
+        last, out[d] = 0.0, d * np.inf
+        for _ in range(40):  # up to 4000 steps
             bench.step(step)
             x = tap.take()[-1]
             if abs(x - last) < count_m(profile.sensor.optics_n):
+                out[d] = x
+                break
+            if abs(x) > 1e-3:
                 break
             last = x
-        out[d] = last
     return out
+
+
+def fmt_reach(r) -> str:
+    return " .. ".join("beyond 1 mm" if np.isinf(r[d]) else f"{r[d] * 1e6:+.0f}" for d in (-1, 1))
 
 
 def settle_times(profile, args):
@@ -221,7 +228,7 @@ def main() -> None:
                   f"| {sum(m['holding'] for m in moves)} | {len(moves) - len(ok)} + {failed100} "
                   f"| {statistics.median(m['steps'] for m in moves):.0f} "
                   f"| {statistics.median(settles):.4f} | {np.median(np.abs(ol)) * 1e9:.0f} | {np.mean(np.abs(ol) <= one) * 100:.0f} % "
-                  f"| {r[-1] * 1e6:+.0f} .. {r[1] * 1e6:+.0f} | {ok_inside}/{sum(inside)} |",
+                  f"| {fmt_reach(r)} | {ok_inside}/{sum(inside)} |",
                   flush=True)
             print(f"<!-- {name} N={n}: {time.perf_counter() - t1:.1f} s; mean step fwd {mean[1] * 1e6:.4f} um, "
                   f"bwd {mean[-1] * 1e6:.4f} um; max settle 100 um {max(settles):.4f} s -->", flush=True)

@@ -11,7 +11,7 @@ import re
 from idmbench.errors import ConfigError
 
 # decimal exponents, so "12.5um" is the float nearest to 12.5e-6 (no product rounding)
-LENGTH_UNITS = {"m": 0, "mm": -3, "um": -6, "µm": -6, "nm": -9, "pm": -12}
+LENGTH_UNITS = {"m": 0, "cm": -2, "mm": -3, "um": -6, "µm": -6, "nm": -9, "pm": -12}
 TIME_UNITS = {"s": 0, "ms": -3, "us": -6, "µs": -6}
 _NUMBER = re.compile(r"^\s*([+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?)\s*([a-zA-Zµ]*)\s*$")
 

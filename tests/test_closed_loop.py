@@ -262,3 +262,15 @@ def test_laser_fault_through_the_cli_keeps_the_recording(tmp_path, step_map):
     kept = read_recording(tmp_path / "f.csv.partial")
     assert kept.meta["complete"] == "false" and len(kept) == 1000
     assert json.loads(r.stdout)["status"] == "failed"
+
+
+def test_session_goto_steps_are_validated_before_anything_runs(tmp_path):
+    good = tmp_path / "good.toml"
+    good.write_text('name = "g"\n[[step]]\nname = "to"\ndo = "goto"\nargs = { target = "12um", tol = "5nm", hold = "0.2s" }\n'
+                    'expect = { status = "settled", final_error_m = [-5e-9, 5e-9] }\n')
+    r = run_cli("session", "run", good, "--dry-run")
+    assert r.returncode == 0 and "1 steps valid" in r.stderr
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "b"\n[[step]]\nname = "far"\ndo = "goto"\nargs = { target = "3cm" }\n')
+    r = run_cli("session", "run", bad, "--dry-run")
+    assert r.returncode == 1 and "beyond the travel" in r.stderr and len(r.stderr.strip().splitlines()) == 1

@@ -31,6 +31,8 @@ def _bench_options(f):
 
 @click.command(context_settings={"ignore_unknown_options": True})
 @click.argument("targets", nargs=-1)
+@click.option("--target", "target_opts", multiple=True, metavar="LENGTH",
+              help="A target (repeatable; the same as TARGETS, for session files).")
 @click.option("--targets", "targets_file", type=click.Path(dir_okay=False), default=None,
               help="A file of targets, one per line (12.5um), moved to in order.")
 @click.option("--tol", default="5nm", show_default=True, help="Window half-width around the target (>= one laser count).")
@@ -45,25 +47,12 @@ def _bench_options(f):
               help="Recording CSV (several targets: NAME-001.csv, ...; default runs/<time>-goto.csv).")
 @_bench_options
 @link_options
-def goto(targets, targets_file, tol, dwell, timeout, hold, max_amp_v, freq_hz, map_file, out_file, use_model,
-         device_file, port, as_json, link):
+def goto(use_model, port, as_json, link, **kw):
     """Move to TARGET (12.5um, -3mm, ...) in closed loop on the laser and hold it."""
-    from idmbench.experiment.goto import GotoRequest, MoveFailed, read_targets
-    from idmbench.units import parse_duration, parse_length
+    from idmbench.experiment.goto import MoveFailed
 
-    bad = [t for t in targets if t.startswith("--")]
-    if bad:
-        raise ConfigError(f"no such option: {bad[0]}")
-    values = [parse_length(t, "target") for t in targets]
-    if targets_file:
-        values += read_targets(targets_file)
-    if not values:
-        raise ConfigError("give a TARGET (e.g. idmbench goto 12.5um) or --targets FILE")
-    req = GotoRequest.from_options(
-        targets_m=values, tol_m=parse_length(tol, "--tol"), dwell_s=parse_duration(dwell, "--dwell"),
-        timeout_s=parse_duration(timeout, "--timeout"), hold_s=parse_duration(hold, "--hold"), max_amp_v=max_amp_v,
-        freq_hz=freq_hz, step_map_file=map_file, device_file=device_file,
-        out=out_file or os.path.join("runs", f"{_stamp()}-goto.csv"))
+    req = goto_request(kw)  # everything is validated before the bench is touched
+    device_file = kw["device_file"]
     if use_model:
         from idmbench.experiment.goto import simulate_goto
 
@@ -85,6 +74,27 @@ def goto(targets, targets_file, tol, dwell, timeout, hold, max_amp_v, freq_hz, m
                     _report(exc.results, as_json, "goto (failed)")
                 raise
     _report(results, as_json, "goto")
+
+
+def goto_request(kw: dict):
+    """The GotoRequest of the command's parameters (also used by ``session run --dry-run``)."""
+    from idmbench.experiment.goto import GotoRequest, read_targets
+    from idmbench.units import parse_duration, parse_length
+
+    targets = list(kw.get("targets") or ()) + list(kw.get("target_opts") or ())
+    bad = [t for t in targets if t.startswith("--")]
+    if bad:
+        raise ConfigError(f"no such option: {bad[0]}")
+    values = [parse_length(t, "target") for t in targets]
+    if kw.get("targets_file"):
+        values += read_targets(kw["targets_file"])
+    if not values:
+        raise ConfigError("give a TARGET (e.g. idmbench goto 12.5um) or --targets FILE")
+    return GotoRequest.from_options(
+        targets_m=values, tol_m=parse_length(kw["tol"], "--tol"), dwell_s=parse_duration(kw["dwell"], "--dwell"),
+        timeout_s=parse_duration(kw["timeout"], "--timeout"), hold_s=parse_duration(kw["hold"], "--hold"),
+        max_amp_v=kw["max_amp_v"], freq_hz=kw["freq_hz"], step_map_file=kw["map_file"], device_file=kw["device_file"],
+        out=kw["out_file"] or os.path.join("runs", f"{_stamp()}-goto.csv"))
 
 
 def _report(results, as_json: bool, title: str) -> None:

@@ -44,6 +44,10 @@ def validate_step(sess: script.Session, step: script.Step, out_dir: Path) -> Non
         from idmbench.cli.bench_cmds import _request
 
         _request(dict(p), step.do)  # ranges, profile, table, output path: as the command checks them
+    if step.do == "goto":
+        from idmbench.cli.goto_cmd import goto_request
+
+        goto_request(dict(p))  # targets within the travel, window >= one count, times with units
     amp, freq = p.get("amp_v"), p.get("freq_hz")
     lim = sess.limits
     if amp is not None and "max_amp_v" in lim and amp > lim["max_amp_v"]:

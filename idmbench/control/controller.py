@@ -45,7 +45,8 @@ COARSE_CHECK_CYCLES = 10  # coarse: compare the progress of this many cycles wit
 SHORT_STEP_FRACTION = 0.1  # a step that moved less than this of its prediction halves the gain
 NO_MOTION_FRACTION = 0.02  # a step that moved less than this of what the map predicts is dead
 DEAD_STEPS = 8  # ... this many in a row: no motion
-MIN_PREDICTED_COUNTS = 10.0  # steps smaller than this are too noisy to judge motion or adapt the gain
+MIN_PREDICTED_COUNTS = 10.0  # steps the map predicts smaller than this do not count as dead
+MIN_ADAPT_COUNTS = 1.0  # ... nor, below this, adapt the gain (a reading is good to about 0.1 count)
 GAIN_LIMITS = (0.02, 4.0)
 WINDOW_EXIT_READINGS = 2
 
@@ -272,16 +273,17 @@ class MoveController:
         before, predicted, g, code = self._step
         self._step = None
         raw = abs(predicted) / g  # what the map itself predicts for this code
-        if raw < MIN_PREDICTED_COUNTS:
+        if raw < MIN_ADAPT_COUNTS:
             return
         d = 1 if predicted > 0 else -1
         moved = (x - before) * d
-        # judged against the map, not the adapted gain: a slider whose steps keep shrinking (blocked,
-        # a cable at the end of its reach) ends in NO_MOTION, not in a timeout
-        self._dead = self._dead + 1 if moved < NO_MOTION_FRACTION * raw else 0
-        if self._dead >= DEAD_STEPS:
-            self.fail(FailReason.NO_MOTION)
-            return
+        if raw >= MIN_PREDICTED_COUNTS:
+            # judged against the map, not the adapted gain: a slider whose steps keep shrinking
+            # (blocked, a cable at the end of its reach) ends in NO_MOTION, not in a timeout
+            self._dead = self._dead + 1 if moved < NO_MOTION_FRACTION * raw else 0
+            if self._dead >= DEAD_STEPS:
+                self.fail(FailReason.NO_MOTION)
+                return
         lo, hi = GAIN_LIMITS
         ratio = moved / abs(predicted)
         if ratio < SHORT_STEP_FRACTION:

@@ -10,6 +10,11 @@ A session file (TOML)::
     do = "run"
     args = { wave = "sawtooth", amp = 100, freq = 300, duty = 0.95, cycles = 40 }
     expect = { mean_step_m = [0.9e-6, 1.4e-6] }
+    [[step]]
+    name = "to-12um"
+    do = "goto"                               # closed loop: targets and times with units
+    args = { target = "12um", tol = "5nm", hold = "0.2s" }
+    expect = { status = "settled", final_error_m = [-5e-9, 5e-9] }
 
 ``args`` use the command-line option names; ``expect`` keys are keys (dotted for nested ones) of
 the command's ``--json`` object, each ``[min, max]`` or an exact value. Each step runs as its own
@@ -38,11 +43,12 @@ else:  # pragma: no cover
 from idmbench import __version__
 from idmbench.errors import ConfigError
 
-STEP_COMMANDS = ("run", "sim", "identify", "diagnose", "characterize", "balance")
+STEP_COMMANDS = ("run", "sim", "identify", "diagnose", "characterize", "balance", "goto")
 STEP_TIMEOUT_S = 1800.0
 # where each command writes what it produces, so every file of the session lands in its folder
 OUTPUT_OPTION = {"run": ("out", ".csv"), "sim": ("out", ".csv"), "identify": ("out", ".toml"),
-                 "characterize": ("out", ""), "diagnose": ("report", ""), "balance": ("out", ".csv")}
+                 "characterize": ("out", ""), "diagnose": ("report", ""), "balance": ("out", ".csv"),
+                 "goto": ("out", ".csv")}
 
 
 @dataclass(frozen=True)
