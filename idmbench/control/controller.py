@@ -48,7 +48,7 @@ DEAD_STEPS = 8  # ... this many in a row: no motion
 MIN_PREDICTED_COUNTS = 10.0  # steps the map predicts smaller than this do not count as dead
 MIN_ADAPT_COUNTS = 1.0  # ... nor, below this, adapt the gain (a reading is good to about 0.1 count)
 GAIN_LIMITS = (0.02, 4.0)
-WINDOW_EXIT_READINGS = 2
+WINDOW_EXIT_READINGS = 4
 
 
 FailReason = MoveFail  # the protocol's enums are the controller's states, one definition
@@ -124,7 +124,7 @@ class MoveController:
         self.max_hold_error = 0.0  # counts, over the readings after the first settle
         self.gain = {+1: 1.0, -1: 1.0}
         self._dead = 0
-        self._outside = 0  # readings outside the window in a row, since it was last inside
+        self._recent: list[float] = []  # the last readings' errors (counts), for leaving the window
         self._step: tuple | None = None  # (position before, predicted, gain used, code)
         self._coarse: dict | None = None
         self._coarse_off: set[int] = set()  # directions where coarse cycles proved slower than single steps
@@ -223,14 +223,13 @@ class MoveController:
             self.fail(FailReason.TIMEOUT)
             return
         inside = abs(e) <= c.tol_counts
+        self._recent = (self._recent + [e])[-WINDOW_EXIT_READINGS:]
         if not inside and self.window_tick >= 0:
-            # once inside, leaving takes WINDOW_EXIT_READINGS readings outside in a row: sensor noise
-            # near the edge flips single readings, drift persists
-            self._outside += 1
-            if self._outside < WINDOW_EXIT_READINGS:
+            # once inside, it has left only when the mean of the last WINDOW_EXIT_READINGS readings
+            # is outside too: sensor noise flips single readings near the edge, drift persists
+            if len(self._recent) < WINDOW_EXIT_READINGS or abs(sum(self._recent) / len(self._recent)) <= c.tol_counts:
                 self._measure(settle=False)
                 return
-        self._outside = 0
         if inside:
             if self.window_tick < 0:
                 self.window_tick = self.tick - self._n  # the reading that found it inside began here
@@ -263,6 +262,7 @@ class MoveController:
             return
         codes = single_step(code, c.period_ticks, direction, c.settle_ticks)
         self._step = (x, predicted, g, code)
+        self._recent = []  # readings from before a step say nothing about after it
         self.steps += 1
         self._begin("step", np.concatenate([codes, np.zeros(c.average_ticks, np.uint8)]), len(codes))
 
@@ -293,6 +293,7 @@ class MoveController:
 
     def _start_coarse(self, direction: int, x: float) -> None:
         self._coarse = {"dir": direction, "start": x, "ref": x, "cycles": 0}
+        self._recent = []
         self._coarse_cycle()
 
     def _coarse_cycle(self) -> None:
