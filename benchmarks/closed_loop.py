@@ -207,7 +207,7 @@ def main() -> None:
             prof = profile_for(name, n)
             one = count_m(n)
             t1 = time.perf_counter()
-            moves, step_map, _ = closed_loop(prof, targets, args, args.hold_s)
+            moves, _, _ = closed_loop(prof, targets, args, args.hold_s)
             ok = [m for m in moves if m["status"] != "failed"]
             if args.verbose:
                 for m in moves:

@@ -121,7 +121,7 @@ def test_settled_only_after_the_dwell_and_chunking_is_exact(step_map):
 
 def test_a_blocked_slider_fails_with_no_motion_quickly(step_map):
     blocked = parse_profile("[plant]\nmu = 50.0\n")
-    ctl, words, codes = run(blocked, config(50e-6, timeout_ticks=10**7), step_map)
+    ctl, words, _ = run(blocked, config(50e-6, timeout_ticks=10**7), step_map)
     assert ctl.state == MoveState.FAILED and ctl.reason == FailReason.NO_MOTION
     assert ctl.tick < 5000 and ctl.code() == 0  # seconds of bench time at most, then 0 V
     counts, _ = decode_words(words)
@@ -278,3 +278,18 @@ def test_session_goto_steps_are_validated_before_anything_runs(tmp_path):
     bad.write_text('name = "b"\n[[step]]\nname = "far"\ndo = "goto"\nargs = { target = "3cm" }\n')
     r = run_cli("session", "run", bad, "--dry-run")
     assert r.returncode == 1 and "beyond the travel" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_calibrate_steps_on_the_model_writes_the_map(tmp_path, step_map):
+    from click.testing import CliRunner
+
+    from idmbench.cli.main import cli
+
+    out = tmp_path / "steps.csv"
+    r = CliRunner().invoke(cli, ["calibrate", "steps", "--model", "--out", str(out), "--json"])
+    assert r.exit_code == 0, r.output
+    obj = json.loads(r.output)
+    assert obj["points"] == 128 and obj["freq_hz"] == 500 and 1.5e-6 < obj["largest_forward_m"] < 3e-6
+    m = StepMap.read(out)
+    assert m.meta["source"].startswith("idmbench calibrate steps --model")
+    assert np.allclose(m.forward_m, step_map.forward_m, rtol=1e-5, atol=1e-14)  # the same bench, the same map

@@ -59,7 +59,8 @@ def goto(use_model, port, as_json, link, **kw):
         _, results = simulate_goto(req)
         _report(results, as_json, "goto (host model)")
         if results[-1].status == "failed":
-            raise MoveFailed(f"move to {results[-1].target_m:g} m failed: {results[-1].reason}")
+            raise MoveFailed(f"move to {output.fmt_m(results[-1].target_m)} failed: {results[-1].reason} "
+                             f"after {results[-1].steps} steps; recording kept")
         return
     from idmbench.experiment.bench import open_bench
     from idmbench.experiment.goto import goto_on_bench

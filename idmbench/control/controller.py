@@ -270,7 +270,7 @@ class MoveController:
         """After a single step: adapt the gain of its direction (a step that fell short or went the
         wrong way halves it, so the next step is larger); steps that moved the slider by almost
         nothing of what the map predicts, DEAD_STEPS in a row, fail the move (no motion)."""
-        before, predicted, g, code = self._step
+        before, predicted, g, _code = self._step
         self._step = None
         raw = abs(predicted) / g  # what the map itself predicts for this code
         if raw < MIN_ADAPT_COUNTS:

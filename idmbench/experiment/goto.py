@@ -14,7 +14,7 @@ the error while holding), so 2 nm of sensor noise does not count as error.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -410,4 +410,4 @@ def simulate_goto(req: GotoRequest, substeps: int = 8, bench=None,
 
 
 __all__ = ["GotoRequest", "MoveResult", "MoveFailed", "CalibrationPlan", "calibrate_on_model", "calibrate_on_bench",
-           "goto_on_bench", "simulate_goto", "read_targets", "move_result", "replace"]
+           "goto_on_bench", "simulate_goto", "read_targets", "move_result"]
