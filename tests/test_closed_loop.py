@@ -78,6 +78,17 @@ def test_step_map_file_round_trip_and_refusals(tmp_path, step_map):
         StepMap.read(bad)
 
 
+def test_targets_from_a_file(tmp_path):
+    from idmbench.experiment.goto import read_targets
+
+    f = tmp_path / "t.txt"
+    f.write_text("# targets\n12.5um\n-3um, 0.1mm  # two on a line\n\n")
+    assert read_targets(f) == [12.5e-6, -3e-6, 0.1e-3]
+    f.write_text("12.5\n")
+    with pytest.raises(ConfigError, match="line 1: target '12.5': give a unit"):
+        read_targets(f)
+
+
 def test_units_on_the_command_line():
     assert parse_length("12.5um") == 12.5e-6 and parse_length("-3nm") == -3e-9 and parse_length("0.2mm") == 0.2e-3
     assert parse_duration("50ms") == 0.05 and parse_duration("1s") == 1.0
