@@ -35,10 +35,10 @@ def _bench_options(f):
               help="A target (repeatable; the same as TARGETS, for session files).")
 @click.option("--targets", "targets_file", type=click.Path(dir_okay=False), default=None,
               help="A file of targets, one per line (12.5um), moved to in order.")
-@click.option("--tol", default="5nm", show_default=True, help="Window half-width around the target (>= one laser count).")
-@click.option("--dwell", default="50ms", show_default=True, help="Time inside the window before the move counts as settled.")
-@click.option("--timeout", default="5s", show_default=True, help="The move fails if not settled by then.")
-@click.option("--hold", default="0s", show_default=True, help="Keep holding the target this long after settling.")
+@click.option("--tol", default="5nm", metavar="LENGTH", show_default=True, help="Window half-width around the target (>= one laser count).")
+@click.option("--dwell", metavar="TIME", default="50ms", show_default=True, help="Time inside the window before the move counts as settled.")
+@click.option("--timeout", metavar="TIME", default="5s", show_default=True, help="The move fails if not settled by then.")
+@click.option("--hold", metavar="TIME", default="0s", show_default=True, help="Keep holding the target this long after settling.")
 @click.option("--max-amp", "max_amp_v", type=float, default=100.0, show_default=True, help="Largest step amplitude, V.")
 @click.option("--freq", "freq_hz", type=float, default=None, help="Step frequency, Hz (default: the step map's, else 500).")
 @click.option("--map", "map_file", type=click.Path(dir_okay=False), default=None,
