@@ -137,6 +137,9 @@ def test_a_blocked_slider_fails_with_no_motion_quickly(step_map):
     assert ctl.tick < 5000 and ctl.code() == 0  # seconds of bench time at most, then 0 V
     counts, _ = decode_words(words)
     assert abs(counts.max() - counts.min()) < 5
+    # measured on the blocked bench itself, the map is refused: no step to position with
+    with pytest.raises(StepMapError, match="is it blocked"):
+        calibrate_on_model(blocked, CalibrationPlan(500.0))
 
 
 def test_timeout(step_map):

@@ -35,6 +35,7 @@ from idmbench.model.constants import count_m
 HEADER = "idmbench step-size map"
 COLUMNS = ("amp_v", "forward_m", "backward_m")
 MAX_POINTS = 256
+MIN_USEFUL_STEP_M = 10e-9  # a map whose largest steps are smaller than this cannot position anything
 
 
 class StepMapError(ValueError):
@@ -85,8 +86,10 @@ class StepMap:
             raise StepMapError(f"step map: freq_hz {self.freq_hz!r} outside (0, 5000]")
         if not (1 <= int(self.settle_ticks) <= 10000 and 1 <= int(self.average_ticks) <= 10000):
             raise StepMapError("step map: settle_ticks and average_ticks must be in 1..10000")
-        if not any(f > 0 for f in self.forward_m) or not any(b < 0 for b in self.backward_m):
-            raise StepMapError("step map: no amplitude moves the slider forward and backward")
+        if max(self.forward_m) < MIN_USEFUL_STEP_M or min(self.backward_m) > -MIN_USEFUL_STEP_M:
+            raise StepMapError(f"step map: no amplitude moves the slider {MIN_USEFUL_STEP_M * 1e9:.0f} nm both ways "
+                               f"(largest steps {max(self.forward_m) * 1e9:.3g} nm forward, "
+                               f"{min(self.backward_m) * 1e9:.3g} nm backward): is it blocked?")
         return self
 
     # -- file ---------------------------------------------------------------------------------
