@@ -41,3 +41,17 @@ def test_camera_frames_beside_a_planar_run_agree_with_the_laser(tmp_path):
     # per step, over the cycles the frames span
     spanned = (ticks[-1] - ticks[0]) / 20000 * 300
     assert abs(tracked["per_step"]["dx_m"] - d_laser[0] / spanned) <= 3 * se[0] / spanned + 1e-10
+
+
+def test_track_compares_with_and_overlays_the_laser(tmp_path):
+    rec_path = tmp_path / "run.csv"
+    r = run_cli("run", "--stage", "planar", "--move", "cw", "--cycles", "30", "--camera", "100", "--out", rec_path)
+    assert r.returncode == 0, r.stderr
+    plot = tmp_path / "overlay.png"
+    r = run_cli("track", tmp_path / "run.tif", "--laser", rec_path, "--plot", plot, "--json")
+    assert r.returncode == 0, r.stderr
+    laser = json.loads(r.stdout)["laser"]
+    assert laser["frames"] == 9 and laser["within_3_se"] == 1.0 and laser["rms_theta_rad"] < 2e-6
+    assert plot.stat().st_size > 10_000
+    r = run_cli("track", tmp_path / "run.tif", "--laser", tmp_path / "missing.csv")
+    assert r.returncode == 1 and "no such file" in r.stderr and "Traceback" not in r.stderr

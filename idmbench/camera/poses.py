@@ -79,8 +79,34 @@ def summary(rows: list[dict[str, Any]], names: Sequence[str], cycles: float | No
     return out
 
 
-def plot_poses(rows: list[dict[str, Any]], out: str | os.PathLike, title: str | None = None) -> Path:
-    """x and y (um) and theta (mdeg) per frame (over time when known), failed frames marked."""
+def laser_at_frames(rec, frame_meta: list[dict[str, Any]]) -> np.ndarray:
+    """The laser's plate pose over each frame's exposure (its mean, as the camera integrates it),
+    relative to frame 0: (frames, 3) [x_m, y_m, theta_rad]; NaN where the recording has no such ticks."""
+    out = np.full((len(frame_meta), 3), np.nan)
+    for i, m in enumerate(frame_meta):
+        t0, n = int(m["tick"]), int(m.get("exposure_ticks", 1))
+        if 0 <= t0 and t0 + n <= len(rec):
+            out[i] = rec.pose[t0 : t0 + n].mean(axis=0)
+    return out - out[0]
+
+
+def compare_with_laser(rows: list[dict[str, Any]], laser: np.ndarray) -> dict[str, Any]:
+    """Camera minus laser per frame (good frames with laser data): rms and worst, and in standard errors."""
+    good = [(r, laser[r["frame"]]) for r in rows if r["ok"] and np.all(np.isfinite(laser[r["frame"]]))][1:]
+    if not good:
+        return {"frames": 0}
+    d = np.array([[r["x_m"] - l[0], r["y_m"] - l[1], math.radians(r["theta_deg"]) - l[2]] for r, l in good])
+    se = np.array([[r["x_se_m"], r["y_se_m"], math.radians(r["theta_se_deg"])] for r, _ in good])
+    z = np.abs(d) / np.where(se > 0, se, np.inf)
+    return {"frames": len(good), "rms_m": [float(np.sqrt(np.mean(d[:, 0] ** 2))), float(np.sqrt(np.mean(d[:, 1] ** 2)))],
+            "rms_theta_rad": float(np.sqrt(np.mean(d[:, 2] ** 2))), "worst_in_se": float(z.max()),
+            "within_3_se": float(np.mean(np.all(z <= 3, axis=1)))}
+
+
+def plot_poses(rows: list[dict[str, Any]], out: str | os.PathLike, title: str | None = None,
+               laser: np.ndarray | None = None) -> Path:
+    """x and y (um) and theta (mdeg) per frame (over time when known), failed frames marked;
+    with ``laser`` (:func:`laser_at_frames`), the laser's x, y, theta overlaid."""
     from idmbench.plotting import _pyplot, check_plot_path
 
     out = check_plot_path(out)
@@ -93,7 +119,13 @@ def plot_poses(rows: list[dict[str, Any]], out: str | os.PathLike, title: str | 
         se = np.array([r[key.replace("_m", "_se_m")] for r in rows]) * 1e6
         ax.errorbar(t, v, yerr=se, marker=".", lw=1, label=label)
     th = np.array([r["theta_deg"] for r in rows]) * 1e3
-    ax_t.errorbar(t, th, yerr=np.array([r["theta_se_deg"] for r in rows]) * 1e3, marker=".", lw=1, color="C2")
+    ax_t.errorbar(t, th, yerr=np.array([r["theta_se_deg"] for r in rows]) * 1e3, marker=".", lw=1, color="C2",
+                  label="camera")
+    if laser is not None:
+        ax.plot(t, laser[:, 0] * 1e6, "k+", ms=8, label="laser x")
+        ax.plot(t, laser[:, 1] * 1e6, "kx", ms=6, label="laser y")
+        ax_t.plot(t, np.degrees(laser[:, 2]) * 1e3, "k+", ms=8, label="laser")
+        ax_t.legend(loc="best", fontsize="small")
     bad = [i for i, r in enumerate(rows) if not r["ok"]]
     for a in (ax, ax_t):
         for i in bad:

@@ -25,13 +25,15 @@ def _centre(value: str | None) -> tuple[float, float] | None:
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
 @click.option("--out", "out_file", type=click.Path(dir_okay=False), default=None, help="Poses CSV file.")
 @click.option("--plot", "plot_file", type=click.Path(dir_okay=False), default=None, help="Plot file (.png, .svg, .pdf).")
-def track(frames, pixel_size_um, centre_px, as_json, out_file, plot_file):
+@click.option("--laser", "laser_file", type=click.Path(dir_okay=False), default=None,
+              help="The planar recording taken beside the frames: compare with and overlay the laser's x, y, theta.")
+def track(frames, pixel_size_um, centre_px, as_json, out_file, plot_file, laser_file):
     """Track the plate in FRAMES (a multi-page TIFF, or a folder of TIFF/PNG frames sorted by name).
 
     Per frame: displacement of the tracked point and rotation about it relative to the first
     frame (x right, y up the image, theta counter-clockwise), with standard errors and an ok flag.
     """
-    from idmbench.camera.poses import pose_rows, summary, write_poses_csv, plot_poses
+    from idmbench.camera.poses import compare_with_laser, laser_at_frames, plot_poses, pose_rows, summary, write_poses_csv
     from idmbench.camera.tiff import read_frames
     from idmbench.camera.track import Tracker
 
@@ -42,6 +44,11 @@ def track(frames, pixel_size_um, centre_px, as_json, out_file, plot_file):
         check_plot_path(plot_file)
     if pixel_size_um is not None and not pixel_size_um > 0:
         raise ConfigError(f"--pixel-size-um: must be > 0, got {pixel_size_um}")
+    laser_rec = None
+    if laser_file:
+        from idmbench.recording import read_recording
+
+        laser_rec = read_recording(laser_file, stage="planar")
     stack = read_frames(frames)
     if len(stack) == 0:
         raise CameraError(f"{frames}: no frames")
@@ -70,6 +77,12 @@ def track(frames, pixel_size_um, centre_px, as_json, out_file, plot_file):
     cycles = stack.run_meta.get("cycles")
     freq = stack.run_meta.get("freq_hz")
     summ = summary(rows, stack.names, float(cycles) if cycles else None, px, float(freq) if freq else None)
+    laser = None
+    if laser_rec is not None:
+        if any("tick" not in m for m in stack.frame_meta):
+            raise CameraError(f"{frames}: --laser needs frames with tick metadata (frames of idmbench run --camera)")
+        laser = laser_at_frames(laser_rec, stack.frame_meta)
+        summ["laser"] = compare_with_laser(rows, laser)
     if out_file:
         meta = {"source": "idmbench track", "frames_source": stack.source, "pixel_size_m": px,
                 "centre_px": "%g,%g" % tracker.centre, "frames": len(rows), "failed": len(summ["failed"]),
@@ -79,7 +92,7 @@ def track(frames, pixel_size_um, centre_px, as_json, out_file, plot_file):
         path = write_poses_csv(out_file, rows, meta)
         output.err.print(f"wrote {path}")
     if plot_file:
-        output.err.print(f"wrote {plot_poses(rows, plot_file)}")
+        output.err.print(f"wrote {plot_poses(rows, plot_file, laser=laser)}")
     if as_json:
         output.print_json(summ)
     else:
@@ -98,6 +111,10 @@ def _print_table(s: dict) -> None:
         rows += [("total dx", f"{output.fmt_m(t['dx_m'])} +- {output.fmt_m(t['dx_se_m'])}"),
                  ("total dy", f"{output.fmt_m(t['dy_m'])} +- {output.fmt_m(t['dy_se_m'])}"),
                  ("total dtheta", f"{t['dtheta_deg'] * 1e3:.4f} mdeg +- {t['dtheta_se_deg'] * 1e3:.4f}")]
+    if "laser" in s and s["laser"].get("frames"):
+        lz = s["laser"]
+        rows += [("camera - laser", f"rms x {output.fmt_m(lz['rms_m'][0])}, y {output.fmt_m(lz['rms_m'][1])}, "
+                                    f"theta {lz['rms_theta_rad'] * 1e6:.3f} urad; worst {lz['worst_in_se']:.2f} SE")]
     if "per_step" in s:
         p = s["per_step"]
         rows += [("per step dx", output.fmt_m(p["dx_m"])), ("per step dy", output.fmt_m(p["dy_m"])),
