@@ -25,7 +25,6 @@ import math
 from dataclasses import dataclass, fields, replace
 from typing import ClassVar, Iterator
 
-import numba
 import numpy as np
 
 from idmbench.model.constants import DT_S, V_MAX
@@ -198,18 +197,10 @@ class _Slew(DriveOperator):
         self.v = 0.0
 
     def __call__(self, v):
-        out, self.v = _slew_kernel(np.asarray(v, dtype=np.float64), self.v, self.max_step)
+        from idmbench.model._effect_kernels import slew
+
+        out, self.v = slew(np.asarray(v, dtype=np.float64), self.v, self.max_step)
         return out
-
-
-@numba.njit(cache=True)
-def _slew_kernel(v, cur, s):
-    out = np.empty(len(v))
-    for i in range(len(v)):
-        t = v[i]
-        cur = min(t, cur + s) if t >= cur else max(t, cur - s)
-        out[i] = cur
-    return out, cur
 
 
 @dataclass(frozen=True)
@@ -243,22 +234,9 @@ class _PlayHysteresis(DriveOperator):
         self.z = np.zeros(self.N_PLAYS)
 
     def __call__(self, v):
-        return _play_kernel(np.asarray(v, dtype=np.float64), self.z, self.r, self.eta)  # updates z in place
+        from idmbench.model._effect_kernels import play
 
-
-@numba.njit(cache=True)
-def _play_kernel(v, z, r, eta):
-    out = np.empty(len(v))
-    n = len(z)
-    for i in range(len(v)):
-        acc = 0.0
-        for j in range(n):
-            zj = max(z[j], v[i] - r[j])
-            zj = min(zj, v[i] + r[j])
-            z[j] = zj
-            acc += zj
-        out[i] = (1 - eta) * v[i] + eta * acc / n
-    return out
+        return play(np.asarray(v, dtype=np.float64), self.z, self.r, self.eta)  # updates z in place
 
 
 @dataclass(frozen=True)
@@ -291,20 +269,9 @@ class _Creep(DriveOperator):
         self.w = np.zeros(len(self.TAUS_S))
 
     def __call__(self, v):
-        return _creep_kernel(np.asarray(v, dtype=np.float64), self.w, self.alpha, self.rate)  # updates w in place
+        from idmbench.model._effect_kernels import creep
 
-
-@numba.njit(cache=True)
-def _creep_kernel(v, w, a, g):
-    out = np.empty(len(v))
-    for i in range(len(v)):
-        acc = 0.0
-        for j in range(len(w)):
-            acc += w[j]
-        out[i] = v[i] + g * acc
-        for j in range(len(w)):
-            w[j] += a[j] * (v[i] - w[j])
-    return out
+        return creep(np.asarray(v, dtype=np.float64), self.w, self.alpha, self.rate)  # updates w in place
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,42 @@
+"""Start-up stays cheap: the CLI and the run path import heavy libraries only where used.
+
+Each check runs a fresh interpreter (the test process has long imported everything) and looks
+at sys.modules after the import.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+HEAVY = ("numba", "scipy", "matplotlib", "can")
+
+
+def _loaded_after(code: str) -> set[str]:
+    probe = (f"import sys\n{code}\nimport json\n"
+             f"print(json.dumps(sorted({{m.split('.')[0] for m in sys.modules}})))")
+    out = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, check=True,
+                         capture_output=True, text=True).stdout
+    return set(json.loads(out.splitlines()[-1]))
+
+
+@pytest.mark.parametrize("module", [
+    "idmbench.cli.main",           # every command, --help included
+    "idmbench.experiment.bench",   # the host side of run and sim
+    "idmbench.model.profile",      # device profiles and their effects
+    "idmbench.recording",
+])
+def test_module_import_pulls_in_no_heavy_library(module):
+    loaded = _loaded_after(f"import {module}")
+    assert not loaded & set(HEAVY), f"import {module} loads {sorted(loaded & set(HEAVY))}"
+
+
+def test_help_does_not_import_heavy_libraries():
+    loaded = _loaded_after("import idmbench.cli.main as m\n"
+                           "try:\n    m.main(['--help'])\nexcept SystemExit:\n    pass")
+    assert not loaded & set(HEAVY), sorted(loaded & set(HEAVY))
