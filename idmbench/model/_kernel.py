@@ -13,9 +13,11 @@ only in ``Fc``), so there are two mode classes: 0 = stuck, 1 = sliding.
 Event handling is hierarchical: the event function (v1 while sliding, Fnet while stuck) is
 checked at the K coarse sub-points of a tick (one dot product each, precomputed rows); in a
 flagged coarse interval a bisection over M fine points (again one dot product each) finds the
-fine cell with the sign change; inside that cell (h/M, ~0.4 us at the defaults) a short Taylor
+fine cell with the sign change; inside that cell (h/M, ~0.2 us at the defaults) a short Taylor
 series of the exact solution gives the event function as a polynomial, whose root is found by
-safeguarded Newton. Fine cells are short so the series needs only ~8 terms.
+safeguarded Newton. Fine cells are short so the series needs only ~5 terms
+(a 1e-12 relative tail). Helpers are inlined into run_ticks: the calls cost more than the
+arithmetic of a switch.
 
 Everything here is called from :mod:`idmbench.model.plant`, which builds the matrices; this
 module only knows the array layout documented in :func:`run_ticks`.
@@ -76,7 +78,7 @@ def _propagate(phis, cls, j, z, tmp, r0):
         z[r] = tmp[r]
 
 
-@_jit
+@_jit_inline
 def _taylor(sliding, z, av, bv, g, terms, nterms):
     """terms[n, :5] = n-th Taylor coefficient of (x1, v1, r, v2, Va) about the current point.
 
@@ -128,7 +130,7 @@ def _poly_eval(coef, nterms, s):
     return p, dp
 
 
-@_jit
+@_jit_inline
 def _state_at(terms, nterms, s, z, r0):
     # Horner on the evolving components r0..4 (x1, v1 are constants while stuck).
     for k in range(r0, 5):
@@ -145,7 +147,7 @@ def _fnet(fr, z, f0):
             + fr[5] * z[5] + f0)
 
 
-@_jit
+@_jit_inline
 def _find_root(coef, nterms, length, p_end, tol):
     """s in (0, length] where phi(s) (polynomial coef) becomes > 0, on the event side.
 
@@ -154,9 +156,18 @@ def _find_root(coef, nterms, length, p_end, tol):
     """
     lo, hi = 0.0, length
     plo, phi_ = coef[0], p_end
-    x = lo - plo * (hi - lo) / (phi_ - plo)
+    # Start from the root of the quadratic part (the cell is so short that the cubic term
+    # moves it by ~(rho h)^3 relative): Newton then needs about one step, where the secant
+    # start needed three or four.
+    c1, c2 = coef[1], coef[2]
+    disc = c1 * c1 - 4.0 * c2 * plo
+    x = -1.0
+    if c1 > 0.0 and disc >= 0.0:
+        x = -2.0 * plo / (c1 + np.sqrt(disc))
     if not (lo < x < hi):
-        x = 0.5 * (lo + hi)
+        x = lo - plo * (hi - lo) / (phi_ - plo)
+        if not (lo < x < hi):
+            x = 0.5 * (lo + hi)
     for _ in range(100):
         p, dp = _poly_eval(coef, nterms, x)
         if p > 0.0:
@@ -177,7 +188,7 @@ def _find_root(coef, nterms, length, p_end, tol):
     return hi
 
 
-@_jit
+@_jit_inline
 def _set_mode(z, istate, new_mode, fpar):
     # The switch instant: v1 is exactly 0 and Fc takes the new mode's constant force.
     z[IV1] = 0.0
@@ -190,7 +201,7 @@ def _set_mode(z, istate, new_mode, fpar):
         z[IFC] = fpar[P_F0]
 
 
-@_jit
+@_jit_inline
 def _after_stop(z, istate, frow, fpar, counters):
     # A sliding slider reached v1 = 0: stick if the static band holds Fnet, otherwise go
     # straight on in the direction of Fnet (direct reversal) without any stuck interval.
@@ -220,7 +231,7 @@ def _event_fn(mode, g, fpar):
     return mode * g < 0.0
 
 
-@_jit
+@_jit_inline
 def _resolve_cell(z, istate, length, av, bv, frow, fpar, nterms, terms, coef, counters, nsw):
     """Advance z by `length` (one fine cell or what is left of it) handling every switch in it.
 
@@ -286,7 +297,7 @@ def _resolve_cell(z, istate, length, av, bv, frow, fpar, nterms, terms, coef, co
             nsw += 1
 
 
-@_jit
+@_jit_inline
 def _resolve_coarse(z, istate, fphis, frows, av, bv, frow, fpar, nterms, terms, coef, tmp,
                     counters, nsw):
     """Advance z over one coarse interval whose end the coarse detector flagged.

@@ -21,8 +21,9 @@ propagated exactly with precomputed matrix exponentials of an augmented homogene
 ``z = [x1, v1, x2 - x1, v2, Va, Vc, Fc]`` (Fc: the mode's constant force; the counter-mass is
 kept relative to the slider so nothing depends on how far the slider has travelled). The event
 function (v1 while sliding, Fnet while stuck) is checked at ``substeps`` sub-points per tick;
-a sign change is narrowed by bisection over 16 fine points of its sub-interval and located in
-the fine cell from the Taylor series of the exact solution (safeguarded Newton, ~6e-15 s); the
+a sign change is narrowed by bisection over 32 fine points of its sub-interval and located in
+the fine cell from the Taylor series of the exact solution (tail 1e-12 relative; safeguarded
+Newton from the root of its quadratic part, ~6e-15 s); the
 mode is switched there (v1 set exactly to 0) and the rest of the tick continues in the new
 mode, which may switch again (at most 64 switches per tick; past that the tick is finished
 without further switches and counted in ``event_counts["capped_ticks"]``). Excursions shorter
@@ -47,14 +48,18 @@ __all__ = ["SliderForces", "Plant", "simulate"]
 _MODE_NAMES = {_k.STUCK: "stuck", _k.SLIDE_POS: "slide+", _k.SLIDE_NEG: "slide-"}
 
 # Fine points per coarse sub-interval, for locating a switch: bisection over them (one dot
-# product each) leaves a cell of h/16 (0.39 us at the defaults), short enough for ~8 Taylor terms.
-_N_FINE = 16
+# product each) leaves a cell of h/32 (0.2 us at the defaults), short enough for ~5 Taylor terms.
+_N_FINE = 32
 # Keep |lambda|max * (h / _N_FINE) below this so the Taylor series used inside a fine cell
 # stays well conditioned; substeps is raised to reach it only for very stiff parameter sets
-# (|lambda|max above ~6e6 1/s at the defaults, e.g. an amplifier corner near 1 MHz).
+# (|lambda|max above ~1.2e7 1/s at the defaults, e.g. an amplifier corner near 2 MHz).
 _MAX_RHO_H = 2.0
-# Truncation target for that Taylor series, relative.
-_TAYLOR_TAIL = 1e-18
+# Truncation target for that Taylor series, relative to the state, per fine cell. The series
+# is used only on the stretch around a switch (a fraction of a fine cell), never for whole
+# ticks, so a 1e-12 tail moves positions by ~1e-13 m over 3 mm of travel
+# (benchmarks/plant_speed.py, plant_convergence.py) at 5 terms where machine precision needs 8:
+# the Taylor series is most of the cost of a switch.
+_TAYLOR_TAIL = 1e-12
 
 
 @dataclass(frozen=True)
@@ -126,7 +131,7 @@ class Plant:
     substeps : event-monitoring sub-points per tick (>= 1). Propagation is exact whatever the
         value; it only bounds how short a stick/slip excursion can be and still be seen. Raised
         internally only if a fine cell would be too long for its Taylor series
-        (|lambda|max dt / (16 substeps) > 2, e.g. an amplifier corner near 1 MHz); the value
+        (|lambda|max dt / (32 substeps) > 2, e.g. an amplifier corner near 2 MHz); the value
         used is :attr:`substeps`.
     """
 
