@@ -133,8 +133,12 @@ def identify(recordings: list[Recording], model: PlantParams | None = None) -> I
 def _identify(recordings: list[Recording], model: PlantParams) -> IdentResult:
     preps = prepare_all(recordings)
     fs = preps[0].fs_hz
-    rig_p = [p for p in preps if p.setup == "piezo"]
-    idm_p = [p for p in preps if p.setup == "idm"]
+    # A canonical order for the fits: the least-squares and bounded searches turn ulp-level
+    # differences of summation order into ~1e-8 of the result, and identify should give the
+    # same answer however the recordings were listed (e.g. by the run or from the folder).
+    canonical = sorted(preps, key=lambda p: (p.name, len(p.x)))
+    rig_p = [p for p in canonical if p.setup == "piezo"]
+    idm_p = [p for p in canonical if p.setup == "idm"]
     warnings: list[str] = []
     for p in preps:
         if not p.complete:
@@ -166,7 +170,10 @@ def _identify(recordings: list[Recording], model: PlantParams) -> IdentResult:
                             "zero and initial piezo voltage free per recording)")
         for p, r, v0 in zip(rig_p, rig.resid, rig.v_init):
             rec_info[id(p)] = {"rms_m": _rms(r), "v_init_v": float(v0)}
-        th = thesis_identify([(p.x, p.v) for p in rig_p], model.m, fs, rig_p[0].settle)
+        # the thesis's recursive estimator, in the order the recordings were given (its
+        # forgetting makes the result depend on it)
+        given = [p for p in preps if p.setup == "piezo"]
+        th = thesis_identify([(p.x, p.v) for p in given], model.m, fs, given[0].settle)
         thesis = th.as_dict(model.m)
         thesis["predicted_from_refined"] = backward_difference_bias(rig.k, rig.c, model.m, fs)
         thesis["rel_error_vs_refined"] = {"k": th.k / rig.k - 1, "c": th.c / rig.c - 1, "d": th.d / rig.d - 1}

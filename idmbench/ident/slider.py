@@ -23,6 +23,7 @@ from scipy.optimize import minimize_scalar
 
 from idmbench.ident.errors import IdentificationError
 from idmbench.ident.stats import covariance
+from idmbench.model.batch import simulate_batch
 from idmbench.model.params import PlantParams
 from idmbench.model.plant import Plant
 
@@ -101,9 +102,24 @@ class _SliderProblem:
         self.nfev += 1
         return np.concatenate([self.resid_one(params, j) for j in range(len(self.xs))])
 
+    def resid_many(self, params_list: list[PlantParams]) -> list[np.ndarray]:
+        """resid(p) for every p, the simulations of each recording in one batch call
+        (bitwise what resid gives one by one)."""
+        self.nfev += len(params_list)
+        per_set: list[list[np.ndarray]] = [[] for _ in params_list]
+        for j, (x, v) in enumerate(zip(self.xs, self.vs)):
+            pre = rest_prefix(float(v[0]), self.fs) if self.prefixed[j] else v[:0]
+            sims = simulate_batch(params_list, np.concatenate([pre, v]), "idm", fs_hz=self.fs)
+            for out, sim in zip(per_set, sims):
+                r = x - sim[len(pre):]
+                out.append(r - r.mean())
+        return [np.concatenate(r) for r in per_set]
+
     def sse(self, mu: float) -> float:
         r = self.resid(self.base.with_(mu=float(mu)))
-        return float(np.einsum("i,i->", r, r))
+        # Exactly rounded, so independent of the order the recordings were given in: the
+        # bounded search turns ulp-level differences of the cost into ~1e-8 of mu.
+        return math.fsum(np.square(r))
 
 
 def fit_mu(xs: list[np.ndarray], vs: list[np.ndarray], fs_hz: float, base: PlantParams,
@@ -115,7 +131,8 @@ def fit_mu(xs: list[np.ndarray], vs: list[np.ndarray], fs_hz: float, base: Plant
     stderr), None when they are fixed from the model.
     """
     prob = _SliderProblem(xs, vs, fs_hz, base)
-    costs = np.array([prob.sse(mu) for mu in MU_GRID])
+    costs = np.array([math.fsum(np.square(r))
+                      for r in prob.resid_many([base.with_(mu=float(mu)) for mu in MU_GRID])])
     i = int(np.argmin(costs))
     if i == 0 or i == len(MU_GRID) - 1:
         raise IdentificationError(
@@ -142,19 +159,23 @@ def fit_mu(xs: list[np.ndarray], vs: list[np.ndarray], fs_hz: float, base: Plant
     resid = prob.resid(p_fit)
 
     # Gauss-Newton uncertainty: d(resid)/d(mu) by central differences. The step is large
-    # enough (0.1 %) to average over the tiny jumps a grazing micro-slip can make.
-    def dres(name: str, value: float, rel: float) -> np.ndarray:
-        h = rel * value
-        rp = prob.resid(base.with_(**{"mu": mu, name: value + h}))
-        rm = prob.resid(base.with_(**{"mu": mu, name: value - h}))
-        # resid = x - model, so d(model)/dp = -d(resid)/dp
-        return -(rp - rm) / (2.0 * h)
+    # enough (0.1 %) to average over the tiny jumps a grazing micro-slip can make. All the
+    # perturbed simulations of a recording go in one batch.
+    steps = [("mu", mu, 1e-3)]
+    if cov_kcd_hac is not None:
+        steps += [(n, getattr(base, n), 1e-4) for n in ("k", "c", "d")]
+    sets = [base.with_(**{"mu": mu, name: value + sign * rel * value})
+            for name, value, rel in steps for sign in (1.0, -1.0)]
+    rs = prob.resid_many(sets)
+    # resid = x - model, so d(model)/dp = -d(resid)/dp
+    cols = [-(rs[2 * i] - rs[2 * i + 1]) / (2.0 * rel * value)
+            for i, (_, value, rel) in enumerate(steps)]
 
-    j_mu = dres("mu", mu, 1e-3)[:, None]
+    j_mu = cols[0][:, None]
     white, hac = covariance(j_mu, resid, prob.segs, max_lag)
     var_kw = var_kh = 0.0
     if cov_kcd_hac is not None:
-        j_t = np.column_stack([dres(n, getattr(base, n), 1e-4) for n in ("k", "c", "d")])
+        j_t = np.column_stack(cols[1:])
         # first-order sensitivity of the fitted mu to k, c, d: -(J_mu' J_mu)^-1 J_mu' J_theta
         a = -np.einsum("i,ij->j", j_mu[:, 0], j_t) / float(np.einsum("i,i->", j_mu[:, 0], j_mu[:, 0]))
         var_kw = float(a @ cov_kcd_white @ a)

@@ -1,0 +1,112 @@
+"""Many parameter sets of the stick-slip plant in one compiled call, parallel over the cores.
+
+``simulate_batch(params_list, drive_v, setup, forces=...)`` returns the positions of every set
+(shape ``(n_sets, n_ticks)``, m), each bit for bit what :func:`idmbench.model.plant.simulate`
+gives for that set alone: the sets are built exactly as :class:`~idmbench.model.plant.Plant`
+builds them (same matrices) and advanced by the same compiled tick loop
+(:func:`idmbench.model._kernel.run_ticks`), one set per thread of a numba ``prange``.
+
+Use it wherever a fit makes many independent simulations of the same drive(s): grids and
+multi-starts over a parameter, finite-difference Jacobians (one set per perturbed parameter).
+Sets whose matrices have different shapes (the sub-step count is raised automatically for very
+stiff parameters) are run as separate groups; the result is the same.
+
+Threads: numba's default (all cores); cap with ``numba.set_num_threads`` or
+NUMBA_NUM_THREADS, e.g. inside worker processes that already use every core.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+from numba import njit, prange
+
+from idmbench.model import _kernel as _k
+from idmbench.model.constants import FS_HZ
+from idmbench.model.params import PlantParams
+from idmbench.model.plant import Plant, SliderForces
+
+__all__ = ["simulate_batch"]
+
+
+@njit(cache=True, parallel=True)
+def _run_batch(drives, shared_drive, outs, zs, istates, counters, phis, rows, fphis, frows, avs,
+               bvs, frow, fpar, nterms, meas, clamped, tmp, terms, coef):
+    for s in prange(outs.shape[0]):
+        d = drives[0] if shared_drive else drives[s]
+        _k.run_ticks(d, outs[s], zs[s], istates[s], counters[s], phis[s], rows[s], fphis[s],
+                     frows[s], avs[s], bvs[s], frow[s], fpar[s], nterms[s], meas, clamped,
+                     tmp[s], terms[s], coef[s])
+
+
+def _plants(params_list, setup, forces, fs_hz, substeps) -> list[Plant]:
+    n = len(params_list)
+    if forces is None or isinstance(forces, SliderForces):
+        forces_list = [forces] * n
+    else:
+        forces_list = list(forces)
+        if len(forces_list) != n:
+            raise ValueError(f"forces: {len(forces_list)} entries for {n} parameter sets")
+    return [Plant(p, setup, forces=f, fs_hz=fs_hz, substeps=substeps)
+            for p, f in zip(params_list, forces_list)]
+
+
+def simulate_batch(params_list: Sequence[PlantParams], drive_v: np.ndarray, setup: str = "idm", *,
+                   forces: SliderForces | Sequence[SliderForces | None] | None = None,
+                   fs_hz: float = float(FS_HZ), substeps: int = 8) -> np.ndarray:
+    """Measured coordinate (m) at the start of every tick, for every parameter set, from rest.
+
+    params_list : the parameter sets (SI), n_sets >= 0
+    drive_v     : commanded piezo voltage per tick, V: shape (n_ticks,) for one drive shared
+                  by all sets, or (n_sets, n_ticks) for one drive per set
+    setup       : ``"idm"`` (slider x1) or ``"piezo"`` (rig, counter-mass x2), as Plant
+    forces      : None, one SliderForces for all sets, or one (or None) per set
+    fs_hz, substeps : as Plant
+
+    Returns an (n_sets, n_ticks) float64 array; row s == simulate(params_list[s], drive, ...)
+    bitwise.
+    """
+    params_list = list(params_list)
+    drive = np.ascontiguousarray(drive_v, dtype=np.float64)
+    n = len(params_list)
+    if drive.ndim == 1:
+        shared = True
+        drives = drive[None, :]
+    elif drive.ndim == 2:
+        if drive.shape[0] != n:
+            raise ValueError(f"drive_v has {drive.shape[0]} rows for {n} parameter sets")
+        shared = False
+        drives = drive
+    else:
+        raise ValueError(f"drive_v must be 1-D or 2-D, got shape {drive.shape}")
+    if not np.all(np.isfinite(drives)):
+        raise ValueError("drive_v must be finite")
+    n_ticks = drives.shape[1]
+    out = np.empty((n, n_ticks))
+    if n == 0 or n_ticks == 0:
+        return out
+    plants = _plants(params_list, setup, forces, fs_hz, substeps)
+
+    # Group the sets whose precomputed arrays share a shape (almost always: one group).
+    groups: dict[tuple, list[int]] = {}
+    for i, p in enumerate(plants):
+        groups.setdefault((p._phis.shape, p._fphis.shape), []).append(i)
+    for idx in groups.values():
+        ps = [plants[i] for i in idx]
+        max_terms = max(p._nterms for p in ps)
+
+        def stack(name: str) -> np.ndarray:
+            return np.ascontiguousarray(np.stack([getattr(p, name) for p in ps]))
+
+        terms = np.empty((len(ps), max_terms + 1, 5))
+        coef = np.empty((len(ps), max_terms + 1))
+        sub_out = np.empty((len(ps), n_ticks))
+        sub_drives = drives if shared else np.ascontiguousarray(drives[idx])
+        _run_batch(sub_drives, shared, sub_out, stack("_z"), stack("_istate"), stack("_counters"),
+                   stack("_phis"), stack("_rows"), stack("_fphis"), stack("_frows"), stack("_av"),
+                   stack("_bv"), stack("_frow"), stack("_fpar"),
+                   np.array([p._nterms for p in ps], dtype=np.int64), ps[0]._meas,
+                   ps[0]._clamped, stack("_tmp"), terms, coef)
+        out[idx] = sub_out
+    return out
