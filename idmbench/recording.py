@@ -10,12 +10,18 @@ blank lines, missing metadata).
 Writing is streaming and crash-safe: :class:`RecordingWriter` appends rows to ``NAME.csv.partial``
 as they arrive and renames it to ``NAME.csv`` only when the run finished (``finalize``). After a
 fault, ``abandon`` keeps the partial file, marked ``# complete: false``, readable by ``read_recording``.
+
+For long runs a binary format is an option: a path ending ``.h5``/``.hdf5`` is written and read
+as HDF5 (h5py, optional): the same columns at full precision, one dataset each, the metadata as
+``meta:KEY`` attributes. Every reader (``read_recording``, ``read_recordings``) takes both; CSV
+stays the default and the interchange format.
 """
 
 from __future__ import annotations
 
 import io
 import os
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Mapping
@@ -165,7 +171,19 @@ def _format_rows(columns: Mapping[str, np.ndarray]) -> str:
     if not cols or len(cols[0]) == 0:
         return ""
     fmts = [_column_format(name, c) for name, c in zip(columns, cols)]
-    # an object array keeps integer columns exact while the float columns keep their precision
+    from idmbench._csvfmt import format_rows  # numba on first use only
+
+    # byte for byte what np.savetxt(fmt=fmts, delimiter=",") writes for an object table of
+    # the columns (integers exact, floats at their precision), ~10x faster
+    return format_rows(cols, fmts).decode("ascii")
+
+
+def _format_rows_savetxt(columns: Mapping[str, np.ndarray]) -> str:
+    """The reference :func:`_format_rows` must equal (the writer before it was compiled)."""
+    cols = [np.asarray(v) for v in columns.values()]
+    if not cols or len(cols[0]) == 0:
+        return ""
+    fmts = [_column_format(name, c) for name, c in zip(columns, cols)]
     table = np.empty((len(cols[0]), len(cols)), dtype=object)
     for j, c in enumerate(cols):
         table[:, j] = c
@@ -174,12 +192,112 @@ def _format_rows(columns: Mapping[str, np.ndarray]) -> str:
     return buf.getvalue()
 
 
+HDF5_SUFFIXES = (".h5", ".hdf5")
+"""File suffixes of the binary format (HDF5 via h5py, an optional dependency): one 1-D dataset
+per column at full precision, the metadata as string attributes of the root group."""
+
+
+def is_hdf5(path: str | os.PathLike) -> bool:
+    """True when ``path`` names an HDF5 recording (``.h5``/``.hdf5``, also as ``.partial``)."""
+    name = Path(path).name.lower()
+    if name.endswith(PARTIAL_SUFFIX):
+        name = name[: -len(PARTIAL_SUFFIX)]
+    return name.endswith(HDF5_SUFFIXES)
+
+
+def _h5py():
+    try:
+        import h5py  # optional, and ~0.1 s to import: only for .h5 recordings
+    except ImportError:
+        raise RecordingError("HDF5 recordings (.h5) need h5py: pip install h5py") from None
+    return h5py
+
+
+class _CsvSink:
+    """The CSV file behind a RecordingWriter (the default, documented interchange format)."""
+
+    def __init__(self, partial: Path, meta: Mapping[str, object], names: tuple[str, ...]):
+        self._fh = open(partial, "w", encoding="utf-8", newline="\n")
+        self._fh.write(_format_meta({**meta, "complete": "false"}))
+        self._fh.write(",".join(names) + "\n")
+        self._fh.flush()
+
+    def write(self, cols: Mapping[str, np.ndarray]) -> None:
+        self._fh.write(_format_rows(cols))
+        self._fh.flush()
+
+    def close(self) -> None:
+        if not self._fh.closed:
+            self._fh.close()
+
+    def complete(self, partial: Path, tmp: Path, meta: Mapping[str, object]) -> None:
+        # rewrite the metadata lines, then copy the rows as they are
+        with open(partial, "rb") as src, open(tmp, "wb") as dst:
+            for line in src:
+                if not line.startswith(b"#"):
+                    dst.write(_format_meta(meta).encode("utf-8"))
+                    dst.write(line)
+                    break
+            shutil.copyfileobj(src, dst, 1 << 20)
+            dst.flush()
+            os.fsync(dst.fileno())
+
+    def mark_incomplete(self, partial: Path, reason: str) -> None:
+        with open(partial, "a", encoding="utf-8") as fh:
+            fh.write(f"# incomplete: {reason}\n")
+
+
+class _Hdf5Sink:
+    """An HDF5 file behind a RecordingWriter: resizable per-column datasets, flushed per chunk."""
+
+    def __init__(self, partial: Path, meta: Mapping[str, object], names: tuple[str, ...]):
+        self._h5 = _h5py().File(partial, "w")
+        self._names = names
+        self._set_meta({**meta, "complete": "false"})
+        self._h5.attrs["columns"] = ",".join(names)
+
+    def _set_meta(self, meta: Mapping[str, object]) -> None:
+        for k, v in meta.items():
+            self._h5.attrs[f"meta:{k}"] = str(v).replace("\n", " ")
+
+    def write(self, cols: Mapping[str, np.ndarray]) -> None:
+        for name in self._names:
+            col = np.ascontiguousarray(cols[name])
+            if name not in self._h5:
+                self._h5.create_dataset(name, data=col, maxshape=(None,), chunks=(1 << 14,))
+                continue
+            ds = self._h5[name]
+            n0 = ds.shape[0]
+            ds.resize((n0 + len(col),))
+            ds[n0:] = col
+        self._h5.flush()
+
+    def close(self) -> None:
+        if self._h5.id.valid:
+            self._h5.close()
+
+    def complete(self, partial: Path, tmp: Path, meta: Mapping[str, object]) -> None:
+        with _h5py().File(partial, "a") as h5:
+            for k in [k for k in h5.attrs if k.startswith("meta:")]:
+                del h5.attrs[k]
+            for k, v in meta.items():
+                h5.attrs[f"meta:{k}"] = str(v).replace("\n", " ")
+        with open(partial, "rb") as fh:
+            os.fsync(fh.fileno())
+        os.replace(partial, tmp)
+
+    def mark_incomplete(self, partial: Path, reason: str) -> None:
+        with _h5py().File(partial, "a") as h5:
+            h5.attrs["meta:incomplete"] = reason
+
+
 class RecordingWriter:
     """Streams a recording to disk as it arrives; atomic rename on :meth:`finalize`.
 
     Parameters
     ----------
-    path : final path (``.csv``); rows go to ``path + '.partial'`` until finalised
+    path : final path: ``.csv`` (the default format) or ``.h5``/``.hdf5`` (binary, needs h5py;
+        for long runs); rows go to ``path + '.partial'`` until finalised
     meta : metadata written as ``# key: value`` lines (``complete: false`` is added)
     extra_columns : names of extra columns written after the stage's required ones
     fs_hz : tick rate, Hz (for the ``t_s`` column)
@@ -199,14 +317,12 @@ class RecordingWriter:
         self.extra_columns = tuple(extra_columns)
         self.rows = 0
         self.meta = {"stage": "planar", **meta} if stage == "planar" else dict(meta)
+        sink = _Hdf5Sink if is_hdf5(self.path) else _CsvSink
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._fh = open(self.partial_path, "w", encoding="utf-8", newline="\n")
+            self._sink = sink(self.partial_path, self.meta, self.columns + self.extra_columns)
         except OSError as exc:
             raise RecordingError(f"cannot write {self.path}: {exc.strerror or exc}") from None
-        self._fh.write(_format_meta({**self.meta, "complete": "false"}))
-        self._fh.write(",".join(self.columns + self.extra_columns) + "\n")
-        self._fh.flush()
 
     def append(self, drive_v: np.ndarray, x_m: np.ndarray, **extra: np.ndarray) -> None:
         """Append linear rows (one per tick, in order); flushed to disk at once so a crash keeps them."""
@@ -228,41 +344,28 @@ class RecordingWriter:
         if n == 0:
             return
         t = (self.rows + np.arange(n)) / self.fs_hz
-        self._fh.write(_format_rows({"t_s": t, **{c: cols[c] for c in names}}))
-        self._fh.flush()
+        self._sink.write({"t_s": t, **{c: cols[c] for c in names}})
         self.rows += n
 
     def finalize(self, **more_meta: object) -> Path:
         """Rewrite the header as complete and atomically move the file into place."""
-        self._fh.close()
+        self._sink.close()
         meta = {**self.meta, **more_meta, "complete": "true"}
         tmp = self.path.with_name(self.path.name + ".tmp")
-        with open(self.partial_path, "r", encoding="utf-8") as src, open(tmp, "w", encoding="utf-8", newline="\n") as dst:
-            for line in src:
-                if not line.startswith("#"):
-                    dst.write(_format_meta(meta))
-                    dst.write(line)
-                    break
-            for line in src:
-                dst.write(line)
-            dst.flush()
-            os.fsync(dst.fileno())
+        self._sink.complete(self.partial_path, tmp, meta)
         os.replace(tmp, self.path)
-        os.unlink(self.partial_path)
+        if self.partial_path.exists():
+            os.unlink(self.partial_path)
         return self.path
 
     def abandon(self, reason: str) -> Path:
         """Close after a fault: keep the partial file (``complete: false``) with the reason appended."""
-        if not self._fh.closed:
-            self._fh.flush()
-            self._fh.close()
-        with open(self.partial_path, "a", encoding="utf-8") as fh:
-            fh.write(f"# incomplete: {reason}\n")
+        self._sink.close()
+        self._sink.mark_incomplete(self.partial_path, reason)
         return self.partial_path
 
     def close(self) -> None:
-        if not self._fh.closed:
-            self._fh.close()
+        self._sink.close()
 
 
 def write_recording(path: str | os.PathLike, rec: "Recording | PlanarRecording") -> Path:
@@ -281,6 +384,16 @@ def peek_stage(path: str | os.PathLike) -> str:
     """The stage a recording file declares in its leading metadata (``linear`` if none); RecordingError if unreadable."""
     p = Path(path)
     meta: dict[str, str] = {}
+    if is_hdf5(p):
+        try:
+            with _h5py().File(p, "r") as h5:
+                meta = _hdf5_meta(h5)
+        except OSError as exc:
+            raise RecordingError(f"{p}: cannot read as HDF5 ({exc})") from None
+        try:
+            return stage_of(meta)
+        except RecordingError as exc:
+            raise RecordingError(f"{p}: {exc}") from None
     try:
         with open(p, encoding="utf-8-sig", errors="replace") as fh:
             for line in fh:
@@ -299,13 +412,16 @@ def peek_stage(path: str | os.PathLike) -> str:
 
 
 def read_recording(path: str | os.PathLike, stage: str | None = "linear") -> "Recording | PlanarRecording":
-    """Read a recording in the documented CSV format (from any tool); raises RecordingError.
+    """Read a recording in the documented CSV format (from any tool), or an HDF5 one (``.h5``,
+    ``.hdf5``, as :class:`RecordingWriter` writes it; needs h5py); raises RecordingError.
 
     ``stage``: the stage the caller reads (``linear`` -> :class:`Recording`, ``planar`` ->
     :class:`PlanarRecording`); a file of the other stage is refused in one line. ``None`` reads
     either and returns the matching class.
     """
     p = Path(path)
+    if is_hdf5(p):
+        return _read_hdf5(p, stage)
     try:
         raw = p.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
@@ -353,9 +469,13 @@ def read_recording(path: str | os.PathLike, stage: str | None = "linear") -> "Re
     except ValueError:
         bad = next(i for i, r in enumerate(rows) if not _row_ok(r))
         raise RecordingError(f"{p}: row {bad + 1} is not numeric: {','.join(rows[bad])[:60]}") from None
-    cols = {h: data[:, j] for j, h in enumerate(header)}
+    return _from_columns(p, meta, {h: data[:, j] for j, h in enumerate(header)})
+
+
+def _from_columns(p: Path, meta: dict[str, str], cols: dict[str, np.ndarray]) -> "Recording | PlanarRecording":
+    """The recording of a file's metadata and columns (both formats), its required columns checked."""
     required = STAGE_COLUMNS[stage_of(meta)]
-    if not np.all(np.isfinite(data[:, [header.index(c) for c in required]])):
+    if not all(np.all(np.isfinite(cols[c])) for c in required):
         raise RecordingError(f"{p}: non-finite value in {', '.join(required)}")
     extra = {h: v for h, v in cols.items() if h not in required}
     if required is PLANAR_COLUMNS:
@@ -363,6 +483,39 @@ def read_recording(path: str | os.PathLike, stage: str | None = "linear") -> "Re
         pose = np.column_stack([cols["x_m"], cols["y_m"], cols["theta_rad"]])
         return PlanarRecording(meta=meta, t_s=cols["t_s"], drive_v=drive, pose=pose, extra=extra, name=p.stem)
     return Recording(meta=meta, t_s=cols["t_s"], drive_v=cols["drive_v"], x_m=cols["x_m"], extra=extra, name=p.stem)
+
+
+def _hdf5_meta(h5) -> dict[str, str]:
+    return {k[5:].strip().lower(): str(v) for k, v in h5.attrs.items() if k.startswith("meta:")}
+
+
+def _read_hdf5(p: Path, stage: str | None) -> "Recording | PlanarRecording":
+    h5py = _h5py()
+    if not p.exists():
+        raise RecordingError(f"{p}: no such file")
+    try:
+        with h5py.File(p, "r") as h5:
+            meta = _hdf5_meta(h5)
+            names = [n for n in str(h5.attrs.get("columns", "")).split(",") if n] or sorted(h5.keys())
+            file_stage = stage_of(meta)
+            if stage is not None and file_stage != stage:
+                raise RecordingError(f"a {file_stage} recording (stage: {file_stage}); this reads {stage} recordings")
+            missing = [c for c in STAGE_COLUMNS[file_stage] if c not in h5]
+            if missing:
+                raise RecordingError(f"lacks column(s) {', '.join(missing)}")
+            cols = {n: np.asarray(h5[n][()]) for n in names if n in h5}
+    except RecordingError as exc:
+        raise RecordingError(f"{p}: {exc}") from None
+    except (OSError, KeyError, ValueError) as exc:
+        raise RecordingError(f"{p}: cannot read as HDF5 ({exc})") from None
+    n = {len(c) for c in cols.values()}
+    if len(n) > 1:
+        # a crash between two columns' writes of one chunk: keep the rows every column has
+        m = min(n)
+        cols = {k: v[:m] for k, v in cols.items()}
+    # the same numeric types as a CSV read (float64), raw integer columns kept exact
+    cols = {k: (v.astype(np.float64) if v.dtype.kind == "f" else v) for k, v in cols.items()}
+    return _from_columns(p, meta, cols)
 
 
 def _row_ok(r: list[str]) -> bool:
@@ -374,16 +527,16 @@ def _row_ok(r: list[str]) -> bool:
 
 
 def read_recordings(paths) -> list[Recording]:
-    """Recordings from files and folders (a folder: its ``*.csv`` files, sorted by name).
+    """Recordings from files and folders (a folder: its ``*.csv`` and ``*.h5`` files, sorted by name).
 
     Names are made unique (``name#i``) so reports can key by them.
     """
     recs: list[Recording] = []
     for p in map(Path, paths):
         if p.is_dir():
-            files = sorted(p.glob("*.csv"))
+            files = sorted(f for f in p.iterdir() if f.suffix.lower() in (".csv", *HDF5_SUFFIXES) and f.is_file())
             if not files:
-                raise RecordingError(f"{p}: no recordings (*.csv) in this folder")
+                raise RecordingError(f"{p}: no recordings (*.csv, *.h5) in this folder")
             recs.extend(read_recording(f) for f in files)
         elif p.exists():
             recs.append(read_recording(p))
