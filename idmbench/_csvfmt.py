@@ -7,19 +7,21 @@ decimal (ties to even); the loop scales in floating point, which is off by an ul
 every value whose scaled fraction lies within a few ulps of .5 (a possible tie), every
 non-finite value and every value outside the fast path's range is formatted by Python's ``%``
 instead (a few in a million), as is every column with another format (``%.9g`` ...). The result
-is therefore identical to savetxt's, which tests/test_recording_speed.py checks on random and
-edge values.
+is therefore identical to savetxt's, which tests/test_csv_format.py checks on random and edge
+values.
 
 numba is imported on first use (the CLI must start fast).
 """
 
 from __future__ import annotations
 
+import math
 import re
 
 import numpy as np
 
 KIND_FIXED, KIND_EXP, KIND_INT, KIND_PY = 0, 1, 2, 3
+MARKER = 0xFF  # never in ASCII output: where a Python-formatted field goes
 _FMT_RE = re.compile(r"^%\.(\d+)([fe])$")
 
 _kernels = None
@@ -58,14 +60,14 @@ def _compile():
             return True, 0, 0
         if a < 1e-290 or a > 1e290:
             return False, 0, 0
-        e = int(np.floor(np.log10(a)))
+        e = int(np.floor((math.frexp(a)[1] - 1) * 0.30102999566398120))  # off by 1 at most
         lo = p10[off + prec]
         hi = p10[off + prec + 1]
         m = a / p10[off + e - prec]
-        if m < lo:
+        while m < lo:
             e -= 1
             m = a / p10[off + e - prec]
-        elif m >= hi:
+        while m >= hi:
             e += 1
             m = a / p10[off + e - prec]
         if not (lo * 0.999999 <= m < hi * 1.000001):
@@ -89,93 +91,86 @@ def _compile():
                 t //= 10
                 width += 1
         for i in range(width - 1, -1, -1):
-            buf[pos + i] = 48 + n % 10
-            n //= 10
+            q = n // 10
+            buf[pos + i] = 48 + (n - q * 10)
+            n = q
         return pos + width
 
     @njit(cache=True)
-    def plan(fcols, kinds, precs, src, p10):
-        """needs_python[i, j]: element (i, j) must be formatted by Python; also the bytes."""
-        n = fcols.shape[0]
+    def render(n, fcols, icols, kinds, precs, src, p10):
+        """(bytes with MARKER where Python must format, flagged row and column indices)."""
         ncol = kinds.shape[0]
-        need = np.zeros((n, ncol), dtype=np.bool_)
-        for i in range(n):
-            for j in range(ncol):
-                k = kinds[j]
-                if k == KIND_FIXED:
-                    ok, _ = _fixed_ok(fcols[i, src[j]], precs[j], p10)
-                    need[i, j] = not ok
-                elif k == KIND_EXP:
-                    ok, _, _ = _exp_ok(fcols[i, src[j]], precs[j], p10)
-                    need[i, j] = not ok
-                elif k == KIND_PY:
-                    need[i, j] = True
-        return need
-
-    @njit(cache=True)
-    def render(fcols, icols, kinds, precs, src, need, pool, pool_off, p10):
-        n = fcols.shape[0]
-        ncol = kinds.shape[0]
-        buf = np.empty(n * ncol * 28 + pool.shape[0] + n, dtype=np.uint8)
+        buf = np.empty(n * ncol * 28 + n, dtype=np.uint8)
+        flag_i = np.empty(16, dtype=np.int64)
+        flag_j = np.empty(16, dtype=np.int64)
+        nflag = 0
         pos = 0
-        q = 0  # next pooled (Python-formatted) element
         for i in range(n):
             for j in range(ncol):
                 if j > 0:
                     buf[pos] = 44  # ','
                     pos += 1
                 k = kinds[j]
-                if need[i, j]:
-                    for b in range(pool_off[q], pool_off[q + 1]):
-                        buf[pos] = pool[b]
-                        pos += 1
-                    q += 1
-                elif k == KIND_INT:
-                    v = icols[i, src[j]]
+                ok = True
+                if k == KIND_INT:
+                    v = icols[src[j]][i]
                     if v < 0:
                         buf[pos] = 45
                         pos += 1
                         v = -v
                     pos = _put_uint(buf, pos, v, 0)
                 elif k == KIND_FIXED:
-                    x = fcols[i, src[j]]
+                    x = fcols[src[j]][i]
                     prec = precs[j]
-                    _, nn = _fixed_ok(x, prec, p10)
-                    if np.signbit(x):
-                        buf[pos] = 45
-                        pos += 1
-                    scale = np.int64(1)
-                    for _ in range(prec):
-                        scale *= 10
-                    pos = _put_uint(buf, pos, nn // scale, 0)
-                    if prec > 0:
-                        buf[pos] = 46  # '.'
-                        pos += 1
-                        pos = _put_uint(buf, pos, nn % scale, prec)
-                else:  # KIND_EXP
-                    x = fcols[i, src[j]]
+                    ok, nn = _fixed_ok(x, prec, p10)
+                    if ok:
+                        if np.signbit(x):
+                            buf[pos] = 45
+                            pos += 1
+                        scale = np.int64(1)
+                        for _ in range(prec):
+                            scale *= 10
+                        pos = _put_uint(buf, pos, nn // scale, 0)
+                        if prec > 0:
+                            buf[pos] = 46  # '.'
+                            pos += 1
+                            pos = _put_uint(buf, pos, nn % scale, prec)
+                elif k == KIND_EXP:
+                    x = fcols[src[j]][i]
                     prec = precs[j]
-                    _, nn, e = _exp_ok(x, prec, p10)
-                    if np.signbit(x):
-                        buf[pos] = 45
-                        pos += 1
-                    scale = np.int64(1)
-                    for _ in range(prec):
-                        scale *= 10
-                    pos = _put_uint(buf, pos, nn // scale, 1)
-                    if prec > 0:
-                        buf[pos] = 46
-                        pos += 1
-                        pos = _put_uint(buf, pos, nn % scale, prec)
-                    buf[pos] = 101  # 'e'
-                    buf[pos + 1] = 45 if e < 0 else 43
-                    pos += 2
-                    pos = _put_uint(buf, pos, abs(e), 2 if abs(e) < 100 else 3)
+                    ok, nn, e = _exp_ok(x, prec, p10)
+                    if ok:
+                        if np.signbit(x):
+                            buf[pos] = 45
+                            pos += 1
+                        scale = np.int64(1)
+                        for _ in range(prec):
+                            scale *= 10
+                        pos = _put_uint(buf, pos, nn // scale, 1)
+                        if prec > 0:
+                            buf[pos] = 46
+                            pos += 1
+                            pos = _put_uint(buf, pos, nn % scale, prec)
+                        buf[pos] = 101  # 'e'
+                        buf[pos + 1] = 45 if e < 0 else 43
+                        pos += 2
+                        pos = _put_uint(buf, pos, abs(e), 2 if abs(e) < 100 else 3)
+                else:
+                    ok = False
+                if not ok:
+                    buf[pos] = MARKER
+                    pos += 1
+                    if nflag == flag_i.shape[0]:
+                        flag_i = np.concatenate((flag_i, np.empty(nflag, dtype=np.int64)))
+                        flag_j = np.concatenate((flag_j, np.empty(nflag, dtype=np.int64)))
+                    flag_i[nflag] = i
+                    flag_j[nflag] = j
+                    nflag += 1
             buf[pos] = 10  # '\n'
             pos += 1
-        return buf[:pos]
+        return buf[:pos], flag_i[:nflag], flag_j[:nflag]
 
-    _kernels = (plan, render, p10)
+    _kernels = (render, p10)
     return _kernels
 
 
@@ -194,7 +189,7 @@ def format_rows(cols: list[np.ndarray], fmts: list[str]) -> bytes:
     n = len(cols[0]) if cols else 0
     if n == 0:
         return b""
-    plan, render, p10 = _compile()
+    render, p10 = _compile()
     kinds, precs, src = [], [], []
     floats, ints = [], []
     for c, f in zip(cols, fmts):
@@ -203,30 +198,29 @@ def format_rows(cols: list[np.ndarray], fmts: list[str]) -> bytes:
         precs.append(p)
         if k == KIND_INT:
             src.append(len(ints))
-            ints.append(c.astype(np.int64))
+            ints.append(np.ascontiguousarray(c, dtype=np.int64))
         elif k in (KIND_FIXED, KIND_EXP):
             src.append(len(floats))
-            floats.append(c.astype(np.float64))
+            floats.append(np.ascontiguousarray(c, dtype=np.float64))
         else:
             src.append(-1)
-    fcols = np.column_stack(floats) if floats else np.zeros((n, 0))
-    icols = np.column_stack(ints) if ints else np.zeros((n, 0), dtype=np.int64)
-    kinds_a = np.array(kinds, dtype=np.int64)
-    precs_a = np.array(precs, dtype=np.int64)
-    src_a = np.array(src, dtype=np.int64)
-    need = plan(fcols, kinds_a, precs_a, src_a, p10)
-    # Python's % for the flagged elements, in row-major order (the order render consumes them)
-    rows_idx, cols_idx = np.nonzero(need)
-    objs = {}
-    pieces = []
-    for i, j in zip(rows_idx.tolist(), cols_idx.tolist()):
-        if j not in objs:
-            o = np.empty(n, dtype=object)
-            o[:] = cols[j]  # the very objects savetxt's object table would hold
-            objs[j] = o
-        pieces.append((fmts[j] % objs[j][i]).encode())
-    pool = np.frombuffer(b"".join(pieces), dtype=np.uint8) if pieces else np.zeros(0, dtype=np.uint8)
-    pool_off = np.zeros(len(pieces) + 1, dtype=np.int64)
-    if pieces:
-        np.cumsum([len(p) for p in pieces], out=pool_off[1:])
-    return render(fcols, icols, kinds_a, precs_a, src_a, need, pool, pool_off, p10).tobytes()
+    # dummies keep the tuples non-empty (never indexed)
+    fl = tuple(floats) if floats else (np.zeros(n),)
+    it = tuple(ints) if ints else (np.zeros(n, dtype=np.int64),)
+    buf, fi, fj = render(n, fl, it, np.array(kinds, dtype=np.int64), np.array(precs, dtype=np.int64),
+                         np.array(src, dtype=np.int64), p10)
+    out = buf.tobytes()
+    if len(fi) == 0:
+        return out
+    # Python's % for the flagged fields, spliced in at the markers (in row-major order)
+    # (on the Python scalars savetxt's object table holds: what .item() / .tolist() give)
+    parts = out.split(bytes([MARKER]))
+    fj_l = fj.tolist()
+    counts = np.bincount(fj, minlength=len(cols))
+    whole = {j: cols[j].tolist() for j in range(len(cols)) if counts[j] > n // 8}
+    pieces = [parts[0]]
+    for q, (i, j) in enumerate(zip(fi.tolist(), fj_l)):
+        v = whole[j][i] if j in whole else cols[j][i].item()
+        pieces.append((fmts[j] % v).encode())
+        pieces.append(parts[q + 1])
+    return b"".join(pieces)

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-HEAVY = ("numba", "scipy", "matplotlib", "can")
+HEAVY = ("numba", "scipy", "matplotlib", "can", "h5py")
 
 
 def _loaded_after(code: str) -> set[str]:
