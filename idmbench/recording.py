@@ -37,6 +37,8 @@ REQUIRED_COLUMNS = LINEAR_COLUMNS
 """The linear bench's required columns (kept under its historical name)."""
 STAGE_COLUMNS = {"linear": LINEAR_COLUMNS, "planar": PLANAR_COLUMNS}
 PARTIAL_SUFFIX = ".partial"
+FORMAT_BLOCK_ROWS = 1 << 16
+"""Rows formatted at a time by the CSV writer (a few MB of text)."""
 
 COLUMN_FORMATS = {
     "t_s": "%.5f",  # 10 us
@@ -221,9 +223,15 @@ class _CsvSink:
         self._fh.write(_format_meta({**meta, "complete": "false"}))
         self._fh.write(",".join(names) + "\n")
         self._fh.flush()
+        # Load the compiled formatter now, before a run starts: its first call imports numba
+        # and loads the kernels (~0.5 s), too long a pause once the device is streaming.
+        _format_rows({n: (np.zeros(1) if n in COLUMN_FORMATS else np.zeros(1, dtype=np.int64)) for n in names})
 
     def write(self, cols: Mapping[str, np.ndarray]) -> None:
-        self._fh.write(_format_rows(cols))
+        # formatted a block at a time: memory bounded by the block, whatever the chunk size
+        n = len(next(iter(cols.values())))
+        for a in range(0, n, FORMAT_BLOCK_ROWS):
+            self._fh.write(_format_rows({k: v[a:a + FORMAT_BLOCK_ROWS] for k, v in cols.items()}))
         self._fh.flush()
 
     def close(self) -> None:
@@ -366,6 +374,53 @@ class RecordingWriter:
 
     def close(self) -> None:
         self._sink.close()
+
+
+class BackgroundAppender:
+    """A RecordingWriter's appends done in order on one worker thread, so formatting and disk
+    writes overlap the producer (the compiled formatter and the plant release the GIL).
+
+    At most ``depth`` chunks wait in the queue (memory stays bounded by the chunk). ``close``
+    waits for every queued chunk and re-raises an error the worker met; the writer is then
+    finalised or abandoned by the caller as usual.
+    """
+
+    def __init__(self, writer: RecordingWriter, depth: int = 2):
+        import queue
+        import threading
+
+        self.writer = writer
+        self._q: "queue.Queue" = queue.Queue(maxsize=depth)
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._work, name="recording-writer", daemon=True)
+        self._thread.start()
+
+    def _work(self) -> None:
+        while True:
+            item = self._q.get()
+            if item is None:
+                return
+            if self._error is None:
+                try:
+                    self.writer.append_columns(**item)
+                except BaseException as exc:  # handed to the producer by append/close
+                    self._error = exc
+
+    def append(self, drive_v: np.ndarray, x_m: np.ndarray, **extra: np.ndarray) -> None:
+        self.append_columns(drive_v=drive_v, x_m=x_m, **extra)
+
+    def append_columns(self, **cols: np.ndarray) -> None:
+        if self._error is not None:
+            raise self._error
+        self._q.put(cols)
+
+    def close(self) -> None:
+        """Wait until every queued chunk is written; raise the worker's error, if any."""
+        if self._thread.is_alive():
+            self._q.put(None)
+            self._thread.join()
+        if self._error is not None:
+            raise self._error
 
 
 def write_recording(path: str | os.PathLike, rec: "Recording | PlanarRecording") -> Path:

@@ -26,7 +26,7 @@ from idmbench.model.planar_drive import PlanarDriveSpec
 from idmbench.model.profile import DeviceProfile, ProfileError, StageConfig, load_profile
 from idmbench.model.sensor import counts_to_m, encode_words
 from idmbench.plotting import check_plot_path, plot_recordings
-from idmbench.recording import (LINEAR_EXTRA_COLUMNS, PLANAR_EXTRA_COLUMNS, PlanarRecording, Recording, RecordingWriter,
+from idmbench.recording import (LINEAR_EXTRA_COLUMNS, BackgroundAppender, PLANAR_EXTRA_COLUMNS, PlanarRecording, Recording, RecordingWriter,
                                 raw_columns, read_recording, write_recording)
 from idmbench.transport.serial_link import SerialTransport
 from idmbench.transport.spawn import EmulatorProcess
@@ -358,7 +358,7 @@ class Bench:
                 if isinstance(exc, IdmbenchError):
                     raise type(exc)(f"{exc}; the {writer.rows} samples received are kept in {kept}") from None
             raise
-        path = writer.finalize(samples=len(outcome.words)) if writer else None
+        path = writer.finalize(samples=outcome.samples) if writer else None
         return self._result(req, outcome, path, complete=True)
 
     def _stack_frames(self, req: RunRequest, n_ticks: int, complete: bool, wait: bool = True) -> dict | None:
@@ -497,7 +497,7 @@ def simulate_request(req: RunRequest, drive_file: str | None = None, setup_overr
     if req.planar:
         return simulate_planar_request(req, drive_file)
     # imported here: the model pulls in numba, which `run` on a real port does not need
-    from idmbench.experiment.simulate import simulate_drive, simulate_run
+    from idmbench.experiment.simulate import simulate_drive, simulate_run_chunks
 
     if drive_file:
         src = read_recording(drive_file)
@@ -505,16 +505,38 @@ def simulate_request(req: RunRequest, drive_file: str | None = None, setup_overr
             raise ConfigError(f"{drive_file}: fs_hz {src.fs_hz:g}, the model runs at {FS_HZ} Hz")
         rec = simulate_drive(req.profile, src, setup=setup_override)
         spec = _replay_spec(src, len(rec))
+        path = write_recording(req.out, rec) if req.out else None
+        x_m = rec.x_m
     else:
-        codes, counts = simulate_run(req.profile, req.spec, req.setup)
+        # chunk by chunk into the writer, as a run streams: memory bounded by the chunk (the
+        # summary keeps the positions, 8 bytes a tick)
         n = req.profile.sensor.optics_n
         meta = {**req.meta(), "source": "idmbench sim (host model)"}
-        rec = Recording(meta=meta, t_s=np.arange(len(codes)) / FS_HZ, drive_v=codes_to_volts(codes),
-                        x_m=counts_to_m(counts, n), extra={"da_code": codes, "word": encode_words(counts)})
+        writer = RecordingWriter(req.out, meta, LINEAR_EXTRA_COLUMNS, fs_hz=float(meta["fs_hz"])) if req.out else None
+        sink = BackgroundAppender(writer) if writer else None  # writing overlaps the plant
         spec = req.spec
-    path = write_recording(req.out, rec) if req.out else None
+        x_m = np.empty(spec.total_ticks(FS_HZ))
+        done = 0
+        try:
+            for codes, counts in simulate_run_chunks(req.profile, spec, req.setup):
+                x = counts_to_m(counts, n)
+                x_m[done:done + len(x)] = x
+                done += len(x)
+                if sink:
+                    sink.append(codes_to_volts(codes), x, **raw_columns(encode_words(counts), codes))
+            if sink:
+                sink.close()
+        except BaseException as exc:
+            if writer:
+                try:
+                    sink.close()
+                except BaseException:
+                    pass
+                writer.abandon(str(exc) or type(exc).__name__)
+            raise
+        path = writer.finalize() if writer else None
     plot = plot_recordings([read_recording(path)], req.plot) if (req.plot and path) else None
-    return RunResult(summarize(rec.x_m, spec, FS_HZ), [], path, plot, {"name": "host model"}, {})
+    return RunResult(summarize(x_m, spec, FS_HZ), [], path, plot, {"name": "host model"}, {})
 
 
 def simulate_planar_request(req: RunRequest, drive_file: str | None = None) -> RunResult:

@@ -59,15 +59,19 @@ class RunOutcome:
 
     Linear: ``words``, ``codes``, ``x_m``, ``drive_v`` are (n,). Planar: ``words`` and ``codes``
     (n, 3), ``drive_v`` (n, 3) V, ``pose`` (n, 3) [x_m, y_m, theta_rad] and ``x_m`` its x column.
+    When the samples were streamed to a sink, the DA codes are not kept (``codes`` and
+    ``drive_v`` are None): memory grows by the words' 4 bytes a tick (12 planar), and the
+    positions are made from them at the end.
     """
 
     words: np.ndarray
-    codes: np.ndarray
+    codes: np.ndarray | None
     x_m: np.ndarray
-    drive_v: np.ndarray
+    drive_v: np.ndarray | None
     faults: list[dict] = field(default_factory=list)
     device: dict = field(default_factory=dict)
     pose: np.ndarray | None = None
+    samples: int = 0
 
 
 FAULT_TEXT = {
@@ -135,6 +139,7 @@ def start_and_stream(
 
     words_parts: list[np.ndarray] = []
     codes_parts: list[np.ndarray] = []
+    n_samples = 0
     finished = False
     client.start()
     try:
@@ -154,13 +159,15 @@ def start_and_stream(
             words, codes = data_arrays(data)
             if len(words):
                 next_index += len(words)
+                n_samples += len(words)
                 if sink is not None:
                     if planar:
                         sink.append_planar(codes_to_volts(codes), positions(words), **raw_columns(words, codes))
                     else:
                         sink.append(codes_to_volts(codes), positions(words), **raw_columns(words, codes))
+                else:
+                    codes_parts.append(codes)  # the sink has them; kept only without one
                 words_parts.append(words)
-                codes_parts.append(codes)
                 if progress:
                     progress(next_index, total)
                 continue
@@ -177,17 +184,21 @@ def start_and_stream(
                 pass
     width = (3,) if planar else ()
     words = np.concatenate(words_parts) if words_parts else np.zeros((0,) + width, np.uint32)
-    codes = np.concatenate(codes_parts) if codes_parts else np.zeros((0,) + width, np.uint8)
     pos = positions(words)
-    outcome = RunOutcome(words, codes, pos[:, 0] if planar else pos, codes_to_volts(codes), device=device_dict(info),
-                         pose=pos if planar else None)
+    if sink is not None:
+        codes = drive = None
+    else:
+        codes = np.concatenate(codes_parts) if codes_parts else np.zeros((0,) + width, np.uint8)
+        drive = codes_to_volts(codes)
+    outcome = RunOutcome(words, codes, pos[:, 0] if planar else pos, drive, device=device_dict(info),
+                         pose=pos if planar else None, samples=n_samples)
     if st.fault not in (FaultCode.NONE,) and st.fault_tick >= 0:
         fault = {"code": st.fault.name.lower(), "tick": int(st.fault_tick), "t_s": st.fault_tick / fs,
                  "what": FAULT_TEXT.get(st.fault, st.fault.name)}
         outcome.faults.append(fault)
         if st.fault != FaultCode.ABORTED:
             err = BenchFault(f"{fault['what']} at tick {fault['tick']} (t = {fault['t_s']:.5f} s); "
-                             f"{len(words)} samples before it kept", tick=fault["tick"])
+                             f"{n_samples} samples before it kept", tick=fault["tick"])
             err.outcome = outcome
             raise err
     return outcome

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Iterator
+
 import numpy as np
 
 from idmbench.model.bench import BenchModel
@@ -10,6 +12,22 @@ from idmbench.model.drive import WaveSpec, codes_to_volts, da_codes
 from idmbench.model.profile import DeviceProfile
 from idmbench.model.sensor import counts_to_m, encode_words
 from idmbench.recording import Recording
+
+
+SIM_CHUNK_TICKS = 1 << 14
+"""Ticks simulated at a time by :func:`simulate_run_chunks` (0.8 s of bench time: short enough
+for the recording of one chunk to overlap the simulation of the next)."""
+
+
+def simulate_run_chunks(profile: DeviceProfile, spec: WaveSpec, setup: str, substeps: int = 8,
+                        chunk: int = SIM_CHUNK_TICKS) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """:func:`simulate_run` a chunk at a time: (DA codes, counts) of consecutive ticks, the same
+    values bit for bit (the model is chunk invariant), memory bounded by the chunk."""
+    total = spec.total_ticks(FS_HZ)
+    bench = BenchModel(profile, setup, substeps)
+    for start in range(0, total, chunk):
+        codes = da_codes(spec, start, min(chunk, total - start), FS_HZ)
+        yield codes, bench.step(codes)
 
 
 def simulate_run(profile: DeviceProfile, spec: WaveSpec, setup: str, substeps: int = 8) -> tuple[np.ndarray, np.ndarray]:

@@ -333,7 +333,7 @@ def _resolve_coarse(z, istate, fphis, frows, av, bv, frow, fpar, nterms, terms, 
     return nsw
 
 
-@_jit
+@njit(cache=True, _nrt=False, nogil=True)  # nogil: a writer thread can format meanwhile
 def run_ticks(drive, out, z, istate, counters, phis, rows, fphis, frows, av, bv, frow, fpar,
               nterms, meas, clamped, tmp, terms, coef):
     """Advance the plant by len(drive) ticks in place.
