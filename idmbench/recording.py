@@ -223,9 +223,6 @@ class _CsvSink:
         self._fh.write(_format_meta({**meta, "complete": "false"}))
         self._fh.write(",".join(names) + "\n")
         self._fh.flush()
-        # Load the compiled formatter now, before a run starts: its first call imports numba
-        # and loads the kernels (~0.5 s), too long a pause once the device is streaming.
-        _format_rows({n: (np.zeros(1) if n in COLUMN_FORMATS else np.zeros(1, dtype=np.int64)) for n in names})
 
     def write(self, cols: Mapping[str, np.ndarray]) -> None:
         # formatted a block at a time: memory bounded by the block, whatever the chunk size
@@ -326,6 +323,12 @@ class RecordingWriter:
         self.rows = 0
         self.meta = {"stage": "planar", **meta} if stage == "planar" else dict(meta)
         sink = _Hdf5Sink if is_hdf5(self.path) else _CsvSink
+        if sink is _CsvSink:
+            # Load the compiled formatter now, before the file exists and a run starts: its
+            # first call imports numba and loads the kernels (~0.5 s), too long a pause once
+            # the device is streaming.
+            _format_rows({n: (np.zeros(1) if n in COLUMN_FORMATS else np.zeros(1, dtype=np.int64))
+                          for n in self.columns + self.extra_columns})
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._sink = sink(self.partial_path, self.meta, self.columns + self.extra_columns)
