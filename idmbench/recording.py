@@ -39,6 +39,8 @@ STAGE_COLUMNS = {"linear": LINEAR_COLUMNS, "planar": PLANAR_COLUMNS}
 PARTIAL_SUFFIX = ".partial"
 FORMAT_BLOCK_ROWS = 1 << 16
 """Rows formatted at a time by the CSV writer (a few MB of text)."""
+LINEAR_SETUPS = ("idm", "piezo")
+"""``# setup`` of a linear recording: slider measured (idm) or the clamped piezo rig."""
 
 COLUMN_FORMATS = {
     "t_s": "%.5f",  # 10 us
@@ -489,6 +491,7 @@ def read_recording(path: str | os.PathLike, stage: str | None = "linear") -> "Re
     meta: dict[str, str] = {}
     header: list[str] | None = None
     rows: list[list[str]] = []
+    row_lines: list[int] = []  # file line of each row, for messages
     for lineno, line in enumerate(raw.splitlines(), 1):
         s = line.strip()
         if not s:
@@ -518,23 +521,32 @@ def read_recording(path: str | os.PathLike, stage: str | None = "linear") -> "Re
         fields_ = s.split(",")
         if len(fields_) < len(header):
             raise RecordingError(f"{p}: line {lineno} has {len(fields_)} fields, header has {len(header)}")
-        rows.append(fields_)
+        rows.append(fields_[: len(header)])  # fields past the header's (a trailing comma) are ignored
+        row_lines.append(lineno)
     if header is None:
         want = STAGE_COLUMNS[stage or "linear"]
         raise RecordingError(f"{p}: no header line with {','.join(want)}")
     try:
-        data = np.array(rows, dtype=np.float64).reshape(len(rows), -1)[:, : len(header)] if rows else np.zeros((0, len(header)))
+        data = np.array(rows, dtype=np.float64).reshape(len(rows), len(header)) if rows else np.zeros((0, len(header)))
     except ValueError:
         bad = next(i for i, r in enumerate(rows) if not _row_ok(r))
-        raise RecordingError(f"{p}: row {bad + 1} is not numeric: {','.join(rows[bad])[:60]}") from None
-    return _from_columns(p, meta, {h: data[:, j] for j, h in enumerate(header)})
+        raise RecordingError(f"{p}: line {row_lines[bad]} is not numeric: {','.join(rows[bad])[:60]}") from None
+    return _from_columns(p, meta, {h: data[:, j] for j, h in enumerate(header)}, row_lines)
 
 
-def _from_columns(p: Path, meta: dict[str, str], cols: dict[str, np.ndarray]) -> "Recording | PlanarRecording":
-    """The recording of a file's metadata and columns (both formats), its required columns checked."""
+def _from_columns(p: Path, meta: dict[str, str], cols: dict[str, np.ndarray],
+                  row_lines: list[int] | None = None) -> "Recording | PlanarRecording":
+    """The recording of a file's metadata and columns (both formats), its required columns and
+    metadata checked; ``row_lines``: the file line of each row (CSV), for messages."""
     required = STAGE_COLUMNS[stage_of(meta)]
-    if not all(np.all(np.isfinite(cols[c])) for c in required):
-        raise RecordingError(f"{p}: non-finite value in {', '.join(required)}")
+    finite = np.all([np.isfinite(cols[c]) for c in required], axis=0) if len(cols["t_s"]) else np.ones(0, bool)
+    if not np.all(finite):
+        bad = int(np.argmin(finite))
+        where = f"line {row_lines[bad]}" if row_lines else f"row {bad + 1}"
+        raise RecordingError(f"{p}: {where}: non-finite value in {', '.join(required)}")
+    _check_rate(p, meta, cols["t_s"])
+    if required is LINEAR_COLUMNS and meta.get("setup", "idm").strip().lower() not in LINEAR_SETUPS:
+        raise RecordingError(f"{p}: # setup: {meta['setup'][:40]!r} unknown (expected {' or '.join(LINEAR_SETUPS)})")
     extra = {h: v for h, v in cols.items() if h not in required}
     if required is PLANAR_COLUMNS:
         drive = np.column_stack([cols["drive1_v"], cols["drive2_v"], cols["drive3_v"]])
@@ -574,6 +586,21 @@ def _read_hdf5(p: Path, stage: str | None) -> "Recording | PlanarRecording":
     # the same numeric types as a CSV read (float64), raw integer columns kept exact
     cols = {k: (v.astype(np.float64) if v.dtype.kind == "f" else v) for k, v in cols.items()}
     return _from_columns(p, meta, cols)
+
+
+def _check_rate(p: Path, meta: Mapping[str, str], t_s: np.ndarray) -> None:
+    """The tick rate must be knowable: a positive ``# fs_hz``, or else increasing ``t_s``."""
+    if "fs_hz" in meta:
+        try:
+            fs = float(meta["fs_hz"])
+        except ValueError:
+            fs = float("nan")
+        if not (np.isfinite(fs) and fs > 0):
+            raise RecordingError(f"{p}: # fs_hz: {meta['fs_hz'][:40]!r} is not a positive number")
+    elif len(t_s) > 1:
+        dt = float(np.median(np.diff(t_s)))
+        if not dt > 0:
+            raise RecordingError(f"{p}: no # fs_hz and t_s does not increase: the tick rate is unknown")
 
 
 def _row_ok(r: list[str]) -> bool:

@@ -269,6 +269,8 @@ def read_table(path: str) -> bytes:
         text = Path(path).read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"cannot read DA table {path}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"DA table {path}: not UTF-8 text (byte {exc.start})") from None
     tokens = [t for t in text.replace(",", " ").split() if not t.startswith("#")]
     try:
         codes = [int(t) for t in tokens]

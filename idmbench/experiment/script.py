@@ -117,6 +117,8 @@ def load_session(path: str | Path, known_options: Callable[[str], set[str] | Non
         doc = tomllib.loads(p.read_text(encoding="utf-8"))
     except OSError as exc:
         raise ConfigError(f"cannot read session {p}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"session {p}: not UTF-8 text (byte {exc.start})") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"session {p}: not valid TOML: {exc}") from None
     unknown = set(doc) - {"name", "device", "limits", "step", "description"}

@@ -246,6 +246,8 @@ def load_profile(path: str | Path | None) -> DeviceProfile:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise ProfileError(f"cannot read device profile {p}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ProfileError(f"device profile {p}: not UTF-8 text (byte {exc.start})") from None
     try:
         return parse_profile(text, source=str(p))
     except ProfileError as exc:
