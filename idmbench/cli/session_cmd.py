@@ -9,7 +9,7 @@ from pathlib import Path
 import click
 
 from idmbench.cli import output
-from idmbench.errors import ConfigError, SessionFailed
+from idmbench.errors import ConfigError, IdmbenchError, SessionFailed
 from idmbench.experiment import script
 
 
@@ -68,7 +68,10 @@ def run_session(file, junit_file, out_dir, dry_run, as_json):
     started = _dt.datetime.now().isoformat(timespec="seconds")
     out = Path(out_dir) if out_dir else Path("runs") / f"session-{sess.name}-{_dt.datetime.now():%Y%m%d-%H%M%S}"
     for step in sess.steps:  # everything is checked before the first step moves the bench
-        validate_step(sess, step, out)
+        try:
+            validate_step(sess, step, out)
+        except (IdmbenchError, ValueError) as exc:  # name the session file: the step alone is not enough
+            raise ConfigError(f"session {sess.path}: {exc}" if str(sess.path) not in str(exc) else str(exc)) from None
     if dry_run:
         output.err.print(f"session {sess.name}: {len(sess.steps)} steps valid (dry run, nothing touched)")
         if as_json:
