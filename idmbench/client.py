@@ -58,6 +58,7 @@ from idmbench.protocol import (
     UploadStepMap,
     UploadTable,
     Wave,
+    expected_reply,
 )
 from idmbench.transport.base import Transport
 
@@ -196,7 +197,12 @@ class BenchClient:
 
     @staticmethod
     def _check_answers(msg, reply) -> None:
-        """Defence in depth: a Data reply must be the samples asked for (never a wrong row)."""
+        """Defence in depth: the reply must be of the request's reply type, and a Data reply the
+        samples asked for (never a wrong row)."""
+        want = expected_reply(msg)
+        if not isinstance(reply, want):
+            raise LinkError(f"device answered {type(msg).__name__} with {type(reply).__name__}, expected "
+                            f"{want.__name__}: protocol error")
         if isinstance(msg, Read) and isinstance(reply, Data) and (reply.start != msg.start or len(reply.words) > msg.max_count):
             raise LinkError(f"device answered Read(start={msg.start}, max_count={msg.max_count}) with "
                             f"{len(reply.words)} samples from {reply.start}: protocol error")

@@ -22,7 +22,9 @@ from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, pr
 
 from idmbench import client as client_mod
 from idmbench.client import RTO_MAX_S, BenchClient
-from idmbench.errors import DeviceRefused, LinkTimeout
+from idmbench.errors import BenchFault, DeviceRefused, LinkTimeout
+from idmbench.experiment.runner import run_on_bench
+from idmbench.model.drive import WaveSpec
 from idmbench.protocol.errors import LocalProtocolError
 from idmbench.protocol import (
     MAX_WIRE_FRAME,
@@ -43,6 +45,16 @@ from idmbench.protocol import (
 from linksim import Faults, SimDevice, SimTransport
 
 RUN_ONCE = (Start, Configure, UploadTable, Reset, ClearFault)
+_CLEAN: dict[int, object] = {}
+
+
+def _clean_run(cycles: int):
+    """Samples of the same run over a perfect link (the emulator re-seeds its noise at Start)."""
+    if cycles not in _CLEAN:
+        tr = SimTransport(SimDevice(), Faults(), Faults(), seed=0)
+        spec = WaveSpec("sawtooth", 100, 300, 0.95, cycles, hold_s=0.001)
+        _CLEAN[cycles] = run_on_bench(BenchClient(tr, clock=tr.clock), spec, "idm").words
+    return _CLEAN[cycles]
 BYTES_PER_S = 200_000.0
 MAX_DELAY_S = 0.3
 
@@ -84,6 +96,14 @@ class LinkFuzz(RuleBasedStateMachine):
     def connect(self, h2d: Faults, d2h: Faults, seed: int) -> None:
         self.transport = SimTransport(self.device, h2d, d2h, seed, bytes_per_s=BYTES_PER_S)
         self.client = BenchClient(self.transport, clock=self.transport.clock)
+        send = self.client.conn.send
+
+        def logged_send(msg):  # every request the host puts on the link, whoever sends it
+            seq, wire = send(msg)
+            self.sent.append((seq, msg))
+            return seq, wire
+
+        self.client.conn.send = logged_send
         self._request(Hello())
 
     # -- the one place requests go through ------------------------------------------------
@@ -91,14 +111,12 @@ class LinkFuzz(RuleBasedStateMachine):
         client, clock = self.client, self.transport.clock
         seq = client.conn.next_seq
         t0 = clock.now
-        self.sent.append((seq, msg))
         self.requests += 1
         reply = None
         try:
             reply = client.request(msg)
         except LocalProtocolError:  # the host refuses to encode it (NaN, out of range): nothing sent
             assert client.conn.next_seq == seq and client.conn.outstanding is None
-            self.sent.pop()
             return None
         except DeviceRefused:
             reply = "nak"
@@ -165,6 +183,21 @@ class LinkFuzz(RuleBasedStateMachine):
         reply = self._request(Read(start=max(0, self.samples_seen - back), max_count=count))
         if isinstance(reply, Data):
             self.samples_seen = max(self.samples_seen, reply.start + len(reply.words))
+
+    @rule(cycles=st.sampled_from([1, 3]))
+    def whole_run(self, cycles: int) -> None:
+        """A whole run (configure, start, stream, status) finishes with the clean run's samples
+        or fails with one clear error, in bounded link time."""
+        spec = WaveSpec("sawtooth", 100, 300, 0.95, cycles, hold_s=0.001)
+        t0 = self.transport.clock.now
+        try:
+            words = run_on_bench(self.client, spec, "idm").words
+        except (LinkTimeout, DeviceRefused, BenchFault):  # clear failures; a protocol error is not one
+            words = None
+        assert self.transport.clock.now - t0 < 2000, "a short run took too long"
+        if words is not None:
+            ref = _clean_run(cycles)
+            assert len(words) == len(ref) and (words == ref).all(), "a run over the faulty link recorded other samples"
 
     @rule(h2d=faults, d2h=faults)
     def change_link(self, h2d: Faults, d2h: Faults) -> None:

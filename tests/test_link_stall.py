@@ -111,3 +111,8 @@ def test_reply_with_other_samples_than_asked_is_refused():
     with pytest.raises(LinkError, match="protocol error"):
         BenchClient._check_answers(Read(start=100, max_count=4), Data(start=96, words=(1, 2, 3, 4), codes=b"\0\0\0\0"))
     BenchClient._check_answers(Read(start=100, max_count=4), Data(start=100, words=(1, 2), codes=b"\0\0"))
+    from idmbench.protocol import Ack, Stop
+
+    with pytest.raises(LinkError, match="expected Data"):
+        BenchClient._check_answers(Read(start=100, max_count=4), Ack())
+    BenchClient._check_answers(Stop(), Ack())
