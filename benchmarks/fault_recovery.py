@@ -30,7 +30,17 @@ sys.path.insert(0, str(ROOT))
 from idmbench.recording import read_recording  # noqa: E402
 
 
-def run(tmp: Path, kind: str, rate: float, seed: int) -> dict:
+def run(tmp: Path, kind: str, rate: float, seed: int, retry: bool = True) -> dict:
+    """One `idmbench run`; retried once if the emulator did not start in time (a loaded machine:
+    that is the start-up, not the link under test; the retry is reported)."""
+    res = _run_once(tmp, kind, rate, seed)
+    if retry and not res["ok"] and "did not become ready" in res["error"]:
+        time.sleep(5)
+        res = {**_run_once(tmp, kind, rate, seed), "retried": True}
+    return res
+
+
+def _run_once(tmp: Path, kind: str, rate: float, seed: int) -> dict:
     name = f"{kind}{rate}-{seed}"
     dev = tmp / f"{name}.toml"
     dev.write_text(f"[faults]\n{kind}_rate = {rate}\nlink_seed = {seed}\n" if rate else "")
@@ -64,10 +74,13 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=20, help="link seeds at the 1 %% rates")
     ap.add_argument("--seeds-high", type=int, default=5, help="link seeds at corrupt_rate 0.05")
     ap.add_argument("--jobs", type=int, default=6, help="runs side by side")
+    ap.add_argument("--only", default=None, help="just these cases, e.g. corrupt:0.01:10,drop:0.01:11")
     a = ap.parse_args()
     cases = [("corrupt", 0.001, s) for s in range(1, 4)]
     cases += [(k, 0.01, s) for k in ("corrupt", "drop") for s in range(1, a.seeds + 1)]
     cases += [("corrupt", 0.05, s) for s in range(1, a.seeds_high + 1)]
+    if a.only:
+        cases = [(k, float(r), int(s)) for k, r, s in (c.split(":") for c in a.only.split(","))]
     with tempfile.TemporaryDirectory() as tmpd:
         tmp = Path(tmpd)
         clean = run(tmp, "corrupt", 0.0, 0)
@@ -87,6 +100,7 @@ def main() -> None:
                      "wrong": sum(r["verdict"] == "WRONG" for r in rs),
                      "median_wall_s": statistics.median(r["wall_s"] for r in rs),
                      "median_retransmissions": statistics.median(r["retransmissions"] for r in ok) if ok else None,
+                     "retried_startups": sum(bool(r.get("retried")) for r in rs),
                      "errors": sorted({r["error"][:100] for r in rs if not r["ok"]})})
     print(f"1 s of bench time (20,000 samples) over a pty, `idmbench run` end to end; clean run {clean['wall_s']:.2f} s")
     print("fault            rate  runs  identical  clear error  WRONG  median wall s  median retransmissions")
