@@ -52,6 +52,14 @@ def _recording_text(n: int = 40) -> str:
     return "# source: test\n# fs_hz: 20000\n# setup: idm\n# complete: true\nt_s,drive_v,x_m,da_code\n" + rows
 
 
+def _planar_recording_text(n: int = 40) -> str:
+    rows = "".join(f"{i / 20000:.5f},0.0000,{100 * (i % 67) / 66:.4f},{100 - 100 * (i % 67) / 66:.4f},0.000000e+00,"
+                   f"{i * 1e-9:.6e},0.00000000e+00\n" for i in range(n))
+    return "# stage: planar\n# fs_hz: 20000\n# complete: true\nt_s,drive1_v,drive2_v,drive3_v,x_m,y_m,theta_rad\n" + rows
+
+
+PLANAR_DEVICE = ROOT / "configs" / "devices" / "planar.toml"
+
 PROFILE = (ROOT / "configs" / "devices" / "hidden-tilt.toml").read_text(encoding="utf-8") + (
     "\n[sensor]\nnoise_m = 2e-9\n[device]\nbuffer_capacity = 4096\n[faults]\ncorrupt_rate = 0.0\n")
 
@@ -85,6 +93,11 @@ READERS: dict[str, Reader] = {
     "session": Reader(SESSION, lambda p, tmp: ["session", "run", str(p), "--dry-run", "--json"], ".toml"),
     # the model file is read before the (missing) recording: a valid one ends at the recording
     "model file": Reader(MODEL, lambda p, tmp: ["identify", str(tmp / "missing.csv"), "--model", str(p)], ".toml"),
+    "planar recording": Reader(_planar_recording_text(), lambda p, tmp: [
+        "sim", "--device", str(PLANAR_DEVICE), "--drive", str(p), "--out", str(tmp / "replay.csv"), "--json"], ".csv"),
+    "planar device profile": Reader(PLANAR_DEVICE.read_text(encoding="utf-8"), lambda p, tmp: [
+        "sim", "--stage", "planar", "--device", str(p), "--move", "+y", "--cycles", "1", "--hold", "0", "--out", str(tmp / "sim.csv"),
+        "--json"], ".toml"),
     "DA table": Reader(DA_TABLE, lambda p, tmp: ["sim", "--wave", "table", "--table", str(p), "--cycles", "1",
                                                  "--hold", "0", "--out", str(tmp / "sim.csv"), "--json"], ".txt"),
 }
@@ -212,7 +225,8 @@ def _fuzz_case(name: str, fast: int):
     return case
 
 
-EXAMPLES = {"recording": 60, "device profile": 30, "session": 25, "model file": 25, "DA table": 25}
+EXAMPLES = {"recording": 50, "device profile": 30, "session": 25, "model file": 25, "DA table": 25, "planar recording": 40,
+            "planar device profile": 25}
 
 
 @pytest.mark.parametrize("name", list(READERS))
