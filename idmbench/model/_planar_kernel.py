@@ -66,8 +66,8 @@ N_COUNTERS = 8
 
 # fpar slots
 (P_FS, P_MS, P_REFF, P_H, P_TOL, P_FEXTX, P_FEXTY, P_MEXT, P_VSTOP, P_LAW, P_ISO,
- P_Q00, P_Q01, P_Q10, P_Q11, P_E0, P_E1, P_E2, P_TURN, P_TURN_SPAN) = range(20)
-N_FPAR = 20
+ P_Q00, P_Q01, P_Q10, P_Q11, P_E0, P_E1, P_E2, P_TURN, P_TURN_SPAN, P_MMIN) = range(21)
+N_FPAR = 21
 
 LAW_DECOUPLED, LAW_LIMIT = 0, 1
 MAX_SWITCHES_PER_TICK = 64
@@ -473,19 +473,104 @@ def _slide_dir_from_velocity(z, fstate, fpar):
 
 
 @_jit
-def _pc_step(ph, jj, z, zp, base, istate, fstate, fpar, evo, nevo, turn_max, nsw):
-    """One step of a sliding translation over the interval of ``ph[:, jj]``, the friction
-    direction held at the midpoint direction (predictor-corrector, second order).
+def _implicit_dir(ph, c, jj, zp, fstate, fpar):
+    """Friction direction of a backward-Euler step: u along the velocity at the step end.
+
+    zp holds the step end without friction. With the end velocity linear in u,
+    nu(h) = nu_nf + Bm u (Bm: response to the friction direction, from the slot columns of the
+    transition matrix), u = nu(h) / |nu(h)| means (s - Bm) u = nu_nf, |u| = 1, s = |nu(h)| > 0.
+    Writes u to fstate; returns s (<= 0: the slide stops within the step)."""
+    lim = fpar[P_LAW] == LAW_LIMIT
+    fs, reff = fpar[P_FS], fpar[P_REFF]
+    # nu rows: vx, vy (and R_eff omega); columns: friction direction components
+    b00 = -fs * ph[c, jj, IVX, IFX]
+    b01 = -fs * ph[c, jj, IVX, IFY]
+    b10 = -fs * ph[c, jj, IVY, IFX]
+    b11 = -fs * ph[c, jj, IVY, IFY]
+    n0, n1 = zp[IVX], zp[IVY]
+    b02 = b12 = b20 = b21 = 0.0
+    b22 = -1.0
+    n2 = 0.0
+    if lim:
+        b02 = -fs * reff * ph[c, jj, IVX, IMO]
+        b12 = -fs * reff * ph[c, jj, IVY, IMO]
+        b20 = -fs * reff * ph[c, jj, IW, IFX]
+        b21 = -fs * reff * ph[c, jj, IW, IFY]
+        b22 = -fs * reff * reff * ph[c, jj, IW, IMO]
+        n2 = reff * zp[IW]
+    s = 0.0
+    u0 = u1 = u2 = 0.0
+    for it in range(60):
+        # solve (s I - Bm) u = nu_nf (3x3 by Cramer; the 2-D case has a decoupled third row)
+        a00, a01, a02 = s - b00, -b01, -b02
+        a10, a11, a12 = -b10, s - b11, -b12
+        a20, a21, a22 = -b20, -b21, s - b22
+        det = (a00 * (a11 * a22 - a12 * a21) - a01 * (a10 * a22 - a12 * a20)
+               + a02 * (a10 * a21 - a11 * a20))
+        u0 = (n0 * (a11 * a22 - a12 * a21) - a01 * (n1 * a22 - a12 * n2)
+              + a02 * (n1 * a21 - a11 * n2)) / det
+        u1 = (a00 * (n1 * a22 - a12 * n2) - n0 * (a10 * a22 - a12 * a20)
+              + a02 * (a10 * n2 - n1 * a20)) / det
+        u2 = (a00 * (a11 * n2 - n1 * a21) - a01 * (a10 * n2 - n1 * a20)
+              + n0 * (a10 * a21 - a11 * a20)) / det
+        f = u0 * u0 + u1 * u1 + u2 * u2 - 1.0
+        if it == 0 and f <= 0.0:
+            break  # even s = 0 leaves |u| <= 1: friction stops the slide within the step
+        # f'(s) = -2 u . (s - Bm)^-1 u, approximated by the isotropic part (monotone, safe)
+        diag = (a00 + a11 + (a22 if lim else a00)) / (3.0 if lim else 2.0)
+        df = -2.0 * (f + 1.0) / diag
+        step = f / df
+        s -= step
+        if abs(step) <= 1e-14 * s:
+            break
+    n = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+    if not (n > 0.0):
+        return 0.0
+    fstate[F_U0], fstate[F_U1], fstate[F_U2] = u0 / n, u1 / n, u2 / n
+    return s
+
+
+@_jit
+def _pc_step(ph, jj, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn_max, nsw,
+             implicit_ok=True):
+    """One step of a sliding translation over the interval of ``ph[:, jj]`` (length hstep).
+
+    Non-stiff (Fs hstep / (m |v|) < 1): the friction direction held at the midpoint
+    direction (predictor-corrector, second order). Stiff (slow, close to a stop or a start):
+    backward Euler in the direction (:func:`_implicit_dir`), which damps the component across
+    the motion as friction does instead of letting a held direction amplify it.
 
     Returns 0: z advanced; 1: an event at the step end (z unchanged, the direction used held);
-    2: the direction turns by more than ``turn_max`` (|u1 - u0|) over the step (z unchanged).
+    2: the direction turns by more than ``turn_max`` (|u1 - u0|) over the step, or the step is
+    stiff and ``implicit_ok`` is False (z unchanged).
     """
     lim = fpar[P_LAW] == LAW_LIMIT
-    _slide_dir_from_velocity(z, fstate, fpar)
-    _set_slots(z, istate, fstate, fpar)
+    sp0 = _slide_dir_from_velocity(z, fstate, fpar)
     c = _mode_class(istate)
-    _prop_to(ph, c, jj, z, zp, evo, nevo)
     check = nsw < MAX_SWITCHES_PER_TICK
+    if sp0 * fpar[P_MMIN] < fpar[P_FS] * hstep:
+        if not implicit_ok:
+            return 2
+        u0, u1, u2 = fstate[F_U0], fstate[F_U1], fstate[F_U2]
+        fstate[F_U0] = fstate[F_U1] = fstate[F_U2] = 0.0
+        _set_slots(z, istate, fstate, fpar)  # no friction: the end state nu_nf
+        _prop_to(ph, c, jj, z, zp, evo, nevo)
+        sres = _implicit_dir(ph, c, jj, zp, fstate, fpar)
+        if not (sres > 0.0):
+            fstate[F_U0], fstate[F_U1], fstate[F_U2] = u0, u1, u2
+            if fstate[F_U0] == 0.0 and fstate[F_U1] == 0.0 and fstate[F_U2] == 0.0:
+                _slide_dir_from_velocity(zp, fstate, fpar)
+            _set_slots(z, istate, fstate, fpar)
+            return 1
+        _set_slots(z, istate, fstate, fpar)
+        _prop_to(ph, c, jj, z, zp, evo, nevo)
+        if check and _event_state(base, zp, istate, fstate, fpar):
+            return 1
+        for k in range(NZ):
+            z[k] = zp[k]
+        return 0
+    _set_slots(z, istate, fstate, fpar)
+    _prop_to(ph, c, jj, z, zp, evo, nevo)
     if check and _event_state(base, zp, istate, fstate, fpar):
         return 1
     n0, n1 = zp[IVX], zp[IVY]
@@ -497,7 +582,7 @@ def _pc_step(ph, jj, z, zp, base, istate, fstate, fpar, evo, nevo, turn_max, nsw
         turn2 = e0 * e0 + e1 * e1 + e2 * e2
         if turn2 > turn_max * turn_max:
             return 2
-        if turn2 > 1e-24:
+        if turn2 > 0.0:
             m0, m1, m2 = u0 + n0 / sp, u1 + n1 / sp, u2 + n2 / sp
             mn = math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
             fstate[F_U0], fstate[F_U1], fstate[F_U2] = m0 / mn, m1 / mn, m2 / mn
@@ -511,7 +596,7 @@ def _pc_step(ph, jj, z, zp, base, istate, fstate, fpar, evo, nevo, turn_max, nsw
 
 
 @_jit
-def _slide_advance(ph, rows, nmax, z, zp, base, istate, fstate, fpar, evo, nevo, turn1, nsw):
+def _slide_advance(ph, rows, nmax, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn1, nsw):
     """Advance a sliding translation by as many steps of ``ph`` (at most nmax) as possible in
     one product: up to the step before the first point where an event shows (scanned on the
     precomputed rows, the direction held), provided the direction turns by at most P_TURN_SPAN
@@ -528,11 +613,11 @@ def _slide_advance(ph, rows, nmax, z, zp, base, istate, fstate, fpar, evo, nevo,
                 break
     span = found - 1 if found > 0 else nmax
     if span > 1:
-        if _pc_step(ph, span, z, zp, base, istate, fstate, fpar, evo, nevo, fpar[P_TURN_SPAN],
-                    nsw) == 0:
+        if _pc_step(ph, span, span * hstep, z, zp, base, istate, fstate, fpar, evo, nevo,
+                    fpar[P_TURN_SPAN], nsw, False) == 0:
             return span
     if span >= 1:
-        if _pc_step(ph, 1, z, zp, base, istate, fstate, fpar, evo, nevo, turn1, nsw) == 0:
+        if _pc_step(ph, 1, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn1, nsw) == 0:
             return 1
     return 0
 
@@ -548,8 +633,8 @@ def _fine_interval(z, fphis, frows, amat, base, istate, fstate, fpar, nterms, te
     m = 0
     while m < n_fine:
         if istate[S_TMODE] == 1:
-            n = _slide_advance(fphis, frows, n_fine - m, z, zp, base, istate, fstate, fpar, evo,
-                               nevo, 1e300, nsw)
+            n = _slide_advance(fphis, frows, n_fine - m, hf, z, zp, base, istate, fstate, fpar,
+                               evo, nevo, 1e300, nsw)
             if n == 0:
                 nsw = _resolve_cell(z, hf, amat, base, istate, fstate, fpar, nterms, terms, coefs,
                                     kinds, evo, nevo, counters, nsw)
@@ -623,8 +708,8 @@ def run_ticks(drive, out, z, istate, fstate, counters, phis, rows, fphis, frows,
         j = 0
         while j < k_sub:
             if istate[S_TMODE] == 1:
-                n = _slide_advance(phis, rows, k_sub - j, z, zp, base, istate, fstate, fpar, evo,
-                                   nevo, fpar[P_TURN], nsw)
+                n = _slide_advance(phis, rows, k_sub - j, fpar[P_H], z, zp, base, istate, fstate,
+                                   fpar, evo, nevo, fpar[P_TURN], nsw)
                 if n == 0:
                     nsw = _fine_interval(z, fphis, frows, amat, base, istate, fstate, fpar, nterms,
                                          terms, coefs, kinds, evo, nevo, tmp, zp, counters, nsw)

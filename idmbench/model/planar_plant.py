@@ -250,6 +250,8 @@ class PlanarPlant:
         fpar[_k.P_E2] = p.I / reff ** 2
         fpar[_k.P_TURN] = _TURN_STEP
         fpar[_k.P_TURN_SPAN] = _TURN_SPAN
+        fpar[_k.P_MMIN] = min(float(e2.min()), p.I / reff ** 2 if p.friction == "limit_surface"
+                              else math.inf)
 
         self._substeps = k_sub
         self._nterms = nterms

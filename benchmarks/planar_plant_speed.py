@@ -1,0 +1,103 @@
+"""Throughput of the planar plant (not a test).
+
+    python benchmarks/planar_plant_speed.py [--cycles 300] [--repeats 5] [--ref-ticks 40]
+
+Ticks/s: median over the repeats of PlanarPlant.reset() + run(drive) for each case (100 V,
+300 Hz, Table 3.1, default substeps); "x real time" divides by the bench's 20,000 ticks/s.
+The independent reference (tests/planar_reference.py, RK4 2.5 us with located events) is
+timed in the same run on the first --ref-ticks ticks of each case, for the ratio. First-call
+time: a fresh interpreter with an empty numba cache (compile) and with the cache (load).
+Markdown table, then one JSON line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+from _planar_cases import ROOT, cases
+
+sys.path.insert(0, str(ROOT / "tests"))
+from planar_reference import PlanarReference  # noqa: E402
+
+from idmbench.model.constants import FS_HZ  # noqa: E402
+from idmbench.model.planar_plant import PlanarPlant  # noqa: E402
+
+_FIRST_CALL = """
+import sys, time
+sys.path.insert(0, {root!r})
+t0 = time.perf_counter()
+import numpy as np
+from idmbench.model.planar_params import PlanarParams
+from idmbench.model.planar_plant import PlanarPlant
+p = PlanarPlant(PlanarParams())
+t1 = time.perf_counter()
+p.run(np.zeros((4, 3)))
+print(t1 - t0, time.perf_counter() - t1)
+"""
+
+
+def first_call_s(cache_dir: str | None) -> tuple[float, float]:
+    env = dict(os.environ)
+    if cache_dir is not None:
+        env["NUMBA_CACHE_DIR"] = cache_dir
+    out = subprocess.run([sys.executable, "-c", _FIRST_CALL.format(root=str(ROOT))], env=env,
+                         check=True, capture_output=True, text=True).stdout.split()
+    return float(out[0]), float(out[1])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cycles", type=int, default=300)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--ref-ticks", type=int, default=40)
+    args = ap.parse_args()
+
+    with tempfile.TemporaryDirectory() as cold_dir:
+        build_cold, run_cold = first_call_s(cold_dir)
+    build_warm, run_warm = first_call_s(None)
+
+    rows = []
+    for name, (params, drive) in cases(args.cycles).items():
+        plant = PlanarPlant(params)
+        plant.run(drive[:8])
+        times = []
+        for _ in range(args.repeats):
+            plant.reset()
+            t0 = time.perf_counter()
+            plant.run(drive)
+            times.append(time.perf_counter() - t0)
+        tps = len(drive) / statistics.median(times)
+        ref = PlanarReference(params)
+        t0 = time.perf_counter()
+        ref.run(drive[:args.ref_ticks])
+        ref_tps = args.ref_ticks / (time.perf_counter() - t0)
+        rows.append({"case": name, "ticks": len(drive), "ticks_per_s": tps,
+                     "x_real_time": tps / FS_HZ, "us_per_tick": 1e6 / tps,
+                     "switches_per_tick": plant.switch_count / len(drive),
+                     "reference_ticks_per_s": ref_tps, "ratio_to_reference": tps / ref_tps})
+
+    print(f"planar plant, {args.cycles} cycles per case, median of {args.repeats}; "
+          f"reference on {args.ref_ticks} ticks\n")
+    print("| case | ticks/s | x real time | us/tick | switches/tick | reference ticks/s | x reference |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    for r in rows:
+        print(f"| {r['case']} | {r['ticks_per_s']:,.0f} | {r['x_real_time']:.1f} | "
+              f"{r['us_per_tick']:.2f} | {r['switches_per_tick']:.2f} | "
+              f"{r['reference_ticks_per_s']:,.0f} | {r['ratio_to_reference']:,.0f} |")
+    print(f"\nfirst call, fresh interpreter: empty numba cache {build_cold + run_cold:.1f} s "
+          f"(import+build {build_cold:.1f} s, compile+run {run_cold:.1f} s); "
+          f"from cache {build_warm + run_warm:.2f} s")
+    print(json.dumps({"benchmark": "planar_plant_speed", "rows": rows,
+                      "compile_s": run_cold, "cold_total_s": build_cold + run_cold,
+                      "cache_total_s": build_warm + run_warm}))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,122 @@
+"""Effects of the planar stage that the nominal model (thesis eq. 3.5) leaves out; off by default.
+
+In the style of :mod:`idmbench.model.effects` (and built on its :class:`Effect` base: name,
+bounds, typical scale, ``validate``, ``with_params``): one small frozen dataclass per effect.
+A planar effect maps the planar parameters and the constant external load on the plate to the
+modified ones with :meth:`PlanarEffect.apply_planar`, so a planar profile's
+``[effects.NAME]`` tables can be wired with :func:`planar_effects_from_dict` and
+:func:`apply_planar_effects`. The 1-D effects are untouched.
+
+* ``limit_surface``  coupled friction: force and moment share one friction budget
+  (ellipsoidal limit surface, Howe & Cutkosky 1996), see :mod:`idmbench.model.planar_plant`
+* ``contact_pressure``  pressure distribution of the contact: the friction moment factor
+  between 2/3 (uniform pressure on the disc) and 1 (all pressure at the rim; the thesis notes
+  the contact "is not close, especially in the center of the plate")
+* ``planar_tilt``  guide tilted by ``angle_deg`` with the uphill direction at ``azimuth_deg``
+  (CCW from +x): constant force -(M + sum m_i) g sin(angle) along the azimuth
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+from idmbench.model.effects import Effect
+from idmbench.model.planar_params import PlanarParams
+
+
+@dataclass(frozen=True)
+class PlanarEffect(Effect):
+    """Base of the planar effects (no 1-D plant or drive hooks)."""
+
+    def apply_planar(self, params: PlanarParams, load: dict) -> PlanarParams:
+        """Return modified params; may add to ``load["force_n"]`` ((x, y), N, world axes) and
+        ``load["moment_nm"]`` (N m, CCW positive)."""
+        return params
+
+
+@dataclass(frozen=True)
+class LimitSurface(PlanarEffect):
+    """Coupled friction of the planar contact (ellipsoidal limit surface); no parameters."""
+
+    name: ClassVar[str] = "limit_surface"
+    what: ClassVar[str] = "coupled friction: force and moment share one friction budget"
+    BOUNDS: ClassVar = {}
+    SCALE: ClassVar = {}
+
+    def apply_planar(self, params, load):
+        return params.with_(friction="limit_surface")
+
+
+@dataclass(frozen=True)
+class ContactPressure(PlanarEffect):
+    """Contact pressure toward the rim: friction moment = moment_factor x R x mu N."""
+
+    name: ClassVar[str] = "contact_pressure"
+    what: ClassVar[str] = "contact pressure distribution: friction moment factor above 2/3"
+    BOUNDS: ClassVar = {"moment_factor": (2.0 / 3.0, 1.0)}
+    SCALE: ClassVar = {"moment_factor": 0.1}
+    moment_factor: float = 2.0 / 3.0
+
+    def apply_planar(self, params, load):
+        return params.with_(moment_factor=self.moment_factor)
+
+
+@dataclass(frozen=True)
+class PlanarTilt(PlanarEffect):
+    """Guide tilted by angle_deg, uphill toward azimuth_deg: a constant force on the plate."""
+
+    name: ClassVar[str] = "planar_tilt"
+    what: ClassVar[str] = "guide tilt in 2-D: a constant force on the plate"
+    BOUNDS: ClassVar = {"angle_deg": (-10.0, 10.0), "azimuth_deg": (-360.0, 360.0)}
+    SCALE: ClassVar = {"angle_deg": 0.5, "azimuth_deg": 30.0}
+    angle_deg: float = 0.0
+    azimuth_deg: float = 0.0
+
+    def force_n(self, params: PlanarParams) -> tuple[float, float]:
+        """The tilt's force on the plate, (x, y) N in world axes (downhill)."""
+        f = -(params.M + sum(params.m)) * params.g * math.sin(math.radians(self.angle_deg))
+        az = math.radians(self.azimuth_deg)
+        return f * math.cos(az), f * math.sin(az)
+
+    def apply_planar(self, params, load):
+        fx, fy = self.force_n(params)
+        ox, oy = load.get("force_n", (0.0, 0.0))
+        load["force_n"] = (ox + fx, oy + fy)
+        return params
+
+
+PLANAR_LIBRARY: dict[str, type[PlanarEffect]] = {
+    cls.name: cls for cls in (LimitSurface, ContactPressure, PlanarTilt)}
+"""Every planar effect by its name."""
+
+
+def planar_effects_from_dict(raw: dict) -> tuple[PlanarEffect, ...]:
+    """``{"planar_tilt": {"angle_deg": 0.5}, ...}`` -> effects; ValueError names the key."""
+    out = []
+    for name, params in raw.items():
+        cls = PLANAR_LIBRARY.get(name)
+        if cls is None:
+            raise ValueError(f"[effects] {name}: unknown planar effect (known: {', '.join(PLANAR_LIBRARY)})")
+        if not isinstance(params, dict):
+            raise ValueError(f"[effects] {name}: must be a table of parameters")
+        known = cls.param_names()
+        for k, v in params.items():
+            if k not in known:
+                raise ValueError(f"[effects.{name}] {k}: unknown parameter (known: {', '.join(known) or 'none'})")
+            if not isinstance(v, (int, float)) or isinstance(v, bool):
+                raise ValueError(f"[effects.{name}] {k}: must be a number, got {v!r}")
+        try:
+            out.append(cls(**{k: float(v) for k, v in params.items()}).validate())
+        except ValueError as exc:
+            raise ValueError(f"[effects.{name}] {exc}") from None
+    return tuple(out)
+
+
+def apply_planar_effects(effects, params: PlanarParams) -> tuple[PlanarParams, tuple[float, float], float]:
+    """(params, ext_force_n, ext_moment_nm) with the effects applied, for PlanarPlant(...)."""
+    load: dict = {}
+    for e in effects:
+        params = e.apply_planar(params, load)
+    return params, tuple(load.get("force_n", (0.0, 0.0))), float(load.get("moment_nm", 0.0))

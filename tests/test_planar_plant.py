@@ -1,0 +1,213 @@
+"""Planar stick-slip plant (idmbench.model.planar_plant): symmetries, reference, friction laws.
+
+Per-cycle motion: 300 Hz at 20 kHz repeats exactly every 3 cycles (200 ticks), so the motion
+per cycle is the pose difference over a multiple of 200 ticks divided by the cycles, taken
+after the start-up cycles. The independent reference (tests/planar_reference.py) is a
+fixed-step RK4 of the full eq. 3.6 mass matrix in world coordinates with located events; at
+its 2.5 us step it is itself within ~0.3 % of its converged translation (rotation 1e-6).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from idmbench.model.drive import codes_to_volts
+from idmbench.model.planar_drive import (PAIR_DIRECTIONS, ChannelSpec, PlanarDriveSpec, pair_move,
+                                         planar_da_codes, rotation)
+from idmbench.model.planar_effects import (ContactPressure, LimitSurface, PlanarTilt,
+                                           apply_planar_effects, planar_effects_from_dict)
+from idmbench.model.planar_params import PlanarParams
+from idmbench.model.planar_plant import PlanarPlant
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from planar_reference import PlanarReference  # noqa: E402
+
+P0 = PlanarParams()
+OFF = ChannelSpec("off")
+ACT1 = PlanarDriveSpec((ChannelSpec(), OFF, OFF), cycles=13)
+
+
+def volts(spec) -> np.ndarray:
+    return codes_to_volts(planar_da_codes(spec))
+
+
+def per_cycle(pose: np.ndarray, start: int = 200, periods: int = 3) -> np.ndarray:
+    """Mean (dx m, dy m, dtheta rad) per cycle over `periods` x 3 cycles from tick `start`."""
+    return (pose[start + 200 * periods] - pose[start]) / (3 * periods)
+
+
+def run(spec, params=P0, **kw) -> np.ndarray:
+    return PlanarPlant(params, **kw).run(volts(spec))
+
+
+# ------------------------------------------------------------------------------ symmetries
+def test_in_phase_forward_on_all_three_is_pure_clockwise_rotation():
+    pose = run(rotation("cw", cycles=13))
+    assert not pose[:, :2].any()  # x, y exactly 0.0 at every tick
+    d = per_cycle(pose)
+    assert d[2] < 0
+    # design notes 2b (independent reference): about -3.23 mdeg per cycle
+    assert math.degrees(d[2]) * 1e3 == pytest.approx(-3.23, rel=0.02)
+    ccw = per_cycle(run(rotation("ccw", cycles=13)))
+    assert ccw[2] > 0
+
+
+def test_pair_2_forward_3_backward_aligned_is_pure_translation_along_plus_y():
+    pose = run(pair_move("+y", cycles=13))
+    th0 = pose[200, 2]
+    # after the start-up (the mirror channel starts at 100 V) the rotation is exactly still
+    assert np.all(pose[200:, 2] == th0)
+    d = per_cycle(pose)
+    # straight along the plate's own +y axis (turned by the start-up angle th0)
+    assert math.atan2(d[1], d[0]) == pytest.approx(math.pi / 2 + th0, abs=1e-9)
+    assert d[1] > 1e-6
+
+
+def test_six_pair_directions_are_60_degrees_apart_with_aligned_edges():
+    for ang in PAIR_DIRECTIONS:
+        pose = run(pair_move(ang, cycles=10))
+        th0 = pose[200, 2]
+        assert np.all(pose[200:, 2] == th0), ang
+        d = per_cycle(pose, periods=2)
+        heading = math.degrees(math.atan2(d[1], d[0]) - th0) % 360
+        assert heading == pytest.approx(ang, abs=1e-6)
+
+
+def test_unaligned_edges_rotate_a_little_and_head_a_few_degrees_off():
+    d = per_cycle(run(pair_move("+y", cycles=13, align_edges=False)))
+    rot_mdeg = math.degrees(d[2]) * 1e3
+    off_deg = 90 - math.degrees(math.atan2(d[1], d[0]))
+    assert 0.1 < rot_mdeg < 1.0  # design notes: about +0.38 mdeg per cycle
+    assert 1.0 < off_deg < 5.0  # design notes: about 2.7 deg off
+    # measured here: 0.392 mdeg and 2.91 deg (the design notes quote 0.38 and 2.7; see the report)
+    assert rot_mdeg == pytest.approx(0.38, rel=0.1) and off_deg == pytest.approx(2.7, rel=0.1)
+
+
+def test_actuator_1_alone_moves_along_plus_x_and_turns_clockwise():
+    d = per_cycle(run(ACT1))
+    assert d[0] > 0 and abs(d[1]) < 1e-3 * d[0] and d[2] < 0
+    # design notes 2b: about 0.74 um along +x with -0.87 mdeg per cycle
+    assert d[0] * 1e6 == pytest.approx(0.74, rel=0.03)
+    assert math.degrees(d[2]) * 1e3 == pytest.approx(-0.87, rel=0.03)
+
+
+# ------------------------------------------------------------------------------ API
+def test_chunks_give_the_same_result_bit_for_bit():
+    v = volts(pair_move("+y", cycles=6, align_edges=False))
+    for params in (P0, P0.with_(friction="limit_surface")):
+        whole = PlanarPlant(params).run(v)
+        p = PlanarPlant(params)
+        cuts = [0, 1, 37, 38, 150, 299, len(v)]
+        parts = np.concatenate([p.run(v[a:b]) for a, b in zip(cuts[:-1], cuts[1:])])
+        np.testing.assert_array_equal(parts, whole)
+        p.reset()
+        np.testing.assert_array_equal(p.run(v), whole)
+
+
+def test_rest_state_and_input_checks():
+    p = PlanarPlant(P0)
+    np.testing.assert_array_equal(p.run(np.zeros((50, 3))), 0.0)
+    s = p.state
+    assert s["translation"] == "stuck" and s["rotation"] == "stuck" and s["tick"] == 50
+    assert s["d_m"] == (0.0, 0.0, 0.0) and s["x_m"] == 0.0
+    p.run(volts(ACT1)[:120])
+    s = p.state
+    assert s["tick"] == 170 and s["x_m"] > 0 and s["va_v"][0] > 0
+    assert p.event_counts["translation_breakaway"] > 0 and p.switch_count > 0
+    with pytest.raises(ValueError, match=r"shape \(n, 3\)"):
+        p.run(np.zeros(5))
+    with pytest.raises(ValueError, match="finite"):
+        p.run(np.full((2, 3), np.nan))
+    with pytest.raises(ValueError, match="substeps"):
+        PlanarPlant(P0, substeps=0)
+    with pytest.raises(ValueError, match="ext_force_n"):
+        PlanarPlant(P0, ext_force_n=(1.0,))
+
+
+# ------------------------------------------------------------------------------ reference
+@pytest.mark.parametrize("case", ["rotation", "act1", "pair", "act1_limit"])
+def test_plant_agrees_with_the_independent_reference(case):
+    params = P0.with_(friction="limit_surface") if case == "act1_limit" else P0
+    spec = {"rotation": rotation("cw", 0.1, cycles=2), "act1": ACT1,
+            "pair": pair_move("+y", cycles=2), "act1_limit": ACT1}[case]
+    v = volts(spec)[:134]  # two cycles
+    plant = PlanarPlant(params).run(v)
+    ref = PlanarReference(params).run(v)
+    # translation: the reference's own step error is ~0.3 %; a wrong mass matrix term, sign or
+    # friction law moves it by several % or more
+    scale = max(np.abs(ref[:, :2]).max(), 1e-9)
+    assert np.abs(plant[:, :2] - ref[:, :2]).max() < 6e-3 * scale, case
+    rscale = np.abs(ref[:, 2]).max()
+    tol = 6e-3 if case == "act1_limit" else 1e-4
+    assert np.abs(plant[:, 2] - ref[:, 2]).max() < tol * rscale, case
+
+
+# ------------------------------------------------------------------------------ friction laws
+def test_external_load_below_threshold_stays_exactly_still_and_above_moves():
+    fs, ms = P0.friction_force_n, P0.friction_moment_nm
+    for law in ("decoupled", "limit_surface"):
+        p = P0.with_(friction=law)
+        still = PlanarPlant(p, ext_moment_nm=0.95 * ms).run(np.zeros((40, 3)))
+        assert not still.any(), law
+        turn = PlanarPlant(p, ext_moment_nm=1.05 * ms).run(np.zeros((40, 3)))
+        assert turn[-1, 2] > 0 and np.abs(turn[:, :2]).max() < 1e-20, law
+        slide = PlanarPlant(p, ext_force_n=(0.0, -1.05 * fs)).run(np.zeros((40, 3)))
+        assert slide[-1, 1] < 0 and abs(slide[-1, 0]) < 1e-9 * abs(slide[-1, 1]), law
+        # decoupled: the rotation is exactly still; limit surface: rounding of the joint direction
+        assert abs(slide[-1, 2]) <= (0.0 if law == "decoupled" else 1e-15), law
+
+
+def test_combined_force_and_moment_break_away_earlier_on_the_limit_surface():
+    fs, ms = P0.friction_force_n, P0.friction_moment_nm
+    load = dict(ext_force_n=(0.8 * fs, 0.0), ext_moment_nm=-0.8 * ms)
+    dec = PlanarPlant(P0, **load).run(np.zeros((40, 3)))
+    assert not dec.any()  # each below its own limit
+    lim = PlanarPlant(P0.with_(friction="limit_surface"), **load).run(np.zeros((40, 3)))
+    assert lim[-1, 0] > 0 and lim[-1, 2] < 0  # 0.64 + 0.64 > 1: both move, together
+
+
+def test_limit_surface_slides_with_less_force_when_turning():
+    # a plate that translates and turns at once: the shared budget gives each less friction
+    dec, lim = run(ACT1), run(ACT1, P0.with_(friction="limit_surface"))
+    d_dec, d_lim = per_cycle(dec), per_cycle(lim)
+    assert d_lim[0] > d_dec[0] and abs(d_lim[2]) > abs(d_dec[2])
+    # pure rotation (x, y held by symmetry) is the same under both laws
+    r_dec, r_lim = run(rotation("cw", cycles=6)), run(rotation("cw", cycles=6),
+                                                       P0.with_(friction="limit_surface"))
+    np.testing.assert_allclose(r_lim[:, 2], r_dec[:, 2], rtol=1e-9, atol=1e-15)
+
+
+def test_moment_factor_toward_the_rim_slows_rotation():
+    r23 = per_cycle(run(rotation("cw", cycles=13)))[2]
+    r1 = per_cycle(run(rotation("cw", cycles=13), P0.with_(moment_factor=1.0)))[2]
+    assert r23 < 0 and r1 < 0 and abs(r1) < abs(r23)
+
+
+def test_planar_effects_map_onto_params_and_load():
+    eff = planar_effects_from_dict({"limit_surface": {}, "contact_pressure": {"moment_factor": 0.9},
+                                    "planar_tilt": {"angle_deg": 0.5, "azimuth_deg": 90.0}})
+    params, force, moment = apply_planar_effects(eff, P0)
+    assert params.friction == "limit_surface" and params.moment_factor == 0.9 and moment == 0.0
+    f = (P0.M + sum(P0.m)) * P0.g * math.sin(math.radians(0.5))
+    assert force == pytest.approx((0.0, -f), abs=1e-15)
+    assert apply_planar_effects((), P0) == (P0, (0.0, 0.0), 0.0)
+    with pytest.raises(ValueError, match="contact_pressure.*moment_factor: 0.5 outside"):
+        planar_effects_from_dict({"contact_pressure": {"moment_factor": 0.5}})
+    with pytest.raises(ValueError, match="unknown planar effect"):
+        planar_effects_from_dict({"tilt": {"angle_deg": 1}})
+    with pytest.raises(ValueError, match="limit_surface.*unknown parameter"):
+        planar_effects_from_dict({"limit_surface": {"x": 1}})
+    assert LimitSurface().validate() and ContactPressure().validate() and PlanarTilt().validate()
+
+
+def test_tilt_uphill_slows_a_pair_move():
+    up = PlanarTilt(angle_deg=0.3, azimuth_deg=90.0)
+    _, force, _ = apply_planar_effects((up,), P0)
+    flat = per_cycle(run(pair_move("+y", cycles=13)))[1]
+    tilted = per_cycle(run(pair_move("+y", cycles=13), ext_force_n=force))[1]
+    assert 0 < tilted < flat
