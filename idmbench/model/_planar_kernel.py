@@ -62,7 +62,9 @@ N_FSTATE = 8
 
 # counters
 C_TSTICK, C_TBREAK, C_TREV, C_RSTICK, C_RBREAK, C_RREV, C_TURN, C_CAPPED = 0, 1, 2, 3, 4, 5, 6, 7
-N_COUNTERS = 8
+# work counters (where the time goes): fine intervals, in-cell solutions, sliding steps
+C_FINE, C_CELL, C_SLIDE = 8, 9, 10
+N_COUNTERS = 11
 
 # fpar slots
 (P_FS, P_MS, P_REFF, P_H, P_TOL, P_FEXTX, P_FEXTY, P_MEXT, P_VSTOP, P_LAW, P_ISO,
@@ -71,6 +73,9 @@ N_FPAR = 21
 
 LAW_DECOUPLED, LAW_LIMIT = 0, 1
 MAX_SWITCHES_PER_TICK = 64
+SPAN_RHO = 0.1
+"""A straight slide is advanced over several sub-steps at once only while friction changes its
+speed by less than this fraction over the span (Fs span h / (m |v|))."""
 MAX_TERMS = 40
 
 _jit = njit(cache=True, _nrt=False)
@@ -426,6 +431,7 @@ def _resolve_cell(z, length, amat, base, istate, fstate, fpar, nterms, terms, co
     """Advance z by `length` (at most a fine cell), locating and applying every switch in it."""
     tol = fpar[P_TOL]
     rem = length
+    counters[C_CELL] += 1
     while True:
         c = _mode_class(istate)
         _taylor(amat, c, z, terms, nterms, evo, nevo)
@@ -505,29 +511,50 @@ def _implicit_dir(ph, c, jj, zp, fstate, fpar):
         a00, a01, a02 = s - b00, -b01, -b02
         a10, a11, a12 = -b10, s - b11, -b12
         a20, a21, a22 = -b20, -b21, s - b22
-        det = (a00 * (a11 * a22 - a12 * a21) - a01 * (a10 * a22 - a12 * a20)
-               + a02 * (a10 * a21 - a11 * a20))
-        u0 = (n0 * (a11 * a22 - a12 * a21) - a01 * (n1 * a22 - a12 * n2)
-              + a02 * (n1 * a21 - a11 * n2)) / det
-        u1 = (a00 * (n1 * a22 - a12 * n2) - n0 * (a10 * a22 - a12 * a20)
-              + a02 * (a10 * n2 - n1 * a20)) / det
-        u2 = (a00 * (a11 * n2 - n1 * a21) - a01 * (a10 * n2 - n1 * a20)
-              + n0 * (a10 * a21 - a11 * a20)) / det
+        c00 = a11 * a22 - a12 * a21
+        c01 = a12 * a20 - a10 * a22
+        c02 = a10 * a21 - a11 * a20
+        det = a00 * c00 + a01 * c01 + a02 * c02
+        inv = 1.0 / det
+        # inverse = adjugate / det
+        i00, i01, i02 = c00 * inv, (a02 * a21 - a01 * a22) * inv, (a01 * a12 - a02 * a11) * inv
+        i10, i11, i12 = c01 * inv, (a00 * a22 - a02 * a20) * inv, (a02 * a10 - a00 * a12) * inv
+        i20, i21, i22 = c02 * inv, (a01 * a20 - a00 * a21) * inv, (a00 * a11 - a01 * a10) * inv
+        u0 = i00 * n0 + i01 * n1 + i02 * n2
+        u1 = i10 * n0 + i11 * n1 + i12 * n2
+        u2 = i20 * n0 + i21 * n1 + i22 * n2
         f = u0 * u0 + u1 * u1 + u2 * u2 - 1.0
         if it == 0 and f <= 0.0:
             break  # even s = 0 leaves |u| <= 1: friction stops the slide within the step
-        # f'(s) = -2 u . (s - Bm)^-1 u, approximated by the isotropic part (monotone, safe)
-        diag = (a00 + a11 + (a22 if lim else a00)) / (3.0 if lim else 2.0)
-        df = -2.0 * (f + 1.0) / diag
+        # f'(s) = -2 u . (s - Bm)^-1 u (Newton from s = 0: f is convex and decreasing)
+        w0 = i00 * u0 + i01 * u1 + i02 * u2
+        w1 = i10 * u0 + i11 * u1 + i12 * u2
+        w2 = i20 * u0 + i21 * u1 + i22 * u2
+        df = -2.0 * (u0 * w0 + u1 * w1 + u2 * w2)
+        if not (df < 0.0):
+            break
         step = f / df
         s -= step
-        if abs(step) <= 1e-14 * s:
+        if abs(step) <= 1e-15 * s:
             break
     n = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
     if not (n > 0.0):
         return 0.0
     fstate[F_U0], fstate[F_U1], fstate[F_U2] = u0 / n, u1 / n, u2 / n
     return s
+
+
+@_jit
+def _reslot(ph, c, jj, z, zp, istate, fstate, fpar, evo, nevo):
+    """New friction slots in z (from fstate's direction); zp = Phi z updated for the change by
+    the slot columns only (the state is linear in the slots: no new full product)."""
+    ox, oy, om = z[IFX], z[IFY], z[IMO]
+    _set_slots(z, istate, fstate, fpar)
+    dx, dy, dm = z[IFX] - ox, z[IFY] - oy, z[IMO] - om
+    for a in range(nevo[c]):
+        r = evo[c, a]
+        zp[r] += ph[c, jj, r, IFX] * dx + ph[c, jj, r, IFY] * dy + ph[c, jj, r, IMO] * dm
+    zp[IFX], zp[IFY], zp[IMO] = z[IFX], z[IFY], z[IMO]
 
 
 @_jit
@@ -548,22 +575,24 @@ def _pc_step(ph, jj, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn_m
     sp0 = _slide_dir_from_velocity(z, fstate, fpar)
     c = _mode_class(istate)
     check = nsw < MAX_SWITCHES_PER_TICK
+    if not implicit_ok and sp0 * fpar[P_MMIN] * SPAN_RHO < fpar[P_FS] * hstep:
+        return 2  # a multi-step span only where friction changes the speed little
     if sp0 * fpar[P_MMIN] < fpar[P_FS] * hstep:
-        if not implicit_ok:
-            return 2
         u0, u1, u2 = fstate[F_U0], fstate[F_U1], fstate[F_U2]
         fstate[F_U0] = fstate[F_U1] = fstate[F_U2] = 0.0
         _set_slots(z, istate, fstate, fpar)  # no friction: the end state nu_nf
         _prop_to(ph, c, jj, z, zp, evo, nevo)
         sres = _implicit_dir(ph, c, jj, zp, fstate, fpar)
-        if not (sres > 0.0):
+        # a slide that reverses inside the step (the end direction against the start) is an
+        # event to locate, not a backward-Euler step
+        back = sp0 > 0.0 and (fstate[F_U0] * u0 + fstate[F_U1] * u1 + fstate[F_U2] * u2) < 0.5
+        if not (sres > 0.0) or back:
             fstate[F_U0], fstate[F_U1], fstate[F_U2] = u0, u1, u2
             if fstate[F_U0] == 0.0 and fstate[F_U1] == 0.0 and fstate[F_U2] == 0.0:
                 _slide_dir_from_velocity(zp, fstate, fpar)
             _set_slots(z, istate, fstate, fpar)
             return 1
-        _set_slots(z, istate, fstate, fpar)
-        _prop_to(ph, c, jj, z, zp, evo, nevo)
+        _reslot(ph, c, jj, z, zp, istate, fstate, fpar, evo, nevo)
         if check and _event_state(base, zp, istate, fstate, fpar):
             return 1
         for k in range(NZ):
@@ -586,8 +615,7 @@ def _pc_step(ph, jj, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn_m
             m0, m1, m2 = u0 + n0 / sp, u1 + n1 / sp, u2 + n2 / sp
             mn = math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
             fstate[F_U0], fstate[F_U1], fstate[F_U2] = m0 / mn, m1 / mn, m2 / mn
-            _set_slots(z, istate, fstate, fpar)
-            _prop_to(ph, c, jj, z, zp, evo, nevo)
+            _reslot(ph, c, jj, z, zp, istate, fstate, fpar, evo, nevo)
             if check and _event_state(base, zp, istate, fstate, fpar):
                 return 1
     for k in range(NZ):
@@ -596,25 +624,37 @@ def _pc_step(ph, jj, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn_m
 
 
 @_jit
-def _slide_advance(ph, rows, nmax, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn1, nsw):
+def _slide_advance(ph, rows, nmax, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn1, nsw,
+                   stiff_span=False):
     """Advance a sliding translation by as many steps of ``ph`` (at most nmax) as possible in
     one product: up to the step before the first point where an event shows (scanned on the
     precomputed rows, the direction held), provided the direction turns by at most P_TURN_SPAN
     over it; else a single step if it turns by at most turn1. Returns the steps advanced (0: an
     event, or a fast turn, within the next step)."""
-    _slide_dir_from_velocity(z, fstate, fpar)
+    sp0 = _slide_dir_from_velocity(z, fstate, fpar)
     _set_slots(z, istate, fstate, fpar)
     c = _mode_class(istate)
+    # steps that stay non-stiff over a span (no span at all if even one step is stiff)
+    lim_steps = SPAN_RHO * sp0 * fpar[P_MMIN] / (fpar[P_FS] * hstep)
+    nscan = nmax if lim_steps >= nmax else int(lim_steps)
+    implicit_span = False
+    if nscan <= 1 and stiff_span and nmax > 1:
+        nscan, implicit_span = nmax, True  # a slow slide: backward Euler over the span
+    if nscan <= 1:
+        if _pc_step(ph, 1, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn1, nsw) == 0:
+            return 1
+        return 0
     found = 0
     if nsw < MAX_SWITCHES_PER_TICK:
-        for q in range(1, nmax + 1):
+        for q in range(1, nscan + 1):
             if _event_rows(rows, c, q, z, istate, fstate, fpar):
                 found = q
                 break
+    nmax = nscan
     span = found - 1 if found > 0 else nmax
     if span > 1:
         if _pc_step(ph, span, span * hstep, z, zp, base, istate, fstate, fpar, evo, nevo,
-                    fpar[P_TURN_SPAN], nsw, False) == 0:
+                    fpar[P_TURN_SPAN], nsw, implicit_span) == 0:
             return span
     if span >= 1:
         if _pc_step(ph, 1, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn1, nsw) == 0:
@@ -631,10 +671,11 @@ def _fine_interval(z, fphis, frows, amat, base, istate, fstate, fpar, nterms, te
     n_fine = fphis.shape[1] - 1
     hf = fpar[P_H] / n_fine
     m = 0
+    counters[C_FINE] += 1
     while m < n_fine:
         if istate[S_TMODE] == 1:
             n = _slide_advance(fphis, frows, n_fine - m, hf, z, zp, base, istate, fstate, fpar,
-                               evo, nevo, 1e300, nsw)
+                               evo, nevo, 1e300, nsw, False)
             if n == 0:
                 nsw = _resolve_cell(z, hf, amat, base, istate, fstate, fpar, nterms, terms, coefs,
                                     kinds, evo, nevo, counters, nsw)
@@ -708,6 +749,7 @@ def run_ticks(drive, out, z, istate, fstate, counters, phis, rows, fphis, frows,
         j = 0
         while j < k_sub:
             if istate[S_TMODE] == 1:
+                counters[C_SLIDE] += 1
                 n = _slide_advance(phis, rows, k_sub - j, fpar[P_H], z, zp, base, istate, fstate,
                                    fpar, evo, nevo, fpar[P_TURN], nsw)
                 if n == 0:

@@ -336,6 +336,14 @@ class PlanarPlant:
         }
 
     @property
+    def work_counts(self) -> dict:
+        """Where the time goes: coarse intervals resolved at the fine points, in-cell (Taylor)
+        solutions, and sliding advances at the coarse level."""
+        c = self._counters
+        return {"fine_intervals": int(c[_k.C_FINE]), "cells": int(c[_k.C_CELL]),
+                "slide_advances": int(c[_k.C_SLIDE])}
+
+    @property
     def switch_count(self) -> int:
         c = self._counters
         return int(sum(c[i] for i in (_k.C_TSTICK, _k.C_TBREAK, _k.C_TREV, _k.C_RSTICK,
