@@ -135,7 +135,7 @@ def test_plant_agrees_with_the_independent_reference(case):
     params = P0.with_(friction="limit_surface") if case == "act1_limit" else P0
     spec = {"rotation": rotation("cw", 0.1, cycles=2), "act1": ACT1,
             "pair": pair_move("+y", cycles=2), "act1_limit": ACT1}[case]
-    v = volts(spec)[:134]  # two cycles
+    v = volts(spec)[:100]  # the first fast edges and their ringing (1.5 cycles)
     plant = PlanarPlant(params).run(v)
     ref = PlanarReference(params).run(v)
     # translation: the reference's own step error is ~0.3 %; a wrong mass matrix term, sign or

@@ -101,7 +101,7 @@ def _bdot(base, e, z):
     return s
 
 
-@_jit
+@_jit_inline
 def _prop(phis, c, j, z, tmp, evo, nevo):
     """z <- Phi_c(j) z on the evolving rows only (held rows stay bitwise)."""
     n = nevo[c]
@@ -136,7 +136,7 @@ def _mode_class(istate):
 
 
 # ------------------------------------------------------------------------------ events
-@_jit
+@_jit_inline
 def _any_event(gx, gy, q, vx, vy, w, istate, fstate, fpar):
     """Is any event function of the current mode > 0 at these functional values?"""
     fs, ms = fpar[P_FS], fpar[P_MS]
@@ -162,7 +162,7 @@ def _any_event(gx, gy, q, vx, vy, w, istate, fstate, fpar):
     return rm * w < 0.0
 
 
-@_jit
+@_jit_inline
 def _event_rows(rows, c, q, z, istate, fstate, fpar):
     tm, rm = istate[S_TMODE], istate[S_RMODE]
     gx = gy = qq = vx = vy = w = 0.0
@@ -307,20 +307,23 @@ def _switch(kind, z, base, istate, fstate, fpar, counters):
 
 # ------------------------------------------------------------------------------ in-cell solution
 @_jit
-def _taylor(amat, c, z, terms, nterms, evo, nevo):
-    """terms[n] = n-th Taylor coefficient of z(s) about s = 0 in class c (held rows: constant)."""
+def _taylor(sparse, c, z, terms, nterms, evo, nevo):
+    """terms[n] = n-th Taylor coefficient of z(s) about s = 0 in class c (held rows: constant).
+
+    ``sparse`` (see run_ticks) lists the nonzeros of the mode matrix: about a third of the
+    dense evolving rows."""
+    nnz = int(sparse[c, 0, 0])
     for k in range(NZ):
         terms[0, k] = z[k]
     for n in range(1, nterms + 1):
         for k in range(NZ):
             terms[n, k] = 0.0
+        for e in range(1, nnz + 1):
+            r = int(sparse[c, e, 0])
+            terms[n, r] += sparse[c, e, 2] * terms[n - 1, int(sparse[c, e, 1])]
         inv = _INV[n]
         for a in range(nevo[c]):
-            r = evo[c, a]
-            s = 0.0
-            for k in range(NZ):
-                s += amat[c, r, k] * terms[n - 1, k]
-            terms[n, r] = s * inv
+            terms[n, evo[c, a]] *= inv
 
 
 @_jit
@@ -675,7 +678,7 @@ def _fine_interval(z, fphis, frows, amat, base, istate, fstate, fpar, nterms, te
     while m < n_fine:
         if istate[S_TMODE] == 1:
             n = _slide_advance(fphis, frows, n_fine - m, hf, z, zp, base, istate, fstate, fpar,
-                               evo, nevo, 1e300, nsw, False)
+                               evo, nevo, 1e300, nsw, True)
             if n == 0:
                 nsw = _resolve_cell(z, hf, amat, base, istate, fstate, fpar, nterms, terms, coefs,
                                     kinds, evo, nevo, counters, nsw)
@@ -711,8 +714,8 @@ def run_ticks(drive, out, z, istate, fstate, counters, phis, rows, fphis, frows,
     drive : (n, 3) commanded piezo voltages, V; out : (n, 3) pose [x, y, theta] at each tick's
     start (m, m, rad). phis/rows: (4, K+1, ...) transition matrices / functional rows at the
     coarse sub-points of a tick; fphis/frows: (4, M+1, ...) at the fine points of a coarse
-    interval; amat: (4, NZ, NZ) mode matrices; base: (3, NZ) rows of G x, G y, Q; evo/nevo:
-    evolving rows per class.
+    interval; amat: (4, nnz + 1, 3) the mode matrices' nonzeros ([c, 0, 0] = count, then
+    (row, col, value)); base: (3, NZ) rows of G x, G y, Q; evo/nevo: evolving rows per class.
     """
     k_sub = phis.shape[1] - 1
     ext = fpar[P_FEXTX] != 0.0 or fpar[P_FEXTY] != 0.0

@@ -43,16 +43,27 @@ at the tick end the body-frame displacement is turned into world x, y and theta 
 the world velocity kept continuous (the tangents therefore follow theta tick by tick; the error
 is of the order of the rotation within one tick, ~1e-6 rad, times the motion of that tick).
 In the body axes every mode is linear time-invariant once the sliding friction direction is
-held constant, so a step is one product with a precomputed matrix exponential. The direction
-of a sliding translation is held at the midpoint velocity direction of each sub-step
-(predictor-corrector, second order in the sub-step; straight slides, as in the symmetric moves,
-are exact). Stuck phases and rotation slides are exact.
-Events (breakaway, stop, reversal) are checked at ``substeps`` points per tick, bisected over
-16 fine points of the flagged sub-step, and located inside the fine cell on the Taylor series of
-the exact solution (as the 1-D plant). A stop in 2-D is where the velocity component along the
-held direction reaches zero; if the velocity there is not (nearly) zero the direction turned
-inside the step, and the slide goes on along the new direction (counted as ``turn``).
-Convergence in ``substeps`` is shown by ``benchmarks/planar_convergence.py``.
+held constant, so a step is one product with a precomputed matrix exponential: stuck phases and
+rotation slides are exact. A sliding translation is advanced sub-step by sub-step
+(``substeps`` per tick) with its friction direction held:
+
+* normally at the midpoint direction (predictor, then a corrector that only touches the friction
+  columns of the transition matrix): second order; a straight slide whose speed friction
+  changes little (< 10 % over the span) is advanced over several sub-steps in one product;
+* when slow (Fs h / (m |v|) > 1: close to a stop, or starting) by backward Euler in the
+  direction: the end velocity is linear in the held direction u, so u = v_end / |v_end| is a
+  small 2x2 (3x3) solve. A held start direction would amplify the velocity across the motion
+  there (friction acts on it like a damper of rate Fs / (m |v|)); backward Euler damps it.
+  No positive solution means friction stops the slide inside the step, and an end direction
+  against the start means a reversal inside the step: both are events.
+
+Events (breakaway, stop, reversal) are checked at the sub-step points, bisected over 16 fine
+points of the flagged sub-step, and located inside the fine cell on the Taylor series of the
+exact solution (as the 1-D plant). A stop in 2-D is where the velocity component along the held
+direction reaches zero; if the velocity there is not (nearly) zero (friction would not take it
+away within one fine cell) the direction turned inside the step, and the slide goes on along
+the new direction (counted as ``turn``). Convergence in ``substeps`` is shown by
+``benchmarks/planar_convergence.py``; ``work_counts`` tells where the time goes.
 """
 
 from __future__ import annotations
@@ -93,8 +104,8 @@ class PlanarPlant:
     ----------
     params : physical parameters (SI)
     fs_hz : tick rate, Hz (the drive is held constant over each tick)
-    substeps : sub-steps per tick (>= 1; None -> DEFAULT_SUBSTEPS): the event-monitoring
-        points and the step over which a sliding friction direction is held
+    substeps : sub-steps per tick (>= 1; None -> DEFAULT_SUBSTEPS = 8): the event-monitoring
+        points and the longest step over which a sliding friction direction is held
     ext_force_n : constant external force on the plate in world axes (x, y), N
     ext_moment_nm : constant external moment on the plate, N m (CCW positive)
     """
@@ -259,7 +270,14 @@ class PlanarPlant:
         self._rows = np.ascontiguousarray(event_rows(phis))
         self._fphis = np.ascontiguousarray(fphis)
         self._frows = np.ascontiguousarray(event_rows(fphis))
-        self._amat = np.ascontiguousarray(amat)
+        # nonzeros of the mode matrices: sparse[c, 0, 0] = count, sparse[c, e] = (row, col, value)
+        nnz = [np.count_nonzero(amat[c]) for c in range(4)]
+        sparse = np.zeros((4, max(nnz) + 1, 3))
+        for c in range(4):
+            r, k = np.nonzero(amat[c])
+            sparse[c, 0, 0] = len(r)
+            sparse[c, 1:len(r) + 1] = np.stack([r, k, amat[c][r, k]], axis=1)
+        self._amat = np.ascontiguousarray(sparse)
         self._base = np.ascontiguousarray(base)
         self._evo, self._nevo = evo, nevo
         self._fpar = fpar
