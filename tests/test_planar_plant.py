@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from idmbench.model.drive import codes_to_volts
+from idmbench.model.effects import EffectSet
 from idmbench.model.planar_drive import (PAIR_DIRECTIONS, ChannelSpec, PlanarDriveSpec, pair_move,
                                          planar_da_codes, rotation)
 from idmbench.model.planar_effects import (ContactPressure, LimitSurface, PlanarTilt,
@@ -203,6 +204,8 @@ def test_planar_effects_map_onto_params_and_load():
     with pytest.raises(ValueError, match="limit_surface.*unknown parameter"):
         planar_effects_from_dict({"limit_surface": {"x": 1}})
     assert LimitSurface().validate() and ContactPressure().validate() and PlanarTilt().validate()
+    # the same through the effect set's hook that the planar bench model calls
+    assert EffectSet(eff).planar_plant(P0) == (params, force, moment)
 
 
 def test_tilt_uphill_slows_a_pair_move():

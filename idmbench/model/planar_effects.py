@@ -3,7 +3,8 @@
 In the style of :mod:`idmbench.model.effects` (and built on its :class:`Effect` base: name,
 bounds, typical scale, ``validate``, ``with_params``): one small frozen dataclass per effect.
 A planar effect maps the planar parameters and the constant external load on the plate to the
-modified ones with :meth:`PlanarEffect.apply_planar`, so a planar profile's
+modified ones with :meth:`PlanarEffect.apply_planar` (the hook that
+:meth:`idmbench.model.effects.EffectSet.planar_plant` calls), so a planar profile's
 ``[effects.NAME]`` tables can be wired with :func:`planar_effects_from_dict` and
 :func:`apply_planar_effects`. The 1-D effects are untouched.
 
@@ -30,10 +31,11 @@ from idmbench.model.planar_params import PlanarParams
 class PlanarEffect(Effect):
     """Base of the planar effects (no 1-D plant or drive hooks)."""
 
-    def apply_planar(self, params: PlanarParams, load: dict) -> PlanarParams:
-        """Return modified params; may add to ``load["force_n"]`` ((x, y), N, world axes) and
-        ``load["moment_nm"]`` (N m, CCW positive)."""
-        return params
+    def apply_planar(self, params: PlanarParams, force: tuple[float, float],
+                     moment: float) -> tuple[PlanarParams, tuple[float, float], float]:
+        """(params, external force (x, y) N in world axes, external moment N m CCW) -> the same
+        with this effect applied."""
+        return params, force, moment
 
 
 @dataclass(frozen=True)
@@ -45,8 +47,8 @@ class LimitSurface(PlanarEffect):
     BOUNDS: ClassVar = {}
     SCALE: ClassVar = {}
 
-    def apply_planar(self, params, load):
-        return params.with_(friction="limit_surface")
+    def apply_planar(self, params, force, moment):
+        return params.with_(friction="limit_surface"), force, moment
 
 
 @dataclass(frozen=True)
@@ -59,8 +61,8 @@ class ContactPressure(PlanarEffect):
     SCALE: ClassVar = {"moment_factor": 0.1}
     moment_factor: float = 2.0 / 3.0
 
-    def apply_planar(self, params, load):
-        return params.with_(moment_factor=self.moment_factor)
+    def apply_planar(self, params, force, moment):
+        return params.with_(moment_factor=self.moment_factor), force, moment
 
 
 @dataclass(frozen=True)
@@ -80,11 +82,9 @@ class PlanarTilt(PlanarEffect):
         az = math.radians(self.azimuth_deg)
         return f * math.cos(az), f * math.sin(az)
 
-    def apply_planar(self, params, load):
+    def apply_planar(self, params, force, moment):
         fx, fy = self.force_n(params)
-        ox, oy = load.get("force_n", (0.0, 0.0))
-        load["force_n"] = (ox + fx, oy + fy)
-        return params
+        return params, (force[0] + fx, force[1] + fy), moment
 
 
 PLANAR_LIBRARY: dict[str, type[PlanarEffect]] = {
@@ -116,7 +116,7 @@ def planar_effects_from_dict(raw: dict) -> tuple[PlanarEffect, ...]:
 
 def apply_planar_effects(effects, params: PlanarParams) -> tuple[PlanarParams, tuple[float, float], float]:
     """(params, ext_force_n, ext_moment_nm) with the effects applied, for PlanarPlant(...)."""
-    load: dict = {}
-    for e in effects:
-        params = e.apply_planar(params, load)
-    return params, tuple(load.get("force_n", (0.0, 0.0))), float(load.get("moment_nm", 0.0))
+    force, moment = (0.0, 0.0), 0.0
+    for e in sorted(effects, key=lambda e: e.ORDER):
+        params, force, moment = e.apply_planar(params, force, moment)
+    return params, (float(force[0]), float(force[1])), float(moment)
