@@ -3,7 +3,9 @@
     python benchmarks/planar_plant_speed.py [--cycles 300] [--repeats 5] [--ref-ticks 40]
 
 Ticks/s: median over the repeats of PlanarPlant.reset() + run(drive) for each case (100 V,
-300 Hz, Table 3.1, default substeps); "x real time" divides by the bench's 20,000 ticks/s.
+300 Hz, Table 3.1, default substeps), by the wall clock and by this process's CPU time (the
+latter is what a loaded, shared machine still measures fairly); "x real time" divides the CPU
+figure by the bench's 20,000 ticks/s.
 The independent reference (tests/planar_reference.py, RK4 2.5 us with located events) is
 timed in the same run on the first --ref-ticks ticks of each case, for the ratio. First-call
 time: a fresh interpreter with an empty numba cache (compile) and with the cache (load).
@@ -67,30 +69,37 @@ def main() -> None:
     for name, (params, drive) in cases(args.cycles).items():
         plant = PlanarPlant(params)
         plant.run(drive[:8])
-        times = []
+        wall, cpu = [], []
         for _ in range(args.repeats):
             plant.reset()
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             plant.run(drive)
-            times.append(time.perf_counter() - t0)
-        tps = len(drive) / statistics.median(times)
+            wall.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
+        tps_wall = len(drive) / statistics.median(wall)
+        tps = len(drive) / statistics.median(cpu)
         ref = PlanarReference(params)
-        t0 = time.perf_counter()
+        c0 = time.process_time()
         ref.run(drive[:args.ref_ticks])
-        ref_tps = args.ref_ticks / (time.perf_counter() - t0)
-        rows.append({"case": name, "ticks": len(drive), "ticks_per_s": tps,
-                     "x_real_time": tps / FS_HZ, "us_per_tick": 1e6 / tps,
+        ref_tps = args.ref_ticks / (time.process_time() - c0)
+        w = plant.work_counts
+        rows.append({"case": name, "ticks": len(drive), "ticks_per_s_wall": tps_wall,
+                     "ticks_per_s_cpu": tps, "x_real_time": tps / FS_HZ, "us_per_tick": 1e6 / tps,
                      "switches_per_tick": plant.switch_count / len(drive),
-                     "reference_ticks_per_s": ref_tps, "ratio_to_reference": tps / ref_tps})
+                     "fine_intervals_per_tick": w["fine_intervals"] / len(drive),
+                     "cells_per_tick": w["cells"] / len(drive),
+                     "reference_ticks_per_s_cpu": ref_tps, "ratio_to_reference": tps / ref_tps})
 
     print(f"planar plant, {args.cycles} cycles per case, median of {args.repeats}; "
           f"reference on {args.ref_ticks} ticks\n")
-    print("| case | ticks/s | x real time | us/tick | switches/tick | reference ticks/s | x reference |")
-    print("|---|---:|---:|---:|---:|---:|---:|")
+    print("| case | ticks/s (CPU) | ticks/s (wall) | x real time | us/tick (CPU) | switches/tick "
+          "| fine intervals/tick | cells/tick | reference ticks/s (CPU) | x reference |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
-        print(f"| {r['case']} | {r['ticks_per_s']:,.0f} | {r['x_real_time']:.1f} | "
-              f"{r['us_per_tick']:.2f} | {r['switches_per_tick']:.2f} | "
-              f"{r['reference_ticks_per_s']:,.0f} | {r['ratio_to_reference']:,.0f} |")
+        print(f"| {r['case']} | {r['ticks_per_s_cpu']:,.0f} | {r['ticks_per_s_wall']:,.0f} | "
+              f"{r['x_real_time']:.1f} | {r['us_per_tick']:.2f} | {r['switches_per_tick']:.2f} | "
+              f"{r['fine_intervals_per_tick']:.2f} | {r['cells_per_tick']:.2f} | "
+              f"{r['reference_ticks_per_s_cpu']:,.1f} | {r['ratio_to_reference']:,.0f} |")
     print(f"\nfirst call, fresh interpreter: empty numba cache {build_cold + run_cold:.1f} s "
           f"(import+build {build_cold:.1f} s, compile+run {run_cold:.1f} s); "
           f"from cache {build_warm + run_warm:.2f} s")
