@@ -62,15 +62,20 @@ N_FSTATE = 8
 
 # counters
 C_TSTICK, C_TBREAK, C_TREV, C_RSTICK, C_RBREAK, C_RREV, C_TURN, C_CAPPED = 0, 1, 2, 3, 4, 5, 6, 7
-N_COUNTERS = 8
+# work counters (where the time goes): fine intervals, in-cell solutions, sliding steps
+C_FINE, C_CELL, C_SLIDE = 8, 9, 10
+N_COUNTERS = 11
 
 # fpar slots
 (P_FS, P_MS, P_REFF, P_H, P_TOL, P_FEXTX, P_FEXTY, P_MEXT, P_VSTOP, P_LAW, P_ISO,
- P_Q00, P_Q01, P_Q10, P_Q11, P_E0, P_E1, P_E2, P_TURN, P_TURN_SPAN) = range(20)
-N_FPAR = 20
+ P_Q00, P_Q01, P_Q10, P_Q11, P_E0, P_E1, P_E2, P_TURN, P_TURN_SPAN, P_MMIN) = range(21)
+N_FPAR = 21
 
 LAW_DECOUPLED, LAW_LIMIT = 0, 1
 MAX_SWITCHES_PER_TICK = 64
+SPAN_RHO = 0.1
+"""A straight slide is advanced over several sub-steps at once only while friction changes its
+speed by less than this fraction over the span (Fs span h / (m |v|))."""
 MAX_TERMS = 40
 
 _jit = njit(cache=True, _nrt=False)
@@ -96,7 +101,7 @@ def _bdot(base, e, z):
     return s
 
 
-@_jit
+@_jit_inline
 def _prop(phis, c, j, z, tmp, evo, nevo):
     """z <- Phi_c(j) z on the evolving rows only (held rows stay bitwise)."""
     n = nevo[c]
@@ -131,7 +136,7 @@ def _mode_class(istate):
 
 
 # ------------------------------------------------------------------------------ events
-@_jit
+@_jit_inline
 def _any_event(gx, gy, q, vx, vy, w, istate, fstate, fpar):
     """Is any event function of the current mode > 0 at these functional values?"""
     fs, ms = fpar[P_FS], fpar[P_MS]
@@ -157,7 +162,7 @@ def _any_event(gx, gy, q, vx, vy, w, istate, fstate, fpar):
     return rm * w < 0.0
 
 
-@_jit
+@_jit_inline
 def _event_rows(rows, c, q, z, istate, fstate, fpar):
     tm, rm = istate[S_TMODE], istate[S_RMODE]
     gx = gy = qq = vx = vy = w = 0.0
@@ -302,20 +307,23 @@ def _switch(kind, z, base, istate, fstate, fpar, counters):
 
 # ------------------------------------------------------------------------------ in-cell solution
 @_jit
-def _taylor(amat, c, z, terms, nterms, evo, nevo):
-    """terms[n] = n-th Taylor coefficient of z(s) about s = 0 in class c (held rows: constant)."""
+def _taylor(sparse, c, z, terms, nterms, evo, nevo):
+    """terms[n] = n-th Taylor coefficient of z(s) about s = 0 in class c (held rows: constant).
+
+    ``sparse`` (see run_ticks) lists the nonzeros of the mode matrix: about a third of the
+    dense evolving rows."""
+    nnz = int(sparse[c, 0, 0])
     for k in range(NZ):
         terms[0, k] = z[k]
     for n in range(1, nterms + 1):
         for k in range(NZ):
             terms[n, k] = 0.0
+        for e in range(1, nnz + 1):
+            r = int(sparse[c, e, 0])
+            terms[n, r] += sparse[c, e, 2] * terms[n - 1, int(sparse[c, e, 1])]
         inv = _INV[n]
         for a in range(nevo[c]):
-            r = evo[c, a]
-            s = 0.0
-            for k in range(NZ):
-                s += amat[c, r, k] * terms[n - 1, k]
-            terms[n, r] = s * inv
+            terms[n, evo[c, a]] *= inv
 
 
 @_jit
@@ -426,6 +434,7 @@ def _resolve_cell(z, length, amat, base, istate, fstate, fpar, nterms, terms, co
     """Advance z by `length` (at most a fine cell), locating and applying every switch in it."""
     tol = fpar[P_TOL]
     rem = length
+    counters[C_CELL] += 1
     while True:
         c = _mode_class(istate)
         _taylor(amat, c, z, terms, nterms, evo, nevo)
@@ -473,19 +482,127 @@ def _slide_dir_from_velocity(z, fstate, fpar):
 
 
 @_jit
-def _pc_step(ph, jj, z, zp, base, istate, fstate, fpar, evo, nevo, turn_max, nsw):
-    """One step of a sliding translation over the interval of ``ph[:, jj]``, the friction
-    direction held at the midpoint direction (predictor-corrector, second order).
+def _implicit_dir(ph, c, jj, zp, fstate, fpar):
+    """Friction direction of a backward-Euler step: u along the velocity at the step end.
+
+    zp holds the step end without friction. With the end velocity linear in u,
+    nu(h) = nu_nf + Bm u (Bm: response to the friction direction, from the slot columns of the
+    transition matrix), u = nu(h) / |nu(h)| means (s - Bm) u = nu_nf, |u| = 1, s = |nu(h)| > 0.
+    Writes u to fstate; returns s (<= 0: the slide stops within the step)."""
+    lim = fpar[P_LAW] == LAW_LIMIT
+    fs, reff = fpar[P_FS], fpar[P_REFF]
+    # nu rows: vx, vy (and R_eff omega); columns: friction direction components
+    b00 = -fs * ph[c, jj, IVX, IFX]
+    b01 = -fs * ph[c, jj, IVX, IFY]
+    b10 = -fs * ph[c, jj, IVY, IFX]
+    b11 = -fs * ph[c, jj, IVY, IFY]
+    n0, n1 = zp[IVX], zp[IVY]
+    b02 = b12 = b20 = b21 = 0.0
+    b22 = -1.0
+    n2 = 0.0
+    if lim:
+        b02 = -fs * reff * ph[c, jj, IVX, IMO]
+        b12 = -fs * reff * ph[c, jj, IVY, IMO]
+        b20 = -fs * reff * ph[c, jj, IW, IFX]
+        b21 = -fs * reff * ph[c, jj, IW, IFY]
+        b22 = -fs * reff * reff * ph[c, jj, IW, IMO]
+        n2 = reff * zp[IW]
+    s = 0.0
+    u0 = u1 = u2 = 0.0
+    for it in range(60):
+        # solve (s I - Bm) u = nu_nf (3x3 by Cramer; the 2-D case has a decoupled third row)
+        a00, a01, a02 = s - b00, -b01, -b02
+        a10, a11, a12 = -b10, s - b11, -b12
+        a20, a21, a22 = -b20, -b21, s - b22
+        c00 = a11 * a22 - a12 * a21
+        c01 = a12 * a20 - a10 * a22
+        c02 = a10 * a21 - a11 * a20
+        det = a00 * c00 + a01 * c01 + a02 * c02
+        inv = 1.0 / det
+        # inverse = adjugate / det
+        i00, i01, i02 = c00 * inv, (a02 * a21 - a01 * a22) * inv, (a01 * a12 - a02 * a11) * inv
+        i10, i11, i12 = c01 * inv, (a00 * a22 - a02 * a20) * inv, (a02 * a10 - a00 * a12) * inv
+        i20, i21, i22 = c02 * inv, (a01 * a20 - a00 * a21) * inv, (a00 * a11 - a01 * a10) * inv
+        u0 = i00 * n0 + i01 * n1 + i02 * n2
+        u1 = i10 * n0 + i11 * n1 + i12 * n2
+        u2 = i20 * n0 + i21 * n1 + i22 * n2
+        f = u0 * u0 + u1 * u1 + u2 * u2 - 1.0
+        if it == 0 and f <= 0.0:
+            break  # even s = 0 leaves |u| <= 1: friction stops the slide within the step
+        # f'(s) = -2 u . (s - Bm)^-1 u (Newton from s = 0: f is convex and decreasing)
+        w0 = i00 * u0 + i01 * u1 + i02 * u2
+        w1 = i10 * u0 + i11 * u1 + i12 * u2
+        w2 = i20 * u0 + i21 * u1 + i22 * u2
+        df = -2.0 * (u0 * w0 + u1 * w1 + u2 * w2)
+        if not (df < 0.0):
+            break
+        step = f / df
+        s -= step
+        if abs(step) <= 1e-15 * s:
+            break
+    n = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+    if not (n > 0.0):
+        return 0.0
+    fstate[F_U0], fstate[F_U1], fstate[F_U2] = u0 / n, u1 / n, u2 / n
+    return s
+
+
+@_jit
+def _reslot(ph, c, jj, z, zp, istate, fstate, fpar, evo, nevo):
+    """New friction slots in z (from fstate's direction); zp = Phi z updated for the change by
+    the slot columns only (the state is linear in the slots: no new full product)."""
+    ox, oy, om = z[IFX], z[IFY], z[IMO]
+    _set_slots(z, istate, fstate, fpar)
+    dx, dy, dm = z[IFX] - ox, z[IFY] - oy, z[IMO] - om
+    for a in range(nevo[c]):
+        r = evo[c, a]
+        zp[r] += ph[c, jj, r, IFX] * dx + ph[c, jj, r, IFY] * dy + ph[c, jj, r, IMO] * dm
+    zp[IFX], zp[IFY], zp[IMO] = z[IFX], z[IFY], z[IMO]
+
+
+@_jit
+def _pc_step(ph, jj, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn_max, nsw,
+             implicit_ok=True):
+    """One step of a sliding translation over the interval of ``ph[:, jj]`` (length hstep).
+
+    Non-stiff (Fs hstep / (m |v|) < 1): the friction direction held at the midpoint
+    direction (predictor-corrector, second order). Stiff (slow, close to a stop or a start):
+    backward Euler in the direction (:func:`_implicit_dir`), which damps the component across
+    the motion as friction does instead of letting a held direction amplify it.
 
     Returns 0: z advanced; 1: an event at the step end (z unchanged, the direction used held);
-    2: the direction turns by more than ``turn_max`` (|u1 - u0|) over the step (z unchanged).
+    2: the direction turns by more than ``turn_max`` (|u1 - u0|) over the step, or the step is
+    stiff and ``implicit_ok`` is False (z unchanged).
     """
     lim = fpar[P_LAW] == LAW_LIMIT
-    _slide_dir_from_velocity(z, fstate, fpar)
-    _set_slots(z, istate, fstate, fpar)
+    sp0 = _slide_dir_from_velocity(z, fstate, fpar)
     c = _mode_class(istate)
-    _prop_to(ph, c, jj, z, zp, evo, nevo)
     check = nsw < MAX_SWITCHES_PER_TICK
+    if not implicit_ok and sp0 * fpar[P_MMIN] * SPAN_RHO < fpar[P_FS] * hstep:
+        return 2  # a multi-step span only where friction changes the speed little
+    if sp0 * fpar[P_MMIN] < fpar[P_FS] * hstep:
+        u0, u1, u2 = fstate[F_U0], fstate[F_U1], fstate[F_U2]
+        fstate[F_U0] = fstate[F_U1] = fstate[F_U2] = 0.0
+        _set_slots(z, istate, fstate, fpar)  # no friction: the end state nu_nf
+        _prop_to(ph, c, jj, z, zp, evo, nevo)
+        sres = _implicit_dir(ph, c, jj, zp, fstate, fpar)
+        # a slide that reverses inside the step (the end direction against the start) is an
+        # event to locate, not a backward-Euler step
+        back = sp0 > 0.0 and (fstate[F_U0] * u0 + fstate[F_U1] * u1 + fstate[F_U2] * u2) < 0.5
+        if not (sres > 0.0) or back:
+            fstate[F_U0], fstate[F_U1], fstate[F_U2] = u0, u1, u2
+            if fstate[F_U0] == 0.0 and fstate[F_U1] == 0.0 and fstate[F_U2] == 0.0:
+                _slide_dir_from_velocity(zp, fstate, fpar)
+            _set_slots(z, istate, fstate, fpar)
+            return 1
+        _reslot(ph, c, jj, z, zp, istate, fstate, fpar, evo, nevo)
+        if check and _event_state(base, zp, istate, fstate, fpar):
+            return 1
+        for k in range(NZ):
+            z[k] = zp[k]
+        return 0
+    _set_slots(z, istate, fstate, fpar)
+    _prop_to(ph, c, jj, z, zp, evo, nevo)
     if check and _event_state(base, zp, istate, fstate, fpar):
         return 1
     n0, n1 = zp[IVX], zp[IVY]
@@ -497,12 +614,11 @@ def _pc_step(ph, jj, z, zp, base, istate, fstate, fpar, evo, nevo, turn_max, nsw
         turn2 = e0 * e0 + e1 * e1 + e2 * e2
         if turn2 > turn_max * turn_max:
             return 2
-        if turn2 > 1e-24:
+        if turn2 > 0.0:
             m0, m1, m2 = u0 + n0 / sp, u1 + n1 / sp, u2 + n2 / sp
             mn = math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
             fstate[F_U0], fstate[F_U1], fstate[F_U2] = m0 / mn, m1 / mn, m2 / mn
-            _set_slots(z, istate, fstate, fpar)
-            _prop_to(ph, c, jj, z, zp, evo, nevo)
+            _reslot(ph, c, jj, z, zp, istate, fstate, fpar, evo, nevo)
             if check and _event_state(base, zp, istate, fstate, fpar):
                 return 1
     for k in range(NZ):
@@ -511,28 +627,40 @@ def _pc_step(ph, jj, z, zp, base, istate, fstate, fpar, evo, nevo, turn_max, nsw
 
 
 @_jit
-def _slide_advance(ph, rows, nmax, z, zp, base, istate, fstate, fpar, evo, nevo, turn1, nsw):
+def _slide_advance(ph, rows, nmax, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn1, nsw,
+                   stiff_span=False):
     """Advance a sliding translation by as many steps of ``ph`` (at most nmax) as possible in
     one product: up to the step before the first point where an event shows (scanned on the
     precomputed rows, the direction held), provided the direction turns by at most P_TURN_SPAN
     over it; else a single step if it turns by at most turn1. Returns the steps advanced (0: an
     event, or a fast turn, within the next step)."""
-    _slide_dir_from_velocity(z, fstate, fpar)
+    sp0 = _slide_dir_from_velocity(z, fstate, fpar)
     _set_slots(z, istate, fstate, fpar)
     c = _mode_class(istate)
+    # steps that stay non-stiff over a span (no span at all if even one step is stiff)
+    lim_steps = SPAN_RHO * sp0 * fpar[P_MMIN] / (fpar[P_FS] * hstep)
+    nscan = nmax if lim_steps >= nmax else int(lim_steps)
+    implicit_span = False
+    if nscan <= 1 and stiff_span and nmax > 1:
+        nscan, implicit_span = nmax, True  # a slow slide: backward Euler over the span
+    if nscan <= 1:
+        if _pc_step(ph, 1, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn1, nsw) == 0:
+            return 1
+        return 0
     found = 0
     if nsw < MAX_SWITCHES_PER_TICK:
-        for q in range(1, nmax + 1):
+        for q in range(1, nscan + 1):
             if _event_rows(rows, c, q, z, istate, fstate, fpar):
                 found = q
                 break
+    nmax = nscan
     span = found - 1 if found > 0 else nmax
     if span > 1:
-        if _pc_step(ph, span, z, zp, base, istate, fstate, fpar, evo, nevo, fpar[P_TURN_SPAN],
-                    nsw) == 0:
+        if _pc_step(ph, span, span * hstep, z, zp, base, istate, fstate, fpar, evo, nevo,
+                    fpar[P_TURN_SPAN], nsw, implicit_span) == 0:
             return span
     if span >= 1:
-        if _pc_step(ph, 1, z, zp, base, istate, fstate, fpar, evo, nevo, turn1, nsw) == 0:
+        if _pc_step(ph, 1, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn1, nsw) == 0:
             return 1
     return 0
 
@@ -546,10 +674,11 @@ def _fine_interval(z, fphis, frows, amat, base, istate, fstate, fpar, nterms, te
     n_fine = fphis.shape[1] - 1
     hf = fpar[P_H] / n_fine
     m = 0
+    counters[C_FINE] += 1
     while m < n_fine:
         if istate[S_TMODE] == 1:
-            n = _slide_advance(fphis, frows, n_fine - m, z, zp, base, istate, fstate, fpar, evo,
-                               nevo, 1e300, nsw)
+            n = _slide_advance(fphis, frows, n_fine - m, hf, z, zp, base, istate, fstate, fpar,
+                               evo, nevo, 1e300, nsw, True)
             if n == 0:
                 nsw = _resolve_cell(z, hf, amat, base, istate, fstate, fpar, nterms, terms, coefs,
                                     kinds, evo, nevo, counters, nsw)
@@ -585,8 +714,8 @@ def run_ticks(drive, out, z, istate, fstate, counters, phis, rows, fphis, frows,
     drive : (n, 3) commanded piezo voltages, V; out : (n, 3) pose [x, y, theta] at each tick's
     start (m, m, rad). phis/rows: (4, K+1, ...) transition matrices / functional rows at the
     coarse sub-points of a tick; fphis/frows: (4, M+1, ...) at the fine points of a coarse
-    interval; amat: (4, NZ, NZ) mode matrices; base: (3, NZ) rows of G x, G y, Q; evo/nevo:
-    evolving rows per class.
+    interval; amat: (4, nnz + 1, 3) the mode matrices' nonzeros ([c, 0, 0] = count, then
+    (row, col, value)); base: (3, NZ) rows of G x, G y, Q; evo/nevo: evolving rows per class.
     """
     k_sub = phis.shape[1] - 1
     ext = fpar[P_FEXTX] != 0.0 or fpar[P_FEXTY] != 0.0
@@ -623,8 +752,9 @@ def run_ticks(drive, out, z, istate, fstate, counters, phis, rows, fphis, frows,
         j = 0
         while j < k_sub:
             if istate[S_TMODE] == 1:
-                n = _slide_advance(phis, rows, k_sub - j, z, zp, base, istate, fstate, fpar, evo,
-                                   nevo, fpar[P_TURN], nsw)
+                counters[C_SLIDE] += 1
+                n = _slide_advance(phis, rows, k_sub - j, fpar[P_H], z, zp, base, istate, fstate,
+                                   fpar, evo, nevo, fpar[P_TURN], nsw)
                 if n == 0:
                     nsw = _fine_interval(z, fphis, frows, amat, base, istate, fstate, fpar, nterms,
                                          terms, coefs, kinds, evo, nevo, tmp, zp, counters, nsw)
