@@ -87,7 +87,9 @@ def test_planar_summary_of_a_pair_move(tmp_path):
     obj = json.loads(r.stdout)
     mean = obj["per_cycle"]["mean"]
     assert mean["dy_m"] > 0.3e-6 and abs(mean["dx_m"]) < 1e-3 * mean["dy_m"]
-    assert abs(obj["direction_deg"] - 90.0) < 0.1 and abs(mean["dtheta_rad"]) < 1e-9
+    # theta is read to one count over the 80 mm baseline (62 nrad): a mean per cycle under 1e-7 rad
+    # is no measured rotation
+    assert abs(obj["direction_deg"] - 90.0) < 0.1 and abs(mean["dtheta_rad"]) < 1e-7
     assert len(obj["pattern"]) == 3 and obj["first_cycle"]["dy_m"] > 0
     assert (tmp_path / "p.png").stat().st_size > 10_000
 

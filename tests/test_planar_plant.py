@@ -199,7 +199,7 @@ def test_planar_effects_map_onto_params_and_load():
     assert apply_planar_effects((), P0) == (P0, (0.0, 0.0), 0.0)
     with pytest.raises(ValueError, match="contact_pressure.*moment_factor: 0.5 outside"):
         planar_effects_from_dict({"contact_pressure": {"moment_factor": 0.5}})
-    with pytest.raises(ValueError, match="unknown planar effect"):
+    with pytest.raises(ValueError, match="unknown effect"):
         planar_effects_from_dict({"tilt": {"angle_deg": 1}})
     with pytest.raises(ValueError, match="limit_surface.*unknown parameter"):
         planar_effects_from_dict({"limit_surface": {"x": 1}})

@@ -32,3 +32,22 @@ def test_malformed_profile_names_the_key(text, key):
     with pytest.raises(ProfileError) as e:
         parse_profile(text)
     assert key in str(e.value)
+
+
+@pytest.mark.parametrize("text,msg", [
+    ('[stage]\nkind = "planar"\n[effects.tilt]\nangle_deg = 0.5\n', "acts on the linear bench's slider"),
+    ('[effects.planar_tilt]\nangle_deg = 0.5\n', "acts on the planar stage"),
+    ('[camera]\nwidth = 256\n', "only for a planar stage"),
+    ('[stage]\nkind = "spherical"\n', "[stage] kind: must be one of linear, planar"),
+    ('[stage]\nkind = "planar"\n[planar]\nk = [1e7, 1e7]\n', "[planar] k"),
+])
+def test_stage_mismatches_are_refused_naming_the_table(text, msg):
+    with pytest.raises(ProfileError) as err:
+        parse_profile(text)
+    assert msg in str(err.value)
+
+
+def test_a_planar_profile_takes_planar_effects_and_drive_effects():
+    prof = parse_profile('[stage]\nkind = "planar"\n[effects.planar_tilt]\nangle_deg = 0.5\n[effects.creep]\nrate = 0.02\n')
+    params, force, moment = prof.effects.planar_plant(prof.planar)
+    assert prof.is_planar and abs(force[0]) + abs(force[1]) > 0 and moment == 0.0

@@ -410,14 +410,13 @@ class EffectSet:
         """The planar stage's plant with the effects applied: (PlanarParams, ext force (fx, fy) N,
         ext moment N m). Planar effects define ``apply_planar(params, force, moment)``; drive effects
         act per channel (:meth:`drive_operator`); an effect of the 1-D slider or sensor is refused."""
-        force, moment = (0.0, 0.0), 0.0
-        for e in sorted(self.effects, key=lambda e: e.ORDER):
-            apply = getattr(e, "apply_planar", None)
-            if apply is not None:
-                params, force, moment = apply(params, force, moment)
-            elif type(e).apply_plant is not Effect.apply_plant or type(e).sensor_operator is not Effect.sensor_operator:
+        from idmbench.model.planar_effects import apply_planar_effects
+
+        for e in self.effects:
+            if not hasattr(e, "apply_planar") and (type(e).apply_plant is not Effect.apply_plant
+                                                   or type(e).sensor_operator is not Effect.sensor_operator):
                 raise ValueError(f"[effects.{e.name}] acts on the linear bench's slider or laser, not on the planar stage")
-        return params, force, moment
+        return apply_planar_effects([e for e in self.effects if hasattr(e, "apply_planar")], params)
 
     def drive_operator(self) -> DriveOperator | None:
         ops = [op for e in sorted(self.effects, key=lambda e: e.ORDER) if (op := e.operator()) is not None]
@@ -431,13 +430,23 @@ class EffectSet:
         return {e.name: e.params for e in self.effects}
 
 
-def effects_from_dict(raw: dict) -> EffectSet:
-    """``{"tilt": {"angle_deg": 0.5}, ...}`` (the [effects] table) -> EffectSet; ValueError names the key."""
+def known_effects() -> dict[str, type[Effect]]:
+    """Every effect a profile may name: the library, the extras, the planar stage's."""
+    from idmbench.model.planar_effects import PLANAR_LIBRARY  # that module builds on this one
+
+    return {**LIBRARY, **EXTRAS, **PLANAR_LIBRARY}
+
+
+def effects_from_dict(raw: dict, library: dict[str, type[Effect]] | None = None) -> EffectSet:
+    """``{"tilt": {"angle_deg": 0.5}, ...}`` (the [effects] table) -> EffectSet; ValueError names the key.
+
+    ``library``: the effects allowed (default :func:`known_effects`)."""
+    library = known_effects() if library is None else library
     out = []
     for name, params in raw.items():
-        cls = LIBRARY.get(name) or EXTRAS.get(name)
+        cls = library.get(name)
         if cls is None:
-            raise ValueError(f"[effects] {name}: unknown effect (known: {', '.join([*LIBRARY, *EXTRAS])})")
+            raise ValueError(f"[effects] {name}: unknown effect (known: {', '.join(library)})")
         if not isinstance(params, dict):
             raise ValueError(f"[effects] {name}: must be a table of parameters")
         known = cls.param_names()

@@ -23,7 +23,7 @@ import math
 from dataclasses import dataclass
 from typing import ClassVar
 
-from idmbench.model.effects import Effect
+from idmbench.model.effects import Effect, effects_from_dict
 from idmbench.model.planar_params import PlanarParams
 
 
@@ -94,24 +94,7 @@ PLANAR_LIBRARY: dict[str, type[PlanarEffect]] = {
 
 def planar_effects_from_dict(raw: dict) -> tuple[PlanarEffect, ...]:
     """``{"planar_tilt": {"angle_deg": 0.5}, ...}`` -> effects; ValueError names the key."""
-    out = []
-    for name, params in raw.items():
-        cls = PLANAR_LIBRARY.get(name)
-        if cls is None:
-            raise ValueError(f"[effects] {name}: unknown planar effect (known: {', '.join(PLANAR_LIBRARY)})")
-        if not isinstance(params, dict):
-            raise ValueError(f"[effects] {name}: must be a table of parameters")
-        known = cls.param_names()
-        for k, v in params.items():
-            if k not in known:
-                raise ValueError(f"[effects.{name}] {k}: unknown parameter (known: {', '.join(known) or 'none'})")
-            if not isinstance(v, (int, float)) or isinstance(v, bool):
-                raise ValueError(f"[effects.{name}] {k}: must be a number, got {v!r}")
-        try:
-            out.append(cls(**{k: float(v) for k, v in params.items()}).validate())
-        except ValueError as exc:
-            raise ValueError(f"[effects.{name}] {exc}") from None
-    return tuple(out)
+    return effects_from_dict(raw, PLANAR_LIBRARY).effects
 
 
 def apply_planar_effects(effects, params: PlanarParams) -> tuple[PlanarParams, tuple[float, float], float]:

@@ -202,6 +202,15 @@ def parse_profile(text: str, source: str = "<string>") -> DeviceProfile:
             parts["camera"] = CameraConfig.from_dict(doc["camera"])
         except ValueError as exc:
             raise ProfileError(_table_message("camera", exc)) from None
+    if kind == "planar":
+        try:
+            effects.planar_plant(parts["planar"])
+        except ValueError as exc:
+            raise ProfileError(str(exc)) from None
+    else:
+        for e in effects:
+            if hasattr(e, "apply_planar"):
+                raise ProfileError(f"[effects.{e.name}] acts on the planar stage (add [stage] kind = \"planar\")")
     s, d, f = parts["sensor"], parts["device"], parts["faults"]
     if f.beam_block_axis not in AXES:
         raise ProfileError(f"[faults] beam_block_axis: must be one of {', '.join(AXES)}, got {f.beam_block_axis!r}")
