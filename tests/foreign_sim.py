@@ -610,3 +610,35 @@ def cycle_steps(x: np.ndarray, freq_hz: float, cycles: int, at_phase: float = 0.
     period = fs_hz / freq_hz
     marks = np.array([int(math.ceil(j * period + at_phase * period - 1e-9)) for j in range(cycles)])
     return np.diff(np.asarray(x)[np.minimum(marks, len(x) - 1)])
+
+
+# the set a new user tried in issue 12 (10 recordings): forward and backward sawtooths at 100 V and
+# 60 V, 300 Hz and 1 kHz, a long forward-then-back travel, a piezo-rig step and two triangles
+USER_PLAN = [
+    ("rig-step", "piezo", "square", 100, 4, 0.5, 1, 0),
+    ("rig-triangle-100V", "piezo", "triangle", 100, 20, 0.5, 3, 0),
+    ("rig-triangle-50V", "piezo", "triangle", 50, 40, 0.5, 4, 0),
+    ("fwd-100V-300Hz", "idm", "sawtooth", 100, 300, 0.95, 40, 0.005),
+    ("bwd-100V-300Hz", "idm", "sawtooth", 100, 300, 0.05, 40, 0.005),
+    ("fwd-60V-300Hz", "idm", "sawtooth", 60, 300, 0.95, 40, 0.005),
+    ("bwd-60V-300Hz", "idm", "sawtooth", 60, 300, 0.05, 40, 0.005),
+    ("fwd-100V-1000Hz", "idm", "sawtooth", 100, 1000, 0.95, 80, 0.005),
+    ("bwd-100V-1000Hz", "idm", "sawtooth", 100, 1000, 0.05, 80, 0.005),
+    ("long-fwd-then-bwd", "idm", "fwdbwd", 100, 600, 0.95, 150, 0.005),
+]
+
+
+def user_set(bench: ForeignBench) -> list[Recording]:
+    """USER_PLAN simulated on ``bench`` (the long run: ``cycles`` forward, then as many backward)."""
+    recs = []
+    for name, setup, wave, amp, freq, duty, cycles, hold in USER_PLAN:
+        if wave == "fwdbwd":
+            codes = np.concatenate([drive_codes("sawtooth", amp, freq, duty, cycles, 0.0),
+                                    drive_codes("sawtooth", amp, freq, 1.0 - duty, cycles, hold)])
+            meta = {"wave": "table", "hold_s": float(hold)}
+        else:
+            codes = drive_codes(wave, amp, freq, duty, cycles, hold)
+            meta = {"wave": wave, "amp_v": float(amp), "freq_hz": float(freq), "duty": float(duty),
+                    "cycles": cycles, "hold_s": float(hold)}
+        recs.append(record(bench, setup, codes, {"name": name, **meta}))
+    return recs

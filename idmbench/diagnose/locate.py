@@ -159,25 +159,67 @@ def describe(p: Prepared, r: np.ndarray, floor: float) -> dict | None:
     return {"recording": p.name, "t_start_s": span[0], "t_end_s": span[1], "what": "; ".join(x for x in parts if x)}
 
 
-def foreign_rhythm(p: Prepared, r: np.ndarray, t: RecordingTraits) -> str:
-    """A residual that oscillates at a frequency of its own (not a harmonic of the drive)."""
+PEAK_MIN_CYCLES = 8
+"""A line needs at least this many periods inside the recording: fewer cannot be told from a trend
+(a drift after a voltage change, or the rise and fall of a forward-then-back run, leaves a few
+broad humps that a quadratic detrend does not remove)."""
+PEAK_FALSE_ALARM = 1e-3
+"""Chance that noise alone puts one bin of the whole spectrum above the detection threshold."""
+PEAK_MIN_SHARE = 0.05
+"""... and the line must carry at least this share of the (detrended) residual's power."""
+
+
+def spectral_peak(r: np.ndarray, fs_hz: float) -> tuple[float, float, float] | None:
+    """The strongest line of the residual that stands out of its local spectral floor.
+
+    The residual is detrended first (a quadratic over the whole recording: a slow drift is a
+    trend, not a frequency). The periodogram (Hann window) of noise is exponentially
+    distributed about the local mean level, which the median of the neighbouring bins on
+    either side estimates robustly (median = mean ln 2; the higher side counts: on a red
+    spectrum, the tail of a trend, the lower-frequency side is higher and a bump is no line);
+    a bin is a line when it exceeds that level by ln(bins / false alarm), so noise alone passes
+    with probability PEAK_FALSE_ALARM over the whole spectrum. Returns (frequency Hz, ratio to
+    the local floor, share of the power) or None.
+    """
     n = len(r)
     if n < 400:
-        return ""
-    spec = np.abs(np.fft.rfft((r - r.mean()) * np.hanning(n))) ** 2
-    spec[0] = 0.0
-    k = int(np.argmax(spec))
-    if k < 1 or k >= len(spec) - 1 or spec[k] < 0.3 * spec.sum():
-        return ""
+        return None
+    t = np.linspace(-1.0, 1.0, n)
+    detr = r - np.polyval(np.polyfit(t, r, 2), t)
+    spec = np.abs(np.fft.rfft(detr * np.hanning(n))) ** 2
+    nb = len(spec)
+    if nb < PEAK_MIN_CYCLES + 50:
+        return None
+    k = PEAK_MIN_CYCLES + int(np.argmax(spec[PEAK_MIN_CYCLES:]))  # lower bins: trends
+    if k >= nb - 1 or spec[k] <= 0.0:
+        return None
+    left, right = spec[max(2, k - 40):k - 2], spec[k + 3:k + 43]
+    if len(left) < 3 or len(right) < 3:
+        return None
+    level = max(float(np.median(left)), float(np.median(right))) / math.log(2.0)
+    ratio = float(spec[k] / level) if level > 0 else math.inf
+    share = float(spec[k - 2:k + 3].sum() / spec.sum())
+    if ratio < math.log(nb / PEAK_FALSE_ALARM) or share < PEAK_MIN_SHARE:
+        return None
     a, b, c = spec[k - 1], spec[k], spec[k + 1]
     shift = 0.5 * (a - c) / (a - 2 * b + c) if (a - 2 * b + c) != 0 else 0.0
-    f = (k + shift) * p.fs_hz / n
+    return (k + shift) * fs_hz / n, ratio, share
+
+
+def foreign_rhythm(p: Prepared, r: np.ndarray, t: RecordingTraits) -> str:
+    """A residual that oscillates at a frequency of its own (not a harmonic of the drive), only
+    where the residual spectrum has a real line (:func:`spectral_peak`)."""
+    peak = spectral_peak(r, p.fs_hz)
+    if peak is None:
+        return ""
+    f, ratio, share = peak
     if t.freq_hz:
         h = f / t.freq_hz
         if abs(h - round(h)) < 0.1 and round(h) >= 1:
             return f"the residual repeats at {f:.1f} Hz, harmonic {round(h)} of the drive"
-    return (f"the residual oscillates at {f:.1f} Hz, which is not a harmonic of the drive: a disturbance "
-            f"from outside the drive chain (vibration, pickup, air)")
+    return (f"the residual oscillates at {f:.1f} Hz ({ratio:.0f}x the local spectral floor, {share:.0%} of its "
+            f"power), which is not a harmonic of the drive: a disturbance from outside the drive chain "
+            f"(vibration, pickup, air)")
 
 
 def _piezo_where(p: Prepared, r: np.ndarray) -> str:
