@@ -19,9 +19,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
-from scipy.optimize import minimize_scalar
-
-from idmbench.diagnose import locate
+from idmbench.diagnose import locate, search
 from idmbench.diagnose.fitting import Fit, Problem, fit
 from idmbench.ident._blas import single_threaded_blas
 from idmbench.ident.errors import IdentificationError
@@ -46,23 +44,6 @@ ACF_LAG = 400
 
 SLIDER_EFFECTS = {"tilt", "asymmetric_friction", "stribeck", "viscous_friction", "cable_spring"}
 """Effects that act on the slider only: recordings of the piezo rig alone cannot show them."""
-
-# Starting points of each candidate's fit, tried at the nominal parameters (one simulation
-# each); the local fit starts from the best. The stick-slip cost is rugged in some parameters
-# (the amplifier corner, the slew rate) and a single start can end in a local minimum.
-GRID = {
-    "tilt": ("angle_deg", (-1.0, -0.4, -0.15, 0.0, 0.15, 0.4, 1.0)),
-    "asymmetric_friction": ("asymmetry", (-0.06, -0.025, -0.01, 0.0, 0.01, 0.025, 0.06)),
-    "stribeck": ("static_excess", (0.05, 0.15, 0.3, 0.5, 0.8)),
-    "viscous_friction": ("b_n_s_per_m", (5.0, 20.0, 60.0, 200.0)),
-    "cable_spring": ("k_n_per_m", (200.0, 1000.0, 3000.0, 10000.0)),
-    "amp_bandwidth": ("cutoff_hz", (800.0, 1200.0, 1800.0, 2600.0, 3800.0, 5500.0, 8000.0)),
-    "amp_slew_rate": ("slew_v_per_s", (5e4, 1e5, 2e5, 4e5, 8e5, 1.6e6, 3.2e6)),
-    "hysteresis": ("width", (0.02, 0.06, 0.12, 0.2)),
-    "creep": ("rate", (0.003, 0.01, 0.02, 0.04)),
-    "piezo_nonlinearity": ("bow", (-0.08, -0.04, -0.015, 0.0, 0.015, 0.04, 0.08)),
-}
-
 
 @dataclass
 class Candidate:
@@ -171,7 +152,7 @@ def _diagnose(recordings, model, progress, library) -> Diagnosis:
     r0 = [problem.residual(j, start, EffectSet()) for j in range(len(preps))]
     # each recording weighs the same however badly the start misses it (see fitting.fit)
     weights = [1.0 / max(float(np.sqrt(np.mean(r * r))), floor) / math.sqrt(len(r)) for r in r0]
-    nominal = fit(problem, start, (), nominal_free, weights=weights)
+    rig_params, nominal = _nominal_refit(problem, start, nominal_free, weights)
     if not has_rig:
         warnings.append("no piezo-rig recordings: k, c, d stay at the model's values")
     for p, s in zip(preps, starts):
@@ -195,7 +176,7 @@ def _diagnose(recordings, model, progress, library) -> Diagnosis:
     # 5. candidates, each with the nominal parameters refitted alongside
     bic0 = _bic(nominal, n_eff, len(nominal_free), weights)
     names = [n for n in library if has_idm or n not in SLIDER_EFFECTS]  # the rig alone cannot see slider effects
-    job = _CandidateJob(problem, start, nominal.params, nominal_free, weights, has_rig, has_idm)
+    job = _CandidateJob(problem, rig_params, nominal.params, nominal_free, weights, has_rig, has_idm)
     candidates: list[Candidate] = []
     for i, (name, f) in enumerate(_map_candidates(job, names)):
         tick(f"candidate {name}", 1 + i)
@@ -224,26 +205,35 @@ def _diagnose(recordings, model, progress, library) -> Diagnosis:
     return Diagnosis(verdict, floor, nominal, final, preps, candidates, selected, locations, patterns, n_eff, warnings)
 
 
-def _cost(problem: Problem, params: PlantParams, effect: Effect, weights: list[float]) -> float:
-    es = EffectSet((effect,))
-    return sum(float(np.sum((w * problem.residual(j, params, es)) ** 2)) for j, w in enumerate(weights))
+def _rig_and_idm(problem: Problem) -> tuple[list[int], list[int]]:
+    rig = [j for j, p in enumerate(problem.preps) if p.setup == "piezo"]
+    return rig, [j for j, p in enumerate(problem.preps) if p.setup == "idm"]
 
 
-def _best_start(problem: Problem, params: PlantParams, name: str, weights: list[float]) -> Effect:
-    key, values = GRID[name]
-    best, best_cost = None, math.inf
-    for value in values:
-        effect = LIBRARY[name](**{key: value})
-        cost = _cost(problem, params, effect, weights)
-        if cost < best_cost:
-            best, best_cost = effect, cost
-    return best
+def _nominal_refit(problem: Problem, start: PlantParams, free: list[str], weights) -> tuple[PlantParams, Fit]:
+    """k, c, d on the rig alone, mu profiled on the IDM runs, then all jointly (search.py); the
+    joint fit starts from whichever of that and identify's values costs less. Returns the rig
+    stage's parameters (unbiased by any force on the slider) and the joint fit."""
+    rig, idm = _rig_and_idm(problem)
+    p = start
+    if rig:
+        p = fit(problem, start, (), ["k", "c", "d"], recs=rig, weights=weights).params
+    rig_params = p
+    if idm:
+        p, _ = search.profile_mu(problem, p, EffectSet(), weights, idm)
+    if search.cost(problem, start, EffectSet(), weights) < search.cost(problem, p, EffectSet(), weights):
+        p = start
+    return rig_params, fit(problem, p, (), free, weights=weights)
+
+
+def _kcd(p: PlantParams) -> tuple[float, float, float]:
+    return p.k, p.c, p.d
 
 
 @dataclass
 class _CandidateJob:
     problem: Problem
-    start: PlantParams
+    rig_params: PlantParams
     refit: PlantParams
     nominal_free: list[str]
     weights: list[float]
@@ -251,20 +241,32 @@ class _CandidateJob:
     has_idm: bool
 
     def __call__(self, name: str) -> tuple[str, Fit]:
-        """Fit one candidate with the nominal parameters alongside, from the independent start
-        (rig for k, c, d; identify's mu), not from the nominal refit, which may have bent k, c,
-        mu far to absorb what this effect explains."""
+        """Fit one candidate with the nominal parameters free alongside, from the best of its
+        global stage's starts (search.py), never from the nominal refit alone, which may have
+        bent k, c, mu far to absorb what this effect explains."""
         with single_threaded_blas():
-            if name in SLIDER_EFFECTS or not self.has_rig:
-                p0, effect = self.start, _best_start(self.problem, self.start, name, self.weights)
+            pr, w = self.problem, self.weights
+            rig, idm = _rig_and_idm(pr)
+            if name in SLIDER_EFFECTS:
+                # the rig's share of the cost does not depend on a slider effect: add it per k, c, d set
+                rig_cost = {_kcd(q): search.cost(pr, q, EffectSet(), w, rig) for q in (self.rig_params, self.refit)}
+                starts = [(c + rig_cost[_kcd(p)], p, e) for c, p, e in
+                          search.slider_starts(pr, name, self.rig_params, self.refit, w, idm)]
+            elif self.has_rig:
+                starts = [_drive_effect_start(pr, self.rig_params, name, w, rig, idm)]
             else:
-                p0, effect = _drive_effect_start(self.problem, self.start, name, self.weights, self.has_idm)
-            # ... unless starting from the nominal refit is better: then the candidate can never
-            # end worse than the nominal model it extends
-            alt = (self.refit, _best_start(self.problem, self.refit, name, self.weights))
-            if _cost(self.problem, *alt, self.weights) < _cost(self.problem, p0, effect, self.weights):
-                p0, effect = alt
-            return name, fit(self.problem, p0, (effect,), self.nominal_free, weights=self.weights)
+                starts = [(search.cost(pr, self.refit, EffectSet((e,)), w), self.refit, e)
+                          for e in search.grid_effects(name)]
+            # the neutral effect at the nominal refit: the fit never starts worse than the nominal model
+            neutral = LIBRARY[name]()
+            starts.append((search.cost(pr, self.refit, EffectSet((neutral,)), w), self.refit, neutral))
+            starts.sort(key=lambda s: s[0])
+            best = None
+            for _, p0, effect in starts[:search.KEEP_STARTS]:
+                f = fit(pr, p0, (effect,), self.nominal_free, weights=w)
+                if best is None or _wsse(f, w) < _wsse(best, w):
+                    best = f
+            return name, best
 
 
 _JOB: _CandidateJob | None = None
@@ -301,37 +303,23 @@ def _map_candidates(job: _CandidateJob, names: list[str]):
         _JOB = None
 
 
-def _drive_effect_start(problem: Problem, params: PlantParams, name: str, weights: list[float],
-                        has_idm: bool) -> tuple[PlantParams, Effect]:
+def _drive_effect_start(problem: Problem, params: PlantParams, name: str, weights, rig: list[int],
+                        idm: list[int]) -> tuple[float, PlantParams, Effect]:
     """A drive effect also bends what the rig gives for k, c, d: fit it with them on the rig
     recordings alone from every grid start (the rig is linear and quick to simulate), then
-    refit mu alone on the IDM recordings for the winner."""
-    rig = [j for j, p in enumerate(problem.preps) if p.setup == "piezo"]
-    key, values = GRID[name]
+    profile mu on the IDM recordings for the winner. Returns (cost on all, params, effect)."""
     best = None
-    for value in values:
-        f = fit(problem, params, (LIBRARY[name](**{key: value}),), ["k", "c", "d"], recs=rig, weights=weights,
-                max_nfev=30)
-        cost = sum(float(np.sum((weights[j] * r) ** 2)) for j, r in zip(rig, f.resid))
-        if best is None or cost < best[0]:
-            best = (cost, f)
-    p0, effect = best[1].params, best[1].effects.effects[0]
-    if has_idm:
-        idm = [j for j, p in enumerate(problem.preps) if p.setup == "idm"]
-        es = EffectSet((effect,))
-
-        def cost(log_mu: float) -> float:
-            pm = p0.with_(mu=math.exp(log_mu))
-            return sum(float(np.sum((weights[j] * problem.residual(j, pm, es)) ** 2)) for j in idm)
-
-        # the cost in mu has local minima: scan, then refine inside the best bracket
-        grid = np.linspace(math.log(0.05), math.log(1.5), 31)
-        costs = [cost(g) for g in grid]
-        i = int(np.argmin(costs))
-        lo, hi = grid[max(0, i - 1)], grid[min(len(grid) - 1, i + 1)]
-        res = minimize_scalar(cost, bounds=(lo, hi), method="bounded", options={"xatol": 1e-4, "maxiter": 30})
-        p0 = p0.with_(mu=math.exp(float(res.x)))
-    return p0, effect
+    for effect in search.grid_effects(name):
+        f = fit(problem, params, (effect,), ["k", "c", "d"], recs=rig, weights=weights, max_nfev=30)
+        c = sum(float(np.sum((weights[j] * r) ** 2)) for j, r in zip(rig, f.resid))
+        if best is None or c < best[0]:
+            best = (c, f)
+    rig_cost, f = best
+    p0, effect = f.params, f.effects.effects[0]
+    if not idm:
+        return rig_cost, p0, effect
+    p0, idm_cost = search.profile_mu(problem, p0, EffectSet((effect,)), weights, idm)
+    return rig_cost + idm_cost, p0, effect
 
 
 def _evidence(c: Candidate, nominal: Fit, floor: float) -> str:

@@ -27,8 +27,11 @@ HAC_LAG = 50
 LOG_PARAMS = {"k", "c", "d", "mu", "cutoff_hz", "slew_v_per_s", "b_n_s_per_m"}
 """Positive parameters fitted in log space (relative steps, never crossing zero)."""
 NOMINAL_BOUNDS = {"k": (1e5, 1e9), "c": (1.0, 1e4), "d": (1e-9, 1e-5), "mu": (0.01, 2.0)}
-FIXED_EFFECT_PARAMS = {("cable_spring", "x0_m")}
-"""Held fixed: a cable's relaxed point only adds a constant force (that is ``tilt``)."""
+FIXED_EFFECT_PARAMS: set[tuple[str, str]] = set()
+"""Effect parameters held at their starting value in a fit (none at present)."""
+FIT_BOUNDS = {("cable_spring", "x0_m"): (-2e-4, 2e-4)}
+"""Narrower than what a profile may state: a cable anchored within +-200 um of where the runs
+start. Further out, a weak spring with a far anchor is only a constant force (that is ``tilt``)."""
 
 
 @dataclass(frozen=True)
@@ -153,7 +156,7 @@ def effect_frees(effect: Effect) -> list[Free]:
     for name, value in effect.params.items():
         if (effect.name, name) in FIXED_EFFECT_PARAMS:
             continue
-        lo, hi = effect.BOUNDS[name]
+        lo, hi = FIT_BOUNDS.get((effect.name, name), effect.BOUNDS[name])
         scale = effect.SCALE[name]
         log = name in LOG_PARAMS
         if log:
@@ -180,7 +183,8 @@ def _apply(frees: list[Free], u: np.ndarray, params: PlantParams, effects: tuple
 
 
 def fit(problem: Problem, params: PlantParams, effects: tuple[Effect, ...], nominal_free: list[str],
-        recs: list[int] | None = None, weights: list[float] | None = None, max_nfev: int | None = None) -> Fit:
+        recs: list[int] | None = None, weights: list[float] | None = None, max_nfev: int | None = None,
+        effects_free: bool = True) -> Fit:
     """Least-squares fit of ``nominal_free`` and every parameter of ``effects`` on recordings ``recs``.
 
     ``effects`` hold the starting values. ``weights`` (one per recording of the problem) scale
@@ -191,7 +195,7 @@ def fit(problem: Problem, params: PlantParams, effects: tuple[Effect, ...], nomi
     recs = list(range(len(problem.preps))) if recs is None else recs
     w = np.ones(len(problem.preps)) if weights is None else np.asarray(weights, dtype=np.float64)
     frees = nominal_frees(params, nominal_free)
-    for e in effects:
+    for e in effects if effects_free else ():
         frees += effect_frees(e)
     u0 = np.array([f.u(f.ref) for f in frees])
     lb = np.array([f.u_bounds()[0] for f in frees])

@@ -1,0 +1,132 @@
+"""Diagnosis on random foreign cases: is the search trapped? (issue 12, item 1)
+
+Each case hides one effect in the independent foreign simulator (tests/foreign_sim.py: its own
+numerics and effect forms), with its size drawn over a decade (log-uniform, random sign where
+it has one), a cable's anchor anywhere within +-50 um of where the runs start, and nuisance
+changes of k, c, mu, d within +-8 %; 2 nm sensor noise; the user's 10 recordings of issue 12
+(forward and backward sawtooths at 100 and 60 V, 300 Hz and 1 kHz, a long forward-then-back
+run, a rig step and two rig triangles). Only effects whose form the library has are drawn
+(plus clean benches): a case is *right* when the verdict names the hidden effect (or lists it
+as equivalent) and explains it, or says no_discrepancy for a clean bench; *wrong* when it
+names another effect; anything else is *missed*. Seeded: the same command gives the same cases.
+
+    nice -n 10 python benchmarks/diagnose_random.py [--cases 30] [--seed 12] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+ROOT = os.path.join(os.path.dirname(__file__), "..")
+sys.path[:0] = [ROOT, os.path.join(ROOT, "tests")]
+
+import numpy as np  # noqa: E402
+
+from foreign_sim import ForeignBench, user_set  # noqa: E402
+from idmbench.diagnose.engine import diagnose  # noqa: E402
+
+
+def _log_uniform(rng, lo, hi):
+    return float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
+
+
+def _sign(rng):
+    return 1.0 if rng.uniform() < 0.5 else -1.0
+
+
+def draw(rng, mu: float) -> tuple[str, dict, dict, str]:
+    """(library name expected, foreign effects, bench changes, what was hidden) of one case."""
+    kind = rng.choice(["none", "tilt", "asym_friction", "viscous", "cable", "stribeck", "amp_hz", "slew",
+                       "log_creep", "poly_nonlinearity"])
+    if kind == "none":
+        return "none", {}, {}, "-"
+    if kind == "tilt":
+        a = _sign(rng) * _log_uniform(rng, 0.1, 1.0)
+        return "tilt", {"tilt": {"angle_deg": a}}, {}, f"angle {a:+.3f} deg"
+    if kind == "asym_friction":
+        a = _sign(rng) * _log_uniform(rng, 0.01, 0.1)
+        return "asymmetric_friction", {"asym_friction": {"mu_fwd": mu * (1 + a), "mu_bwd": mu * (1 - a)}}, {}, \
+            f"mu fwd/bwd x(1 {a:+.3f})"
+    if kind == "viscous":
+        b = _log_uniform(rng, 10.0, 100.0)
+        return "viscous_friction", {"viscous": {"b": b}}, {}, f"b {b:.3g} N s/m"
+    if kind == "cable":
+        k, x0 = _log_uniform(rng, 300.0, 3000.0), float(rng.uniform(-50e-6, 50e-6))
+        L = 0.02  # tanh far from saturation over the ~150 um of travel: a linear spring
+        return "cable_spring", {"cable": {"F0": k * L, "L": L, "x0": x0}}, {}, f"k {k:.0f} N/m, anchor {x0 * 1e6:+.1f} um"
+    if kind == "stribeck":
+        s = _log_uniform(rng, 0.1, 1.0)
+        return "stribeck", {"stribeck_exp": {"mu_s": mu * (1 + s), "mu_k": mu, "v_s": 1e-5}}, {}, \
+            f"static {s:+.0%} over kinetic"
+    if kind == "amp_hz":
+        f = _log_uniform(rng, 1500.0, 6000.0)
+        return "amp_bandwidth", {}, {"amp_hz": f}, f"amplifier corner {f:.0f} Hz"
+    if kind == "slew":
+        r = _log_uniform(rng, 0.1, 1.0)
+        return "amp_slew_rate", {"slew": {"rate_v_per_us": r}}, {}, f"slew {r:.3g} V/us"
+    if kind == "log_creep":
+        g = _log_uniform(rng, 0.005, 0.05)
+        return "creep", {"log_creep": {"gamma": g}}, {}, f"log creep {g:.3g}/decade"
+    a2 = _sign(rng) * _log_uniform(rng, 0.03, 0.3)
+    return "piezo_nonlinearity", {"poly_nonlinearity": {"a2": a2}}, {}, f"quadratic a2 {a2:+.3f}"
+
+
+def judge(expected: str, j: dict) -> str:
+    if expected == "none":
+        return "right" if j["verdict"] == "no_discrepancy" else ("wrong" if j["effects"] else "missed")
+    if not j["effects"]:
+        return "missed"
+    top = j["effects"][0]
+    if expected in (top["name"], *top["equivalent_to"]):
+        return "right" if j["verdict"] == "explained" else "missed"
+    return "wrong"
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cases", type=int, default=30)
+    ap.add_argument("--seed", type=int, default=12)
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args()
+    rows = []
+    print("| # | hidden | truth | verdict | named | rms nominal (nm) | rms final (nm) | floor (nm) | result | time (s) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for i in range(a.cases):
+        rng = np.random.default_rng([a.seed, i])
+        nuis = {f: base * (1 + rng.uniform(-0.08, 0.08)) for f, base in (("k", 1e7), ("c", 200.0), ("mu", 0.3), ("d", 1e-7))}
+        expected, effects, bench, what = draw(rng, nuis["mu"])
+        recs = user_set(ForeignBench(**nuis, **bench, seed=1000 + i, effects=effects))
+        t0 = time.perf_counter()
+        j = diagnose(recs).as_json()
+        dt = time.perf_counter() - t0
+        res = judge(expected, j)
+        named = "-"
+        if j["effects"]:
+            top = j["effects"][0]
+            named = top["name"] + (f" (= {', '.join(top['equivalent_to'])})" if top["equivalent_to"] else "")
+        row = {"case": i, "expected": expected, "truth": what, "verdict": j["verdict"], "named": named,
+               "rms_nominal_nm": j["rms_nominal_m"] * 1e9, "rms_final_nm": j["rms_final_m"] * 1e9,
+               "floor_nm": j["noise_floor_m"] * 1e9, "result": res, "seconds": dt,
+               "params": j["effects"][0]["params"] if j["effects"] else {}}
+        rows.append(row)
+        print(f"| {i} | {expected} | {what} | {j['verdict']} | {named} | {row['rms_nominal_nm']:.4g} | "
+              f"{row['rms_final_nm']:.3g} | {row['floor_nm']:.2f} | {res} | {dt:.1f} |", flush=True)
+    n = len(rows)
+    counts = {k: sum(r["result"] == k for r in rows) for k in ("right", "wrong", "missed")}
+    times = sorted(r["seconds"] for r in rows)
+    print(f"\n{n} cases: right {counts['right']} ({counts['right'] / n:.0%}), wrong effect named {counts['wrong']}, "
+          f"missed {counts['missed']}; diagnose median {times[n // 2]:.1f} s, max {times[-1]:.1f} s "
+          f"(10 recordings, {os.cpu_count()} cores)")
+    if a.json:
+        print(json.dumps({"benchmark": "diagnose_random", "seed": a.seed, "counts": counts, "rows": rows}, default=float))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
