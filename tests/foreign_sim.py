@@ -34,6 +34,9 @@ Effects (``ForeignBench.effects = {name: {param: value}}``; all optional, see EF
                       virgin 0 -> 100 V rise keeps its nominal extension d 100 V)
 ``log_creep``         gamma [fraction per decade], t0_s: l += gamma d sum_j dV_j log10(1 + (t - t_j)/t0),
                       dV_j the changes of the commanded voltage at the tick instants t_j
+``exp_creep``         a1, tau1_s, a2, tau2_s: l += d sum_j dV_j (a1 (1 - exp(-(t - t_j)/tau1)) + a2 (...tau2))
+``asym_creep``        a_up, tau_up_s, a_down, tau_down_s: as exp_creep with one exponential, the rises
+                      dV_j > 0 relaxing by a_up over tau_up, the falls by a_down over tau_down
 ``poly_nonlinearity`` a2, gain: l = gain d (Va + a2 Va^2 / 100 V); gain 0 = auto 1/(1 + a2) (the
                       100 V extension stays d 100 V; the deviation from the chord is a2/(4 (1 + a2)))
 ``stribeck_exp``      mu_s, mu_k, v_s [m/s]: mu(v) = mu_k + (mu_s - mu_k) exp(-(v/v_s)^2), breakaway at mu_s
@@ -74,6 +77,8 @@ DEFAULT_DT = 0.5e-6
 EFFECTS: dict[str, dict[str, float]] = {
     "bouc_wen": {"alpha": 0.35, "beta": 0.0075, "gamma": 0.0025, "gain": 0.0},
     "log_creep": {"gamma": 0.02, "t0_s": 1e-3},
+    "exp_creep": {"a1": 0.015, "tau1_s": 0.01, "a2": 0.02, "tau2_s": 0.3},
+    "asym_creep": {"a_up": 0.02, "tau_up_s": 0.02, "a_down": 0.07, "tau_down_s": 0.06},
     "poly_nonlinearity": {"a2": 0.19, "gain": 0.0},
     "stribeck_exp": {"mu_s": 0.39, "mu_k": None, "v_s": 1e-3},
     "tilt": {"angle_deg": 0.3},
@@ -263,16 +268,26 @@ def _creep_table(bench: ForeignBench, codes: np.ndarray, fs_hz: int = FS_HZ) -> 
     """Creep extension at the tick instants 0..N (m): gamma d sum_j dV_j log10(1 + (t - t_j)/t0)."""
     n = len(codes)
     e = effect_params(bench)
-    if "log_creep" not in e or n == 0:
+    if n == 0 or not {"log_creep", "exp_creep", "asym_creep"} & set(e):
         return np.zeros(n + 1)
-    gam, t0 = e["log_creep"]["gamma"], e["log_creep"]["t0_s"]
-    u = codes.astype(np.float64) * 100.0 / 255.0
-    dv = np.diff(u, prepend=0.0)  # change at the start of tick j
-    kern = np.log10(1.0 + np.arange(n + 1) / fs_hz / t0)
     from scipy.signal import fftconvolve
 
-    conv = fftconvolve(dv, kern)[: n + 1]
-    return gam * bench.d * conv
+    u = codes.astype(np.float64) * 100.0 / 255.0
+    dv = np.diff(u, prepend=0.0)  # change at the start of tick j
+    t = np.arange(n + 1) / fs_hz
+    out = np.zeros(n + 1)
+    if "log_creep" in e:
+        gam, t0 = e["log_creep"]["gamma"], e["log_creep"]["t0_s"]
+        out += gam * fftconvolve(dv, np.log10(1.0 + t / t0))[: n + 1]
+    if "exp_creep" in e:
+        c = e["exp_creep"]
+        kern = c["a1"] * -np.expm1(-t / c["tau1_s"]) + c["a2"] * -np.expm1(-t / c["tau2_s"])
+        out += fftconvolve(dv, kern)[: n + 1]
+    if "asym_creep" in e:
+        c = e["asym_creep"]
+        out += c["a_up"] * fftconvolve(np.maximum(dv, 0.0), -np.expm1(-t / c["tau_up_s"]))[: n + 1]
+        out += c["a_down"] * fftconvolve(np.minimum(dv, 0.0), -np.expm1(-t / c["tau_down_s"]))[: n + 1]
+    return bench.d * out
 
 
 # ---------------------------------------------------------------------------------------------

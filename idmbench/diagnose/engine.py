@@ -26,7 +26,7 @@ from idmbench.ident.errors import IdentificationError
 from idmbench.ident.estimate import identify
 from idmbench.ident.prepare import Prepared, prepare_all
 from idmbench.ident.stats import autocorr_time
-from idmbench.model.effects import LIBRARY, Effect, EffectSet
+from idmbench.model.effects import LIBRARY, Effect, EffectSet, physics_of
 from idmbench.model.params import PlantParams
 from idmbench.recording import Recording
 
@@ -97,7 +97,7 @@ class Diagnosis:
 def _effect_json(c: Candidate) -> dict:
     params = c.fit.effects.as_dict()[c.name]
     stderr = {k.split(".", 1)[1]: v for k, v in c.fit.stderr.items() if k.startswith(c.name + ".")}
-    return {"name": c.name, "params": params, "stderr": stderr, "delta_ic": c.delta_bic,
+    return {"name": c.name, "physics": physics_of(c.name), "params": params, "stderr": stderr, "delta_ic": c.delta_bic,
             "equivalent_to": c.equivalent_to, "evidence": c.evidence, "what": LIBRARY[c.name].what}
 
 
@@ -309,7 +309,11 @@ def _drive_effect_start(problem: Problem, params: PlantParams, name: str, weight
     recordings alone from every grid start (the rig is linear and quick to simulate), then
     profile mu on the IDM recordings for the winner. Returns (cost on all, params, effect)."""
     best = None
-    for effect in search.grid_effects(name):
+    grid = search.grid_effects(name)
+    if len(grid) > search.RIG_FITS:  # large grids (several parameters): prescreen at the rig's k, c, d
+        grid.sort(key=lambda e: search.cost(problem, params, EffectSet((e,)), weights, rig))
+        grid = grid[:search.RIG_FITS]
+    for effect in grid:
         f = fit(problem, params, (effect,), ["k", "c", "d"], recs=rig, weights=weights, max_nfev=30)
         c = sum(float(np.sum((weights[j] * r) ** 2)) for j, r in zip(rig, f.resid))
         if best is None or c < best[0]:

@@ -36,6 +36,9 @@ PROFILE_NFEV = 8
 """Evaluations of the local fit of mu alone that scores one grid value of a slider effect."""
 KEEP_STARTS = 1
 """Local fits per candidate (from the best starts): the grids are fine enough that one does."""
+RIG_FITS = 8
+"""A drive effect's grid is scored on the rig at the rig's k, c, d; the best this many are
+then fitted with k, c, d on the rig (all of them when the grid is this small)."""
 
 # Starting grids of each candidate: parameter -> values, crossed. A cable's anchor anywhere
 # within +-50 um of where the runs start; sizes over two decades.
@@ -49,6 +52,11 @@ GRID: dict[str, dict[str, tuple[float, ...]]] = {
     "amp_slew_rate": {"slew_v_per_s": (5e4, 1e5, 2e5, 4e5, 8e5, 1.6e6, 3.2e6)},
     "hysteresis": {"width": (0.02, 0.06, 0.12, 0.2)},
     "creep": {"rate": (0.003, 0.01, 0.02, 0.04)},
+    "creep_exponential": {"a1": (0.005, 0.02, 0.05), "tau1_s": (0.003, 0.03, 0.3), "a2": (0.0, 0.02),
+                          "tau2_s": (0.5, 3.0)},
+    "creep_asymmetric": {"a_rise": (0.005, 0.02, 0.06), "tau_rise_s": (0.005, 0.05, 0.5),
+                         "a_fall": (0.005, 0.02, 0.06), "tau_fall_s": (0.005, 0.05, 0.5)},
+    "hysteresis_bouc_wen": {"alpha": (0.1, 0.25, 0.5), "beta": (0.002, 0.008, 0.03), "gamma": (-0.004, 0.0, 0.004)},
     "piezo_nonlinearity": {"bow": (-0.08, -0.04, -0.015, 0.0, 0.015, 0.04, 0.08)},
 }
 

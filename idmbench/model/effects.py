@@ -350,10 +350,193 @@ class FloorVibration(Effect):
         return _Vibration(self.amplitude_m, self.freq_hz)
 
 
+# ------------------------------------------------------------------ other forms of the drive effects
+
+
+@numba.njit(cache=True)
+def _bw_segment(h, du, s, alpha, beta, gamma):
+    """Bouc-Wen state after the voltage moves |dv| = du in direction s (exact in v).
+
+    dh/du = s alpha - (beta + gamma s sgn h) h: linear in h on each side of h = 0, so the
+    solution is an exponential relaxation in the travelled voltage u; a crossing of h = 0 is
+    located and the rest done with the other side's rate.
+    """
+    for _ in range(2):
+        side = 1.0 if h * s > 0 or (h == 0.0 and alpha > 0) else -1.0
+        lam = beta + gamma * side
+        if abs(lam) < 1e-12:
+            hn = h + s * alpha * du
+        else:
+            heq = s * alpha / lam
+            hn = heq + (h - heq) * math.exp(-lam * du)
+        if h * hn < 0.0 and abs(lam) >= 1e-12:
+            # crosses zero: travel to h = 0, then continue on the other side
+            heq = s * alpha / lam
+            u0 = math.log((h - heq) / (0.0 - heq)) / lam
+            if 0.0 < u0 < du:
+                du -= u0
+                h = 0.0
+                continue
+        return hn
+    return h
+
+
+@numba.njit(cache=True)
+def _bw_kernel(v, state, alpha, beta, gamma):
+    out = np.empty(len(v))
+    prev, h = state[0], state[1]
+    for i in range(len(v)):
+        dv = v[i] - prev
+        if dv != 0.0:
+            h = _bw_segment(h, abs(dv), 1.0 if dv > 0 else -1.0, alpha, beta, gamma)
+        prev = v[i]
+        out[i] = v[i] - h
+    state[0], state[1] = prev, h
+    return out
+
+
+class _BoucWen(DriveOperator):
+    def __init__(self, alpha: float, beta: float, gamma: float):
+        self.p = (alpha, beta, gamma)
+        self.reset()
+
+    def reset(self) -> None:
+        self.state = np.zeros(2)  # last voltage, V; hysteretic voltage h, V
+
+    def __call__(self, v):
+        return _bw_kernel(np.asarray(v, dtype=np.float64), self.state, *self.p)
+
+
+@dataclass(frozen=True)
+class BoucWenHysteresis(Effect):
+    """Piezo hysteresis as a Bouc-Wen loop in the voltage domain: the piezo sees V - h with
+    dh/dt = alpha dV/dt - beta |dV/dt| h - gamma dV/dt |h| (beta, gamma in 1/V; the gain of the
+    loop is absorbed by d). Rate-independent like Prandtl-Ishlinskii, but its loop widens over
+    the first cycles from the virgin state and its branches are exponential in V."""
+
+    name: ClassVar[str] = "hysteresis_bouc_wen"
+    what: ClassVar[str] = "piezo hysteresis, Bouc-Wen form: rising and falling branches differ"
+    BOUNDS: ClassVar = {"alpha": (0.0, 0.9), "beta": (0.0, 0.2), "gamma": (-0.2, 0.2)}
+    SCALE: ClassVar = {"alpha": 0.1, "beta": 0.005, "gamma": 0.005}
+    alpha: float = 0.0
+    beta: float = 0.01
+    gamma: float = 0.0
+    ORDER: ClassVar[int] = 30
+
+    def operator(self):
+        return _BoucWen(self.alpha, self.beta, self.gamma)
+
+
+@numba.njit(cache=True)
+def _lag_kernel(v, state, a_up, g_up, a_dn, g_dn):
+    """Creep by direction: the voltage risen so far (U) and fallen so far (D, negative) each
+    feed a first-order lag; the piezo sees v + g_up lag(U) + g_dn lag(D)."""
+    out = np.empty(len(v))
+    prev, up, dn, wu, wd = state[0], state[1], state[2], state[3], state[4]
+    for i in range(len(v)):
+        dv = v[i] - prev
+        if dv > 0:
+            up += dv
+        else:
+            dn += dv
+        prev = v[i]
+        out[i] = v[i] + g_up * wu + g_dn * wd
+        wu += a_up * (up - wu)
+        wd += a_dn * (dn - wd)
+    state[0], state[1], state[2], state[3], state[4] = prev, up, dn, wu, wd
+    return out
+
+
+class _DirectionalCreep(DriveOperator):
+    def __init__(self, g_up: float, tau_up: float, g_dn: float, tau_dn: float):
+        self.p = (1 - math.exp(-DT_S / tau_up), g_up, 1 - math.exp(-DT_S / tau_dn), g_dn)
+        self.reset()
+
+    def reset(self) -> None:
+        self.state = np.zeros(5)
+
+    def __call__(self, v):
+        return _lag_kernel(np.asarray(v, dtype=np.float64), self.state, *self.p)
+
+
+@numba.njit(cache=True)
+def _two_lag_kernel(v, w, a1, g1, a2, g2):
+    out = np.empty(len(v))
+    for i in range(len(v)):
+        out[i] = v[i] + g1 * w[0] + g2 * w[1]
+        w[0] += a1 * (v[i] - w[0])
+        w[1] += a2 * (v[i] - w[1])
+    return out
+
+
+class _TwoLagCreep(DriveOperator):
+    def __init__(self, g1: float, tau1: float, g2: float, tau2: float):
+        self.p = (1 - math.exp(-DT_S / tau1), g1, 1 - math.exp(-DT_S / tau2), g2)
+        self.reset()
+
+    def reset(self) -> None:
+        self.w = np.zeros(2)
+
+    def __call__(self, v):
+        return _two_lag_kernel(np.asarray(v, dtype=np.float64), self.w, *self.p)
+
+
+@dataclass(frozen=True)
+class CreepExponential(Effect):
+    """Piezo creep as one or two exponential relaxations: after a voltage step dV the piezo
+    drifts by dV (a1 (1 - exp(-t / tau1_s)) + a2 (1 - exp(-t / tau2_s))); a2 = 0 is one."""
+
+    name: ClassVar[str] = "creep_exponential"
+    what: ClassVar[str] = "piezo creep, one or two exponential relaxations"
+    BOUNDS: ClassVar = {"a1": (0.0, 0.3), "tau1_s": (2e-4, 100.0), "a2": (0.0, 0.3), "tau2_s": (2e-4, 100.0)}
+    SCALE: ClassVar = {"a1": 0.01, "tau1_s": 0.01, "a2": 0.01, "tau2_s": 0.1}
+    a1: float = 0.0
+    tau1_s: float = 0.01
+    a2: float = 0.0
+    tau2_s: float = 0.2
+    ORDER: ClassVar[int] = 40
+
+    def operator(self):
+        return _TwoLagCreep(self.a1, self.tau1_s, self.a2, self.tau2_s)
+
+
+@dataclass(frozen=True)
+class CreepAsymmetric(Effect):
+    """Piezo creep that differs between rising and falling voltage (thesis Table 4.1: 1-2 %
+    in 20-30 s rising, 7-8 % in 60-80 s falling): each direction's voltage changes relax by
+    ``a_rise`` over ``tau_rise_s`` and ``a_fall`` over ``tau_fall_s`` (first-order each)."""
+
+    name: ClassVar[str] = "creep_asymmetric"
+    what: ClassVar[str] = "piezo creep, different after rising and after falling voltage"
+    BOUNDS: ClassVar = {"a_rise": (0.0, 0.3), "tau_rise_s": (2e-4, 100.0), "a_fall": (0.0, 0.3),
+                        "tau_fall_s": (2e-4, 100.0)}
+    SCALE: ClassVar = {"a_rise": 0.01, "tau_rise_s": 0.05, "a_fall": 0.01, "tau_fall_s": 0.05}
+    a_rise: float = 0.0
+    tau_rise_s: float = 0.05
+    a_fall: float = 0.0
+    tau_fall_s: float = 0.05
+    ORDER: ClassVar[int] = 40
+
+    def operator(self):
+        return _DirectionalCreep(self.a_rise, self.tau_rise_s, self.a_fall, self.tau_fall_s)
+
+
+FORMS: dict[str, str] = {
+    "hysteresis": "hysteresis", "hysteresis_bouc_wen": "hysteresis",
+    "creep": "creep", "creep_exponential": "creep", "creep_asymmetric": "creep",
+}
+"""The physics each library member is a form of (members not listed are their own)."""
+
+
+def physics_of(name: str) -> str:
+    """The physics (family) a library member describes: its forms share one."""
+    return FORMS.get(name, name)
+
+
 LIBRARY: dict[str, type[Effect]] = {
     cls.name: cls
     for cls in (Tilt, AsymmetricFriction, Stribeck, ViscousFriction, CableSpring, AmpBandwidth, AmpSlewRate,
-                Hysteresis, Creep, PiezoNonlinearity)
+                Hysteresis, BoucWenHysteresis, Creep, CreepExponential, CreepAsymmetric, PiezoNonlinearity)
 }
 """Every effect of the diagnosis library by its name (the names the diagnosis reports)."""
 
