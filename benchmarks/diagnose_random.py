@@ -6,8 +6,8 @@ it has one), a cable's anchor anywhere within +-50 um of where the runs start, a
 changes of k, c, mu, d within +-8 %; 2 nm sensor noise; the user's 10 recordings of issue 12
 (forward and backward sawtooths at 100 and 60 V, 300 Hz and 1 kHz, a long forward-then-back
 run, a rig step and two rig triangles). Only effects whose form the library has are drawn
-(plus clean benches): a case is *right* when the verdict names the hidden effect (or lists it
-as equivalent) and explains it, or says no_discrepancy for a clean bench; *wrong* when it
+(plus clean benches): a case is *right* when the verdict names the hidden physics (the effect
+or a form of it, or lists it as equivalent) and explains it, or says no_discrepancy for a clean bench; *wrong* when it
 names another effect; anything else is *missed*. Seeded: the same command gives the same cases.
 
     nice -n 10 python benchmarks/diagnose_random.py [--cases 30] [--seed 12] [--json]
@@ -30,6 +30,7 @@ import numpy as np  # noqa: E402
 
 from foreign_sim import ForeignBench, user_set  # noqa: E402
 from idmbench.diagnose.engine import diagnose  # noqa: E402
+from idmbench.model.effects import physics_of  # noqa: E402
 
 
 def _log_uniform(rng, lo, hi):
@@ -40,10 +41,13 @@ def _sign(rng):
     return 1.0 if rng.uniform() < 0.5 else -1.0
 
 
-def draw(rng, mu: float) -> tuple[str, dict, dict, str]:
-    """(library name expected, foreign effects, bench changes, what was hidden) of one case."""
-    kind = rng.choice(["none", "tilt", "asym_friction", "viscous", "cable", "stribeck", "amp_hz", "slew",
-                       "log_creep", "poly_nonlinearity"])
+KINDS = ("none", "tilt", "asym_friction", "viscous", "cable", "stribeck", "amp_hz", "slew", "log_creep",
+         "exp_creep", "asym_creep", "bouc_wen", "poly_nonlinearity")
+"""Hidden in turn (case i hides KINDS[i % 13]), each with random sizes."""
+
+
+def draw(rng, mu: float, kind: str) -> tuple[str, dict, dict, str]:
+    """(physics expected, foreign effects, bench changes, what was hidden) of one case."""
     if kind == "none":
         return "none", {}, {}, "-"
     if kind == "tilt":
@@ -73,6 +77,18 @@ def draw(rng, mu: float) -> tuple[str, dict, dict, str]:
     if kind == "log_creep":
         g = _log_uniform(rng, 0.005, 0.05)
         return "creep", {"log_creep": {"gamma": g}}, {}, f"log creep {g:.3g}/decade"
+    if kind == "exp_creep":
+        c = {"a1": _log_uniform(rng, 0.005, 0.03), "tau1_s": _log_uniform(rng, 0.003, 0.03),
+             "a2": _log_uniform(rng, 0.005, 0.03), "tau2_s": _log_uniform(rng, 0.1, 1.0)}
+        return "creep", {"exp_creep": c}, {}, "two exponentials " + ", ".join(f"{k} {v:.3g}" for k, v in c.items())
+    if kind == "asym_creep":
+        c = {"a_up": _log_uniform(rng, 0.005, 0.03), "tau_up_s": _log_uniform(rng, 0.01, 0.1),
+             "a_down": _log_uniform(rng, 0.02, 0.08), "tau_down_s": _log_uniform(rng, 0.01, 0.1)}
+        return "creep", {"asym_creep": c}, {}, "rise/fall " + ", ".join(f"{k} {v:.3g}" for k, v in c.items())
+    if kind == "bouc_wen":
+        s = _log_uniform(rng, 0.5, 2.0)
+        c = {"alpha": _log_uniform(rng, 0.1, 0.5), "beta": 0.0075 * s, "gamma": 0.0025 * s}
+        return "hysteresis", {"bouc_wen": c}, {}, "Bouc-Wen " + ", ".join(f"{k} {v:.3g}" for k, v in c.items())
     a2 = _sign(rng) * _log_uniform(rng, 0.03, 0.3)
     return "piezo_nonlinearity", {"poly_nonlinearity": {"a2": a2}}, {}, f"quadratic a2 {a2:+.3f}"
 
@@ -83,7 +99,7 @@ def judge(expected: str, j: dict) -> str:
     if not j["effects"]:
         return "missed"
     top = j["effects"][0]
-    if expected in (top["name"], *top["equivalent_to"]):
+    if expected in {physics_of(n) for n in (top["name"], *top["equivalent_to"])}:
         return "right" if j["verdict"] == "explained" else "missed"
     return "wrong"
 
@@ -100,7 +116,7 @@ def main() -> int:
     for i in range(a.cases):
         rng = np.random.default_rng([a.seed, i])
         nuis = {f: base * (1 + rng.uniform(-0.08, 0.08)) for f, base in (("k", 1e7), ("c", 200.0), ("mu", 0.3), ("d", 1e-7))}
-        expected, effects, bench, what = draw(rng, nuis["mu"])
+        expected, effects, bench, what = draw(rng, nuis["mu"], KINDS[i % len(KINDS)])
         recs = user_set(ForeignBench(**nuis, **bench, seed=1000 + i, effects=effects))
         t0 = time.perf_counter()
         j = diagnose(recs).as_json()

@@ -41,6 +41,13 @@ MIN_DELTA_BIC = -10.0
 EQUIVALENT_RMS = 0.03
 """Two explanations whose rms differ by less than this (relative) are equivalent."""
 ACF_LAG = 400
+MAX_EFFECTS = 3
+"""Forward selection adds effects one at a time up to this many."""
+ADD_TRIES = 4
+"""At each forward step, the best this many remaining candidates (by their own delta BIC) are
+tried jointly with what is already selected."""
+SAME_FORCE = {"tilt", "asymmetric_friction"}
+"""Members that are the same physics in 1-D (a constant force ~ mu N): never added together."""
 
 SLIDER_EFFECTS = {"tilt", "asymmetric_friction", "stribeck", "viscous_friction", "cable_spring"}
 """Effects that act on the slider only: recordings of the piezo rig alone cannot show them."""
@@ -195,14 +202,70 @@ def _diagnose(recordings, model, progress, library) -> Diagnosis:
         best.evidence = _evidence(best, nominal, floor)
         selected = [best]
     final = best.fit if selected else nominal
+    # 7. forward selection: while what is left is above the noise, add the effect that helps
+    # most, all effects and the nominal parameters refitted jointly; stop when BIC says no
+    while selected and final.rms > EXPLAINED_RATIO * floor and len(selected) < MAX_EFFECTS:
+        step = _add_one(problem, selected, final, ranked, nominal_free, weights, n_eff)
+        if step is None:
+            break
+        joint, added, dbic = step
+        if dbic >= MIN_DELTA_BIC or joint.rms >= 0.9 * final.rms:
+            break
+        added.delta_bic = dbic
+        for c in selected:
+            c.fit = joint
+        added.fit = joint
+        added.evidence = (f"added to {', '.join(c.name for c in selected)} (all refitted jointly): "
+                          f"{_evidence(added, final, floor)}")
+        selected.append(added)
+        final = joint
     explained = bool(selected) and (final.rms <= EXPLAINED_RATIO * floor or final.rms <= EXPLAINED_CUT * nominal.rms)
     verdict = "explained" if explained else "unexplained"
     if not explained and selected:
-        warnings.append(f"best partial explanation: {best.name} cuts the rms {nominal.rms * 1e9:.3g} -> "
-                        f"{final.rms * 1e9:.3g} nm, not enough to call it explained")
+        warnings.append(f"best partial explanation: {' + '.join(c.name for c in selected)} cuts the rms "
+                        f"{nominal.rms * 1e9:.3g} -> {final.rms * 1e9:.3g} nm, not enough to call it explained")
         selected = []
         final = nominal
     return Diagnosis(verdict, floor, nominal, final, preps, candidates, selected, locations, patterns, n_eff, warnings)
+
+
+def _family(name: str) -> str:
+    return "constant force" if name in SAME_FORCE else physics_of(name)
+
+
+def _add_one(problem: Problem, selected: list[Candidate], current: Fit, ranked: list[Candidate],
+             nominal_free: list[str], weights, n_eff: float) -> tuple[Fit, Candidate, float] | None:
+    """The best next effect of a forward selection: (joint fit, its candidate, delta BIC against
+    the current selection). Each try starts from the current joint fit plus the candidate's
+    own single fit, and refits everything."""
+    taken = {_family(c.name) for c in selected} | {n for c in selected for n in c.equivalent_to}
+    tries = [c for c in ranked if c.delta_bic < MIN_DELTA_BIC and _family(c.name) not in taken
+             and c.name not in taken][:ADD_TRIES]
+    if not tries:
+        return None
+    base = tuple(current.effects.effects)
+    job = _AddJob(problem, current.params, base, nominal_free, weights, {c.name: c.fit.effects.effects[0] for c in tries})
+    fits = dict(_map_candidates(job, [c.name for c in tries]))
+    bic_now = _bic(current, n_eff, len(current.free), weights)
+    best = min(tries, key=lambda c: _bic(fits[c.name], n_eff, len(fits[c.name].free), weights))
+    joint = fits[best.name]
+    added = Candidate(best.name, joint, 0.0, best.n_params)
+    return joint, added, _bic(joint, n_eff, len(joint.free), weights) - bic_now
+
+
+@dataclass
+class _AddJob:
+    problem: Problem
+    params: PlantParams
+    base: tuple[Effect, ...]
+    nominal_free: list[str]
+    weights: list[float]
+    starts: dict[str, Effect] = field(default_factory=dict)
+
+    def __call__(self, name: str) -> tuple[str, Fit]:
+        with single_threaded_blas():
+            return name, fit(self.problem, self.params, self.base + (self.starts[name],), self.nominal_free,
+                             weights=self.weights)
 
 
 def _rig_and_idm(problem: Problem) -> tuple[list[int], list[int]]:
@@ -269,7 +332,7 @@ class _CandidateJob:
             return name, best
 
 
-_JOB: _CandidateJob | None = None
+_JOB: Callable[[str], tuple[str, Fit]] | None = None
 
 
 def _run_inherited(name: str) -> tuple[str, Fit]:
@@ -284,7 +347,7 @@ def workers() -> int:
     return max(1, min(4, os.cpu_count() or 1))
 
 
-def _map_candidates(job: _CandidateJob, names: list[str]):
+def _map_candidates(job: Callable[[str], tuple[str, Fit]], names: list[str]):
     """The candidates' fits, in order; in parallel processes (fork) when there are cores for it.
 
     The fits are independent and each takes seconds, so on the 2-core bench PC this halves the
