@@ -93,6 +93,12 @@ def draw(rng, mu: float, kind: str) -> tuple[str, dict, dict, str]:
     return "piezo_nonlinearity", {"poly_nonlinearity": {"a2": a2}}, {}, f"quadratic a2 {a2:+.3f}"
 
 
+def _cpu() -> float:
+    """CPU seconds of this process and its reaped children (the candidate-fit workers), s."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
 def judge(expected: str, j: dict) -> str:
     if expected == "none":
         return "right" if j["verdict"] == "no_discrepancy" else ("wrong" if j["effects"] else "missed")
@@ -111,16 +117,16 @@ def main() -> int:
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
     rows = []
-    print("| # | hidden | truth | verdict | named | rms nominal (nm) | rms final (nm) | floor (nm) | result | time (s) |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("| # | hidden | truth | verdict | named | rms nominal (nm) | rms final (nm) | floor (nm) | result | wall (s) | CPU (s) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for i in range(a.cases):
         rng = np.random.default_rng([a.seed, i])
         nuis = {f: base * (1 + rng.uniform(-0.08, 0.08)) for f, base in (("k", 1e7), ("c", 200.0), ("mu", 0.3), ("d", 1e-7))}
         expected, effects, bench, what = draw(rng, nuis["mu"], KINDS[i % len(KINDS)])
         recs = user_set(ForeignBench(**nuis, **bench, seed=1000 + i, effects=effects))
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), _cpu()
         j = diagnose(recs).as_json()
-        dt = time.perf_counter() - t0
+        dt, cpu = time.perf_counter() - t0, _cpu() - c0
         res = judge(expected, j)
         named = "-"
         if j["effects"]:
@@ -128,17 +134,19 @@ def main() -> int:
             named = top["name"] + (f" (= {', '.join(top['equivalent_to'])})" if top["equivalent_to"] else "")
         row = {"case": i, "expected": expected, "truth": what, "verdict": j["verdict"], "named": named,
                "rms_nominal_nm": j["rms_nominal_m"] * 1e9, "rms_final_nm": j["rms_final_m"] * 1e9,
-               "floor_nm": j["noise_floor_m"] * 1e9, "result": res, "seconds": dt,
+               "floor_nm": j["noise_floor_m"] * 1e9, "result": res, "seconds": dt, "cpu_s": cpu,
                "params": j["effects"][0]["params"] if j["effects"] else {}}
         rows.append(row)
         print(f"| {i} | {expected} | {what} | {j['verdict']} | {named} | {row['rms_nominal_nm']:.4g} | "
-              f"{row['rms_final_nm']:.3g} | {row['floor_nm']:.2f} | {res} | {dt:.1f} |", flush=True)
+              f"{row['rms_final_nm']:.3g} | {row['floor_nm']:.2f} | {res} | {dt:.1f} | {cpu:.1f} |", flush=True)
     n = len(rows)
     counts = {k: sum(r["result"] == k for r in rows) for k in ("right", "wrong", "missed")}
     times = sorted(r["seconds"] for r in rows)
+    cpus = sorted(r["cpu_s"] for r in rows)
     print(f"\n{n} cases: right {counts['right']} ({counts['right'] / n:.0%}), wrong effect named {counts['wrong']}, "
-          f"missed {counts['missed']}; diagnose median {times[n // 2]:.1f} s, max {times[-1]:.1f} s "
-          f"(10 recordings, {os.cpu_count()} cores)")
+          f"missed {counts['missed']}; diagnose wall median {times[n // 2]:.1f} s, max {times[-1]:.1f} s; "
+          f"CPU (this process and its fit workers) median {cpus[n // 2]:.1f} s, max {cpus[-1]:.1f} s "
+          f"(10 recordings, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the end)")
     if a.json:
         print(json.dumps({"benchmark": "diagnose_random", "seed": a.seed, "counts": counts, "rows": rows}, default=float))
     return 0

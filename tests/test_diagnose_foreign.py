@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from foreign_sim import ForeignBench, standard_set
+from foreign_sim import ForeignBench, standard_set, user_set
 from idmbench.diagnose.engine import diagnose
 
 NUISANCE = dict(k=1.04e7, c=195.0, mu=0.31)
@@ -49,3 +49,39 @@ def test_foreign_clean_bench_is_no_discrepancy():
 def test_foreign_physics_outside_the_library_is_unexplained():
     j = run({"guide_waviness": {}})
     assert j["verdict"] == "unexplained" and j["effects"] == [] and j["locations"]
+
+
+# --- the user's 10 recordings of issue 12 (tests/foreign_sim.py USER_PLAN) -------------------
+
+
+def run_user(effects, library=None):
+    recs = user_set(ForeignBench(**NUISANCE, effects=effects))
+    return diagnose(recs, library=library).as_json() if library else diagnose(recs).as_json()
+
+
+def test_cable_anchored_away_from_the_start_is_found_not_absorbed_by_mu():
+    # a linear cable (tanh far from saturation: 1000 N/m) anchored 35 um ahead of where the runs start
+    j = run_user({"cable": {"F0": 20.0, "L": 0.02, "x0": 35e-6}})
+    assert j["verdict"] == "explained", (j["candidates"][:3], j["warnings"])
+    top = j["effects"][0]
+    assert top["name"] == "cable_spring"
+    assert top["params"]["k_n_per_m"] == pytest.approx(1000.0, rel=0.1)
+    assert top["params"]["x0_m"] == pytest.approx(35e-6, abs=5e-6)
+    assert j["final_fit"]["mu"] == pytest.approx(NUISANCE["mu"], rel=0.02)  # mu not bent to absorb it
+    assert not any("not a harmonic" in loc["what"] for loc in j["locations"])  # a trend is no frequency
+
+
+def test_two_exponential_creep_is_explained_down_to_the_noise():
+    j = run_user({"exp_creep": {"a1": 0.015, "tau1_s": 0.01, "a2": 0.02, "tau2_s": 0.3}})
+    assert j["verdict"] == "explained"
+    assert j["effects"][0]["physics"] == "creep"
+    assert j["rms_final_m"] <= 3 * j["noise_floor_m"]
+
+
+def test_two_concealed_effects_are_both_named():
+    lib = ("tilt", "asymmetric_friction", "viscous_friction", "cable_spring", "hysteresis", "creep", "piezo_nonlinearity")
+    j = run_user({"tilt": {"angle_deg": 0.4}, "log_creep": {"gamma": 0.02}}, library=lib)
+    assert j["verdict"] == "explained", j["warnings"]
+    named = [{e["name"], *e["equivalent_to"]} for e in j["effects"]]
+    assert len(named) == 2 and any("tilt" in n for n in named) and any("creep" in n for n in named)
+    assert j["rms_final_m"] <= 0.1 * j["rms_nominal_m"]

@@ -121,6 +121,15 @@ def _wsse(f: Fit, weights) -> float:
     return sum(float(np.einsum("i,i->", r, r)) * w * w for r, w in zip(f.resid, weights))
 
 
+def _n_effective(f: Fit) -> float:
+    """Independent residuals of a fit: n over their integrated autocorrelation time."""
+    segs, a = [], 0
+    for r in f.resid:
+        segs.append((a, a + len(r)))
+        a += len(r)
+    return max(10.0, f.n / autocorr_time(np.concatenate(f.resid), segs, ACF_LAG))
+
+
 def _bic(f: Fit, n_eff: float, p: int, weights) -> float:
     sse = _wsse(f, weights)
     n = f.n
@@ -167,12 +176,7 @@ def _diagnose(recordings, model, progress, library) -> Diagnosis:
             warnings.append(f"{p.name}: the drive starts at {p.v[0]:g} V; simulated from {s}")
 
     # 2./3. noise floor and significance
-    segs, a = [], 0
-    for r in nominal.resid:
-        segs.append((a, a + len(r)))
-        a += len(r)
-    tau = autocorr_time(np.concatenate(nominal.resid), segs, ACF_LAG)
-    n_eff = max(10.0, nominal.n / tau)
+    n_eff = _n_effective(nominal)
     locations = [loc for j, (p, r) in enumerate(zip(preps, nominal.resid))
                  if nominal.rms_of(j) > SIGNIFICANT_RATIO * floor and (loc := locate.describe(p, r, floor))]
     patterns = locate.summarize_pattern(preps, nominal.resid)
@@ -181,14 +185,21 @@ def _diagnose(recordings, model, progress, library) -> Diagnosis:
         return Diagnosis("no_discrepancy", floor, nominal, nominal, preps, [], [], [], patterns, n_eff, warnings)
 
     # 5. candidates, each with the nominal parameters refitted alongside
-    bic0 = _bic(nominal, n_eff, len(nominal_free), weights)
     names = [n for n in library if has_idm or n not in SLIDER_EFFECTS]  # the rig alone cannot see slider effects
     job = _CandidateJob(problem, rig_params, nominal.params, nominal_free, weights, has_rig, has_idm)
-    candidates: list[Candidate] = []
+    fits = []
     for i, (name, f) in enumerate(_map_candidates(job, names)):
         tick(f"candidate {name}", 1 + i)
-        dbic = _bic(f, n_eff, len(f.free), weights) - bic0
-        candidates.append(Candidate(name, f, dbic, len(f.free) - len(nominal_free)))
+        fits.append((name, f))
+    # The residuals' correlation time is that of the noise plus what a model leaves: measured on
+    # the nominal model's residual, a smooth misfit counts as a few dozen points and no
+    # explanation can ever be significant. It is measured on the best fit's residual instead
+    # (the model closest to the data), the same n_eff for every model compared.
+    if fits:
+        n_eff = max(n_eff, _n_effective(min((f for _, f in fits), key=lambda f: _wsse(f, weights))))
+    bic0 = _bic(nominal, n_eff, len(nominal_free), weights)
+    candidates = [Candidate(name, f, _bic(f, n_eff, len(f.free), weights) - bic0, len(f.free) - len(nominal_free))
+                  for name, f in fits]
 
     # 6. selection and equivalence
     tick("selection", steps - 1)
