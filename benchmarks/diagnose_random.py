@@ -11,6 +11,8 @@ or a form of it, or lists it as equivalent) and explains it, or says no_discrepa
 names another effect; anything else is *missed*. Seeded: the same command gives the same cases.
 
     nice -n 10 python benchmarks/diagnose_random.py [--cases 30] [--seed 12] [--json]
+    python benchmarks/diagnose_random.py --range 15:30 > b.md      # a share of the cases (two machines)
+    python benchmarks/diagnose_random.py --summarize a.md b.md      # one summary of the printed tables
 """
 
 from __future__ import annotations
@@ -93,6 +95,28 @@ def draw(rng, mu: float, kind: str) -> tuple[str, dict, dict, str]:
     return "piezo_nonlinearity", {"poly_nonlinearity": {"a2": a2}}, {}, f"quadratic a2 {a2:+.3f}"
 
 
+def _summary(rows: list[dict]) -> dict:
+    n = len(rows)
+    counts = {k: sum(r["result"] == k for r in rows) for k in ("right", "wrong", "missed")}
+    times = sorted(r["seconds"] for r in rows)
+    cpus = sorted(r["cpu_s"] for r in rows)
+    print(f"\n{n} cases: right {counts['right']} ({counts['right'] / n:.0%}), wrong effect named {counts['wrong']}, "
+          f"missed {counts['missed']}; diagnose wall median {times[n // 2]:.1f} s, max {times[-1]:.1f} s; "
+          f"CPU (this process and its fit workers) median {cpus[n // 2]:.1f} s, max {cpus[-1]:.1f} s "
+          f"(10 recordings, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the end)")
+    return counts
+
+
+def _read_table(path: str) -> list[dict]:
+    """Rows of a table this script printed (case, result, wall and CPU seconds)."""
+    out = []
+    for line in open(path):
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) == 11 and cells[0].isdigit():
+            out.append({"case": int(cells[0]), "result": cells[8], "seconds": float(cells[9]), "cpu_s": float(cells[10])})
+    return out
+
+
 def _cpu() -> float:
     """CPU seconds of this process and its reaped children (the candidate-fit workers), s."""
     t = os.times()
@@ -115,11 +139,19 @@ def main() -> int:
     ap.add_argument("--cases", type=int, default=30)
     ap.add_argument("--seed", type=int, default=12)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--range", help="A:B runs cases A..B-1 only (of the same seeded sequence)")
+    ap.add_argument("--summarize", nargs="+", help="summarise tables printed by earlier runs instead")
     a = ap.parse_args()
+    if a.summarize:
+        rows = [r for path in a.summarize for r in _read_table(path)]
+        rows = list({r["case"]: r for r in rows}.values())
+        _summary(rows)
+        return 0
+    first, last = (int(x) for x in a.range.split(":")) if a.range else (0, a.cases)
     rows = []
     print("| # | hidden | truth | verdict | named | rms nominal (nm) | rms final (nm) | floor (nm) | result | wall (s) | CPU (s) |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
-    for i in range(a.cases):
+    for i in range(first, last):
         rng = np.random.default_rng([a.seed, i])
         nuis = {f: base * (1 + rng.uniform(-0.08, 0.08)) for f, base in (("k", 1e7), ("c", 200.0), ("mu", 0.3), ("d", 1e-7))}
         expected, effects, bench, what = draw(rng, nuis["mu"], KINDS[i % len(KINDS)])
@@ -139,14 +171,7 @@ def main() -> int:
         rows.append(row)
         print(f"| {i} | {expected} | {what} | {j['verdict']} | {named} | {row['rms_nominal_nm']:.4g} | "
               f"{row['rms_final_nm']:.3g} | {row['floor_nm']:.2f} | {res} | {dt:.1f} | {cpu:.1f} |", flush=True)
-    n = len(rows)
-    counts = {k: sum(r["result"] == k for r in rows) for k in ("right", "wrong", "missed")}
-    times = sorted(r["seconds"] for r in rows)
-    cpus = sorted(r["cpu_s"] for r in rows)
-    print(f"\n{n} cases: right {counts['right']} ({counts['right'] / n:.0%}), wrong effect named {counts['wrong']}, "
-          f"missed {counts['missed']}; diagnose wall median {times[n // 2]:.1f} s, max {times[-1]:.1f} s; "
-          f"CPU (this process and its fit workers) median {cpus[n // 2]:.1f} s, max {cpus[-1]:.1f} s "
-          f"(10 recordings, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the end)")
+    counts = _summary(rows)
     if a.json:
         print(json.dumps({"benchmark": "diagnose_random", "seed": a.seed, "counts": counts, "rows": rows}, default=float))
     return 0
