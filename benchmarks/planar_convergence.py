@@ -14,7 +14,6 @@ import argparse
 import json
 import math
 
-import numpy as np
 
 from _planar_cases import cases, per_cycle
 from idmbench.model.planar_plant import DEFAULT_SUBSTEPS, PlanarPlant
