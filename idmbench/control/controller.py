@@ -104,12 +104,23 @@ class _Segment:
     measure_from: int  # words at this index and later are averaged for the decision
 
 
-class MoveController:
-    """Closed-loop move toward ``cfg.target_counts`` with single steps from ``tables``."""
+class SegmentedMove:
+    """What every closed-loop move shares, whatever its axes (the 1-D slider, the planar plate).
 
-    def __init__(self, cfg: MoveConfig, tables: StepTables):
+    The tick interface and its exact chunked form (segments of fixed codes, a decision at each
+    segment's end from the mean of its reading words), the states with the tick each began, the
+    window with its dwell and hold, and the failures. ``width`` is the number of laser axes and DA
+    channels (1: words and codes are (n,); 3: (n, 3), an invalid word on any axis is a laser
+    fault). A subclass decides the steps: :meth:`_decide` at each segment's end, using
+    :meth:`_arrive` for the window logic.
+
+    ``cfg`` needs ``dwell_ticks``, ``timeout_ticks``, ``hold_ticks``, ``settle_ticks``, ``average_ticks``.
+    """
+
+    width = 1
+
+    def __init__(self, cfg):
         self.cfg = cfg.validate()
-        self.tables = tables
         self.tick = 0
         self.state = MoveState.MOVING
         self.state_tick = 0
@@ -117,32 +128,27 @@ class MoveController:
         self.transitions: list[tuple[str, int]] = [(self.state.name.lower(), 0)]
         self.finished = False
         self.steps = 0
-        self.last_error = math.nan  # counts, target - position
-        self.position = math.nan  # counts, last averaged reading
         self.settled_tick = -1
         self.window_tick = -1  # start of the current stretch inside the window
-        self.max_hold_error = 0.0  # counts, over the readings after the first settle
-        self.gain = {+1: 1.0, -1: 1.0}
-        self._dead = 0
-        self._recent: list[float] = []  # the last readings' errors (counts), for leaving the window
-        self._step: tuple | None = None  # (position before, predicted, gain used, code)
-        self._coarse: dict | None = None
-        self._coarse_off: set[int] = set()  # directions where coarse cycles proved slower than single steps
-        self._measure(settle=False)
+        self._recent: list = []  # the last readings' errors, for leaving the window
 
     # -- the per-tick interface ---------------------------------------------------------------
-    def code(self) -> int:
-        """DA code to hold over the current tick (0 once finished)."""
-        return 0 if self.finished else int(self._seg.codes[self._pos])
+    def code(self):
+        """DA code to hold over the current tick (0 once finished); a row of ``width`` codes if > 1."""
+        if self.width == 1:
+            return 0 if self.finished else int(self._seg.codes[self._pos])
+        return np.zeros(self.width, np.uint8) if self.finished else self._seg.codes[self._pos]
 
-    def update(self, word: int) -> None:
-        """The laser word read at the current tick; advances one tick."""
+    def update(self, word) -> None:
+        """The laser word(s) read at the current tick; advances one tick."""
         self.update_words(np.asarray([word], dtype=np.uint32))
 
     # -- the same, chunked ------------------------------------------------------------------------
     def pending(self) -> np.ndarray:
         """DA codes of the ticks up to the next decision, fixed whatever is read meanwhile."""
-        return np.zeros(0, np.uint8) if self.finished else self._seg.codes[self._pos :]
+        if self.finished:
+            return np.zeros((0,) if self.width == 1 else (0, self.width), np.uint8)
+        return self._seg.codes[self._pos :]
 
     def update_words(self, words: np.ndarray) -> int:
         """Words of the next ``len(words)`` ticks (at most ``len(pending())``); returns how many were
@@ -153,14 +159,19 @@ class MoveController:
         if len(words) > len(self._seg.codes) - self._pos:
             raise ValueError("more words than ticks before the next decision")
         counts, valid = decode_words(words)
+        if valid.ndim > 1:
+            valid = valid.all(axis=1)
         n_ok = len(words) if valid.all() else int(np.argmin(valid))
         seg, p = self._seg, self._pos
         lo = max(0, seg.measure_from - p)
         if n_ok > lo:
-            self._sum += int(counts[lo:n_ok].sum())
+            if self.width == 1:
+                self._sum += int(counts[lo:n_ok].sum())
+            else:
+                self._sum = self._sum + counts[lo:n_ok].sum(axis=0)
             self._n += n_ok - lo
         if n_ok:
-            self._last = int(counts[n_ok - 1])
+            self._last = counts[n_ok - 1].copy() if self.width > 1 else int(counts[n_ok - 1])
         self.tick += n_ok
         self._pos += n_ok
         if n_ok < len(words):
@@ -180,7 +191,7 @@ class MoveController:
     def abort(self) -> None:
         self.fail(FailReason.ABORTED)
 
-    # -- decisions ------------------------------------------------------------------------------------
+    # -- segments and states ----------------------------------------------------------------------------
     def _set(self, state: MoveState) -> None:
         if state != self.state:
             self.state, self.state_tick = state, self.tick
@@ -192,10 +203,76 @@ class MoveController:
         self._sum = 0
         self._n = 0
 
+    def _rest(self, ticks: int) -> np.ndarray:
+        return np.zeros(ticks if self.width == 1 else (ticks, self.width), np.uint8)
+
     def _measure(self, settle: bool) -> None:
         c = self.cfg
         wait = c.settle_ticks if settle else 0
-        self._begin("measure", np.zeros(wait + c.average_ticks, np.uint8), wait)
+        self._begin("measure", self._rest(wait + c.average_ticks), wait)
+
+    def _decide(self) -> None:
+        raise NotImplementedError
+
+    def _track_hold(self, e) -> None:
+        """A reading after the first settle (its error ``e``): the largest error while holding."""
+
+    def _arrive(self, e, inside) -> bool:
+        """The window logic at a reading with error ``e``; ``inside(e)`` says whether an error is in
+        the window. True: decided (finished, failed, or reading again); False: out of the window,
+        state MOVING or HOLDING set, the caller chooses the next step."""
+        c = self.cfg
+        settled_once = self.settled_tick >= 0
+        if settled_once:
+            self._track_hold(e)
+            if self.tick - self.settled_tick >= c.hold_ticks:
+                self.finished = True
+                return True
+        elif self.tick >= c.timeout_ticks:
+            self.fail(FailReason.TIMEOUT)
+            return True
+        is_in = inside(e)
+        self._recent = (self._recent + [e])[-WINDOW_EXIT_READINGS:]
+        if not is_in and self.window_tick >= 0:
+            # once inside, it has left only when the mean of the last WINDOW_EXIT_READINGS readings
+            # is outside too: sensor noise flips single readings near the edge, drift persists
+            if len(self._recent) < WINDOW_EXIT_READINGS or inside(sum(self._recent) / len(self._recent)):
+                self._measure(settle=False)
+                return True
+        if is_in:
+            if self.window_tick < 0:
+                self.window_tick = self.tick - self._n  # the reading that found it inside began here
+            if self.tick - self.window_tick >= c.dwell_ticks:
+                self._set(MoveState.SETTLED)
+                if not settled_once:
+                    self.settled_tick = self.tick
+                    if c.hold_ticks == 0:
+                        self.finished = True
+                        return True
+            else:
+                self._set(MoveState.HOLDING if settled_once else MoveState.IN_WINDOW)
+            self._measure(settle=False)
+            return True
+        self.window_tick = -1
+        self._set(MoveState.HOLDING if settled_once else MoveState.MOVING)
+        return False
+
+
+class MoveController(SegmentedMove):
+    """Closed-loop move toward ``cfg.target_counts`` with single steps from ``tables``."""
+
+    def __init__(self, cfg: MoveConfig, tables: StepTables):
+        super().__init__(cfg)
+        self.tables = tables
+        self.last_error = math.nan  # counts, target - position
+        self.position = math.nan  # counts, last averaged reading
+        self.max_hold_error = 0.0  # counts, over the readings after the first settle
+        self.gain = {+1: 1.0, -1: 1.0}
+        self._dead = 0
+        self._step: tuple | None = None  # (position before, predicted, gain used, code)
+        self._coarse: dict | None = None
+        self._coarse_off: set[int] = set()  # directions where coarse cycles proved slower than single steps
+        self._measure(settle=False)
 
     def _decide(self) -> None:
         kind = self._seg.kind
@@ -209,43 +286,15 @@ class MoveController:
                 return
         self._evaluate(x)
 
+    def _track_hold(self, e) -> None:
+        self.max_hold_error = max(self.max_hold_error, abs(e))
+
     def _evaluate(self, x: float) -> None:
         c = self.cfg
         e = c.target_counts - x
         self.position, self.last_error = x, e
-        settled_once = self.settled_tick >= 0
-        if settled_once:
-            self.max_hold_error = max(self.max_hold_error, abs(e))
-            if self.tick - self.settled_tick >= c.hold_ticks:
-                self.finished = True
-                return
-        elif self.tick >= c.timeout_ticks:
-            self.fail(FailReason.TIMEOUT)
+        if self._arrive(e, lambda err: abs(err) <= c.tol_counts):
             return
-        inside = abs(e) <= c.tol_counts
-        self._recent = (self._recent + [e])[-WINDOW_EXIT_READINGS:]
-        if not inside and self.window_tick >= 0:
-            # once inside, it has left only when the mean of the last WINDOW_EXIT_READINGS readings
-            # is outside too: sensor noise flips single readings near the edge, drift persists
-            if len(self._recent) < WINDOW_EXIT_READINGS or abs(sum(self._recent) / len(self._recent)) <= c.tol_counts:
-                self._measure(settle=False)
-                return
-        if inside:
-            if self.window_tick < 0:
-                self.window_tick = self.tick - self._n  # the reading that found it inside began here
-            if self.tick - self.window_tick >= c.dwell_ticks:
-                self._set(MoveState.SETTLED)
-                if not settled_once:
-                    self.settled_tick = self.tick
-                    if c.hold_ticks == 0:
-                        self.finished = True
-                        return
-            else:
-                self._set(MoveState.HOLDING if settled_once else MoveState.IN_WINDOW)
-            self._measure(settle=False)
-            return
-        self.window_tick = -1
-        self._set(MoveState.HOLDING if settled_once else MoveState.MOVING)
         direction = 1 if e > 0 else -1
         full_step = self.tables.largest(direction, c.max_code) * self.gain[direction]
         if direction not in self._coarse_off and abs(e) > COARSE_ENTRY_STEPS * full_step:

@@ -13,7 +13,7 @@ from typing import Callable
 
 import numpy as np
 
-from idmbench.control.controller import MoveController
+from idmbench.control.controller import SegmentedMove
 from idmbench.model.sensor import encode_words
 
 
@@ -25,12 +25,15 @@ class MoveLoop:
     controller : the move
     step : the bench model: DA codes of the next ticks -> position counts at each tick's start
     invalid_from : tick of the move from which the laser word is invalid (a blocked beam), or None
+    invalid_axis : the planar stage: which axis (0, 1, 2) is blocked; None: all of them
     """
 
-    def __init__(self, controller: MoveController, step: Callable[[np.ndarray], np.ndarray], invalid_from: int | None = None):
+    def __init__(self, controller: SegmentedMove, step: Callable[[np.ndarray], np.ndarray], invalid_from: int | None = None,
+                 invalid_axis: int | None = None):
         self.controller = controller
         self.step = step
         self.invalid_from = invalid_from
+        self.invalid_axis = invalid_axis
 
     @property
     def finished(self) -> bool:
@@ -45,14 +48,19 @@ class MoveLoop:
         while left > 0 and not ctl.finished:
             codes = ctl.pending()[:left].copy()
             counts = self.step(codes)
-            valid = np.ones(len(codes), dtype=bool)
+            valid = np.ones(counts.shape, dtype=bool)
             if self.invalid_from is not None and self.invalid_from < ctl.tick + len(codes):
-                valid[max(0, self.invalid_from - ctl.tick):] = False
+                first = max(0, self.invalid_from - ctl.tick)
+                if counts.ndim == 1 or self.invalid_axis is None:
+                    valid[first:] = False
+                else:
+                    valid[first:, self.invalid_axis] = False
             words = encode_words(counts, valid)
             n = ctl.update_words(words)
             words_out.append(words[:n])
             codes_out.append(codes[:n])
             left -= len(codes)
         if not words_out:
-            return np.zeros(0, np.uint32), np.zeros(0, np.uint8)
+            shape = (0,) if ctl.width == 1 else (0, ctl.width)
+            return np.zeros(shape, np.uint32), np.zeros(shape, np.uint8)
         return np.concatenate(words_out), np.concatenate(codes_out)
