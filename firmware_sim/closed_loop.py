@@ -7,7 +7,10 @@ the controller's next decision, which gives exactly the per-tick result (idmbenc
 Unlike a waveform run, a move does not reset the bench: it starts where the slider is.
 
 :class:`ClosedLoopRequests` holds the device session's handlers of the closed-loop messages
-(UploadStepMap, ConfigureMove, GetMoveStatus; Start and Stop are the session's own).
+(UploadStepMap, ConfigureMove, GetMoveStatus on the linear stage; UploadPlanarStepMap,
+ConfigurePlanarMove, GetPlanarMoveStatus on the planar one; Start and Stop are the session's own).
+A planar move runs the planar controller (idmbench/control/planar_controller.py) on the
+PlanarBenchModel: three words and three codes per tick, an invalid word on any axis ends it.
 """
 
 from __future__ import annotations
@@ -16,7 +19,10 @@ import math
 
 from idmbench.control import MoveConfig, MoveController
 from idmbench.control.loop import MoveLoop
-from idmbench.control.request import move_config
+from idmbench.control.planar_controller import MAX_TARGET_THETA_RAD as MAX_THETA_RAD
+from idmbench.control.planar_controller import PlanarMoveConfig, PlanarMoveController
+from idmbench.control.planar_stepmap import PlanarStepMap
+from idmbench.control.request import move_config, planar_move_config
 from idmbench.control.stepmap import StepMap, StepMapError, StepTables
 from idmbench.control.steps import period_ticks
 from idmbench.model.bench import BenchModel
@@ -24,13 +30,17 @@ from idmbench.model.constants import count_m
 from idmbench.protocol import (
     Ack,
     ConfigureMove,
+    ConfigurePlanarMove,
     DeviceState,
     ErrorCode,
     GetMoveStatus,
+    GetPlanarMoveStatus,
     MoveFail,
     MoveState,
     MoveStatus,
     Nak,
+    PlanarMoveStatus,
+    UploadPlanarStepMap,
     UploadStepMap,
 )
 
@@ -51,9 +61,17 @@ class ClosedLoopCore(DspCore):
         super().configure(spec, setup)
         self.move = None
 
-    def configure_move(self, cfg: MoveConfig, tables: StepTables) -> None:
+    def configure_move(self, cfg, tables) -> None:
+        """A MoveConfig with StepTables (linear stage), or a PlanarMoveConfig with PlanarStepTables."""
         self.spec = None
         self.move, self.tables = cfg, tables
+        if self.planar:
+            if self._bench is None:
+                from idmbench.model.planar_bench import PlanarBenchModel
+
+                self._bench = PlanarBenchModel(self.profile, self.substeps, self.fs_hz)
+            self.setup = "planar"
+            return
         if self._bench is None or self._bench.setup != "idm":
             self._bench = BenchModel(self.profile, "idm", self.substeps or DEFAULT_SUBSTEPS, self.fs_hz)
         self.setup = "idm"
@@ -64,8 +82,12 @@ class ClosedLoopCore(DspCore):
             super().start()
             return
         self.buffer.clear()
-        self.controller = MoveController(self.move, self.tables)
-        self._loop = MoveLoop(self.controller, self._bench.step, self._block_tick)
+        if isinstance(self.move, PlanarMoveConfig):
+            self.controller = PlanarMoveController(self.move, self.tables)
+        else:
+            self.controller = MoveController(self.move, self.tables)
+        self._loop = MoveLoop(self.controller, self._bench.step, self._block_tick,
+                              self._block_axis if self.planar else None)
         self.run = RunState(total_ticks=self.move.timeout_ticks + self.move.hold_ticks)
         self.running = True
 
@@ -86,7 +108,7 @@ class ClosedLoopCore(DspCore):
         self.buffer.append(words, codes)
         ctl = self.controller
         self.run.tick = ctl.tick
-        self.last_code = ctl.code()
+        self.last_code = ctl.code() if ctl.width == 1 else ctl.code().tolist()
         if ctl.finished:
             self.running = False
             self.last_code = 0
@@ -99,10 +121,12 @@ class ClosedLoopRequests:
     """Mixed into the device session: ``self.core`` is a ClosedLoopCore, ``self.state`` the DeviceState."""
 
     step_map: StepMap | None = None
+    planar_step_map: PlanarStepMap | None = None
 
-    def _move_refusal(self):
-        if self.profile.is_planar:  # the planar goto (NNLS over actuator pairs) is not built yet
-            return Nak(ErrorCode.BAD_STATE, "closed-loop moves run on the linear stage only")
+    def _move_refusal(self, planar: bool = False):
+        if self.profile.is_planar != planar:
+            return Nak(ErrorCode.BAD_STATE, "a planar stage: use the planar move messages" if self.profile.is_planar
+                       else "a linear stage: the planar move messages need a planar device")
         if self.state == DeviceState.RUNNING:
             return Nak(ErrorCode.BUSY, "running: Stop first")
         if self.state == DeviceState.FAULT:
@@ -143,10 +167,57 @@ class ClosedLoopRequests:
 
     def _on_GetMoveStatus(self, msg: GetMoveStatus):
         ctl = self.core.controller
-        if ctl is None:
+        if ctl is None or isinstance(ctl, PlanarMoveController):
             return MoveStatus(MoveState.NONE, MoveFail.NONE, 0, 0, 0, 0.0, 0, 0, 0.0)
         s = ctl.status()
         err = s["last_error_counts"]
         return MoveStatus(MoveState(s["state"]), MoveFail(s["reason"]), s["state_tick"], s["tick"], s["steps"],
                           0.0 if math.isnan(err) else float(err), int(s["settled_tick"] >= 0),
                           max(0, s["settled_tick"]), float(s["max_hold_error_counts"]))
+
+    # -- the planar stage ---------------------------------------------------------------------------
+    def _on_UploadPlanarStepMap(self, msg: UploadPlanarStepMap):
+        if (refused := self._move_refusal(planar=True)) is not None:
+            return refused
+        n = len(msg.amp_v)
+        if len(msg.coarse) != 24 or len(msg.single) != 24 * n:
+            return Nak(ErrorCode.BAD_PARAMETER, f"planar step table: coarse needs 24 values, single 24 x {n}")
+        try:
+            self.planar_step_map = PlanarStepMap(msg.coarse_amp_v, msg.coarse, msg.amp_v, msg.single, msg.freq_hz,
+                                                 msg.settle_ticks, msg.average_ticks, msg.coarse_cycles)
+            period_ticks(msg.freq_hz, self.core.fs_hz)
+        except (StepMapError, ValueError) as exc:
+            return Nak(ErrorCode.BAD_PARAMETER, str(exc)[:200])
+        return Ack()
+
+    def _on_ConfigurePlanarMove(self, msg: ConfigurePlanarMove):
+        if (refused := self._move_refusal(planar=True)) is not None:
+            return refused
+        m = self.planar_step_map
+        if m is None:
+            return Nak(ErrorCode.NOT_CONFIGURED, "no planar step table: UploadPlanarStepMap first")
+        d = self.profile.device
+        if max(abs(msg.target_x_m), abs(msg.target_y_m)) > d.travel_m:
+            return Nak(ErrorCode.OUT_OF_RANGE, f"target ({msg.target_x_m:g}, {msg.target_y_m:g}) m beyond the travel "
+                                               f"+-{d.travel_m:g} m")
+        if abs(msg.target_theta_rad) > MAX_THETA_RAD:
+            return Nak(ErrorCode.OUT_OF_RANGE, f"target theta {msg.target_theta_rad:g} rad beyond +-{MAX_THETA_RAD:g} rad")
+        if not 0 < msg.max_amp_v <= d.max_amp_v:
+            return Nak(ErrorCode.OUT_OF_RANGE, f"max_amp_v {msg.max_amp_v:g} outside (0, {d.max_amp_v:g}] V")
+        try:
+            cfg = planar_move_config(msg, m, self.profile.sensor.optics_n, self.profile.planar_laser, self.core.fs_hz)
+        except ValueError as exc:
+            return Nak(ErrorCode.BAD_PARAMETER, str(exc)[:200])
+        self.core.configure_move(cfg, m.tables())
+        self.state = DeviceState.CONFIGURED
+        return Ack()
+
+    def _on_GetPlanarMoveStatus(self, msg: GetPlanarMoveStatus):
+        ctl = self.core.controller
+        if not isinstance(ctl, PlanarMoveController):
+            return PlanarMoveStatus(MoveState.NONE, MoveFail.NONE, 0, 0, 0, 0.0, 0.0, 0.0, 0, 0, 0.0, 0.0)
+        s = ctl.status()
+        err = [0.0 if math.isnan(v) else float(v) for v in s["last_error"]]
+        return PlanarMoveStatus(MoveState(s["state"]), MoveFail(s["reason"]), s["state_tick"], s["tick"], s["steps"],
+                                *err, int(s["settled_tick"] >= 0), max(0, s["settled_tick"]),
+                                float(s["max_hold_error_m"]), float(s["max_hold_error_rad"]))

@@ -246,6 +246,10 @@ class DeviceSession(ClosedLoopRequests):
         return Ack()
 
     def _start_planar(self):
+        if self.core.move is not None:  # a planar closed-loop move (firmware_sim/closed_loop.py)
+            self.core.start()
+            self.state = DeviceState.RUNNING if self.core.running else DeviceState.DONE
+            return Ack()
         spec = self.core.spec
         channels = []
         for ch, c in enumerate(spec.channels):
@@ -277,6 +281,7 @@ class DeviceSession(ClosedLoopRequests):
         self.table = bytearray()
         self.channel_tables = [bytearray() for _ in range(PLANAR_CHANNELS)]
         self.step_map = None
+        self.planar_step_map = None
         self.state = DeviceState.IDLE
         return Ack()
 

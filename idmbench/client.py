@@ -38,7 +38,11 @@ from idmbench.protocol import (
     ConfigurePlanar,
     Data,
     DataPlanar,
+    ConfigurePlanarMove,
     GetMoveStatus,
+    GetPlanarMoveStatus,
+    PlanarMoveStatus,
+    UploadPlanarStepMap,
     MoveStatus,
     GetStatus,
     Hello,
@@ -316,6 +320,20 @@ class BenchClient:
 
     def move_status(self) -> MoveStatus:
         return self.request(GetMoveStatus())
+
+    def upload_planar_step_map(self, step_map) -> None:
+        """Send a :class:`~idmbench.control.planar_stepmap.PlanarStepMap` (used by the next planar moves)."""
+        m = step_map
+        self.request(UploadPlanarStepMap(freq_hz=float(m.freq_hz), settle_ticks=int(m.settle_ticks),
+                                         average_ticks=int(m.average_ticks), coarse_cycles=int(m.coarse_cycles),
+                                         coarse_amp_v=float(m.coarse_amp_v), amp_v=m.amp_v,
+                                         coarse=tuple(m.coarse.ravel().tolist()), single=tuple(m.single.ravel().tolist())))
+
+    def configure_planar_move(self, msg: ConfigurePlanarMove) -> None:
+        self.request(msg)
+
+    def planar_move_status(self) -> PlanarMoveStatus:
+        return self.request(GetPlanarMoveStatus())
 
 
 def data_arrays(data: Data | DataPlanar) -> tuple[np.ndarray, np.ndarray]:

@@ -35,7 +35,12 @@ def _bench_options(f):
               help="A target (repeatable; the same as TARGETS, for session files).")
 @click.option("--targets", "targets_file", type=click.Path(dir_okay=False), default=None,
               help="A file of targets, one per line (12.5um), moved to in order.")
-@click.option("--tol", default="5nm", metavar="LENGTH", show_default=True, help="Window half-width around the target (>= one laser count).")
+@click.option("--stage", type=click.Choice(["linear", "planar"]), default="linear", show_default=True,
+              help="planar: TARGETS are X Y THETA (e.g. 20um -5um 100urad) on the 2-D stage.")
+@click.option("--tol", default=None, metavar="LENGTH", help="Window half-width around the target (>= one laser count); "
+              "planar: the radius in x, y. [default: 5nm; planar 10nm]")
+@click.option("--tol-theta", "tol_theta", default="2urad", metavar="ANGLE", show_default=True,
+              help="Planar: window half-width in theta (>= one theta count).")
 @click.option("--dwell", metavar="TIME", default="50ms", show_default=True, help="Time inside the window before the move counts as settled.")
 @click.option("--timeout", metavar="TIME", default="5s", show_default=True, help="The move fails if not settled by then.")
 @click.option("--hold", metavar="TIME", default="0s", show_default=True, help="Keep holding the target this long after settling.")
@@ -48,9 +53,15 @@ def _bench_options(f):
 @_bench_options
 @link_options
 def goto(use_model, port, as_json, link, **kw):
-    """Move to TARGET (12.5um, -3mm, ...) in closed loop on the laser and hold it."""
+    """Move to TARGET (12.5um, -3mm, ...) in closed loop on the laser and hold it.
+
+    With --stage planar: move the plate to X Y THETA (lengths and an angle with units: um, nm, mm;
+    urad, mrad, deg)."""
     from idmbench.experiment.goto import MoveFailed
 
+    if kw["stage"] == "planar":
+        _goto_planar(use_model, port, as_json, link, kw)
+        return
     req = goto_request(kw)  # everything is validated before the bench is touched
     device_file = kw["device_file"]
     if use_model:
@@ -92,10 +103,77 @@ def goto_request(kw: dict):
     if not values:
         raise ConfigError("give a TARGET (e.g. idmbench goto 12.5um) or --targets FILE")
     return GotoRequest.from_options(
-        targets_m=values, tol_m=parse_length(kw["tol"], "--tol"), dwell_s=parse_duration(kw["dwell"], "--dwell"),
+        targets_m=values, tol_m=parse_length(kw.get("tol") or "5nm", "--tol"), dwell_s=parse_duration(kw["dwell"], "--dwell"),
         timeout_s=parse_duration(kw["timeout"], "--timeout"), hold_s=parse_duration(kw["hold"], "--hold"),
         max_amp_v=kw["max_amp_v"], freq_hz=kw["freq_hz"], step_map_file=kw["map_file"], device_file=kw["device_file"],
         out=kw["out_file"] or os.path.join("runs", f"{_stamp()}-goto.csv"))
+
+
+def planar_goto_request(kw: dict):
+    """The PlanarGotoRequest of the command's parameters: exactly three targets, X Y THETA."""
+    from idmbench.experiment.planar_goto import PlanarGotoRequest
+    from idmbench.units import parse_angle, parse_duration, parse_length
+
+    targets = list(kw.get("targets") or ()) + list(kw.get("target_opts") or ())
+    bad = [t for t in targets if t.startswith("--")]
+    if bad:
+        raise ConfigError(f"no such option: {bad[0]}")
+    if kw.get("targets_file"):
+        raise ConfigError("--targets FILE is for the linear stage; give X Y THETA with --stage planar")
+    if len(targets) != 3:
+        raise ConfigError(f"--stage planar needs X Y THETA (e.g. 20um -5um 100urad), got {len(targets)} value(s)")
+    target = (parse_length(targets[0], "X"), parse_length(targets[1], "Y"), parse_angle(targets[2], "THETA"))
+    return PlanarGotoRequest.from_options(
+        target=target, tol_m=parse_length(kw.get("tol") or "10nm", "--tol"),
+        tol_rad=parse_angle(kw.get("tol_theta") or "2urad", "--tol-theta"),
+        dwell_s=parse_duration(kw["dwell"], "--dwell"), timeout_s=parse_duration(kw["timeout"], "--timeout"),
+        hold_s=parse_duration(kw["hold"], "--hold"), max_amp_v=kw["max_amp_v"], freq_hz=kw["freq_hz"],
+        step_map_file=kw["map_file"], device_file=kw["device_file"],
+        out=kw["out_file"] or os.path.join("runs", f"{_stamp()}-goto.csv"))
+
+
+def _goto_planar(use_model, port, as_json, link, kw) -> None:
+    from idmbench.experiment.goto import MoveFailed
+    from idmbench.experiment.planar_goto import planar_goto_on_bench, simulate_planar_goto
+
+    req = planar_goto_request(kw)  # everything is validated before the bench is touched
+    if use_model:
+        _, res = simulate_planar_goto(req)
+        _report_planar(res, as_json, "goto --stage planar (host model)")
+        if res.status == "failed":
+            raise MoveFailed(f"planar move failed: {res.reason} after {res.steps} steps; recording kept")
+        return
+    from idmbench.experiment.bench import open_bench
+
+    with output.progress(enabled=not as_json) as prog:
+        task = prog.add_task("moving", total=None)
+        with open_bench(port=port, device_file=kw["device_file"], **link) as bench:
+            try:
+                res = planar_goto_on_bench(bench, req, progress=lambda done, total: prog.update(task, completed=done,
+                                                                                                total=total))
+            except (MoveFailed, BenchFault) as exc:
+                if getattr(exc, "results", None):
+                    _report_planar(exc.results[0], as_json, "goto --stage planar (failed)")
+                raise
+    _report_planar(res, as_json, "goto --stage planar")
+
+
+def _report_planar(r, as_json: bool, title: str) -> None:
+    from idmbench.experiment.planar_goto import fmt_rad
+
+    if as_json:
+        output.print_json(r.as_json())
+        return
+    x, y, th = r.target
+    ex, ey = r.final_error_xy_m or (None, None)
+    output.out.print(output.summary_table(title, [
+        ("target", f"x {output.fmt_m(x)}, y {output.fmt_m(y)}, theta {fmt_rad(th)}"),
+        ("status", r.status + (f" ({r.reason})" if r.reason else "")),
+        ("final error", f"{output.fmt_m(r.final_error_m)} (x {output.fmt_m(ex)}, y {output.fmt_m(ey)}), "
+                        f"theta {fmt_rad(r.final_error_rad)}"),
+        ("settle time", "-" if r.settle_time_s is None else f"{r.settle_time_s:.4f} s"), ("steps", str(r.steps)),
+        ("max error holding", f"{output.fmt_m(r.max_error_while_holding_m)}, {fmt_rad(r.max_error_while_holding_rad)}"),
+        ("recording", str(r.out) if r.out else "-")]))
 
 
 def _report(results, as_json: bool, title: str) -> None:
@@ -132,10 +210,18 @@ def calibrate() -> None:
 @click.option("--freq", "freq_hz", type=float, default=500.0, show_default=True, help="Step frequency, Hz.")
 @click.option("--record", "record_file", type=click.Path(dir_okay=False), default=None,
               help="Also keep the calibration run's recording (bench only).")
+@click.option("--stage", type=click.Choice(["linear", "planar"]), default="linear", show_default=True,
+              help="planar: the planar step table (eight step kinds: coarse cycles and single steps).")
 @_bench_options
 @link_options
-def steps(out_file, freq_hz, record_file, use_model, device_file, port, as_json, link):
-    """Measure the step-size map (single-step size vs amplitude, forward and backward)."""
+def steps(out_file, freq_hz, record_file, stage, use_model, device_file, port, as_json, link):
+    """Measure the step-size map (single-step size vs amplitude, forward and backward).
+
+    With --stage planar: the planar step table (what a coarse cycle and a single step at each of
+    17 amplitudes of each of the eight kinds do to x, y, theta)."""
+    if stage == "planar":
+        _steps_planar(out_file, freq_hz, record_file, use_model, device_file, port, as_json, link)
+        return
     from pathlib import Path
 
     from idmbench.experiment.bench import check_writable
@@ -170,3 +256,49 @@ def steps(out_file, freq_hz, record_file, use_model, device_file, port, as_json,
     output.out.print(output.summary_table("calibrate steps", [
         ("step map", str(out)), ("step frequency", f"{m.freq_hz:g} Hz"), ("amplitudes", str(len(m.amp_v))),
         ("largest forward step", output.fmt_m(fwd)), ("largest backward step", output.fmt_m(bwd))]))
+
+
+def _steps_planar(out_file, freq_hz, record_file, use_model, device_file, port, as_json, link) -> None:
+    from pathlib import Path
+
+    import numpy as np
+
+    from idmbench.experiment.bench import check_writable
+    from idmbench.experiment.planar_goto import (
+        PlanarCalibrationPlan,
+        calibrate_planar_on_bench,
+        calibrate_planar_on_model,
+        fmt_rad,
+    )
+    from idmbench.model.profile import ProfileError, load_profile
+
+    out = Path(out_file or os.path.join("runs", f"{_stamp()}-planar-steps.csv"))
+    check_writable(out)
+    plan = PlanarCalibrationPlan(freq_hz)
+    try:
+        plan.table()
+        profile = load_profile(device_file)
+    except ValueError as exc:
+        raise ConfigError(f"--freq: {exc}") from None
+    except ProfileError as exc:
+        raise ConfigError(str(exc)) from None
+    if not profile.is_planar:
+        raise ConfigError("--stage planar needs a planar device profile ([stage] kind = \"planar\")")
+    if use_model:
+        m = calibrate_planar_on_model(profile, plan)
+    else:
+        from idmbench.experiment.bench import open_bench
+
+        with open_bench(port=port, device_file=device_file, **link) as bench:
+            m = calibrate_planar_on_bench(bench, plan, profile.planar_laser, Path(record_file) if record_file else None)
+    m.write(out)
+    pair = float(np.max(np.hypot(m.coarse[:6, 0], m.coarse[:6, 1])))
+    rot = float(np.max(np.abs(m.coarse[6:, 2])))
+    obj = {"out": str(out), "stage": "planar", "freq_hz": m.freq_hz, "amplitudes": len(m.amp_v),
+           "largest_pair_cycle_m": pair, "largest_rotation_cycle_rad": rot, "source": m.meta.get("source", "")}
+    if as_json:
+        output.print_json(obj)
+        return
+    output.out.print(output.summary_table("calibrate steps --stage planar", [
+        ("step table", str(out)), ("step frequency", f"{m.freq_hz:g} Hz"), ("amplitudes", str(len(m.amp_v))),
+        ("largest pair cycle", output.fmt_m(pair)), ("largest rotation cycle", fmt_rad(rot))]))

@@ -50,6 +50,8 @@ COARSE_FRACTION = 0.8  # ... a train of this fraction of them (a train's ends mo
 MAX_TRAIN_CYCLES = 25  # ... at most (a reading every 1,000 ticks or so at 500 Hz)
 MIN_PREDICTED_COUNTS = 10.0  # predicted moves smaller than this (counts) do not count as dead
 MIN_ADAPT_COUNTS = 1.0  # ... nor, below this, adapt the gain
+MAX_TARGET_THETA_RAD = 0.1
+"""Largest target angle the host and the device accept, rad (the mirrors must stay in the beams)."""
 
 
 def theta_count_rad(optics_n: int, geometry: LaserGeometry) -> float:

@@ -73,6 +73,12 @@ __all__ = [
     "GetMoveStatus",
     "MoveStatus",
     "MAX_STEP_MAP_POINTS",
+    "UploadPlanarStepMap",
+    "ConfigurePlanarMove",
+    "GetPlanarMoveStatus",
+    "PlanarMoveStatus",
+    "PLANAR_STEP_KINDS",
+    "MAX_PLANAR_STEP_AMPLITUDES",
     "UnknownMessage",
     "MalformedMessage",
     "MessageSpec",
@@ -112,6 +118,9 @@ PLANAR_CHANNELS = 3
 MAX_PLANAR_SAMPLES = 512
 """Most samples in one :class:`DataPlanar` reply (payload 10 + 15 * 512 = 7690 bytes)."""
 MAX_STEP_MAP_POINTS = 256
+PLANAR_STEP_KINDS = 8
+"""The planar step kinds: six actuator pairs and two rotations (docs/closed-loop.md)."""
+MAX_PLANAR_STEP_AMPLITUDES = 32
 """Most amplitudes in one :class:`UploadStepMap` (3 x 256 f64 = 6144 bytes of arrays)."""
 
 
@@ -509,6 +518,72 @@ class MoveStatus(ReplyMessage):
 
 
 @dataclass(frozen=True)
+class UploadPlanarStepMap(RequestMessage):
+    """The planar step table the next planar moves use (replaces the previous one). Reply: Ack or Nak.
+
+    ``coarse``: 8 x 3 values, one coarse cycle of each kind (pair30 .. pair330, rot_cw, rot_ccw) at
+    ``coarse_amp_v``: dx_m, dy_m, dtheta_rad, kind-major; ``single``: 8 x n x 3, one single step of
+    each kind at each of the n amplitudes ``amp_v`` (V, increasing), kind-major, then amplitude."""
+
+    freq_hz: float
+    settle_ticks: int
+    average_ticks: int
+    coarse_cycles: int
+    coarse_amp_v: float
+    amp_v: tuple[float, ...]
+    coarse: tuple[float, ...]
+    single: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        for name in ("amp_v", "coarse", "single"):
+            object.__setattr__(self, name, _as_tuple(getattr(self, name)))
+
+
+@dataclass(frozen=True)
+class ConfigurePlanarMove(RequestMessage):
+    """Configure a planar closed-loop move as the next run (Start starts it). Reply: Ack or Nak.
+
+    Target pose in m and rad (the device turns its three laser axes into the pose with its own
+    laser geometry); window radius ``tol_m`` in x, y and half-width ``tol_rad`` in theta."""
+
+    target_x_m: float
+    target_y_m: float
+    target_theta_rad: float
+    tol_m: float
+    tol_rad: float
+    dwell_ticks: int
+    timeout_ticks: int
+    hold_ticks: int
+    max_amp_v: float
+    freq_hz: float
+
+
+@dataclass(frozen=True)
+class GetPlanarMoveStatus(RequestMessage):
+    """Reply: PlanarMoveStatus."""
+
+
+@dataclass(frozen=True)
+class PlanarMoveStatus(ReplyMessage):
+    """The last (or current) planar move: as MoveStatus, with the last error as a pose (target
+    minus pose: m, m, rad; 0 before the first reading) and the largest errors after settling
+    (hypot(ex, ey) in m, |etheta| in rad)."""
+
+    state: MoveState
+    reason: MoveFail
+    state_tick: int
+    tick: int
+    steps: int
+    error_x_m: float
+    error_y_m: float
+    error_theta_rad: float
+    settled: int
+    settled_tick: int
+    max_hold_error_m: float
+    max_hold_error_rad: float
+
+
+@dataclass(frozen=True)
 class UnknownMessage(Message):
     """Stand-in for a frame whose type byte is not in :data:`MESSAGE_SPECS` (never encodable).
 
@@ -902,6 +977,58 @@ MESSAGE_SPECS: tuple[MessageSpec, ...] = (
             _f("settled", U8),
             _f("settled_tick", U64),
             _f("max_hold_error_counts", F64),
+        ),
+    ),
+    # planar closed-loop moves (docs/protocol.md section 12)
+    MessageSpec(
+        0x13,
+        UploadPlanarStepMap,
+        (
+            _f("freq_hz", F64),
+            _f("settle_ticks", U16),
+            _f("average_ticks", U16),
+            _f("coarse_cycles", U16),
+            _f("coarse_amp_v", F64),
+            _f("amp_v", _F64Array(MAX_PLANAR_STEP_AMPLITUDES)),
+            _f("coarse", _F64Array(PLANAR_STEP_KINDS * 3)),
+            _f("single", _F64Array(PLANAR_STEP_KINDS * MAX_PLANAR_STEP_AMPLITUDES * 3)),
+        ),
+        reply=Ack,
+    ),
+    MessageSpec(
+        0x14,
+        ConfigurePlanarMove,
+        (
+            _f("target_x_m", F64),
+            _f("target_y_m", F64),
+            _f("target_theta_rad", F64),
+            _f("tol_m", F64),
+            _f("tol_rad", F64),
+            _f("dwell_ticks", U32),
+            _f("timeout_ticks", U32),
+            _f("hold_ticks", U32),
+            _f("max_amp_v", F64),
+            _f("freq_hz", F64),
+        ),
+        reply=Ack,
+    ),
+    MessageSpec(0x15, GetPlanarMoveStatus, (), reply=PlanarMoveStatus),
+    MessageSpec(
+        0x91,
+        PlanarMoveStatus,
+        (
+            _f("state", _Enum8(MoveState)),
+            _f("reason", _Enum8(MoveFail)),
+            _f("state_tick", U64),
+            _f("tick", U64),
+            _f("steps", U32),
+            _f("error_x_m", F64),
+            _f("error_y_m", F64),
+            _f("error_theta_rad", F64),
+            _f("settled", U8),
+            _f("settled_tick", U64),
+            _f("max_hold_error_m", F64),
+            _f("max_hold_error_rad", F64),
         ),
     ),
 )
