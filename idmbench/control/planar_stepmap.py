@@ -124,12 +124,12 @@ class PlanarStepMap:
             buf.write(f"# {k}: {str(v).replace(chr(10), ' ')}\n")
         buf.write(",".join(COLUMNS) + "\n")
         for i, kind in enumerate(STEP_KINDS):
-            buf.write(f"{kind},cycle,{self.coarse_amp_v:.6g},{self.coarse[i, 0]:.6e},{self.coarse[i, 1]:.6e},"
+            buf.write(f"{kind},cycle,{self.coarse_amp_v:.9g},{self.coarse[i, 0]:.6e},{self.coarse[i, 1]:.6e},"
                       f"{self.coarse[i, 2]:.6e}\n")
         for i, kind in enumerate(STEP_KINDS):
             for j in reversed(range(len(self.amp_v))):
                 s = self.single[i, j]
-                buf.write(f"{kind},single,{self.amp_v[j]:.6g},{s[0]:.6e},{s[1]:.6e},{s[2]:.6e}\n")
+                buf.write(f"{kind},single,{self.amp_v[j]:.9g},{s[0]:.6e},{s[1]:.6e},{s[2]:.6e}\n")
         return buf.getvalue()
 
     def write(self, path: str | Path) -> Path:
