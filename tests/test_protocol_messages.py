@@ -55,6 +55,10 @@ from idmbench.protocol import (
     MoveState,
     MoveStatus,
     UploadStepMap,
+    UploadPlanarStepMap,
+    ConfigurePlanarMove,
+    GetPlanarMoveStatus,
+    PlanarMoveStatus,
     clip_utf8,
     decode_message,
     encode_message,
@@ -166,6 +170,15 @@ MESSAGE_STRATEGIES.update({
     MoveStatus: st.builds(MoveStatus, state=st.sampled_from(MoveState), reason=st.sampled_from(MoveFail), state_tick=u64,
                           tick=u64, steps=u32, last_error_counts=f64, settled=u8, settled_tick=u64,
                           max_hold_error_counts=f64),
+    UploadPlanarStepMap: st.builds(UploadPlanarStepMap, freq_hz=f64, settle_ticks=u16, average_ticks=u16,
+                                   coarse_cycles=u16, coarse_amp_v=f64, amp_v=_f64s, coarse=_f64s, single=_f64s),
+    ConfigurePlanarMove: st.builds(ConfigurePlanarMove, target_x_m=f64, target_y_m=f64, target_theta_rad=f64, tol_m=f64,
+                                   tol_rad=f64, dwell_ticks=u32, timeout_ticks=u32, hold_ticks=u32, max_amp_v=f64,
+                                   freq_hz=f64),
+    GetPlanarMoveStatus: st.just(GetPlanarMoveStatus()),
+    PlanarMoveStatus: st.builds(PlanarMoveStatus, state=st.sampled_from(MoveState), reason=st.sampled_from(MoveFail),
+                                state_tick=u64, tick=u64, steps=u32, error_x_m=f64, error_y_m=f64, error_theta_rad=f64,
+                                settled=u8, settled_tick=u64, max_hold_error_m=f64, max_hold_error_rad=f64),
 })
 
 any_message = st.one_of(*MESSAGE_STRATEGIES.values())
@@ -202,6 +215,8 @@ def test_type_bytes_and_directions() -> None:
         DataPlanar: 0x86,
     }
     expected.update({UploadStepMap: 0x10, ConfigureMove: 0x11, GetMoveStatus: 0x12, MoveStatus: 0x90})  # closed loop
+    expected.update({UploadPlanarStepMap: 0x13, ConfigurePlanarMove: 0x14, GetPlanarMoveStatus: 0x15,
+                     PlanarMoveStatus: 0x91})  # planar closed loop
     assert {spec.cls: spec.type_byte for spec in MESSAGE_SPECS} == expected
     for cls, t in expected.items():
         assert message_type(cls) == t and is_known_type(t)
