@@ -241,3 +241,20 @@ def test_planar_calibrate_and_goto_cli_on_the_model(tmp_path):
     assert r.returncode == 1 and "laser_fault" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
     kept = read_recording(tmp_path / "f.csv.partial", stage="planar")
     assert len(kept) == 400 and kept.meta["complete"] == "false"
+
+
+def test_a_session_planar_goto_step_is_validated_as_the_command_would(tmp_path):
+    from idmbench.cli.session_cmd import _options, validate_step
+    from idmbench.errors import ConfigError
+    from idmbench.experiment import script
+
+    def step(target):
+        f = tmp_path / "s.toml"
+        f.write_text(f'name = "p"\n[[step]]\nname = "to"\ndo = "goto"\nargs = {{ stage = "planar", target = {target}, '
+                     f'device = "{PLANAR_TOML}", tol_theta = "2urad" }}\n')
+        sess = script.load_session(f, _options)
+        return sess, sess.steps[0]
+
+    validate_step(*step('["10um", "-5um", "50urad"]'), tmp_path)
+    with pytest.raises(ConfigError, match="beyond the travel"):
+        validate_step(*step('["3cm", "0um", "0urad"]'), tmp_path)

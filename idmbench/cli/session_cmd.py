@@ -45,9 +45,10 @@ def validate_step(sess: script.Session, step: script.Step, out_dir: Path) -> Non
 
         _request(dict(p), step.do)  # ranges, profile, table, output path: as the command checks them
     if step.do == "goto":
-        from idmbench.cli.goto_cmd import goto_request
+        from idmbench.cli.goto_cmd import goto_request, planar_goto_request
 
-        goto_request(dict(p))  # targets within the travel, window >= one count, times with units
+        # targets within the travel, windows >= one count, times (and the planar angle) with units
+        (planar_goto_request if p.get("stage") == "planar" else goto_request)(dict(p))
     amp, freq = p.get("amp_v"), p.get("freq_hz")
     lim = sess.limits
     if amp is not None and "max_amp_v" in lim and amp > lim["max_amp_v"]:
