@@ -164,9 +164,11 @@ def test_planar_laser_fault_mid_move_stops_at_zero_volts(planar_map):
     (["10um", "0um", "0urad", "--tol-theta", "10nrad"], "below one theta count"),
     (["10um", "0um"], "needs X Y THETA"),
     (["10um", "0um", "5"], "give a unit"),
+    (["--stage", "linear", "10um"], "use goto --stage planar"),
 ])
 def test_bad_planar_targets_are_refused_with_one_line(tmp_path, args, msg):
-    r = run_cli("goto", "--stage", "planar", *args, "--device", PLANAR_TOML, "--model", "--out", tmp_path / "m.csv")
+    stage = [] if "--stage" in args else ["--stage", "planar"]
+    r = run_cli("goto", *stage, *args, "--device", PLANAR_TOML, "--model", "--out", tmp_path / "m.csv")
     assert r.returncode == 1 and msg in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert not list(tmp_path.iterdir())  # nothing recorded: nothing moved
 

@@ -47,7 +47,8 @@ def _bench_options(f):
 @click.option("--max-amp", "max_amp_v", type=float, default=100.0, show_default=True, help="Largest step amplitude, V.")
 @click.option("--freq", "freq_hz", type=float, default=None, help="Step frequency, Hz (default: the step map's, else 500).")
 @click.option("--map", "map_file", type=click.Path(dir_okay=False), default=None,
-              help="Step-size map CSV (idmbench calibrate steps); default: measure it first.")
+              help="Step-size map CSV (idmbench calibrate steps); planar: the planar step table "
+              "(calibrate steps --stage planar). Default: measure it first.")
 @click.option("--out", "out_file", type=click.Path(dir_okay=False), default=None,
               help="Recording CSV (several targets: NAME-001.csv, ...; default runs/<time>-goto.csv).")
 @_bench_options
@@ -240,6 +241,8 @@ def steps(out_file, freq_hz, record_file, stage, use_model, device_file, port, a
             profile = load_profile(device_file)
         except ProfileError as exc:
             raise ConfigError(str(exc)) from None
+        if profile.is_planar:
+            raise ConfigError("a planar device profile: use calibrate steps --stage planar")
         m = calibrate_on_model(profile, plan)
     else:
         from idmbench.experiment.bench import open_bench

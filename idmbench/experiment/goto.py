@@ -73,6 +73,8 @@ class GotoRequest:
             profile = profile or load_profile(device_file)
         except ProfileError as exc:
             raise ConfigError(str(exc)) from None
+        if profile.is_planar:
+            raise ConfigError("a planar device profile: use goto --stage planar X Y THETA; nothing moved")
         step_map = None
         if step_map_file:
             try:
