@@ -260,3 +260,31 @@ def test_a_session_planar_goto_step_is_validated_as_the_command_would(tmp_path):
     validate_step(*step('["10um", "-5um", "50urad"]'), tmp_path)
     with pytest.raises(ConfigError, match="beyond the travel"):
         validate_step(*step('["3cm", "0um", "0urad"]'), tmp_path)
+
+
+def test_interrupt_during_a_planar_move_sets_zero_volts_and_keeps_the_recording(tmp_path, emulator, planar_map):
+    from idmbench.client import BenchClient
+    from idmbench.errors import Interrupted
+    from idmbench.experiment.bench import Bench
+    from idmbench.experiment.planar_goto import PlanarGotoRequest, planar_goto_on_bench
+    from idmbench.protocol import DeviceState, FaultCode
+    from idmbench.transport.serial_link import SerialTransport
+
+    emu = emulator("--serial", "pty", "--stage", "planar")
+    req = PlanarGotoRequest.from_options(target=(80e-6, 0.0, 0.0), hold_s=10.0, out=tmp_path / "i.csv", profile=PLANAR)
+    req = PlanarGotoRequest(**{**req.__dict__, "step_map": planar_map})  # long: still running
+    with SerialTransport(emu.url) as tr:
+        client = BenchClient(tr)
+        client.hello()
+
+        def interrupt(done, total):
+            if done > 1500:
+                raise KeyboardInterrupt
+
+        with pytest.raises(Interrupted, match="drive set to 0 V"):
+            planar_goto_on_bench(Bench(client, emu.url), req, progress=interrupt)
+        st, mv = client.status(), client.planar_move_status()
+    assert st.state == DeviceState.DONE and st.fault == FaultCode.ABORTED and st.tick < 40_000
+    assert mv.state == MoveState.FAILED and mv.reason == MoveFail.ABORTED
+    kept = read_recording(tmp_path / "i.csv.partial", stage="planar")
+    assert kept.meta["complete"] == "false" and kept.meta["mode"] == "goto" and 1500 < len(kept) <= st.tick
