@@ -54,6 +54,7 @@ from idmbench.control.planar_controller import PlanarMoveConfig, PlanarMoveContr
 from idmbench.control.planar_stepmap import PlanarStepMap  # noqa: E402
 from idmbench.control.planar_steps import planar_coarse_train, planar_single_step  # noqa: E402
 from idmbench.control.stepmap import StepMapError  # noqa: E402
+from idmbench.errors import ConfigError  # noqa: E402
 from idmbench.model.planar_bench import PlanarBenchModel  # noqa: E402
 from idmbench.model.planar_sensor import counts_to_pose  # noqa: E402
 from idmbench.model.profile import parse_profile  # noqa: E402
@@ -157,7 +158,7 @@ def test_planar_laser_fault_mid_move_stops_at_zero_volts(planar_map):
     assert np.all(words >> 31 == 1)  # every kept word is valid
 
 
-@pytest.mark.parametrize("args, msg", [
+REFUSALS = [
     (["20mm", "0um", "0urad"], "beyond the travel"),
     (["10um", "0um", "0.2rad"], "beyond +-100 mrad"),
     (["10um", "0um", "0urad", "--tol", "1nm"], "below one laser count"),
@@ -165,12 +166,28 @@ def test_planar_laser_fault_mid_move_stops_at_zero_volts(planar_map):
     (["10um", "0um"], "needs X Y THETA"),
     (["10um", "0um", "5"], "give a unit"),
     (["--stage", "linear", "10um"], "use goto --stage planar"),
-])
+]
+
+
+@pytest.mark.parametrize("args, msg", [REFUSALS[0], REFUSALS[3]])
 def test_bad_planar_targets_are_refused_with_one_line(tmp_path, args, msg):
-    stage = [] if "--stage" in args else ["--stage", "planar"]
-    r = run_cli("goto", *stage, *args, "--device", PLANAR_TOML, "--model", "--out", tmp_path / "m.csv")
+    r = run_cli("goto", "--stage", "planar", *args, "--device", PLANAR_TOML, "--model", "--out", tmp_path / "m.csv")
     assert r.returncode == 1 and msg in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert not list(tmp_path.iterdir())  # nothing recorded: nothing moved
+
+
+@pytest.mark.parametrize("args, msg", REFUSALS)
+def test_every_bad_planar_target_is_refused_before_anything_moves(tmp_path, args, msg):
+    from click.testing import CliRunner
+
+    from idmbench.cli.main import cli
+
+    stage = [] if "--stage" in args else ["--stage", "planar"]
+    r = CliRunner().invoke(cli, ["goto", *stage, *args, "--device", str(PLANAR_TOML), "--model",
+                                 "--out", str(tmp_path / "m.csv")])
+    assert r.exit_code != 0 and isinstance(r.exception, ConfigError) and msg in str(r.exception), r.output
+    assert "\n" not in str(r.exception)  # one line
+    assert not list(tmp_path.iterdir())
 
 
 def test_the_device_checks_planar_moves_again(planar_map):
@@ -224,15 +241,23 @@ def test_planar_goto_over_the_emulator_equals_the_host_model(tmp_path, planar_ma
     assert rd.meta["mode"] == "goto" and rd.meta["stage"] == "planar" and rd.meta["status"] == "settled"
 
 
-def test_planar_calibrate_and_goto_cli_on_the_model(tmp_path):
+def test_planar_calibrate_and_goto_cli_on_the_model(tmp_path, planar_map):
+    from click.testing import CliRunner
+
+    from idmbench.cli.main import cli
+
     table = tmp_path / "steps.csv"
-    r = run_cli("calibrate", "steps", "--stage", "planar", "--model", "--device", PLANAR_TOML, "--out", table, "--json")
-    assert r.returncode == 0, r.stderr
-    assert json.loads(r.stdout)["amplitudes"] == 17 and PlanarStepMap.read(table).coarse_cycles == 10
-    r = run_cli("goto", "--stage", "planar", "-40um", "25um", "-0.02deg", "--model", "--device", PLANAR_TOML,
-                "--map", table, "--json", "--out", tmp_path / "m.csv")
-    assert r.returncode == 0, r.stderr
-    res = json.loads(r.stdout)
+    r = CliRunner().invoke(cli, ["calibrate", "steps", "--stage", "planar", "--model", "--device", str(PLANAR_TOML),
+                                 "--out", str(table), "--json"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.output)["amplitudes"] == 17
+    m = PlanarStepMap.read(table)
+    assert m.coarse_cycles == 10 and m.meta["source"].startswith("idmbench calibrate steps --stage planar --model")
+    assert np.allclose(m.single, planar_map.single, rtol=1e-5, atol=1e-14)  # the same stage, the same table
+    r = CliRunner().invoke(cli, ["goto", "--stage", "planar", "-40um", "25um", "-0.02deg", "--model", "--device",
+                                 str(PLANAR_TOML), "--map", str(table), "--json", "--out", str(tmp_path / "m.csv")])
+    assert r.exit_code == 0, r.output
+    res = json.loads(r.output)
     assert res["status"] == "settled" and res["final_error_m"] <= 10e-9 and abs(res["final_error_rad"]) <= 2e-6
     assert res["transitions"][-1]["state"] == "settled"
     # a laser fault mid-move: one line, non-zero exit, the samples before it kept
