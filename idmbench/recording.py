@@ -594,7 +594,7 @@ def read_recordings(paths) -> list[Recording]:
         if p.is_dir():
             files = sorted(f for f in p.iterdir() if f.suffix.lower() in (".csv", *HDF5_SUFFIXES) and f.is_file())
             if not files:
-                raise RecordingError(f"{p}: no recordings (*.csv, *.h5) in this folder")
+                raise RecordingError(f"{p}: no recordings (*.csv) in this folder, nor HDF5 ones (*.h5)")
             recs.extend(read_recording(f) for f in files)
         elif p.exists():
             recs.append(read_recording(p))
