@@ -12,6 +12,23 @@ ROOT = Path(__file__).resolve().parents[1]
 DEVICES = ROOT / "configs" / "devices"
 
 
+@pytest.fixture(scope="session", autouse=True)
+def compiled_kernels():
+    """Compile (or load from numba's cache) every kernel once, before a test spawns an emulator:
+    on a fresh clone the first emulator would otherwise spend its start-up deadline compiling."""
+    import numpy as np
+
+    from idmbench.model.camera import CameraConfig, render_frame
+    from idmbench.model.planar_params import PlanarParams
+    from idmbench.model.planar_plant import PlanarPlant
+    from idmbench.model.plant import simulate
+    from idmbench.model.params import PlantParams
+
+    simulate(PlantParams(), np.zeros(8))
+    PlanarPlant(PlanarParams()).run(np.zeros((8, 3)))
+    render_frame(CameraConfig(width=16, height=16), np.zeros((2, 3)), np.random.default_rng(0))
+
+
 @pytest.fixture
 def emulator():
     """Factory: start firmware_sim with the given args; every started one is stopped at teardown."""

@@ -18,7 +18,9 @@ from typing import Sequence
 
 from idmbench.errors import LinkError
 
-READY_TIMEOUT_S = 30.0  # first start may compile the numba kernels
+READY_TIMEOUT_S = 120.0
+"""The first start on a fresh install compiles the numba kernels (the planar plant's and the
+camera's take tens of seconds on a loaded 2-core machine); later starts load them from the cache."""
 
 
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child
