@@ -1,20 +1,29 @@
-"""The one exception hierarchy of idmbench.
+"""The one exception hierarchy of idmbench (also what the Python API raises: docs/api.md).
 
 ::
 
     IdmbenchError                    every expected failure; the CLI prints it in one line, exit 1
      +-- ConfigError                 bad option, profile or file content, refused before anything moves
+     |    +-- UnknownOption          a keyword the API call does not take (also a TypeError)
      +-- RecordingError              a recording that cannot be read or written
-     +-- LinkError                   the link to the device failed (port, timeout, peer gone)
-     |    +-- LinkTimeout            no valid answer within the deadline (after retries)
-     |    |    +-- LinkNoisy         the device answers, but too garbled to recover
-     |    +-- DeviceGone             the device process or port vanished
+     +-- LinkError                   the link to the device failed (port, timeout, peer gone)   retryable
+     |    +-- LinkTimeout            no valid answer within the deadline (after retries)        retryable
+     |    |    +-- LinkNoisy         the device answers, but too garbled to recover             retryable
+     |    +-- DeviceGone             the device process or port vanished (open the bench again)
      +-- DeviceRefused               the device answered NAK (carries the error code)
-     +-- BenchFault                  the run stopped on a device fault (laser invalid, ...)
+     +-- BenchFault                  the run stopped on a device fault (laser invalid, ...); data kept
      +-- Interrupted                 Ctrl-C: drive set to 0 V, data kept (exit code 130)
      +-- SessionFailed               a scripted session had a failed or erroring step
- +-- CameraError                 camera frames that cannot be read or written, or disagree (sizes, pixel size)
- +-- TrackingError               frames that cannot be tracked (no target visible; frames that failed)
+     +-- CameraError                 camera frames that cannot be read or written, or disagree (sizes, pixel size)
+     +-- TrackingError               frames that cannot be tracked (no target visible; frames that failed)
+     +-- ProtocolError               a protocol rule broken (Local...: by us; Remote...: by the peer)
+     +-- IdentificationError         (idmbench.ident) recordings that cannot determine the parameters
+
+Every class has a ``retryable`` attribute: True when repeating the same call unchanged may
+succeed (a transient link problem: LinkError, LinkTimeout, LinkNoisy); False when the input,
+the device or the connection must change first. ``BenchFault`` carries ``tick`` (where the
+device stopped) and, from a run, ``result`` (what was kept); ``DeviceRefused`` carries ``code``;
+``TrackingError`` carries ``failed_frames``.
 
 Protocol-level errors live in :mod:`idmbench.protocol.errors` and derive from ``IdmbenchError``
 too (the protocol package must stay importable on its own, so the base class is defined there
@@ -29,6 +38,7 @@ __all__ = [
     "LocalProtocolError",
     "RemoteProtocolError",
     "ConfigError",
+    "UnknownOption",
     "RecordingError",
     "LinkError",
     "LinkTimeout",
@@ -47,12 +57,18 @@ class ConfigError(IdmbenchError):
     """Bad user input (option, profile, session file); refused before the bench moves."""
 
 
+class UnknownOption(ConfigError, TypeError):
+    """A keyword the API call does not take (it is named in the message, with the closest one it does)."""
+
+
 class RecordingError(IdmbenchError):
     """A recording cannot be read, parsed or written."""
 
 
 class LinkError(IdmbenchError):
     """The link to the device failed."""
+
+    retryable = True
 
 
 class LinkTimeout(LinkError):
@@ -64,7 +80,9 @@ class LinkNoisy(LinkTimeout):
 
 
 class DeviceGone(LinkError):
-    """The device process exited or its port closed."""
+    """The device process exited or its port closed: open the bench again."""
+
+    retryable = False
 
 
 class DeviceRefused(IdmbenchError):

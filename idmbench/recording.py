@@ -73,6 +73,21 @@ def stage_of(meta: Mapping[str, str]) -> str:
     return stage
 
 
+def _pandas():
+    try:
+        import pandas
+    except ImportError:
+        raise RecordingError("to_pandas() needs pandas, which is not installed (pip install pandas)") from None
+    return pandas
+
+
+def _frame(rec, columns: dict):
+    """A DataFrame of the recording's columns (SI units, one row per tick), ``attrs``: meta, stage, name."""
+    df = _pandas().DataFrame({"t_s": rec.t_s, **columns, **rec.extra})
+    df.attrs.update({"meta": dict(rec.meta), "stage": rec.stage, "name": rec.name})
+    return df
+
+
 @dataclass
 class Recording:
     """One recording: metadata and per-tick columns (SI units).
@@ -110,6 +125,12 @@ class Recording:
             return float(self.meta[key])
         except (KeyError, ValueError):
             return default
+
+    def to_pandas(self):
+        """A pandas DataFrame: t_s, drive_v, x_m and the extra columns; ``df.attrs["meta"]`` the metadata.
+
+        pandas is optional: RecordingError (one line) when it is not installed."""
+        return _frame(self, {"drive_v": self.drive_v, "x_m": self.x_m})
 
 
 @dataclass
@@ -152,6 +173,11 @@ class PlanarRecording:
         d, p = self.drive_v, self.pose
         return {"drive1_v": d[:, 0], "drive2_v": d[:, 1], "drive3_v": d[:, 2], "x_m": p[:, 0], "y_m": p[:, 1],
                 "theta_rad": p[:, 2]}
+
+    def to_pandas(self):
+        """A pandas DataFrame of the file's columns (t_s, drive1..3_v, x_m, y_m, theta_rad, extras);
+        ``df.attrs["meta"]`` the metadata. RecordingError when pandas is not installed."""
+        return _frame(self, self.columns())
 
 
 def _format_meta(meta: Mapping[str, object]) -> str:

@@ -6,3 +6,19 @@ to recordings by output error; :mod:`~idmbench.diagnose.locate` says where a res
 writes plots and a Markdown page. Only recordings and the model file are seen, never a device
 profile.
 """
+
+import sys as _sys
+import types as _types
+
+
+class _DiagnoseModule(_types.ModuleType):
+    """This package, callable: ``idmbench.diagnose(recordings, ...)`` is the public API's function
+    (:func:`idmbench.api.analysis.diagnose`); the package name and the function name are the same."""
+
+    def __call__(self, recordings, **options):
+        from idmbench.api.analysis import diagnose
+
+        return diagnose(recordings, **options)
+
+
+_sys.modules[__name__].__class__ = _DiagnoseModule

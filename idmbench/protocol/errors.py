@@ -2,7 +2,13 @@
 
 
 class IdmbenchError(Exception):
-    """Base of every expected idmbench failure."""
+    """Base of every expected idmbench failure.
+
+    ``retryable``: True when repeating the same call, unchanged, may succeed (a transient link
+    problem); False when something must change first (the input, the device, the connection).
+    """
+
+    retryable = False
 
 
 class ProtocolError(IdmbenchError):

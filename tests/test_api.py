@@ -1,0 +1,237 @@
+"""The public Python API (docs/api.md): each command's ``--json`` equals the API result's
+``as_dict()``; keywords are the CLI's; the bench is left at 0 V with the emulator stopped on any exit;
+a fresh interpreter that imports only ``idmbench`` drives the emulator."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+import idmbench
+from idmbench.errors import ConfigError, Interrupted, UnknownOption
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def cli_json(capsys, *args) -> dict:
+    """Run the CLI in this process (``--json``), return its JSON object."""
+    from idmbench.cli.main import main
+
+    with pytest.raises(SystemExit) as exc:
+        main([str(a) for a in args] + ["--json"])
+    cap = capsys.readouterr()
+    assert exc.value.code == 0, cap.err
+    return json.loads(cap.out)
+
+
+# ------------------------------------------------------------------------------ run, sim: CLI == API
+
+
+def test_run_on_the_emulator_cli_json_equals_api(tmp_path, capsys, emulator):
+    url = emulator("--serial", "pty").url  # one device for both, one connection at a time (the port is locked)
+    with idmbench.Bench.open(url) as bench:
+        assert not bench.emulated and bench.stage == "linear"
+        api = bench.run(wave="sawtooth", amp=80, freq=500, cycles=6, hold=0.002, out=tmp_path / "a.csv")
+    cli = cli_json(capsys, "run", "--port", url, "--amp", 80, "--freq", 500, "--cycles", 6, "--hold", 0.002,
+                   "--out", tmp_path / "a.csv")
+    assert cli == api.as_dict()
+    assert api.mean_step_m == cli["mean_step_m"] and api.step_pattern_m == cli["step_pattern_m"]
+    assert api.complete and api.out == str(tmp_path / "a.csv") and api.mean_step_m > 1e-7
+    rec = api.recording
+    assert len(rec) == api.samples and rec.x_m[-1] - rec.x_m[0] == pytest.approx(api.net_travel_m)
+    assert "mean step" in repr(api) and "<table>" in api._repr_html_()
+
+
+def test_planar_run_cli_json_equals_api(tmp_path, capsys, emulator):
+    url = emulator("--serial", "pty", "--stage", "planar").url
+    with idmbench.Bench.open(url) as bench:
+        assert bench.stage == "planar"
+        api = bench.run(move="+y", cycles=5, out=tmp_path / "p.csv")
+    cli = cli_json(capsys, "run", "--port", url, "--stage", "planar", "--move", "+y", "--cycles", 5,
+                   "--out", tmp_path / "p.csv")
+    assert cli == api.as_dict()
+    assert api.planar and api.per_cycle.mean.dy_m == cli["per_cycle"]["mean"]["dy_m"] > 1e-8
+    assert 60 < api.direction_deg < 120
+    assert api.recording.pose.shape == (api.samples, 3)
+
+
+@pytest.mark.parametrize("args, kw", [
+    (["--cycles", 8, "--amp", 90, "--duty", 0.05], dict(cycles=8, amp=90, duty=0.05)),
+    (["--stage", "planar", "--move", "cw", "--lag", 0.25, "--cycles", 4], dict(stage="planar", move="cw", lag=0.25, cycles=4)),
+    (["--stage", "planar", "--ch", "1:sawtooth,amp=70", "--ch", "3:sawtooth,duty=0.05", "--cycles", 4],
+     dict(stage="planar", ch=["1:sawtooth,amp=70", "3:sawtooth,duty=0.05"], cycles=4)),
+])
+def test_sim_cli_json_equals_api(tmp_path, capsys, args, kw):
+    out = tmp_path / "s.csv"
+    cli = cli_json(capsys, "sim", *args, "--out", out)
+    api = idmbench.sim(out=out, **kw)
+    assert cli == api.as_dict()
+    assert api.samples > 0 and len(api.recording) == api.samples
+
+
+def test_replay_and_plot(tmp_path):
+    first = idmbench.sim(cycles=5, out=tmp_path / "a.csv")
+    again = idmbench.sim(drive=first.out, out=tmp_path / "b.csv")
+    assert again.mean_step_m == pytest.approx(first.mean_step_m, rel=1e-6)
+    img = first.plot()
+    assert img.png[:8] == b"\x89PNG\r\n\x1a\n" and img._repr_png_() == img.png
+    assert first.plot(tmp_path / "a.svg").stat().st_size > 1000
+
+
+# ------------------------------------------------------------------------------ keywords, errors
+
+
+def test_unknown_and_bad_keywords_are_refused_before_anything_moves(tmp_path):
+    with pytest.raises(UnknownOption, match=r"amp_v=3.*did you mean amp="):
+        idmbench.sim(amp_v=3)
+    with pytest.raises(TypeError, match="device="):  # a ConfigError and a TypeError
+        idmbench.sim(devcie="x.toml")
+    with pytest.raises(ConfigError, match="planar option"):
+        idmbench.sim(move="+y")
+    with pytest.raises(ConfigError, match="host safety limit"):
+        idmbench.sim(amp=100, max_amp=50)
+    with pytest.raises(ConfigError, match="--amp|amplitude"):
+        idmbench.sim(amp=120)
+    assert not list(tmp_path.iterdir())
+    assert UnknownOption.retryable is False and idmbench.LinkTimeout.retryable and not idmbench.DeviceGone.retryable
+
+
+def test_cli_defaults_are_the_api_defaults():
+    from idmbench.cli.bench_cmds import run, sim
+    from idmbench.experiment.options import API_NAMES, RUN_DEFAULTS
+
+    by_key = {v: k for k, v in API_NAMES.items()}
+    for cmd in (run, sim):
+        for p in cmd.params:
+            if p.name in RUN_DEFAULTS:
+                default = p.default
+                if p.multiple or p.is_flag:  # click >= 8.2 marks "no default" with a sentinel
+                    default = tuple(default) if isinstance(default, (list, tuple)) else bool(default) if p.is_flag else ()
+                assert default == RUN_DEFAULTS[p.name] or (default is None and RUN_DEFAULTS[p.name] is None), p.name
+                assert p.name in by_key
+    assert set(by_key) >= {"amp_v", "freq_hz", "hold_s", "channels", "out_file"}
+
+
+def test_exit_stops_the_emulator_on_exceptions_and_ctrl_c(tmp_path):
+    with pytest.raises(RuntimeError):
+        with idmbench.Bench.open() as bench:
+            proc = bench.raw.emulator.proc
+            raise RuntimeError("user code failed")
+    assert proc.poll() is not None
+
+    def interrupt(done, total, what):
+        raise KeyboardInterrupt
+
+    with pytest.raises(Interrupted, match="0 V"):
+        with idmbench.Bench.open() as bench:
+            proc = bench.raw.emulator.proc
+            bench.run(cycles=400, out=tmp_path / "i.csv", progress=interrupt)
+    assert proc.poll() is not None
+    kept = tmp_path / "i.csv.partial"
+    assert kept.exists() and "# complete: false" in kept.read_text()
+    with pytest.raises(ConfigError, match="closed"):
+        bench.run(cycles=2)
+
+
+# ------------------------------------------------------------------------------ recordings
+
+
+def test_read_recording_and_to_pandas(tmp_path, monkeypatch):
+    r = idmbench.sim(cycles=4, out=tmp_path / "a.csv")
+    rec = idmbench.read_recording(r.out)
+    assert rec.stage == "linear" and np.allclose(rec.x_m[-1] - rec.x_m[0], r.net_travel_m)
+    monkeypatch.setitem(sys.modules, "pandas", None)  # as if not installed
+    with pytest.raises(idmbench.RecordingError, match="pip install pandas"):
+        rec.to_pandas()
+    monkeypatch.delitem(sys.modules, "pandas")
+    pd = pytest.importorskip("pandas", reason="pandas not installed (optional)")
+    df = rec.to_pandas()
+    assert list(df.columns[:3]) == ["t_s", "drive_v", "x_m"] and "word" in df and len(df) == len(rec)
+    assert df.attrs["meta"]["cycles"] == "4"
+    p = idmbench.sim(stage="planar", move="30", cycles=3, out=tmp_path / "p.csv")
+    dfp = idmbench.read_recording(p.out).to_pandas()
+    assert isinstance(dfp, pd.DataFrame) and {"x_m", "y_m", "theta_rad", "drive3_v"} <= set(dfp.columns)
+
+
+# ------------------------------------------------------------------------------ identify, diagnose, track, balance
+
+
+@pytest.fixture(scope="module")
+def idm_folder(tmp_path_factory):
+    """Two short IDM recordings of the nominal bench's model (mu only is identifiable)."""
+    folder = tmp_path_factory.mktemp("idm")
+    for name, duty in (("fwd", 0.95), ("bwd", 0.05)):
+        idmbench.sim(cycles=12, duty=duty, hold=0.01, out=folder / f"{name}.csv")
+    return folder
+
+
+def test_identify_cli_json_equals_api(idm_folder, capsys, tmp_path):
+    cli = cli_json(capsys, "identify", idm_folder, "--out", tmp_path / "m.toml")
+    api = idmbench.identify(idm_folder, out=tmp_path / "m.toml")
+    assert cli == api.as_dict()
+    assert set(api.params) == {"mu"} and api.params.mu == pytest.approx(cli["params"]["mu"])
+    recs = [idmbench.read_recording(p) for p in sorted(idm_folder.glob("*.csv"))]
+    assert idmbench.identify(recs).params == api.params  # Recording objects work too
+    assert "mu =" in api.report() and "mu" in repr(api)
+
+
+def test_diagnose_cli_json_equals_api(idm_folder, capsys):
+    cli = cli_json(capsys, "diagnose", idm_folder)
+    seen = []
+    api = idmbench.diagnose(idm_folder, progress=lambda done, total, what: seen.append((done, total, what)))
+    assert cli == api.as_dict()
+    assert api.verdict in ("no_discrepancy", "explained", "unexplained") and seen and seen[0][2] == "nominal refit"
+
+
+def test_track_cli_json_equals_api(tmp_path, capsys):
+    from tests.test_camera import PX, _stack
+
+    path, frames = _stack(tmp_path, n=3, shift_px=0.5)
+    cli = cli_json(capsys, "track", path)
+    api = idmbench.track(path)
+    assert cli == api.as_dict()
+    assert api.total.dx_m == pytest.approx(frames[-1].true_pose[0] - frames[0].true_pose[0], abs=0.02 * PX)
+    arrays = idmbench.track([f.image for f in frames], pixel_size_um=api.pixel_size_m * 1e6)
+    assert arrays.total.dx_m == pytest.approx(api.total.dx_m)
+    assert len(api.poses) == 3 and api.plot()._repr_png_()[:4] == b"\x89PNG"
+
+
+def test_balance_cli_json_equals_api(tmp_path, capsys):
+    cli = cli_json(capsys, "balance", "90", "--model", "--cycles", 6, "--verify-cycles", 6, "--out", tmp_path / "v.csv")
+    api = idmbench.balance("+y", cycles=6, verify_cycles=6, out=tmp_path / "v.csv")
+    assert cli == api.as_dict()
+    assert api.on == "model" and abs(api.per_cycle.across_m) < abs(api.per_cycle.along_m)
+    assert api.verified_run.planar
+
+
+# ------------------------------------------------------------------------------ a fresh interpreter
+
+
+def test_fresh_interpreter_importing_only_idmbench(tmp_path):
+    """``python -I`` (no user site, no PYTHONPATH, no cwd on the path) with the repo as the only
+    addition: import idmbench (nothing heavy loads), then a short run on the emulator and the model."""
+    script = textwrap.dedent(f"""
+        import sys
+        sys.path.insert(0, {ROOT!r})
+        import idmbench
+        heavy = [m for m in ("numpy", "numba", "scipy", "matplotlib", "rich", "click") if m in sys.modules]
+        assert not heavy, heavy
+        with idmbench.Bench.open() as bench:
+            r = bench.run(cycles=5, amp=90, out="run.csv")
+        s = idmbench.sim(cycles=5, amp=90, out="sim.csv")
+        rec = idmbench.read_recording("run.csv")
+        print(r.mean_step_m, s.mean_step_m, len(rec), r.complete)
+    """)
+    env = {"PATH": os.environ.get("PATH", ""), "HOME": os.environ.get("HOME", "/tmp"), "PYTHONPATH": ROOT,
+           "OPENBLAS_NUM_THREADS": "1"}  # PYTHONPATH only for the emulator child (-I ignores it here)
+    p = subprocess.run([sys.executable, "-I", "-c", script], cwd=tmp_path, env=env, capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 0, p.stderr
+    run_step, sim_step, n, complete = p.stdout.split()
+    assert float(run_step) == pytest.approx(float(sim_step), rel=1e-9) and complete == "True" and int(n) > 0
