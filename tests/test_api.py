@@ -228,8 +228,7 @@ def test_fresh_interpreter_importing_only_idmbench(tmp_path):
         rec = idmbench.read_recording("run.csv")
         print(r.mean_step_m, s.mean_step_m, len(rec), r.complete)
     """)
-    env = {"PATH": os.environ.get("PATH", ""), "HOME": os.environ.get("HOME", "/tmp"), "PYTHONPATH": ROOT,
-           "OPENBLAS_NUM_THREADS": "1"}  # PYTHONPATH only for the emulator child (-I ignores it here)
+    env = {"PATH": os.environ.get("PATH", ""), "HOME": os.environ.get("HOME", "/tmp"), "OPENBLAS_NUM_THREADS": "1"}
     p = subprocess.run([sys.executable, "-I", "-c", script], cwd=tmp_path, env=env, capture_output=True, text=True,
                        timeout=120)
     assert p.returncode == 0, p.stderr

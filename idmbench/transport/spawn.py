@@ -37,6 +37,9 @@ class EmulatorProcess:
         cmd = [sys.executable, "-m", "firmware_sim", *args]
         env = dict(os.environ)
         env.setdefault("PYTHONUNBUFFERED", "1")
+        # firmware_sim sits beside idmbench (installed, or a source tree used from another folder)
+        root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+        env["PYTHONPATH"] = os.pathsep.join([root] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
         # stderr to a file, not a pipe: a chatty child must never block on a full pipe
         self._stderr = tempfile.TemporaryFile()
         self.proc = subprocess.Popen(
