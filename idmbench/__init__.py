@@ -23,7 +23,7 @@ Layers (enforced by tests/test_layering.py):
 __version__ = "0.1.0"
 
 _API = ("Bench", "sim", "read_recording", "identify", "diagnose", "track", "balance", "Result", "RunResult",
-        "GotoResult", "IdentifyResult", "DiagnoseResult", "TrackResult", "BalanceResult")
+        "GotoResult", "CalibrationResult", "IdentifyResult", "DiagnoseResult", "TrackResult", "BalanceResult")
 _ERRORS = ("IdmbenchError", "ConfigError", "UnknownOption", "RecordingError", "LinkError", "LinkTimeout", "LinkNoisy",
            "DeviceGone", "DeviceRefused", "BenchFault", "Interrupted", "CameraError", "TrackingError")
 

@@ -10,8 +10,8 @@ Results carry the CLI's ``--json`` fields as attributes and return that object f
 
 from idmbench.api.analysis import balance, diagnose, identify, read_recording, sim, track
 from idmbench.api.bench import Bench
-from idmbench.api.results import (BalanceResult, DiagnoseResult, Fields, GotoResult, IdentifyResult, PlotImage, Result,
+from idmbench.api.results import (BalanceResult, CalibrationResult, DiagnoseResult, Fields, GotoResult, IdentifyResult, PlotImage, Result,
                                   RunResult, TrackResult)
 
 __all__ = ["Bench", "sim", "read_recording", "identify", "diagnose", "track", "balance", "Result", "RunResult",
-           "GotoResult", "IdentifyResult", "DiagnoseResult", "TrackResult", "BalanceResult", "Fields", "PlotImage"]
+           "GotoResult", "CalibrationResult", "IdentifyResult", "DiagnoseResult", "TrackResult", "BalanceResult", "Fields", "PlotImage"]

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 from pathlib import Path
 from typing import Any, Sequence
 
 from idmbench.api.progress import Progress
-from idmbench.api.results import BalanceResult, GotoResult, IdentifyResult, RunResult
+from idmbench.api.results import BalanceResult, CalibrationResult, GotoResult, IdentifyResult, RunResult
 from idmbench.errors import BenchFault, ConfigError, IdmbenchError, UnknownOption
 
 RUN_KEYWORDS = ("wave", "amp", "freq", "duty", "cycles", "hold", "table", "setup", "out", "plot", "max_amp",
@@ -159,7 +160,7 @@ class Bench:
     def goto(self, *targets: float | str, target: float | str | Sequence[float | str] | None = None,
              targets_file: str | os.PathLike | None = None, tol: float | str = 5e-9, dwell: float | str = 0.05,
              timeout: float | str = 5.0, hold: float | str = 0.0, max_amp: float = 100.0, freq: float | None = None,
-             map: str | os.PathLike | None = None, out: str | os.PathLike | None = None, progress=None) -> GotoResult:
+             map=None, out: str | os.PathLike | None = None, progress=None) -> GotoResult:
         """Closed-loop moves to each target on the laser, in order: ``idmbench goto``.
 
         targets, target : lengths in m (floats) or with a unit (``"12.5um"``, ``"-3mm"``)
@@ -168,7 +169,8 @@ class Bench:
             before the move counts as settled (s or ``"50ms"``); timeout : the move fails if not
             settled by then; hold : keep holding this long after settling
         max_amp : largest step amplitude, V; freq : step frequency, Hz (default: the map's, else 500)
-        map : step-size map CSV (``idmbench calibrate steps``); None: measured on the bench first
+        map : the step-size map: a CSV file (``idmbench calibrate steps``), a StepMap, or the result of
+            :meth:`calibrate_steps`; None: measured on the bench first (every call)
         out : recording CSV (several targets: NAME-001.csv ...; default ``runs/<time>-goto.csv``)
 
         Returns a GotoResult (one target: its move's fields; several: ``moves``, ``settled``,
@@ -188,11 +190,21 @@ class Bench:
             raise ConfigError("goto: give a target (bench.goto(12.5e-6) or bench.goto('12.5um'))")
         from idmbench.experiment.options import timestamp
 
+        step_map = getattr(map, "raw", map)  # a calibrate_steps() result, a StepMap, a path or None
+        from idmbench.control.stepmap import StepMap
+
+        given = step_map if isinstance(step_map, StepMap) else None
+        if given is not None and freq is not None and abs(freq - given.freq_hz) > 1e-9:
+            raise ConfigError(f"freq {freq:g} Hz: the step map was measured at {given.freq_hz:g} Hz")
         req = GotoRequest.from_options(
             targets_m=values, tol_m=_length(tol, "tol"), dwell_s=_duration(dwell, "dwell"),
-            timeout_s=_duration(timeout, "timeout"), hold_s=_duration(hold, "hold"), max_amp_v=max_amp, freq_hz=freq,
-            step_map_file=os.fspath(map) if map is not None else None, device_file=self._device_file,
+            timeout_s=_duration(timeout, "timeout"), hold_s=_duration(hold, "hold"), max_amp_v=max_amp,
+            freq_hz=given.freq_hz if given is not None else freq,
+            step_map_file=None if given is not None or step_map is None else os.fspath(step_map),
+            device_file=self._device_file,
             out=os.fspath(out) if out is not None else os.path.join("runs", f"{timestamp()}-goto.csv"))
+        if given is not None:
+            req = dataclasses.replace(req, step_map=given)
         with Progress(progress, "moving") as prog:
             try:
                 results = goto_on_bench(self._inner, req, progress=prog.ticks())
@@ -204,6 +216,27 @@ class Bench:
         if last.final_error_m is not None:
             self.last_position_m = last.target_m + last.final_error_m
         return GotoResult(goto_json(results), results)
+
+    def calibrate_steps(self, *, freq: float = 500.0, out: str | os.PathLike | None = None,
+                        record: str | os.PathLike | None = None) -> CalibrationResult:
+        """Measure the step-size map (single-step size vs amplitude, forward and backward, at ``freq``
+        Hz) on this bench: ``idmbench calibrate steps``. ``out``: the map CSV (default
+        ``runs/<time>-stepmap.csv``); ``record``: also keep the calibration run's recording.
+        Pass the result to :meth:`goto` (``map=``) to move without measuring it again."""
+        from idmbench.experiment.bench import check_writable
+        from idmbench.experiment.goto import CalibrationPlan, calibrate_on_bench
+        from idmbench.experiment.options import timestamp
+
+        self._check_open()
+        path = Path(out) if out is not None else Path("runs") / f"{timestamp()}-stepmap.csv"
+        check_writable(path)
+        plan = CalibrationPlan(freq)
+        try:
+            plan.table()
+        except ValueError as exc:
+            raise ConfigError(f"freq: {exc}") from None
+        m = calibrate_on_bench(self._inner, plan, Path(record) if record is not None else None)
+        return CalibrationResult(calibration_json(m, m.write(path)), m)
 
     # ------------------------------------------------------------------------------ procedures
     def balance(self, direction: float | str, *, amp: float = 100.0, freq: float = 300.0, duty: float = 0.95,
@@ -233,6 +266,12 @@ class Bench:
         with Progress(progress, "identification experiments") as prog:
             paths = run_plan(self._inner, folder, PLAN, prog.steps())
         return _identify([str(p) for p in paths], model, out, saved=folder)
+
+
+def calibration_json(m, out: Path) -> dict:
+    """``idmbench calibrate steps --json`` of a step map written to ``out``."""
+    return {"out": str(out), "freq_hz": m.freq_hz, "points": len(m.amp_v), "largest_forward_m": max(m.forward_m),
+            "largest_backward_m": min(m.backward_m), "source": m.meta.get("source", "")}
 
 
 def goto_json(results: list) -> dict:

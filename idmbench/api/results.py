@@ -231,6 +231,16 @@ class GotoResult(Result):
         return [Fields(m) for m in self._data["moves"]] if "moves" in self._data else [Fields(self._data)]
 
 
+class CalibrationResult(Result):
+    """``idmbench calibrate steps --json``'s fields: ``out`` (the map CSV), ``freq_hz``, ``points``,
+    ``largest_forward_m``, ``largest_backward_m``, ``source``; ``raw`` is the StepMap."""
+
+    def summary(self) -> str:
+        d = self._data
+        return (f"{d['points']} amplitudes at {d['freq_hz']:g} Hz: steps up to {fmt_m(d['largest_forward_m'])} "
+                f"forward, {fmt_m(d['largest_backward_m'])} backward")
+
+
 class IdentifyResult(Result):
     """``idmbench identify --json``'s fields: ``params`` (k N/m, c N s/m, d m/V, mu), ``stderr``,
     ``ci95``, ``fit_rms_m``, ``noise_floor_m``, ``modes``, ``thesis``, ``recordings``, ``warnings``,
