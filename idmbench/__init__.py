@@ -27,7 +27,7 @@ _API = ("Bench", "sim", "read_recording", "identify", "diagnose", "track", "bala
 _ERRORS = ("IdmbenchError", "ConfigError", "UnknownOption", "RecordingError", "LinkError", "LinkTimeout", "LinkNoisy",
            "DeviceGone", "DeviceRefused", "BenchFault", "Interrupted", "CameraError", "TrackingError")
 
-__all__ = ["__version__", *_API, *_ERRORS]
+__all__ = list(("__version__",) + _API + _ERRORS)
 
 
 def __getattr__(name: str):

@@ -234,3 +234,22 @@ def test_fresh_interpreter_importing_only_idmbench(tmp_path):
     assert p.returncode == 0, p.stderr
     run_step, sim_step, n, complete = p.stdout.split()
     assert float(run_step) == pytest.approx(float(sim_step), rel=1e-9) and complete == "True" and int(n) > 0
+
+
+# ------------------------------------------------------------------------------ closed loop
+
+
+def test_calibrate_and_goto_cli_json_equals_api(tmp_path, capsys, emulator):
+    """Moves start where the slider is: each side runs calibrate then goto on a fresh emulator."""
+    a, b = emulator("--serial", "pty").url, emulator("--serial", "pty").url
+    smap = tmp_path / "map.csv"
+    cli_cal = cli_json(capsys, "calibrate", "steps", "--port", a, "--out", smap)
+    cli = cli_json(capsys, "goto", "--port", a, "12um", "3.5um", "--map", smap, "--tol", "5nm", "--out", tmp_path / "g.csv")
+    with idmbench.Bench.open(b) as bench:
+        cal = bench.calibrate_steps(out=smap)
+        api = bench.goto(12e-6, "3.5um", map=smap, tol=5e-9, out=tmp_path / "g.csv")
+        assert bench.last_position_m == pytest.approx(3.5e-6, abs=5e-9)
+    assert cli_cal == cal.as_dict() and cal.points > 10
+    assert cli == api.as_dict()
+    assert api.settled == 2 and [m.status for m in api.moves] == ["settled", "settled"]
+    assert abs(api.moves[0].final_error_m) <= 5e-9 and "2 moves" in repr(api)

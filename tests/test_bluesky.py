@@ -6,12 +6,12 @@ import pytest
 pytest.importorskip("ophyd_async", reason="the [bluesky] extra is not installed (pip install '.[bluesky]')")
 pytest.importorskip("bluesky", reason="the [bluesky] extra is not installed (pip install '.[bluesky]')")
 
-import bluesky.plan_stubs as bps  # noqa: E402
-import bluesky.plans as bp  # noqa: E402
-from bluesky import RunEngine  # noqa: E402
+import bluesky.plan_stubs as bps
+import bluesky.plans as bp
+from bluesky import RunEngine
 
-import idmbench  # noqa: E402
-from idmbench.experiment.goto import MoveFailed  # noqa: E402
+import idmbench
+from idmbench.experiment.goto import MoveFailed
 
 
 def test_scan_of_11_targets_with_the_laser(tmp_path):

@@ -8,10 +8,27 @@
 Results carry the CLI's ``--json`` fields as attributes and return that object from ``as_dict()``.
 """
 
-from idmbench.api.analysis import balance, diagnose, identify, read_recording, sim, track
+from idmbench.api.analysis import (
+                                  balance,
+                                  diagnose,
+                                  identify,
+                                  read_recording,
+                                  sim,
+                                  track,
+)
 from idmbench.api.bench import Bench
-from idmbench.api.results import (BalanceResult, CalibrationResult, DiagnoseResult, Fields, GotoResult, IdentifyResult, PlotImage, Result,
-                                  RunResult, TrackResult)
+from idmbench.api.results import (
+                                  BalanceResult,
+                                  CalibrationResult,
+                                  DiagnoseResult,
+                                  Fields,
+                                  GotoResult,
+                                  IdentifyResult,
+                                  PlotImage,
+                                  Result,
+                                  RunResult,
+                                  TrackResult,
+)
 
 __all__ = ["Bench", "sim", "read_recording", "identify", "diagnose", "track", "balance", "Result", "RunResult",
            "GotoResult", "CalibrationResult", "IdentifyResult", "DiagnoseResult", "TrackResult", "BalanceResult", "Fields", "PlotImage"]

@@ -8,7 +8,13 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from idmbench.api.progress import Progress
-from idmbench.api.results import BalanceResult, DiagnoseResult, IdentifyResult, RunResult, TrackResult
+from idmbench.api.results import (
+    BalanceResult,
+    DiagnoseResult,
+    IdentifyResult,
+    RunResult,
+    TrackResult,
+)
 from idmbench.errors import CameraError, ConfigError, TrackingError
 
 SIM_KEYWORDS = ("wave", "amp", "freq", "duty", "cycles", "hold", "table", "setup", "device", "out", "plot",
@@ -207,7 +213,6 @@ def _balance(direction, amp, freq, duty, cycles, verify_cycles, device_file, out
     from idmbench.experiment.balance import balance as solve
     from idmbench.experiment.balance import signed_spec
     from idmbench.experiment.bench import RunRequest, planar_profile, simulate_request
-
     from idmbench.experiment.options import parse_direction
 
     angle = parse_direction(direction)

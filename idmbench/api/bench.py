@@ -9,7 +9,13 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from idmbench.api.progress import Progress
-from idmbench.api.results import BalanceResult, CalibrationResult, GotoResult, IdentifyResult, RunResult
+from idmbench.api.results import (
+    BalanceResult,
+    CalibrationResult,
+    GotoResult,
+    IdentifyResult,
+    RunResult,
+)
 from idmbench.errors import BenchFault, ConfigError, IdmbenchError, UnknownOption
 
 RUN_KEYWORDS = ("wave", "amp", "freq", "duty", "cycles", "hold", "table", "setup", "out", "plot", "max_amp",
@@ -135,7 +141,11 @@ class Bench:
         with ``.result`` (a RunResult, ``complete`` False; the partial recording is kept); Ctrl-C
         raises Interrupted (drive at 0 V, samples kept).
         """
-        from idmbench.experiment.options import check_camera_options, from_keywords, request_from_options
+        from idmbench.experiment.options import (
+            check_camera_options,
+            from_keywords,
+            request_from_options,
+        )
 
         self._check_open()
         kw = from_keywords(options, RUN_KEYWORDS, "Bench.run")
@@ -178,7 +188,12 @@ class Bench:
         """
         self._check_open()
         try:
-            from idmbench.experiment.goto import GotoRequest, MoveFailed, goto_on_bench, read_targets
+            from idmbench.experiment.goto import (
+                GotoRequest,
+                MoveFailed,
+                goto_on_bench,
+                read_targets,
+            )
         except ImportError:
             raise ConfigError("goto: this idmbench has no closed-loop control (idmbench.experiment.goto)") from None
         values = [_length(t, "target") for t in targets]

@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import datetime as _dt
 import functools
-import os
 import platform
 import tempfile
 from pathlib import Path
@@ -16,9 +14,13 @@ import click
 from idmbench import __version__
 from idmbench.cli import output
 from idmbench.errors import BenchFault
-from idmbench.errors import ConfigError
-from idmbench.experiment.bench import MOVES_HELP, RunRequest, open_bench, planar_spec_from_options, simulate_request
-
+from idmbench.experiment.bench import (
+    MOVES_HELP,
+    RunRequest,
+    open_bench,
+    simulate_request,
+)
+from idmbench.experiment.options import PLANAR_ONLY
 from idmbench.model.drive import WAVES
 from idmbench.model.params import SETUPS
 
@@ -52,10 +54,6 @@ def wave_options(f):
     for o in reversed(opts):
         f = o(f)
     return f
-
-
-PLANAR_ONLY = (("move", None, "--move"), ("lag", 0.0, "--lag"), ("channels", (), "--ch"), ("raw_phases", False, "--raw-phases"))
-"""Options that only a planar run takes: (keyword, default, option name)."""
 
 
 LINK_KEYS = ("link", "can_interface", "channel", "bitrate", "data_bitrate", "fd")
@@ -93,47 +91,22 @@ def link_options(f):
 
 def _stage(kw: dict) -> str:
     """The stage of the run: --stage, else the replayed recording's or the device profile's, else linear."""
-    if kw["stage"]:
-        return kw["stage"]
-    if kw.get("drive_file"):
-        from idmbench.recording import peek_stage
+    from idmbench.experiment.options import run_stage
 
-        return peek_stage(kw["drive_file"])
-    if kw["device_file"]:
-        from idmbench.experiment.bench import load_device_profile
-
-        return "planar" if load_device_profile(kw["device_file"]).is_planar else "linear"
-    return "linear"
+    return run_stage(kw)
 
 
 def _request(kw: dict, command: str) -> RunRequest:
-    stage = _stage(kw)
-    if stage == "planar":
-        if kw["setup"] or kw["table_file"]:
-            raise ConfigError("--setup and --table are for the linear bench; a planar channel takes --ch N:table,table=FILE")
-        replay = bool(kw.get("drive_file")) and not (kw["move"] or kw["channels"])
-        spec = None if replay else planar_spec_from_options(
-            move=kw["move"], lag=kw["lag"], channels=kw["channels"], wave=kw["wave"], amp_v=kw["amp_v"],
-            freq_hz=kw["freq_hz"], duty=kw["duty"], cycles=kw["cycles"], hold_s=kw["hold_s"], raw_phases=kw["raw_phases"])
-        out = kw["out_file"] or default_out_path(kw["move"] or "planar", command)
-        return RunRequest.for_planar(spec, device_file=kw["device_file"], out=out, plot=kw["plot_file"],
-                                     max_amp_v=kw["max_amp_v"], max_freq_hz=kw["max_freq_hz"], move=kw["move"],
-                                     camera_fps=kw.get("camera_fps"), camera_out=kw.get("camera_out"),
-                                     camera_dir=kw.get("camera_dir"))
-    given = [name for key, default, name in PLANAR_ONLY if kw[key] != default]
-    if given:
-        raise ConfigError(f"{', '.join(given)}: planar option(s) for a linear bench (add --stage planar with a planar device)")
-    out = kw["out_file"] or default_out_path(kw["wave"], command)
-    return RunRequest.from_options(
-        wave=kw["wave"], amp_v=kw["amp_v"], freq_hz=kw["freq_hz"], duty=kw["duty"], cycles=kw["cycles"],
-        hold_s=kw["hold_s"], table_file=kw["table_file"], setup=kw["setup"], device_file=kw["device_file"],
-        out=out, plot=kw["plot_file"], max_amp_v=kw["max_amp_v"], max_freq_hz=kw["max_freq_hz"],
-    )
+    """The validated request of the command's options: the code path of the Python API's run and sim."""
+    from idmbench.experiment.options import request_from_options
+
+    return request_from_options(kw, command)
 
 
 def default_out_path(wave: str, command: str) -> str:
-    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S-%f")[:-3]
-    return os.path.join("runs", f"{stamp}-{command}-{wave}.csv")
+    from idmbench.experiment.options import default_out_path as path
+
+    return path(wave, command)
 
 
 @click.command()
@@ -148,12 +121,9 @@ def default_out_path(wave: str, command: str) -> str:
 @link_options
 def run(port, realtime, camera_fps, camera_out, camera_dir, link, **kw):
     """Run a waveform on the bench and record the laser position."""
-    if (camera_fps is not None or camera_out or camera_dir) and _stage(kw) != "planar":
-        raise ConfigError("--camera, --camera-out and --camera-dir are for the planar stage (--stage planar)")
-    if camera_fps is None and (camera_out or camera_dir):
-        raise ConfigError("--camera-out and --camera-dir need --camera FPS")
-    if camera_fps is not None and port is not None and camera_dir is None:
-        raise ConfigError("--camera with --port needs --camera-dir (the folder where the camera leaves its frames)")
+    from idmbench.experiment.options import check_camera_options
+
+    check_camera_options({**kw, "camera_fps": camera_fps, "camera_out": camera_out, "camera_dir": camera_dir}, port)
     kw = {**kw, "camera_fps": camera_fps, "camera_out": camera_out, "camera_dir": camera_dir}
     req = _request(kw, "run")  # everything is validated before the bench is touched
     with contextlib.ExitStack() as stack:
