@@ -48,17 +48,19 @@ def test_run_on_the_emulator_cli_json_equals_api(tmp_path, capsys, emulator):
     assert "mean step" in repr(api) and "<table>" in api._repr_html_()
 
 
-def test_planar_run_cli_json_equals_api(tmp_path, capsys, emulator):
-    url = emulator("--serial", "pty", "--stage", "planar").url
-    with idmbench.Bench.open(url) as bench:
+def test_planar_run_with_the_camera_cli_json_equals_api(tmp_path, capsys, emulator):
+    frames = tmp_path / "frames"
+    url = emulator("--serial", "pty", "--stage", "planar", "--camera-dir", frames).url
+    with idmbench.Bench.open(url, camera_dir=frames) as bench:
         assert bench.stage == "planar"
-        api = bench.run(move="+y", cycles=5, out=tmp_path / "p.csv")
-    cli = cli_json(capsys, "run", "--port", url, "--stage", "planar", "--move", "+y", "--cycles", 5,
-                   "--out", tmp_path / "p.csv")
+        api = bench.run(move="+y", cycles=5, camera=100, out=tmp_path / "p.csv")
+    cli = cli_json(capsys, "run", "--port", url, "--stage", "planar", "--move", "+y", "--cycles", 5, "--camera", 100,
+                   "--camera-dir", frames, "--out", tmp_path / "p.csv")
     assert cli == api.as_dict()
     assert api.planar and api.per_cycle.mean.dy_m == cli["per_cycle"]["mean"]["dy_m"] > 1e-8
     assert 60 < api.direction_deg < 120
     assert api.recording.pose.shape == (api.samples, 3)
+    assert api.camera.frames >= 1 and api.camera.out == str(tmp_path / "p.tif")
 
 
 @pytest.mark.parametrize("args, kw", [
@@ -253,3 +255,34 @@ def test_calibrate_and_goto_cli_json_equals_api(tmp_path, capsys, emulator):
     assert cli == api.as_dict()
     assert api.settled == 2 and [m.status for m in api.moves] == ["settled", "settled"]
     assert abs(api.moves[0].final_error_m) <= 5e-9 and "2 moves" in repr(api)
+
+
+def test_progress_in_a_terminal_and_in_jupyter(monkeypatch, capsys):
+    from idmbench.api import progress as prog
+
+    with prog.Progress(True, "running") as p:  # a terminal: one line rewritten in place
+        p.update(50, 100)
+        p.update(100, 100)
+    err = capsys.readouterr().err
+    assert "\r" in err and "100.0%" in err and err.endswith("\n")
+    with prog.Progress(None, "running") as p:  # the default outside Jupyter: quiet
+        assert p.ticks() is None
+        p.update(1, 2)
+    assert capsys.readouterr().err == ""
+    pytest.importorskip("IPython")
+    shown = []
+
+    class Handle:
+        def update(self, obj):
+            shown.append(obj.data)
+
+    def display(obj, display_id=False):
+        shown.append(obj.data)
+        return Handle()
+
+    monkeypatch.setattr(prog, "in_jupyter", lambda: True)
+    monkeypatch.setattr("IPython.display.display", display)
+    with prog.Progress(None, "tracking") as p:  # in Jupyter: an HTML bar updated in place
+        p.update(0, 4)
+        p.update(4, 4)
+    assert len(shown) == 2 and "<progress value='1.000'" in shown[-1] and "tracking 4/4" in shown[-1]
