@@ -286,3 +286,13 @@ def test_progress_in_a_terminal_and_in_jupyter(monkeypatch, capsys):
         p.update(0, 4)
         p.update(4, 4)
     assert len(shown) == 2 and "<progress value='1.000'" in shown[-1] and "tracking 4/4" in shown[-1]
+
+
+def test_a_device_fault_raises_bench_fault_with_the_partial_run(tmp_path):
+    with idmbench.Bench.open(device=os.path.join(ROOT, "configs", "devices", "beam-block.toml")) as bench:
+        with pytest.raises(idmbench.BenchFault) as exc:
+            bench.run(cycles=400, out=tmp_path / "f.csv")
+    r = exc.value.result
+    assert isinstance(r, idmbench.RunResult) and not r.complete and r.faults[0]["code"] == "laser_invalid"
+    assert r.out.endswith(".partial") and idmbench.read_recording(r.out).meta["complete"] == "false"
+    assert exc.value.retryable is False
