@@ -27,7 +27,7 @@ _API = ("Bench", "sim", "read_recording", "identify", "diagnose", "track", "bala
 _ERRORS = ("IdmbenchError", "ConfigError", "UnknownOption", "RecordingError", "LinkError", "LinkTimeout", "LinkNoisy",
            "DeviceGone", "DeviceRefused", "BenchFault", "Interrupted", "CameraError", "TrackingError")
 
-__all__ = list(("__version__",) + _API + _ERRORS)
+__all__ = list(("__version__",) + _API + _ERRORS + ("MoveFailed",))
 
 
 def __getattr__(name: str):
@@ -40,6 +40,10 @@ def __getattr__(name: str):
         from idmbench import api
 
         return getattr(api, name)
+    if name == "MoveFailed":  # a closed-loop move that ended failed (raised by Bench.goto)
+        from idmbench.experiment.goto import MoveFailed
+
+        return MoveFailed
     if name in _ERRORS:
         from idmbench import errors
 
