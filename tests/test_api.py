@@ -30,6 +30,13 @@ def cli_json(capsys, *args) -> dict:
     return json.loads(cap.out)
 
 
+def same_run(cli: dict, api) -> None:
+    """The CLI's JSON equals the API's, but for the link's counters (a loaded machine retransmits)."""
+    a = api.as_dict()
+    assert set(cli["link"]) == set(a["link"]) and cli["link"]["url"] == a["link"]["url"]
+    assert {**cli, "link": None} == {**a, "link": None}
+
+
 # ------------------------------------------------------------------------------ run, sim: CLI == API
 
 
@@ -40,7 +47,7 @@ def test_run_on_the_emulator_cli_json_equals_api(tmp_path, capsys, emulator):
         api = bench.run(wave="sawtooth", amp=80, freq=500, cycles=6, hold=0.002, out=tmp_path / "a.csv")
     cli = cli_json(capsys, "run", "--port", url, "--amp", 80, "--freq", 500, "--cycles", 6, "--hold", 0.002,
                    "--out", tmp_path / "a.csv")
-    assert cli == api.as_dict()
+    same_run(cli, api)
     assert api.mean_step_m == cli["mean_step_m"] and api.step_pattern_m == cli["step_pattern_m"]
     assert api.complete and api.out == str(tmp_path / "a.csv") and api.mean_step_m > 1e-7
     rec = api.recording
@@ -53,14 +60,19 @@ def test_planar_run_with_the_camera_cli_json_equals_api(tmp_path, capsys, emulat
     url = emulator("--serial", "pty", "--stage", "planar", "--camera-dir", frames).url
     with idmbench.Bench.open(url, camera_dir=frames) as bench:
         assert bench.stage == "planar"
-        api = bench.run(move="+y", cycles=5, camera=100, out=tmp_path / "p.csv")
-    cli = cli_json(capsys, "run", "--port", url, "--stage", "planar", "--move", "+y", "--cycles", 5, "--camera", 100,
+        api = bench.run(move="+y", cycles=3, camera=200, out=tmp_path / "p.csv")
+    cli = cli_json(capsys, "run", "--port", url, "--stage", "planar", "--move", "+y", "--cycles", 3, "--camera", 200,
                    "--camera-dir", frames, "--out", tmp_path / "p.csv")
-    assert cli == api.as_dict()
+    same_run(cli, api)
     assert api.planar and api.per_cycle.mean.dy_m == cli["per_cycle"]["mean"]["dy_m"] > 1e-8
     assert 60 < api.direction_deg < 120
     assert api.recording.pose.shape == (api.samples, 3)
-    assert api.camera.frames >= 1 and api.camera.out == str(tmp_path / "p.tif")
+    assert api.camera.frames == 3 and api.camera.out == str(tmp_path / "p.tif")
+    # the frames tracked against the laser beside them: track --laser
+    cli = cli_json(capsys, "track", tmp_path / "p.tif", "--laser", tmp_path / "p.csv")
+    tracked = idmbench.track(tmp_path / "p.tif", laser=tmp_path / "p.csv")
+    assert cli == tracked.as_dict() and tracked.laser.frames == 2 and tracked.laser.worst_in_se < 5
+    assert tracked.laser_poses.shape == (3, 3)
 
 
 @pytest.mark.parametrize("args, kw", [

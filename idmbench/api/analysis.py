@@ -130,7 +130,7 @@ def diagnose(recordings, *, model: str | os.PathLike | None = None, report: str 
 
 def track(frames: str | os.PathLike | Sequence, *, pixel_size_um: float | None = None,
           centre_px: tuple[float, float] | None = None, out: str | os.PathLike | None = None,
-          plot: str | os.PathLike | None = None, progress=None) -> TrackResult:
+          plot: str | os.PathLike | None = None, laser: str | os.PathLike | None = None, progress=None) -> TrackResult:
     """The plate's x, y, theta in camera frames, sub-pixel: ``idmbench track``.
 
     frames : a multi-page TIFF, a folder of TIFF/PNG frames (sorted by name), or a sequence of 2-D
@@ -138,12 +138,15 @@ def track(frames: str | os.PathLike | Sequence, *, pixel_size_um: float | None =
     pixel_size_um : object-space pixel size, um (default: the frames' metadata)
     centre_px : the tracked point in the first frame, (column, row) pixels (default the centre)
     out : also write the poses CSV; plot : also write the plot (.png/.svg/.pdf)
+    laser : the planar recording taken beside the frames (``run --camera``): the result gets
+        ``laser`` (camera minus laser per frame: rms_m, rms_theta_rad, worst_in_se) and the plot
+        the laser's x, y, theta overlaid
 
     Per frame: displacement of the tracked point and rotation about it relative to the first frame
     (x right, y up the image, theta counter-clockwise). Frames that could not be tracked are listed
     in ``failed`` (``idmbench track`` exits 1 then; this returns the result).
     """
-    from idmbench.camera.poses import plot_poses, pose_rows, summary, write_poses_csv
+    from idmbench.camera.poses import compare_with_laser, laser_at_frames, plot_poses, pose_rows, summary, write_poses_csv
     from idmbench.camera.tiff import FrameStack, read_frames
     from idmbench.camera.track import Tracker
 
@@ -153,6 +156,11 @@ def track(frames: str | os.PathLike | Sequence, *, pixel_size_um: float | None =
         check_plot_path(plot)
     if pixel_size_um is not None and not pixel_size_um > 0:
         raise ConfigError(f"pixel_size_um: must be > 0, got {pixel_size_um}")
+    laser_rec = None
+    if laser is not None:
+        from idmbench.recording import read_recording as _read
+
+        laser_rec = _read(laser, stage="planar")
     if isinstance(frames, (str, os.PathLike)):
         stack = read_frames(frames)
         label = os.fspath(frames)
@@ -186,6 +194,12 @@ def track(frames: str | os.PathLike | Sequence, *, pixel_size_um: float | None =
     rows = pose_rows(poses, px, [m.get("t_s") for m in stack.frame_meta])
     cycles, freq = stack.run_meta.get("cycles"), stack.run_meta.get("freq_hz")
     summ = summary(rows, stack.names, float(cycles) if cycles else None, px, float(freq) if freq else None)
+    laser_poses = None
+    if laser_rec is not None:
+        if any("tick" not in m for m in stack.frame_meta):
+            raise CameraError(f"{label}: laser= needs frames with tick metadata (frames of idmbench run --camera)")
+        laser_poses = laser_at_frames(laser_rec, stack.frame_meta)
+        summ["laser"] = compare_with_laser(rows, laser_poses)
     if out is not None:
         meta = {"source": "idmbench track", "frames_source": stack.source, "pixel_size_m": px,
                 "centre_px": "%g,%g" % tracker.centre, "frames": len(rows), "failed": len(summ["failed"]),
@@ -194,8 +208,10 @@ def track(frames: str | os.PathLike | Sequence, *, pixel_size_um: float | None =
             meta["cycles"] = cycles
         write_poses_csv(out, rows, meta)
     if plot is not None:
-        plot_poses(rows, plot)
-    return TrackResult(summ, poses, rows)
+        plot_poses(rows, plot, laser=laser_poses)
+    result = TrackResult(summ, poses, rows)
+    result.laser_poses = laser_poses
+    return result
 
 
 def balance(direction: float | str, *, amp: float = 100.0, freq: float = 300.0, duty: float = 0.95, cycles: int = 16,

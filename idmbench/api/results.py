@@ -288,12 +288,15 @@ class DiagnoseResult(Result):
 class TrackResult(Result):
     """``idmbench track --json``'s fields: ``frames``, ``ok_frames``, ``pixel_size_m``, ``failed``,
     ``total`` (dx_m, dy_m, dtheta_deg and their standard errors, last good frame vs the first),
-    ``per_step`` (per drive cycle, when known), ``precision``. ``poses``: one row per frame."""
+    ``per_step`` (per drive cycle, when known), ``precision``, ``laser`` (with a laser recording).
+    ``poses``: one row per frame."""
 
     def __init__(self, data: dict, raw: Any = None, poses: list | None = None):
         super().__init__(data, raw)
         self.poses = poses or []
         """Per frame: frame, t_s, x_m, y_m, theta_deg, their standard errors, ok, reason."""
+        self.laser_poses = None
+        """With ``track(laser=...)``: the laser's pose over each frame's exposure, (frames, 3), rel. frame 0."""
 
     def summary(self) -> str:
         d = self._data
@@ -308,8 +311,8 @@ class TrackResult(Result):
         from idmbench.camera.poses import plot_poses
 
         if path is not None:
-            return plot_poses(self.poses, path)
-        return render(lambda p: plot_poses(self.poses, p))
+            return plot_poses(self.poses, path, laser=self.laser_poses)
+        return render(lambda p: plot_poses(self.poses, p, laser=self.laser_poses))
 
 
 class BalanceResult(Result):
