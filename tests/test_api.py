@@ -133,19 +133,23 @@ def test_cli_defaults_are_the_api_defaults():
 
 
 def test_exit_stops_the_emulator_on_exceptions_and_ctrl_c(tmp_path):
-    with pytest.raises(RuntimeError):
+    with pytest.raises(KeyboardInterrupt):  # Ctrl-C in the user's block, between runs
         with idmbench.Bench.open() as bench:
             proc = bench.raw.emulator.proc
-            raise RuntimeError("user code failed")
+            raise KeyboardInterrupt
     assert proc.poll() is not None
 
     def interrupt(done, total, what):
         raise KeyboardInterrupt
 
-    with pytest.raises(Interrupted, match="0 V"):
-        with idmbench.Bench.open() as bench:
-            proc = bench.raw.emulator.proc
+    from idmbench.protocol import DeviceState
+
+    with idmbench.Bench.open() as bench:
+        proc = bench.raw.emulator.proc
+        with pytest.raises(Interrupted, match="0 V"):  # Ctrl-C during a run
             bench.run(cycles=400, out=tmp_path / "i.csv", progress=interrupt)
+        st = bench.raw.client.status()
+        assert st.state != DeviceState.RUNNING and st.tick < 400 * 20000 / 300  # stopped early, drive at 0 V
     assert proc.poll() is not None
     kept = tmp_path / "i.csv.partial"
     assert kept.exists() and "# complete: false" in kept.read_text()
