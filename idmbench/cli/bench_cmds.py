@@ -20,7 +20,6 @@ from idmbench.experiment.bench import (
     open_bench,
     simulate_request,
 )
-from idmbench.experiment.options import PLANAR_ONLY
 from idmbench.model.drive import WAVES
 from idmbench.model.params import SETUPS
 
