@@ -22,9 +22,13 @@ Imported only on demand (``import idmbench`` does not load ophyd-async or bluesk
 * :class:`Laser`: the laser interferometer as a Bluesky readable/triggerable; ``position`` (m) is
   the laser's reading at the end of the latest move on the bench (NaN before one).
 
+* :class:`PlanarStage`: the planar stage, its children ``x``, ``y`` (m) and ``theta`` (rad) each a
+  movable: setting one is a closed-loop move of the plate (:meth:`idmbench.Bench.goto_planar`)
+  to that value with the other two held at their setpoints (initially where the plate is);
+  ``readback`` of each is the laser's pose at the end of the move. The planar step table is
+  measured once, on the first move. :class:`PlanarLaser` reads the latest pose (x, y, theta).
+
 All bench calls run in one worker thread, one at a time, off the RunEngine's event loop.
-The planar stage's x, y, theta are not movables yet: its closed loop is not on the device
-(docs/closed-loop.md).
 """
 
 from __future__ import annotations
@@ -41,7 +45,7 @@ from ophyd_async.core import StandardReadableFormat as Format
 
 from idmbench.errors import ConfigError
 
-__all__ = ["Slider", "Laser", "BenchWorker"]
+__all__ = ["Slider", "Laser", "PlanarStage", "PlanarLaser", "BenchWorker"]
 
 
 class BenchWorker:
@@ -50,9 +54,6 @@ class BenchWorker:
     def __init__(self, bench, out_dir: str | os.PathLike | None = None, step_map=None, freq_hz: float = 500.0):
         from idmbench.experiment.options import timestamp
 
-        if bench.stage != "linear":
-            raise ConfigError(f"idmbench.bluesky: the {bench.stage} stage has no closed loop on the device yet; "
-                              f"Slider and Laser need the linear bench")
         self.bench = bench
         self.out_dir = Path(out_dir) if out_dir is not None else Path("runs") / f"{timestamp()}-bluesky"
         self.step_map = step_map
@@ -80,12 +81,27 @@ class BenchWorker:
 
     def move(self, target_m: float, **goto_options):
         """One closed-loop move (blocking): the step map first if there is none yet."""
+        if self.bench.stage != "linear":
+            raise ConfigError(f"idmbench.bluesky: Slider and Laser need the linear bench (this is the {self.bench.stage} "
+                              f"stage: use PlanarStage and PlanarLaser)")
         if self.step_map is None:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             self.step_map = self.bench.calibrate_steps(freq=self.freq_hz, out=self.out_dir / "stepmap.csv")
         self.moves += 1
         return self.bench.goto(target_m, map=self.step_map, out=self.out_dir / f"move-{self.moves:03d}.csv",
                                progress=False, **goto_options)
+
+
+    def move_planar(self, target: tuple[float, float, float], **goto_options):
+        """One closed-loop move of the planar stage (blocking): the step table first if there is none yet."""
+        if self.bench.stage != "planar":
+            raise ConfigError("idmbench.bluesky: PlanarStage and PlanarLaser need the planar stage")
+        if self.step_map is None:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+            self.step_map = self.bench.calibrate_planar_steps(freq=self.freq_hz, out=self.out_dir / "planar-steps.csv")
+        self.moves += 1
+        return self.bench.goto_planar(*target, map=self.step_map, out=self.out_dir / f"move-{self.moves:03d}.csv",
+                                      progress=False, **goto_options)
 
 
 class Slider(StandardReadable):
@@ -147,3 +163,84 @@ class Laser(StandardReadable):
         """Take the bench's latest laser reading (that of the latest closed-loop move)."""
         p = self._bench.last_position_m
         self._set_position(math.nan if p is None else float(p))
+
+
+class PlanarAxis(StandardReadable):
+    """One axis of :class:`PlanarStage` (``x``, ``y`` in m, ``theta`` in rad): ``set`` moves the plate
+    there in closed loop, the other axes held at their setpoints; ``readback`` is the laser's."""
+
+    def __init__(self, move, index: int, units: str, name: str = ""):
+        # the stage's move coroutine, not the stage: a Device attribute would become a child
+        self._move, self._index = move, index
+        with self.add_children_as_readables(Format.HINTED_SIGNAL):
+            self.readback, self._set_readback = soft_signal_r_and_setter(float, 0.0, units=units, precision=9)
+        self.setpoint, self._set_setpoint = soft_signal_r_and_setter(float, 0.0, units=units, precision=9)
+        super().__init__(name=name)
+
+    @AsyncStatus.wrap
+    async def set(self, value: float) -> None:
+        """Move this axis to ``value`` (m or rad); done when the plate has settled, failed otherwise."""
+        await self._move(self._index, float(value))
+
+    async def stop(self, success: bool = True) -> None:
+        """A move ends by itself (settled, or failed at its timeout); nothing to stop from here."""
+
+
+class PlanarStage(StandardReadable):
+    """The planar stage as three movables ``x``, ``y`` (m) and ``theta`` (rad), in closed loop on the
+    three-axis laser.
+
+    bench : an open :class:`idmbench.Bench` of the planar stage
+    tolerance : the window radius in x, y, m; tolerance_theta : its half-width in theta, rad;
+    dwell, timeout : s; step_map : a planar step table (``bench.calibrate_planar_steps()``), else
+    measured on the first move; out_dir : where the moves' recordings go
+    """
+
+    def __init__(self, bench, name: str = "", *, tolerance: float = 10e-9, tolerance_theta: float = 2e-6,
+                 dwell: float = 0.05, timeout: float = 5.0, step_map=None, out_dir: str | os.PathLike | None = None):
+        self._worker = BenchWorker.of(bench, out_dir=out_dir, step_map=step_map)
+        self._goto = {"tol": float(tolerance), "tol_theta": float(tolerance_theta), "dwell": float(dwell),
+                      "timeout": float(timeout)}
+        self._target = list(bench.last_pose or (0.0, 0.0, 0.0))
+        self.last_move = None
+        """The latest move's :class:`idmbench.api.results.PlanarGotoResult`."""
+        with self.add_children_as_readables():
+            self.x = PlanarAxis(self.move_axis, 0, "m")
+            self.y = PlanarAxis(self.move_axis, 1, "m")
+            self.theta = PlanarAxis(self.move_axis, 2, "rad")
+        super().__init__(name=name)
+
+    async def move_axis(self, index: int, value: float) -> None:
+        target = list(self._target)
+        target[index] = value
+        for axis, v in zip((self.x, self.y, self.theta), target):
+            axis._set_setpoint(v)
+        bench = self._worker.bench
+        try:
+            result = await self._worker.call(self._worker.move_planar, tuple(target), **self._goto)
+        finally:
+            if bench.last_pose is not None:
+                for axis, v in zip((self.x, self.y, self.theta), bench.last_pose):
+                    axis._set_readback(v)
+        self._target = target
+        self.last_move = result
+
+
+class PlanarLaser(StandardReadable):
+    """The three-axis laser of the planar stage: ``x``, ``y`` (m), ``theta`` (rad), the pose at the end
+    of the latest closed-loop move."""
+
+    def __init__(self, bench, name: str = ""):
+        self._bench = bench
+        with self.add_children_as_readables(Format.HINTED_SIGNAL):
+            self.x, self._set_x = soft_signal_r_and_setter(float, math.nan, units="m", precision=9)
+            self.y, self._set_y = soft_signal_r_and_setter(float, math.nan, units="m", precision=9)
+            self.theta, self._set_theta = soft_signal_r_and_setter(float, math.nan, units="rad", precision=9)
+        super().__init__(name=name)
+
+    @AsyncStatus.wrap
+    async def trigger(self) -> None:
+        """Take the bench's latest pose (that of the latest closed-loop move)."""
+        pose = self._bench.last_pose or (math.nan,) * 3
+        for setter, v in zip((self._set_x, self._set_y, self._set_theta), pose):
+            setter(float(v))

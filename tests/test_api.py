@@ -273,6 +273,20 @@ def test_calibrate_and_goto_cli_json_equals_api(tmp_path, capsys, emulator):
     assert abs(api.moves[0].final_error_m) <= 5e-9 and "2 moves" in repr(api)
 
 
+def test_planar_calibrate_and_goto_cli_json_equals_api(tmp_path, capsys, emulator):
+    a, b = (emulator("--serial", "pty", "--stage", "planar").url for _ in range(2))
+    table = tmp_path / "planar-steps.csv"
+    cli_cal = cli_json(capsys, "calibrate", "steps", "--stage", "planar", "--port", a, "--out", table)
+    cli = cli_json(capsys, "goto", "--stage", "planar", "--port", a, "8um", "-3um", "40urad", "--map", table,
+                   "--out", tmp_path / "g.csv")
+    with idmbench.Bench.open(b) as bench:
+        cal = bench.calibrate_planar_steps(out=table)
+        api = bench.goto_planar("8um", -3e-6, "40urad", map=table, out=tmp_path / "g.csv")
+    assert cli_cal["amplitudes"] == cal.amplitudes and cli_cal["out"] == cal.out
+    assert cli == api.as_dict() and api.status == "settled" and api.final_error_m <= 10e-9
+    assert bench.last_pose[0] == pytest.approx(8e-6, abs=10e-9) and "settled" in repr(api)
+
+
 def test_progress_in_a_terminal_and_in_jupyter(monkeypatch, capsys):
     from idmbench.api import progress as prog
 

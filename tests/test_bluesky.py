@@ -57,3 +57,24 @@ def test_a_failed_move_fails_the_status_and_the_plan(tmp_path):
         e = e.__cause__ or e.__context__
     assert any(isinstance(e, MoveFailed) and "timeout" in str(e) for e in chain), chain
     assert slider.last_move is None and len(list(tmp_path.glob("move-001.csv"))) == 1  # the failed move's recording kept
+
+
+def test_planar_scan_of_x_with_the_three_axis_laser(tmp_path):
+    from idmbench.bluesky import PlanarLaser, PlanarStage
+
+    docs = []
+    RE = RunEngine({})
+    RE.subscribe(lambda name, doc: docs.append((name, doc)))
+    targets = [0.0, 5e-6, 10e-6, 15e-6, 20e-6]
+    with idmbench.Bench.open(stage="planar") as bench:
+        stage = PlanarStage(bench, name="stage", out_dir=tmp_path / "moves")
+        laser = PlanarLaser(bench, name="laser")
+        RE(bp.list_scan([laser], stage.x, targets))
+    events = [d for n, d in docs if n == "event"]
+    assert len(events) == 5 and docs[-1][1]["exit_status"] == "success"
+    for target, ev in zip(targets, events):
+        d = ev["data"]
+        # settled in the 10 nm / 2 urad window, y and theta held at 0
+        assert d["stage-x-readback"] == pytest.approx(target, abs=11e-9) and d["laser-x"] == d["stage-x-readback"]
+        assert abs(d["laser-y"]) <= 11e-9 and abs(d["laser-theta"]) <= 2.1e-6
+    assert (tmp_path / "moves" / "planar-steps.csv").exists() and len(list((tmp_path / "moves").glob("move-*.csv"))) == 5

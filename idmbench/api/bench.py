@@ -14,6 +14,7 @@ from idmbench.api.results import (
     CalibrationResult,
     GotoResult,
     IdentifyResult,
+    PlanarGotoResult,
     RunResult,
 )
 from idmbench.errors import BenchFault, ConfigError, IdmbenchError, UnknownOption
@@ -43,6 +44,8 @@ class Bench:
         self._closed = False
         self.last_position_m: float | None = None
         """The laser's reading at the end of the latest closed-loop move (m; None before one)."""
+        self.last_pose: tuple[float, float, float] | None = None
+        """The planar stage: the laser's pose (x_m, y_m, theta_rad) at the end of the latest move."""
 
     # ------------------------------------------------------------------------------ lifetime
     @classmethod
@@ -231,6 +234,78 @@ class Bench:
         if last.final_error_m is not None:
             self.last_position_m = last.target_m + last.final_error_m
         return GotoResult(goto_json(results), results)
+
+    def goto_planar(self, x: float | str, y: float | str, theta: float | str, *, tol: float | str = 10e-9,
+                    tol_theta: float | str = 2e-6, dwell: float | str = 0.05, timeout: float | str = 5.0,
+                    hold: float | str = 0.0, max_amp: float = 100.0, freq: float | None = None, map=None,
+                    out: str | os.PathLike | None = None, progress=None) -> PlanarGotoResult:
+        """A closed-loop move of the planar stage to (x, y, theta): ``idmbench goto --stage planar``.
+
+        x, y : lengths in m or with a unit (``"20um"``); theta : rad or with a unit (``"100urad"``,
+        ``"0.01deg"``); tol : the window's radius in x, y (m or ``"10nm"``); tol_theta : its
+        half-width in theta (rad or ``"2urad"``); dwell, timeout, hold : s or with a unit
+        map : the planar step table (a CSV of ``idmbench calibrate steps --stage planar``, or a
+            PlanarStepMap); None: measured on the bench first (every call)
+        Returns a PlanarGotoResult; a failed move raises MoveFailed with ``.result``.
+        """
+        self._check_open()
+        from idmbench.experiment.bench import planar_profile
+        from idmbench.experiment.goto import MoveFailed
+        from idmbench.experiment.options import timestamp
+        from idmbench.experiment.planar_goto import PlanarGotoRequest, planar_goto_on_bench
+        from idmbench.units import parse_angle
+
+        def angle(v, what):
+            if isinstance(v, str):
+                return parse_angle(v, what)
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise UnknownOption(f"{what}: expected an angle in rad or a string with a unit ('100urad'), got {v!r}")
+            return float(v)
+
+        step_map = getattr(map, "raw", map)
+        given = step_map if step_map is not None and not isinstance(step_map, (str, os.PathLike)) else None
+        req = PlanarGotoRequest.from_options(
+            target=(_length(x, "x"), _length(y, "y"), angle(theta, "theta")), tol_m=_length(tol, "tol"),
+            tol_rad=angle(tol_theta, "tol_theta"), dwell_s=_duration(dwell, "dwell"), timeout_s=_duration(timeout, "timeout"),
+            hold_s=_duration(hold, "hold"), max_amp_v=max_amp, freq_hz=given.freq_hz if given is not None else freq,
+            step_map_file=None if given is not None or step_map is None else os.fspath(step_map),
+            device_file=self._device_file, profile=planar_profile(self._device_file),
+            out=os.fspath(out) if out is not None else os.path.join("runs", f"{timestamp()}-goto.csv"))
+        if given is not None:
+            req = dataclasses.replace(req, step_map=given)
+        with Progress(progress, "moving") as prog:
+            try:
+                res = planar_goto_on_bench(self._inner, req, progress=prog.ticks())
+            except (MoveFailed, BenchFault) as exc:
+                if getattr(exc, "results", None):
+                    exc.result = PlanarGotoResult(exc.results[0].as_json(), exc.results[0])
+                raise
+        if res.final_error_xy_m is not None and res.final_error_rad is not None:
+            # the errors are target minus pose
+            self.last_pose = (res.target[0] - res.final_error_xy_m[0], res.target[1] - res.final_error_xy_m[1],
+                              res.target[2] - res.final_error_rad)
+        return PlanarGotoResult(res.as_json(), res)
+
+    def calibrate_planar_steps(self, *, freq: float = 500.0, out: str | os.PathLike | None = None) -> CalibrationResult:
+        """Measure the planar step table (one cycle and single steps at several amplitudes of each
+        of the six pairs and two rotations) on this planar bench: ``idmbench calibrate steps
+        --stage planar``; ``raw`` is the PlanarStepMap to pass to :meth:`goto_planar` (``map=``)."""
+        from idmbench.experiment.bench import check_writable, planar_profile
+        from idmbench.experiment.options import timestamp
+        from idmbench.experiment.planar_goto import PlanarCalibrationPlan, calibrate_planar_on_bench
+
+        self._check_open()
+        path = Path(out) if out is not None else Path("runs") / f"{timestamp()}-planar-steps.csv"
+        check_writable(path)
+        plan = PlanarCalibrationPlan(freq)
+        try:
+            plan.table()
+        except ValueError as exc:
+            raise ConfigError(f"freq: {exc}") from None
+        m = calibrate_planar_on_bench(self._inner, plan, planar_profile(self._device_file).planar_laser)
+        m.write(path)
+        return CalibrationResult({"out": str(path), "stage": "planar", "freq_hz": m.freq_hz, "amplitudes": len(m.amp_v),
+                                  "source": m.meta.get("source", "")}, m)
 
     def calibrate_steps(self, *, freq: float = 500.0, out: str | os.PathLike | None = None,
                         record: str | os.PathLike | None = None) -> CalibrationResult:

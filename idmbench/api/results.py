@@ -231,12 +231,28 @@ class GotoResult(Result):
         return [Fields(m) for m in self._data["moves"]] if "moves" in self._data else [Fields(self._data)]
 
 
+class PlanarGotoResult(Result):
+    """A closed-loop move of the planar stage (``Bench.goto_planar``): ``idmbench goto --stage planar
+    --json``'s fields: ``target`` (x_m, y_m, theta_rad), ``status``, ``reason``, ``final_error_m``
+    (distance in x, y), ``final_error_x_m``, ``final_error_y_m``, ``final_error_rad``,
+    ``settle_time_s``, ``steps``, ``max_error_while_holding_m`` / ``_rad``, ``samples``, ``out``."""
+
+    def summary(self) -> str:
+        d = self._data
+        t = d["target"]
+        err = "-" if d.get("final_error_m") is None else f"{fmt_m(d['final_error_m'])}, {d['final_error_rad'] * 1e6:.3f} urad"
+        return (f"to ({fmt_m(t['x_m'])}, {fmt_m(t['y_m'])}, {t['theta_rad'] * 1e6:.2f} urad): {d['status']}"
+                f"{' (' + d['reason'] + ')' if d.get('reason') else ''}, final error {err}, {d['steps']} steps")
+
+
 class CalibrationResult(Result):
     """``idmbench calibrate steps --json``'s fields: ``out`` (the map CSV), ``freq_hz``, ``points``,
     ``largest_forward_m``, ``largest_backward_m``, ``source``; ``raw`` is the StepMap."""
 
     def summary(self) -> str:
         d = self._data
+        if d.get("stage") == "planar":
+            return f"planar step table: {d['amplitudes']} amplitudes at {d['freq_hz']:g} Hz -> {d['out']}"
         return (f"{d['points']} amplitudes at {d['freq_hz']:g} Hz: steps up to {fmt_m(d['largest_forward_m'])} "
                 f"forward, {fmt_m(d['largest_backward_m'])} backward")
 

@@ -112,6 +112,7 @@ def goto_request(kw: dict):
 
 def planar_goto_request(kw: dict):
     """The PlanarGotoRequest of the command's parameters: exactly three targets, X Y THETA."""
+    from idmbench.experiment.bench import planar_profile
     from idmbench.experiment.planar_goto import PlanarGotoRequest
     from idmbench.units import parse_angle, parse_duration, parse_length
 
@@ -129,7 +130,7 @@ def planar_goto_request(kw: dict):
         tol_rad=parse_angle(kw.get("tol_theta") or "2urad", "--tol-theta"),
         dwell_s=parse_duration(kw["dwell"], "--dwell"), timeout_s=parse_duration(kw["timeout"], "--timeout"),
         hold_s=parse_duration(kw["hold"], "--hold"), max_amp_v=kw["max_amp_v"], freq_hz=kw["freq_hz"],
-        step_map_file=kw["map_file"], device_file=kw["device_file"],
+        step_map_file=kw["map_file"], device_file=kw["device_file"], profile=planar_profile(kw["device_file"]),
         out=kw["out_file"] or os.path.join("runs", f"{_stamp()}-goto.csv"))
 
 
@@ -148,7 +149,7 @@ def _goto_planar(use_model, port, as_json, link, kw) -> None:
 
     with output.progress(enabled=not as_json) as prog:
         task = prog.add_task("moving", total=None)
-        with open_bench(port=port, device_file=kw["device_file"], **link) as bench:
+        with open_bench(port=port, device_file=kw["device_file"], stage="planar", **link) as bench:
             try:
                 res = planar_goto_on_bench(bench, req, progress=lambda done, total: prog.update(task, completed=done,
                                                                                                 total=total))
@@ -273,26 +274,22 @@ def _steps_planar(out_file, freq_hz, record_file, use_model, device_file, port, 
         calibrate_planar_on_model,
         fmt_rad,
     )
-    from idmbench.model.profile import ProfileError, load_profile
+    from idmbench.experiment.bench import planar_profile
 
     out = Path(out_file or os.path.join("runs", f"{_stamp()}-planar-steps.csv"))
     check_writable(out)
     plan = PlanarCalibrationPlan(freq_hz)
     try:
         plan.table()
-        profile = load_profile(device_file)
     except ValueError as exc:
         raise ConfigError(f"--freq: {exc}") from None
-    except ProfileError as exc:
-        raise ConfigError(str(exc)) from None
-    if not profile.is_planar:
-        raise ConfigError("--stage planar needs a planar device profile ([stage] kind = \"planar\")")
+    profile = planar_profile(device_file)  # the nominal planar stage without --device
     if use_model:
         m = calibrate_planar_on_model(profile, plan)
     else:
         from idmbench.experiment.bench import open_bench
 
-        with open_bench(port=port, device_file=device_file, **link) as bench:
+        with open_bench(port=port, device_file=device_file, stage="planar", **link) as bench:
             m = calibrate_planar_on_bench(bench, plan, profile.planar_laser, Path(record_file) if record_file else None)
     m.write(out)
     pair = float(np.max(np.hypot(m.coarse[:6, 0], m.coarse[:6, 1])))
