@@ -208,18 +208,11 @@ class Bench:
             raise ConfigError("goto: give a target (bench.goto(12.5e-6) or bench.goto('12.5um'))")
         from idmbench.experiment.options import timestamp
 
-        step_map = getattr(map, "raw", map)  # a calibrate_steps() result, a StepMap, a path or None
-        from idmbench.control.stepmap import StepMap
-
-        given = step_map if isinstance(step_map, StepMap) else None
-        if given is not None and freq is not None and abs(freq - given.freq_hz) > 1e-9:
-            raise ConfigError(f"freq {freq:g} Hz: the step map was measured at {given.freq_hz:g} Hz")
+        given, step_map_file, freq = _step_map_option(map, freq)
         req = GotoRequest.from_options(
             targets_m=values, tol_m=_length(tol, "tol"), dwell_s=_duration(dwell, "dwell"),
             timeout_s=_duration(timeout, "timeout"), hold_s=_duration(hold, "hold"), max_amp_v=max_amp,
-            freq_hz=given.freq_hz if given is not None else freq,
-            step_map_file=None if given is not None or step_map is None else os.fspath(step_map),
-            device_file=self._device_file,
+            freq_hz=freq, step_map_file=step_map_file, device_file=self._device_file,
             out=os.fspath(out) if out is not None else os.path.join("runs", f"{timestamp()}-goto.csv"))
         if given is not None:
             req = dataclasses.replace(req, step_map=given)
@@ -262,13 +255,11 @@ class Bench:
                 raise UnknownOption(f"{what}: expected an angle in rad or a string with a unit ('100urad'), got {v!r}")
             return float(v)
 
-        step_map = getattr(map, "raw", map)
-        given = step_map if step_map is not None and not isinstance(step_map, (str, os.PathLike)) else None
+        given, step_map_file, freq = _step_map_option(map, freq)
         req = PlanarGotoRequest.from_options(
             target=(_length(x, "x"), _length(y, "y"), angle(theta, "theta")), tol_m=_length(tol, "tol"),
             tol_rad=angle(tol_theta, "tol_theta"), dwell_s=_duration(dwell, "dwell"), timeout_s=_duration(timeout, "timeout"),
-            hold_s=_duration(hold, "hold"), max_amp_v=max_amp, freq_hz=given.freq_hz if given is not None else freq,
-            step_map_file=None if given is not None or step_map is None else os.fspath(step_map),
+            hold_s=_duration(hold, "hold"), max_amp_v=max_amp, freq_hz=freq, step_map_file=step_map_file,
             device_file=self._device_file, profile=planar_profile(self._device_file),
             out=os.fspath(out) if out is not None else os.path.join("runs", f"{timestamp()}-goto.csv"))
         if given is not None:
@@ -372,6 +363,19 @@ def goto_json(results: list) -> dict:
             "settled": sum(r.status in ("settled", "holding") for r in results),
             "max_abs_final_error_m": max((abs(r.final_error_m) for r in results if r.final_error_m is not None),
                                          default=None)}
+
+
+def _step_map_option(map, freq: float | None):
+    """``map=`` of goto / goto_planar: (the map object or None, its CSV path or None, the step frequency).
+
+    ``map`` is a calibration result, a map object (StepMap, PlanarStepMap), a CSV path, or None (the
+    move measures one); a given map fixes the step frequency, and ``freq`` must then agree."""
+    step_map = getattr(map, "raw", map)
+    if step_map is None or isinstance(step_map, (str, os.PathLike)):
+        return None, None if step_map is None else os.fspath(step_map), freq
+    if freq is not None and abs(freq - step_map.freq_hz) > 1e-9:
+        raise ConfigError(f"freq {freq:g} Hz: the step map was measured at {step_map.freq_hz:g} Hz")
+    return step_map, None, step_map.freq_hz
 
 
 def _length(v: float | str, what: str) -> float:
