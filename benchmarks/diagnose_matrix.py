@@ -21,6 +21,7 @@ import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))  # the tree's idmbench
 
 from test_diagnose import CASES, value_as  # noqa: E402  (the same cases as the tests)
 
@@ -71,7 +72,8 @@ def main() -> None:
     ap.add_argument("--skip-speed", action="store_true")
     ap.add_argument("--only", nargs="*")
     a = ap.parse_args()
-    rows = [run_case(*c) for c in CASES + EXTRA if not a.only or c[0].split(" ")[0] in a.only]
+    cases = [getattr(c, "values", c) for c in CASES] + EXTRA  # the tests mark some cases long: their values
+    rows = [run_case(*c) for c in cases if not a.only or c[0].split(" ")[0] in a.only]
     print("| hidden effect | true | verdict | named | fitted | rms nominal (nm) | rms final (nm) | time (s) |")
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:

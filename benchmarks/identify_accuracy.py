@@ -18,6 +18,11 @@ from __future__ import annotations
 import argparse
 import time
 
+import sys as _sys
+from pathlib import Path as _Path
+
+_sys.path.insert(0, str(_Path(__file__).resolve().parents[1]))  # the tree's idmbench
+
 from idmbench.ident import identify
 from idmbench.ident.experiments import record_on_model
 from idmbench.ident.thesis import backward_difference_bias

@@ -12,6 +12,23 @@ ROOT = Path(__file__).resolve().parents[1]
 DEVICES = ROOT / "configs" / "devices"
 
 
+LONG_TESTS = os.environ.get("IDMBENCH_LONG_TESTS") == "1"
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "long: a long case kept out of the default run (the suite stays under 10 "
+                                       "minutes); IDMBENCH_LONG_TESTS=1 runs it, and its benchmark covers it")
+
+
+def pytest_collection_modifyitems(config, items):
+    if LONG_TESTS:
+        return
+    skip = pytest.mark.skip(reason="long case: run with IDMBENCH_LONG_TESTS=1 (its benchmark in benchmarks/ covers it)")
+    for item in items:
+        if "long" in item.keywords:
+            item.add_marker(skip)
+
+
 @pytest.fixture(scope="session", autouse=True)
 def compiled_kernels():
     """Compile (or load from numba's cache) every kernel once, before a test spawns an emulator:

@@ -25,11 +25,11 @@ CASES = [
     ("stribeck", "static_excess", 0.35, "k = 1.04e7\nc = 205\nmu = 0.32"),
     ("viscous_friction", "b_n_s_per_m", 60.0, "k = 0.97e7\nc = 185\nmu = 0.29"),
     ("cable_spring", "k_n_per_m", 3000.0, "k = 1.03e7\nc = 196\nmu = 0.305"),
-    ("amp_bandwidth", "cutoff_hz", 3000.0, "k = 1.06e7\nc = 190\nmu = 0.31"),
-    ("amp_slew_rate", "slew_v_per_s", 4e5, "k = 0.98e7\nc = 215\nmu = 0.29"),
+    pytest.param("amp_bandwidth", "cutoff_hz", 3000.0, "k = 1.06e7\nc = 190\nmu = 0.31", marks=pytest.mark.long),
+    pytest.param("amp_slew_rate", "slew_v_per_s", 4e5, "k = 0.98e7\nc = 215\nmu = 0.29", marks=pytest.mark.long),
     ("hysteresis", "width", 0.1, "k = 1.05e7\nc = 195\nmu = 0.3"),
     ("creep", "rate", 0.02, "k = 0.96e7\nc = 205\nmu = 0.31"),
-    ("piezo_nonlinearity", "bow", 0.04, "k = 1.02e7\nc = 188\nmu = 0.295"),
+    pytest.param("piezo_nonlinearity", "bow", 0.04, "k = 1.02e7\nc = 188\nmu = 0.295", marks=pytest.mark.long),
 ]
 EQUIVALENT = {("tilt", "asymmetric_friction"), ("asymmetric_friction", "tilt")}
 
@@ -51,7 +51,9 @@ def value_as(named: dict, hidden: str, param: str, mu: float) -> float:
     raise AssertionError(f"{named['name']} named for hidden {hidden}")
 
 
-@pytest.mark.parametrize("hidden, param, true, nuisance", CASES, ids=[c[0] for c in CASES])
+# the drive-chain cases of amplifier and piezo forms are the longest fits: kept for IDMBENCH_LONG_TESTS=1
+# and benchmarks/diagnose_matrix.py, which runs every case
+@pytest.mark.parametrize("hidden, param, true, nuisance", CASES, ids=[getattr(c, "values", c)[0] for c in CASES])
 def test_hidden_effect_is_named_fitted_and_explains(hidden, param, true, nuisance):
     j = run(f"[plant]\n{nuisance}\n[effects.{hidden}]\n{param} = {true}\n")
     assert j["verdict"] == "explained", j["warnings"]

@@ -25,8 +25,9 @@ def run(effects):
                         else e["params"]["angle_deg"]) == pytest.approx(0.5, rel=0.3)),
         ("log_creep", {"gamma": 0.02}, {"creep"}, lambda e, mu: e["params"]["rate"] == pytest.approx(0.02, rel=0.3)),
         # l = d (V + a2 V^2 / 100 V) is our bow b with a2 = -4 b / (1 + 4 b)
-        ("poly_nonlinearity", {"a2": 0.19}, {"piezo_nonlinearity"},
-         lambda e, mu: -4 * e["params"]["bow"] / (1 + 4 * e["params"]["bow"]) == pytest.approx(0.19, rel=0.3)),
+        pytest.param("poly_nonlinearity", {"a2": 0.19}, {"piezo_nonlinearity"},
+                     lambda e, mu: -4 * e["params"]["bow"] / (1 + 4 * e["params"]["bow"]) == pytest.approx(0.19, rel=0.3),
+                     marks=pytest.mark.long),
         ("slew", {"rate_v_per_us": 0.5}, {"amp_slew_rate"},
          lambda e, mu: e["params"]["slew_v_per_s"] == pytest.approx(5e5, rel=0.3)),
     ],

@@ -41,7 +41,10 @@ def assert_prefix_of_clean(kept, clean):
     assert np.array_equal(kept.x_m, clean.x_m[:n])
 
 
-@pytest.mark.parametrize("fault", ["corrupt_rate = 0.002", "drop_rate = 0.002", "corrupt_rate = 0.01"])
+# 1 % corruption (the stall of issue 13) is also reproduced in virtual time by tests/test_link_stall.py
+# and measured on 20 link seeds by benchmarks/fault_recovery.py
+@pytest.mark.parametrize("fault", ["corrupt_rate = 0.002", "drop_rate = 0.002",
+                                   pytest.param("corrupt_rate = 0.01", marks=pytest.mark.long)])
 def test_corrupted_or_dropped_bytes_are_recovered_exactly(tmp_path, fault):
     dev = profile(tmp_path, "noisy", f"[faults]\n{fault}\nlink_seed = 5\n")
     out = tmp_path / "noisy.csv"
