@@ -45,6 +45,22 @@ class MoveFailed(IdmbenchError):
 # ------------------------------------------------------------------------------------ the request
 
 
+
+def read_step_map_file(kind, path: str | None, freq_hz: float | None):
+    """(the map read from ``path`` with ``kind.read``, or None; the step frequency, Hz).
+
+    A map fixes the frequency, and a ``freq_hz`` given beside it must agree; without a map the
+    frequency is ``freq_hz`` or DEFAULT_FREQ_HZ. ConfigError (one line) for a bad file."""
+    if not path:
+        return None, DEFAULT_FREQ_HZ if freq_hz is None else float(freq_hz)
+    try:
+        step_map = kind.read(path)
+    except StepMapError as exc:
+        raise ConfigError(str(exc)) from None
+    if freq_hz is not None and not math.isclose(freq_hz, step_map.freq_hz):
+        raise ConfigError(f"--freq {freq_hz:g} Hz: the step map {path} was measured at {step_map.freq_hz:g} Hz")
+    return step_map, float(step_map.freq_hz)
+
 @dataclass(frozen=True)
 class GotoRequest:
     """Closed-loop moves, fully validated (SI units)."""
@@ -75,17 +91,7 @@ class GotoRequest:
             raise ConfigError(str(exc)) from None
         if profile.is_planar:
             raise ConfigError("a planar device profile: use goto --stage planar X Y THETA; nothing moved")
-        step_map = None
-        if step_map_file:
-            try:
-                step_map = StepMap.read(step_map_file)
-            except StepMapError as exc:
-                raise ConfigError(str(exc)) from None
-            if freq_hz is not None and not math.isclose(freq_hz, step_map.freq_hz):
-                raise ConfigError(f"--freq {freq_hz:g} Hz: the step map {step_map_file} was measured at "
-                                  f"{step_map.freq_hz:g} Hz")
-            freq_hz = step_map.freq_hz
-        freq_hz = DEFAULT_FREQ_HZ if freq_hz is None else float(freq_hz)
+        step_map, freq_hz = read_step_map_file(StepMap, step_map_file, freq_hz)
         req = cls(tuple(float(t) for t in targets_m), float(tol_m), float(dwell_s), float(timeout_s), float(hold_s),
                   float(max_amp_v), freq_hz, step_map, step_map_file, device_file, profile, Path(out) if out else None)
         req.check(profile.sensor.optics_n, profile.device.travel_m, profile.device.max_amp_v)

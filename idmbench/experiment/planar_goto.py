@@ -22,7 +22,6 @@ from typing import Callable
 
 import numpy as np
 
-from idmbench.control.stepmap import StepMapError
 from idmbench.errors import BenchFault, ConfigError, IdmbenchError, Interrupted
 from idmbench.experiment.goto import (
     DEFAULT_DWELL_S,
@@ -31,6 +30,7 @@ from idmbench.experiment.goto import (
     HOLD_AVERAGE_TICKS,
     MoveFailed,
     fmt_m,
+    read_step_map_file,
     sliding_mean,
 )
 from idmbench.model.constants import FS_HZ, V_MAX, count_m
@@ -88,17 +88,7 @@ class PlanarGotoRequest:
         if not profile.is_planar:
             raise ConfigError("--stage planar needs a planar device profile ([stage] kind = \"planar\"); "
                               "nothing moved")
-        step_map = None
-        if step_map_file:
-            try:
-                step_map = PlanarStepMap.read(step_map_file)
-            except StepMapError as exc:
-                raise ConfigError(str(exc)) from None
-            if freq_hz is not None and not math.isclose(freq_hz, step_map.freq_hz):
-                raise ConfigError(f"--freq {freq_hz:g} Hz: the step table {step_map_file} was measured at "
-                                  f"{step_map.freq_hz:g} Hz")
-            freq_hz = step_map.freq_hz
-        freq_hz = DEFAULT_FREQ_HZ if freq_hz is None else float(freq_hz)
+        step_map, freq_hz = read_step_map_file(PlanarStepMap, step_map_file, freq_hz)
         req = cls(tuple(float(v) for v in target), float(tol_m), float(tol_rad), float(dwell_s), float(timeout_s),
                   float(hold_s), float(max_amp_v), freq_hz, step_map, step_map_file, device_file, profile,
                   Path(out) if out else None)
