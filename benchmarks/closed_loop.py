@@ -1,13 +1,16 @@
 """Closed-loop positioning accuracy and settle time, against the open-loop way (not a test).
 
     python benchmarks/closed_loop.py [--moves 100] [--freq 500] [--dwell-ms 50] [--hold-s 1] [--seed 0]
+                                     [--steps shaped|plain]
 
 On the host model (the emulator runs the same code and gives the same recording, bit for bit:
 tests/test_closed_loop.py), for the nominal bench and for profiles with a 0.5 deg tilt, a
 3000 N/m cable, piezo creep (2 % per decade) and 5 % asymmetric friction, each with 2 nm rms
 sensor noise, at N = 128 and N = 256:
 
-1. the step-size map is measured on that bench (``idmbench calibrate steps --model``);
+1. the step-size map is measured on that bench (``idmbench calibrate steps --model``: by default
+   shaped steps, their ZVD spacing from the ringing the laser shows; ``--steps plain``: the plain
+   sawtooth steps of before, for comparison);
 2. ``--moves`` random targets within +-200 um, moved to one after the other, window one laser
    count, dwell 50 ms, then held for ``--hold-s``: final |error| (true slider position at the end,
    and as the laser shows it: the mean of the last 32 words), whether it stayed in the window
@@ -17,7 +20,8 @@ sensor noise, at N = 128 and N = 256:
    SETTLED, i.e. including the dwell);
 4. the open-loop way on the same targets: the mean step per cycle from a 40-cycle run each way
    (what ``idmbench run --json`` reports as mean_step_m), then round(distance / mean step) cycles
-   from the true start position (the most favourable open loop: it knows where it starts).
+   from the true start position (the most favourable open loop: it knows where it starts);
+5. the reach of the map's full-amplitude single steps from 0 each way (``reach``).
 
 Prints Markdown tables.
 """
@@ -36,7 +40,7 @@ if str(ROOT) not in sys.path:
 
 import numpy as np  # noqa: E402
 
-from idmbench.control.steps import coarse_cycle, period_ticks  # noqa: E402
+from idmbench.control.steps import coarse_cycle, period_ticks, single_step  # noqa: E402
 from idmbench.experiment.goto import CalibrationPlan, GotoRequest, calibrate_on_model, simulate_goto  # noqa: E402
 from idmbench.model.bench import BenchModel  # noqa: E402
 from idmbench.model.constants import count_m  # noqa: E402
@@ -80,7 +84,7 @@ def closed_loop(profile, targets, args, hold_s):
     bench = BenchModel(profile, "idm")
     tap = TruePosition(bench.sensor)
     bench.sensor = tap
-    step_map = calibrate_on_model(profile, CalibrationPlan(args.freq), bench)
+    step_map = calibrate_on_model(profile, CalibrationPlan(args.freq, steps=args.steps), bench)
     tap.take()
     req = GotoRequest.from_options(targets_m=targets, tol_m=one, dwell_s=args.dwell_ms / 1e3, timeout_s=5.0,
                                    hold_s=hold_s, freq_hz=args.freq, profile=profile)
@@ -135,18 +139,20 @@ def open_loop(profile, targets, freq):
     return np.array(errs), mean
 
 
-def reach(profile, freq):
+def reach(profile, freq, step_codes=None):
     """How far full-amplitude single steps carry the slider from 0 each way (m): where 100 of
     them in a row gain less than one count (a cable's pull grows until the steps vanish);
-    infinite when they still move beyond 1 mm."""
-    from idmbench.control.steps import single_step
-
+    infinite when they still move beyond 1 mm. ``step_codes(direction)``: the DA codes of one
+    step and its wait (default: the plain single step of the controller)."""
+    if step_codes is None:
+        def step_codes(d):
+            return single_step(255, period_ticks(freq), d, 40)
     out = {}
     for d in (+1, -1):
         bench = BenchModel(profile, "idm")
         tap = TruePosition(bench.sensor)
         bench.sensor = tap
-        step = np.tile(single_step(255, period_ticks(freq), d, 40), 100)
+        step = np.tile(step_codes(d), 100)
         last, out[d] = 0.0, d * np.inf
         for _ in range(40):  # up to 4000 steps
             bench.step(step)
@@ -172,7 +178,7 @@ def settle_times(profile, args):
         bench_targets.append(base + (100e-6 if i % 2 == 0 else 0.0))
     one = count_m(profile.sensor.optics_n)
     bench = BenchModel(profile, "idm")
-    step_map = calibrate_on_model(profile, CalibrationPlan(args.freq), bench)
+    step_map = calibrate_on_model(profile, CalibrationPlan(args.freq, steps=args.steps), bench)
     # first move to the base, then 20 moves of exactly 100 um
     req = GotoRequest.from_options(targets_m=[base] + bench_targets, tol_m=one, dwell_s=args.dwell_ms / 1e3,
                                    timeout_s=5.0, hold_s=0.0, freq_hz=args.freq, profile=profile)
@@ -188,6 +194,7 @@ def main() -> None:
     ap.add_argument("--dwell-ms", type=float, default=50.0)
     ap.add_argument("--hold-s", type=float, default=1.0)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--steps", choices=["shaped", "plain"], default="shaped", help="single steps of the map")
     ap.add_argument("--optics", type=int, nargs="+", default=[128, 256])
     ap.add_argument("--profiles", nargs="+", default=list(PROFILES), choices=list(PROFILES))
     ap.add_argument("--verbose", action="store_true", help="details of the moves that failed, corrected or missed")
@@ -196,7 +203,7 @@ def main() -> None:
     targets = list(rng.uniform(-200e-6, 200e-6, args.moves))
     t0 = time.perf_counter()
     print(f"# Closed loop: {args.moves} random targets within +-200 um, window one count, dwell {args.dwell_ms:g} ms, "
-          f"hold {args.hold_s:g} s, steps at {args.freq:g} Hz, 2 nm sensor noise\n")
+          f"hold {args.hold_s:g} s, {args.steps} steps at {args.freq:g} Hz, 2 nm sensor noise\n")
     print("| bench | N | count (nm) | final \\|err\\| <= 1 count (true) | (laser) | median \\|err\\| (nm) | max \\|err\\| (nm) "
           "| in window all hold (laser) | (true) | moves that corrected in hold | failed | median steps | "
           "median settle 100 um (s) | open loop \\|err\\| median (nm) | open loop <= 1 count | reach (um) "
@@ -207,7 +214,7 @@ def main() -> None:
             prof = profile_for(name, n)
             one = count_m(n)
             t1 = time.perf_counter()
-            moves, _, _ = closed_loop(prof, targets, args, args.hold_s)
+            moves, step_map, _ = closed_loop(prof, targets, args, args.hold_s)
             ok = [m for m in moves if m["status"] != "failed"]
             if args.verbose:
                 for m in moves:
@@ -219,7 +226,8 @@ def main() -> None:
             in_hold_l = sum(m["hold_laser"] is not None and m["hold_laser"] <= one for m in moves)
             in_hold_t = sum(m["hold_true"] is not None and m["hold_true"] <= one for m in moves)
             settles, failed100 = settle_times(prof, args)
-            r = reach(prof, args.freq)
+            h = step_map.shaper_half_ticks
+            r = reach(prof, args.freq, lambda d: single_step(255, period_ticks(args.freq), d, 40, h))
             inside = [r[-1] < t < r[1] for t in targets]
             ok_inside = sum(a and abs(m["final_true"]) <= one for a, m in zip(inside, moves))
             ol, mean = open_loop(prof, targets, args.freq)
@@ -230,7 +238,8 @@ def main() -> None:
                   f"| {statistics.median(settles):.4f} | {np.median(np.abs(ol)) * 1e9:.0f} | {np.mean(np.abs(ol) <= one) * 100:.0f} % "
                   f"| {fmt_reach(r)} | {ok_inside}/{sum(inside)} |",
                   flush=True)
-            print(f"<!-- {name} N={n}: {time.perf_counter() - t1:.1f} s; mean step fwd {mean[1] * 1e6:.4f} um, "
+            print(f"<!-- {name} N={n}: {time.perf_counter() - t1:.1f} s; shaper {h} ticks "
+                  f"(ringing {step_map.meta.get('ringing_hz', '-')} Hz); mean step fwd {mean[1] * 1e6:.4f} um, "
                   f"bwd {mean[-1] * 1e6:.4f} um; max settle 100 um {max(settles):.4f} s -->", flush=True)
     print(f"\ntotal {time.perf_counter() - t0:.1f} s")
 

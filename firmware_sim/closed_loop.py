@@ -7,7 +7,7 @@ the controller's next decision, which gives exactly the per-tick result (idmbenc
 Unlike a waveform run, a move does not reset the bench: it starts where the slider is.
 
 :class:`ClosedLoopRequests` holds the device session's handlers of the closed-loop messages
-(UploadStepMap, ConfigureMove, GetMoveStatus on the linear stage; UploadPlanarStepMap,
+(UploadStepMap, SetStepShape, ConfigureMove, GetMoveStatus on the linear stage; UploadPlanarStepMap,
 ConfigurePlanarMove, GetPlanarMoveStatus on the planar one; Start and Stop are the session's own).
 A planar move runs the planar controller (idmbench/control/planar_controller.py) on the
 PlanarBenchModel: three words and three codes per tick, an invalid word on any axis ends it.
@@ -16,6 +16,7 @@ PlanarBenchModel: three words and three codes per tick, an invalid word on any a
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 from idmbench.control import MoveConfig, MoveController
 from idmbench.control.loop import MoveLoop
@@ -40,6 +41,7 @@ from idmbench.protocol import (
     MoveStatus,
     Nak,
     PlanarMoveStatus,
+    SetStepShape,
     UploadPlanarStepMap,
     UploadStepMap,
 )
@@ -141,6 +143,17 @@ class ClosedLoopRequests:
                                     msg.average_ticks)
             period_ticks(msg.freq_hz, self.core.fs_hz)
         except (StepMapError, ValueError) as exc:
+            return Nak(ErrorCode.BAD_PARAMETER, str(exc)[:200])
+        return Ack()
+
+    def _on_SetStepShape(self, msg: SetStepShape):
+        if (refused := self._move_refusal()) is not None:
+            return refused
+        if self.step_map is None:
+            return Nak(ErrorCode.NOT_CONFIGURED, "no step map: UploadStepMap first")
+        try:
+            self.step_map = replace(self.step_map, shaper_half_ticks=int(msg.shaper_half_ticks))
+        except StepMapError as exc:
             return Nak(ErrorCode.BAD_PARAMETER, str(exc)[:200])
         return Ack()
 

@@ -52,6 +52,7 @@ from idmbench.protocol import (
     Read,
     ReadPlanar,
     Reset,
+    SetStepShape,
     Setup,
     Stage,
     Start,
@@ -314,6 +315,8 @@ class BenchClient:
         self.request(UploadStepMap(freq_hz=float(m.freq_hz), settle_ticks=int(m.settle_ticks),
                                    average_ticks=int(m.average_ticks), amp_v=m.amp_v, forward_m=m.forward_m,
                                    backward_m=m.backward_m))
+        if m.shaper_half_ticks:  # only then: a device that predates shaped steps still takes plain maps
+            self.request(SetStepShape(shaper_half_ticks=int(m.shaper_half_ticks)))
 
     def configure_move(self, msg: ConfigureMove) -> None:
         self.request(msg)

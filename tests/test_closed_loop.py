@@ -6,6 +6,7 @@ the emulator (pty) and checks that the host model gives exactly the emulator's r
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -40,6 +41,7 @@ def config(target_m, **kw) -> MoveConfig:
 
 
 def run(profile, cfg, step_map, step=None, invalid_from=None):
+    cfg = dataclasses.replace(cfg, shaper_half_ticks=step_map.shaper_half_ticks)  # the map's steps, as move_config
     bench = BenchModel(profile, "idm")
     ctl = MoveController(cfg, step_map.tables(profile.sensor.optics_n))
     words, codes = MoveLoop(ctl, step or bench.step, invalid_from).advance(10**7)
@@ -172,7 +174,7 @@ def test_holding_corrects_a_disturbance_after_settling(step_map):
     assert states[-3:] == ["settled", "holding", "settled"] and ctl.finished
     t_hold = [t for s, t in ctl.transitions if s == "holding"][0]
     assert bump_at < t_hold < bump_at + 200 and abs(ctl.last_error) <= 1.0
-    assert ctl.max_hold_error > 7  # it saw the knock
+    assert ctl.max_hold_error > 4  # it saw the knock (the first reading after it straddles it: half of it)
 
 
 # ---------------------------------------------------------------------------------- host: refusals
@@ -307,3 +309,100 @@ def test_calibrate_steps_on_the_model_writes_the_map(tmp_path, step_map):
     m = StepMap.read(out)
     assert m.meta["source"].startswith("idmbench calibrate steps --model")
     assert np.allclose(m.forward_m, step_map.forward_m, rtol=1e-5, atol=1e-14)  # the same bench, the same map
+
+
+# -- shaped steps: the study of the cable's reach (docs/closed-loop.md "Shaped steps") ---------------
+
+def test_zvd_shaper_and_shaped_steps_stay_within_the_da_range():
+    from idmbench.control.steps import shaped_step, zvd_shaper
+
+    taps = zvd_shaper(4)
+    assert taps.sum() == pytest.approx(1.0) and list(np.flatnonzero(taps)) == [0, 4, 8]
+    with pytest.raises(ValueError):
+        zvd_shaper(0)
+    for d in (1, -1):
+        for code in (255, 100, 3):
+            s = shaped_step(code, 40, d, 4)
+            assert s[0] == 0 and s[-1] == 0 and 0.75 * code - 1 <= s.max() <= code  # rests at 0 V, never above the amplitude
+    fwd = shaped_step(255, 40, 1, 4).astype(int)
+    fall = np.diff(fwd)[np.diff(fwd) < -20]
+    assert len(fall) == 3  # the fast edge is split in three parts (ZVD), not one jump
+
+
+def test_estimate_ringing_recovers_a_damped_oscillation_and_refuses_none():
+    from idmbench.control.calibrate import estimate_ringing, shaper_half_ticks
+
+    t = np.arange(60) / 20000.0
+    f, zeta = 2500.0, 0.15
+    wd = 2 * np.pi * f * math.sqrt(1 - zeta**2)
+    x = 300 + 200 * np.exp(-zeta * 2 * np.pi * f * t) * np.cos(wd * t) + np.random.default_rng(0).normal(0, 0.4, 60)
+    fe, ze = estimate_ringing(np.concatenate([np.zeros(5), x]), 5, window_ticks=40)
+    assert fe == pytest.approx(f * math.sqrt(1 - zeta**2), rel=0.05)
+    assert ze == pytest.approx(zeta, abs=0.04)
+    assert shaper_half_ticks(fe) == 4
+    with pytest.raises(ValueError, match="no ringing"):
+        estimate_ringing(np.full(50, 7.0), 0)
+
+
+def test_shaped_steps_reach_further_against_a_cable():
+    """At 200 um out on a 3000 N/m cable (0.6 N against 0.88 N of friction) a plain forward step
+    barely gains and a plain backward one goes the wrong way; the shaped steps, with the shaper's
+    half-period from the ringing the laser shows, still move the slider by about a micrometre."""
+    from idmbench.control.calibrate import estimate_ringing, shaper_half_ticks
+    from idmbench.control.steps import shaped_step
+
+    seen = BenchModel(parse_profile("[sensor]\nnoise_m = 2e-9\n", "t"), "idm")
+    plain = single_step(255, 40, 1, 40)
+    counts = seen.step(np.concatenate([plain, np.zeros(40, np.uint8)]))
+    h = shaper_half_ticks(estimate_ringing(counts, int(np.argmax(np.diff(plain.astype(int)) < -50)))[0])
+    assert h == 4
+
+    def gain(codes, offset_m):
+        prof = parse_profile(f"[effects.cable_spring]\nk_n_per_m = 3000.0\nx0_m = {-offset_m!r}\n", "cable")
+        x = BenchModel(prof, "idm", substeps=4).plant.run(np.concatenate([codes, np.zeros(80, np.uint8)]) * (100 / 255))
+        return float(x[-1])
+
+    assert gain(single_step(255, 40, 1, 40), 200e-6) < 0.1e-6
+    assert gain(shaped_step(255, 40, 1, h), 200e-6) > 0.8e-6
+    assert gain(single_step(255, 40, -1, 40), -200e-6) > 0  # the wrong way
+    assert gain(shaped_step(255, 40, -1, h), -200e-6) < -0.5e-6
+
+
+def test_shaped_map_file_and_device_message_keep_older_maps_plain(tmp_path, step_map):
+    from firmware_sim.session import DeviceSession
+    from idmbench.protocol import ErrorCode, Nak, SetStepShape, UploadStepMap
+
+    assert step_map.shaper_half_ticks == 4 and float(step_map.meta["ringing_hz"]) == pytest.approx(2500, rel=0.1)
+    text = step_map.to_csv()
+    assert "# shaper_half_ticks: 4\n" in text
+    assert StepMap.parse(text).shaper_half_ticks == 4
+    old = "\n".join(line for line in text.splitlines() if "shaper_half_ticks" not in line)
+    assert StepMap.parse(old).shaper_half_ticks == 0  # a map file from before shaped steps: plain steps
+    with pytest.raises(StepMapError, match="shaper_half_ticks"):
+        StepMap.parse(text.replace("shaper_half_ticks: 4", "shaper_half_ticks: 65"))
+
+    s = DeviceSession(DeviceProfile())
+    assert isinstance(s.handle(SetStepShape(4)), Nak)  # no map yet
+    m = step_map
+    s.handle(UploadStepMap(m.freq_hz, m.settle_ticks, m.average_ticks, m.amp_v, m.forward_m, m.backward_m))
+    assert s.step_map.shaper_half_ticks == 0  # UploadStepMap alone: plain
+    bad = s.handle(SetStepShape(65))
+    assert isinstance(bad, Nak) and bad.error == ErrorCode.BAD_PARAMETER
+    assert s.handle(SetStepShape(4)).__class__.__name__ == "Ack" and s.step_map.shaper_half_ticks == 4
+    s.handle(UploadStepMap(m.freq_hz, m.settle_ticks, m.average_ticks, m.amp_v, m.forward_m, m.backward_m))
+    assert s.step_map.shaper_half_ticks == 0
+
+
+def test_a_cable_near_its_reach_is_a_target_for_shaped_steps_not_for_plain_ones():
+    """-190 um on a 3000 N/m cable is beyond the reach of plain steps (about -110 um): the move with
+    the plain map ends in NO_MOTION; with the shaped map (its shaper from the probe) it settles."""
+    cable = parse_profile("[effects.cable_spring]\nk_n_per_m = 3000.0\n[sensor]\nnoise_m = 2e-9\n", "cable")
+    for kind, want in (("shaped", MoveState.SETTLED), ("plain", MoveState.FAILED)):
+        m = calibrate_on_model(cable, CalibrationPlan(500.0, steps=kind))
+        assert m.shaper_half_ticks == (4 if kind == "shaped" else 0)
+        ctl, _, _ = run(cable, config(-190e-6, timeout_ticks=40_000), m)
+        assert ctl.state == want, (kind, ctl.transitions)
+        if kind == "shaped":
+            assert abs(ctl.last_error) <= 1.0
+        else:
+            assert ctl.reason == FailReason.NO_MOTION

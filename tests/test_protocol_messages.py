@@ -55,6 +55,7 @@ from idmbench.protocol import (
     MoveState,
     MoveStatus,
     UploadStepMap,
+    SetStepShape,
     UploadPlanarStepMap,
     ConfigurePlanarMove,
     GetPlanarMoveStatus,
@@ -164,6 +165,7 @@ _f64s = st.lists(f64, max_size=12).map(tuple)
 MESSAGE_STRATEGIES.update({
     UploadStepMap: st.builds(UploadStepMap, freq_hz=f64, settle_ticks=u16, average_ticks=u16, amp_v=_f64s,
                              forward_m=_f64s, backward_m=_f64s),
+    SetStepShape: st.builds(SetStepShape, shaper_half_ticks=u16),
     ConfigureMove: st.builds(ConfigureMove, target_counts=f64, tol_counts=f64, dwell_ticks=u32, timeout_ticks=u32,
                              hold_ticks=u32, max_amp_v=f64, freq_hz=f64),
     GetMoveStatus: st.just(GetMoveStatus()),
@@ -214,7 +216,8 @@ def test_type_bytes_and_directions() -> None:
         ConfigureCamera: 0x0D,
         DataPlanar: 0x86,
     }
-    expected.update({UploadStepMap: 0x10, ConfigureMove: 0x11, GetMoveStatus: 0x12, MoveStatus: 0x90})  # closed loop
+    expected.update({UploadStepMap: 0x10, ConfigureMove: 0x11, GetMoveStatus: 0x12, MoveStatus: 0x90,
+                     SetStepShape: 0x16})  # closed loop
     expected.update({UploadPlanarStepMap: 0x13, ConfigurePlanarMove: 0x14, GetPlanarMoveStatus: 0x15,
                      PlanarMoveStatus: 0x91})  # planar closed loop
     assert {spec.cls: spec.type_byte for spec in MESSAGE_SPECS} == expected

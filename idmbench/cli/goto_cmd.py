@@ -214,9 +214,16 @@ def calibrate() -> None:
               help="Also keep the calibration run's recording (bench only).")
 @click.option("--stage", type=click.Choice(["linear", "planar"]), default="linear", show_default=True,
               help="planar: the planar step table (eight step kinds: coarse cycles and single steps).")
+@click.option("--steps", "step_kind", type=click.Choice(["shaped", "plain"]), default="shaped", show_default=True,
+              help="Linear stage: shaped single steps (ZVD-shaped, bounded acceleration; reach further against "
+                   "a cable) or the plain sawtooth steps.")
+@click.option("--shaper-half-ticks", type=int, default=None,
+              help="Shaped steps: the ZVD spacing, ticks (half the ringing period, e.g. from identify); "
+                   "default: measured first by a ringing probe run.")
 @_bench_options
 @link_options
-def steps(out_file, freq_hz, record_file, stage, use_model, device_file, port, as_json, link):
+def steps(out_file, freq_hz, record_file, stage, step_kind, shaper_half_ticks, use_model, device_file, port, as_json,
+          link):
     """Measure the step-size map (single-step size vs amplitude, forward and backward).
 
     With --stage planar: the planar step table (what a coarse cycle and a single step at each of
@@ -232,9 +239,9 @@ def steps(out_file, freq_hz, record_file, stage, use_model, device_file, port, a
 
     out = Path(out_file or os.path.join("runs", f"{_stamp()}-stepmap.csv"))
     check_writable(out)
-    plan = CalibrationPlan(freq_hz)
+    plan = CalibrationPlan(freq_hz, steps=step_kind, shaper_half_ticks=shaper_half_ticks)
     try:
-        plan.table()
+        plan.probe()
     except ValueError as exc:
         raise ConfigError(f"--freq: {exc}") from None
     if use_model:
@@ -253,13 +260,17 @@ def steps(out_file, freq_hz, record_file, stage, use_model, device_file, port, a
     m.write(out)
     fwd, bwd = max(m.forward_m), min(m.backward_m)
     obj = {"out": str(out), "freq_hz": m.freq_hz, "points": len(m.amp_v), "largest_forward_m": fwd,
-           "largest_backward_m": bwd, "source": m.meta.get("source", "")}
+           "largest_backward_m": bwd, "source": m.meta.get("source", ""), "shaper_half_ticks": m.shaper_half_ticks,
+           "ringing_hz": float(m.meta["ringing_hz"]) if "ringing_hz" in m.meta else None}
     if as_json:
         output.print_json(obj)
         return
     output.out.print(output.summary_table("calibrate steps", [
         ("step map", str(out)), ("step frequency", f"{m.freq_hz:g} Hz"), ("amplitudes", str(len(m.amp_v))),
-        ("largest forward step", output.fmt_m(fwd)), ("largest backward step", output.fmt_m(bwd))]))
+        ("largest forward step", output.fmt_m(fwd)), ("largest backward step", output.fmt_m(bwd)),
+        ("steps", f"shaped, ZVD spacing {m.shaper_half_ticks} ticks" + (f" (ringing {float(m.meta['ringing_hz']):.0f} Hz)"
+                                                                          if "ringing_hz" in m.meta else "")
+         if m.shaper_half_ticks else "plain")]))
 
 
 def _steps_planar(out_file, freq_hz, record_file, use_model, device_file, port, as_json, link) -> None:

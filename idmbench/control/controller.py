@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from idmbench.control.stepmap import StepTables
-from idmbench.control.steps import coarse_cycle, single_step
+from idmbench.control.steps import MAX_SHAPER_HALF_TICKS, coarse_cycle, single_step
 from idmbench.model.sensor import decode_words
 from idmbench.protocol.messages import MoveFail, MoveState
 
@@ -69,6 +69,8 @@ class MoveConfig:
     period_ticks : ticks of one step period (the step frequency)
     settle_ticks : ticks at rest after a step before its result is read (and at a backward peak)
     average_ticks : ticks averaged per position reading
+    shaper_half_ticks : single steps are shaped steps with this ZVD spacing (half the ringing period
+        measured on the bench, ticks); 0: plain steps (idmbench/control/steps.py)
     """
 
     target_counts: float
@@ -80,6 +82,7 @@ class MoveConfig:
     period_ticks: int = 40
     settle_ticks: int = 40
     average_ticks: int = 32
+    shaper_half_ticks: int = 0
 
     def validate(self) -> "MoveConfig":
         """Raise ValueError (one sentence) for a move that cannot be run."""
@@ -94,6 +97,8 @@ class MoveConfig:
             raise ValueError("timeout and average_ticks must be >= 1 tick, period_ticks >= 8")
         if not 1 <= int(self.max_code) <= 255:
             raise ValueError(f"max_code {self.max_code} outside 1..255")
+        if not 0 <= int(self.shaper_half_ticks) <= MAX_SHAPER_HALF_TICKS:
+            raise ValueError(f"shaper_half_ticks {self.shaper_half_ticks} outside 0..{MAX_SHAPER_HALF_TICKS}")
         return self
 
 
@@ -309,7 +314,7 @@ class MoveController(SegmentedMove):
         if code == 0:  # the map knows no amplitude that moves the slider this way
             self.fail(FailReason.NO_MOTION)
             return
-        codes = single_step(code, c.period_ticks, direction, c.settle_ticks)
+        codes = single_step(code, c.period_ticks, direction, c.settle_ticks, c.shaper_half_ticks)
         self._step = (x, predicted, g, code)
         self._recent = []  # readings from before a step say nothing about after it
         self.steps += 1
@@ -380,7 +385,7 @@ class MoveController(SegmentedMove):
     def _single_step_speed(self, d: int) -> float:
         """Counts per tick of full-amplitude single steps in direction ``d`` (map x gain)."""
         c = self.cfg
-        ticks = c.period_ticks + c.settle_ticks * (1 if d > 0 else 2) + c.average_ticks
+        ticks = len(single_step(c.max_code, c.period_ticks, d, c.settle_ticks, c.shaper_half_ticks)) + c.average_ticks
         return self.tables.largest(d, c.max_code) * self.gain[d] / ticks
 
     # -- what the device reports -------------------------------------------------------------------

@@ -24,7 +24,7 @@ def move_config(msg: ConfigureMove, step_map: StepMap, fs_hz: float = FS_HZ) -> 
     cfg = MoveConfig(target_counts=msg.target_counts, tol_counts=msg.tol_counts, dwell_ticks=msg.dwell_ticks,
                      timeout_ticks=msg.timeout_ticks, hold_ticks=msg.hold_ticks, max_code=max_code(msg.max_amp_v),
                      period_ticks=period_ticks(step_map.freq_hz, fs_hz), settle_ticks=step_map.settle_ticks,
-                     average_ticks=step_map.average_ticks)
+                     average_ticks=step_map.average_ticks, shaper_half_ticks=step_map.shaper_half_ticks)
     return cfg.validate()
 
 

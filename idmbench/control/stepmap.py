@@ -8,6 +8,7 @@ File format (CSV with a ``#`` metadata header, like recordings)::
     # average_ticks: 32
     # optics_n: 128
     # source: idmbench calibrate steps --model
+    # shaper_half_ticks: 4          (optional: the steps were shaped; absent or 0: plain steps)
     amp_v,forward_m,backward_m
     0.3922,0,0
     ...
@@ -15,7 +16,9 @@ File format (CSV with a ``#`` metadata header, like recordings)::
 ``amp_v`` is the step amplitude at the piezo (V, increasing), ``forward_m`` / ``backward_m`` the
 signed displacement of one single step from rest (m; forward positive, backward negative where
 the step works). The map is only valid for the step shapes it was measured with (``freq_hz``,
-``settle_ticks``; :mod:`idmbench.control.steps`).
+``settle_ticks``, ``shaper_half_ticks``; :mod:`idmbench.control.steps`). Files without
+``shaper_half_ticks`` (older ones) are maps of plain steps; readers that do not know the key keep
+it as metadata.
 
 :class:`StepTables` is what the controller uses: the map interpolated linearly onto every DA code
 (0 below the first amplitude, the last value above it), in laser counts.
@@ -30,10 +33,12 @@ from pathlib import Path
 
 import numpy as np
 
+from idmbench.control.steps import MAX_SHAPER_HALF_TICKS
 from idmbench.model.constants import count_m
 
 HEADER = "idmbench step-size map"
 COLUMNS = ("amp_v", "forward_m", "backward_m")
+RESERVED_META = ("freq_hz", "settle_ticks", "average_ticks")
 MAX_POINTS = 256
 MIN_USEFUL_STEP_M = 10e-9  # a map whose largest steps are smaller than this cannot position anything
 
@@ -53,7 +58,8 @@ class StepMap:
     freq_hz : step frequency (the period of one step), Hz
     settle_ticks : ticks waited at rest after a step (and at the peak of a backward step)
     average_ticks : ticks averaged to read a position
-    meta : other metadata (source, optics_n, ...)
+    meta : other metadata (source, optics_n, ringing_hz, ...)
+    shaper_half_ticks : the single steps were shaped steps with this ZVD spacing, ticks; 0: plain
     """
 
     amp_v: tuple[float, ...]
@@ -63,6 +69,7 @@ class StepMap:
     settle_ticks: int = 40
     average_ticks: int = 32
     meta: dict = field(default_factory=dict, compare=False)
+    shaper_half_ticks: int = 0
 
     def __post_init__(self) -> None:
         for name in ("amp_v", "forward_m", "backward_m"):
@@ -86,6 +93,8 @@ class StepMap:
             raise StepMapError(f"step map: freq_hz {self.freq_hz!r} outside (0, 5000]")
         if not (1 <= int(self.settle_ticks) <= 10000 and 1 <= int(self.average_ticks) <= 10000):
             raise StepMapError("step map: settle_ticks and average_ticks must be in 1..10000")
+        if not 0 <= int(self.shaper_half_ticks) <= MAX_SHAPER_HALF_TICKS:
+            raise StepMapError(f"step map: shaper_half_ticks {self.shaper_half_ticks!r} outside 0..{MAX_SHAPER_HALF_TICKS}")
         if max(self.forward_m) < MIN_USEFUL_STEP_M or min(self.backward_m) > -MIN_USEFUL_STEP_M:
             raise StepMapError(f"step map: no amplitude moves the slider {MIN_USEFUL_STEP_M * 1e9:.0f} nm both ways "
                                f"(largest steps {max(self.forward_m) * 1e9:.3g} nm forward, "
@@ -96,8 +105,9 @@ class StepMap:
     def to_csv(self) -> str:
         buf = io.StringIO()
         buf.write(f"# {HEADER}\n")
+        shape = {"shaper_half_ticks": int(self.shaper_half_ticks)} if self.shaper_half_ticks else {}
         meta = {"freq_hz": f"{self.freq_hz:g}", "settle_ticks": self.settle_ticks, "average_ticks": self.average_ticks,
-                **{k: v for k, v in self.meta.items() if k not in ("freq_hz", "settle_ticks", "average_ticks")}}
+                **shape, **{k: v for k, v in self.meta.items() if k not in (*RESERVED_META, "shaper_half_ticks")}}
         for k, v in meta.items():
             buf.write(f"# {k}: {str(v).replace(chr(10), ' ')}\n")
         buf.write(",".join(COLUMNS) + "\n")
@@ -146,13 +156,14 @@ class StepMap:
             freq = float(meta.pop("freq_hz"))
             settle = int(meta.pop("settle_ticks", 40))
             average = int(meta.pop("average_ticks", 32))
+            shaper = int(meta.pop("shaper_half_ticks", 0))
         except KeyError:
             raise StepMapError(f"{source}: metadata lacks '# freq_hz: ...'") from None
         except ValueError:
-            raise StepMapError(f"{source}: freq_hz, settle_ticks or average_ticks is not a number") from None
+            raise StepMapError(f"{source}: freq_hz, settle_ticks, average_ticks or shaper_half_ticks is not a number") from None
         arr = np.asarray(rows)
         try:
-            return cls(tuple(arr[:, 0]), tuple(arr[:, 1]), tuple(arr[:, 2]), freq, settle, average, meta)
+            return cls(tuple(arr[:, 0]), tuple(arr[:, 1]), tuple(arr[:, 2]), freq, settle, average, meta, shaper)
         except StepMapError as exc:
             raise StepMapError(f"{source}: {exc}") from None
 

@@ -14,7 +14,7 @@ the error while holding), so 2 nm of sensor noise does not count as error.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -246,47 +246,95 @@ def status_dict(st) -> dict:
 # ------------------------------------------------------------------------------------ calibration
 
 
+STEP_KINDS = ("shaped", "plain")
+
+
 @dataclass(frozen=True)
 class CalibrationPlan:
+    """How the step map is measured.
+
+    ``steps``: ``"shaped"`` (default: shaped single steps, whose ZVD spacing is ``shaper_half_ticks``
+    or, when None, measured first by the ringing probe) or ``"plain"`` (the plain sawtooth steps).
+    ``ringing``: (Hz, damping ratio) the probe found (noted in the map's metadata).
+    """
+
     freq_hz: float = DEFAULT_FREQ_HZ
     settle_ticks: int = 40
     average_ticks: int = 32
+    steps: str = "shaped"
+    shaper_half_ticks: int | None = None
+    ringing: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        if self.steps not in STEP_KINDS:
+            raise ConfigError(f"steps {self.steps!r}: choose {' or '.join(STEP_KINDS)}")
+        if self.shaper_half_ticks is not None:
+            from idmbench.control.steps import MAX_SHAPER_HALF_TICKS
+
+            if not 1 <= int(self.shaper_half_ticks) <= MAX_SHAPER_HALF_TICKS:
+                raise ConfigError(f"shaper half-period {self.shaper_half_ticks} ticks outside 1..{MAX_SHAPER_HALF_TICKS}")
+
+    @property
+    def needs_probe(self) -> bool:
+        return self.steps == "shaped" and self.shaper_half_ticks is None
+
+    def probe(self):
+        from idmbench.control.calibrate import ringing_probe_table
+
+        return ringing_probe_table(self.freq_hz, self.settle_ticks)
+
+    def shaper_from_probe(self, counts, edges, fs_hz: float) -> "CalibrationPlan":
+        """This plan with the shaper spacing read off the probe's counts (and the ringing noted)."""
+        from idmbench.control.calibrate import analyse_ringing, shaper_half_ticks
+
+        try:
+            f, zeta = analyse_ringing(counts, edges, fs_hz)
+        except ValueError as exc:  # the slider did not move: the map run would be refused the same way
+            raise StepMapError(f"step calibration: {exc}: is it blocked?") from None
+        return replace(self, shaper_half_ticks=shaper_half_ticks(f, fs_hz), ringing=(f, zeta))
+
+    def half_ticks(self) -> int:
+        return 0 if self.steps == "plain" else int(self.shaper_half_ticks or 0)
 
     def table(self):
         from idmbench.control.calibrate import calibration_table
 
-        return calibration_table(self.freq_hz, self.settle_ticks, self.average_ticks)
+        return calibration_table(self.freq_hz, self.settle_ticks, self.average_ticks, shaper_half_ticks=self.half_ticks())
 
     def analyse(self, counts, readings, optics_n: int, source: str) -> StepMap:
         from idmbench.control.calibrate import analyse
 
+        meta = {"source": source}
+        if self.ringing:
+            f, zeta = self.ringing
+            meta.update(ringing_hz=f"{f:.1f}", ringing_damping=f"{zeta:.3f}")
         return analyse(counts, readings, self.freq_hz, optics_n, self.settle_ticks, self.average_ticks,
-                       meta={"source": source})
+                       meta=meta, shaper_half_ticks=self.half_ticks())
 
 
 def calibrate_on_model(profile: DeviceProfile, plan: CalibrationPlan, bench=None) -> StepMap:
-    """The step map measured on the host model (a fresh bench unless ``bench`` is given)."""
+    """The step map measured on the host model (a fresh bench unless ``bench`` is given); with
+    shaped steps and no spacing given, the ringing probe first (each run starts from rest)."""
     from idmbench.model.bench import BenchModel
 
-    table, readings = plan.table()
     bench = bench or BenchModel(profile, "idm")
+    if plan.needs_probe:
+        probe, edges = plan.probe()
+        bench.reset()
+        plan = plan.shaper_from_probe(bench.step(probe), edges, bench.plant.fs_hz)
+    table, readings = plan.table()
     bench.reset()  # as a device run starts from rest
     counts = bench.step(table)
     return plan.analyse(counts, readings, profile.sensor.optics_n, f"idmbench calibrate steps --model ({profile.source})")
 
 
-def calibrate_on_bench(bench, plan: CalibrationPlan, out_csv: Path | None = None) -> StepMap:
-    """The step map measured on the connected bench: one DA-table run (recorded to ``out_csv``)."""
+def _table_run(client, info, table: np.ndarray, meta: dict, out_csv: Path | None) -> np.ndarray:
+    """One DA-table run on the bench (recorded to ``out_csv``); the counts."""
     from idmbench.experiment.runner import make_ready, start_and_stream
 
-    client = bench.client
-    info = client.info or client.hello()
-    table, readings = plan.table()
     if len(table) > info.table_capacity:
         raise ConfigError(f"the calibration table ({len(table)} codes) exceeds the device's {info.table_capacity}")
     spec = WaveSpec(wave="table", cycles=1, table=table.tobytes())
-    meta = {"mode": "calibrate_steps", "setup": "idm", "fs_hz": int(info.fs_hz), "optics_n": info.optics_n,
-            "wave": "table", "freq_hz": plan.freq_hz, "settle_ticks": plan.settle_ticks}
     writer = RecordingWriter(out_csv, meta, ("da_code", "word"), fs_hz=info.fs_hz) if out_csv else None
     make_ready(client)
     client.configure(spec, "idm", info.fs_hz)
@@ -303,6 +351,30 @@ def calibrate_on_bench(bench, plan: CalibrationPlan, out_csv: Path | None = None
     if writer:
         writer.finalize(samples=len(outcome.words))
     counts, _ = decode_words(outcome.words)
+    return counts
+
+
+def probe_path(out_csv: Path) -> Path:
+    """Where the ringing probe of a calibration recorded to ``out_csv`` is recorded."""
+    return out_csv.with_name(out_csv.stem + "-probe" + out_csv.suffix)
+
+
+def calibrate_on_bench(bench, plan: CalibrationPlan, out_csv: Path | None = None) -> StepMap:
+    """The step map measured on the connected bench: one DA-table run (recorded to ``out_csv``),
+    after the ringing probe run when the plan needs it (recorded to ``probe_path(out_csv)``)."""
+    client = bench.client
+    info = client.info or client.hello()
+    meta = {"mode": "calibrate_steps", "setup": "idm", "fs_hz": int(info.fs_hz), "optics_n": info.optics_n,
+            "wave": "table", "freq_hz": plan.freq_hz, "settle_ticks": plan.settle_ticks}
+    if plan.needs_probe:
+        probe, edges = plan.probe()
+        counts = _table_run(client, info, probe, {**meta, "mode": "ringing_probe"},
+                            probe_path(out_csv) if out_csv else None)
+        plan = plan.shaper_from_probe(counts, edges, float(info.fs_hz))
+    if plan.half_ticks():
+        meta["shaper_half_ticks"] = plan.half_ticks()
+    table, readings = plan.table()
+    counts = _table_run(client, info, table, meta, out_csv)
     return plan.analyse(counts, readings, int(info.optics_n), f"idmbench calibrate steps ({info.device_name} "
                                                               f"{info.firmware_version})")
 

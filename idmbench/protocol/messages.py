@@ -69,6 +69,7 @@ __all__ = [
     "MoveState",
     "MoveFail",
     "UploadStepMap",
+    "SetStepShape",
     "ConfigureMove",
     "GetMoveStatus",
     "MoveStatus",
@@ -477,6 +478,15 @@ class UploadStepMap(RequestMessage):
     def __post_init__(self) -> None:
         for name in ("amp_v", "forward_m", "backward_m"):
             object.__setattr__(self, name, _as_tuple(getattr(self, name)))
+
+
+@dataclass(frozen=True)
+class SetStepShape(RequestMessage):
+    """The uploaded step map's steps are shaped steps with this ZVD spacing (half the ringing
+    period, ticks; 0: plain steps). UploadStepMap resets it to 0, so a map is plain unless this
+    follows it. Reply: Ack or Nak (docs/closed-loop.md "Shaped steps")."""
+
+    shaper_half_ticks: int
 
 
 @dataclass(frozen=True)
@@ -964,6 +974,7 @@ MESSAGE_SPECS: tuple[MessageSpec, ...] = (
         reply=Ack,
     ),
     MessageSpec(0x12, GetMoveStatus, (), reply=MoveStatus),
+    MessageSpec(0x16, SetStepShape, (_f("shaper_half_ticks", U16),), reply=Ack),
     MessageSpec(
         0x90,
         MoveStatus,
