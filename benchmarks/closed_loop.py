@@ -9,8 +9,8 @@ tests/test_closed_loop.py), for the nominal bench and for profiles with a 0.5 de
 sensor noise, at N = 128 and N = 256:
 
 1. the step-size map is measured on that bench (``idmbench calibrate steps --model``: by default
-   shaped steps, their ZVD spacing from the ringing the laser shows; ``--steps plain``: the plain
-   sawtooth steps of before, for comparison);
+   the plain and the shaped steps, the shapers' ZVD spacing from the ringing the laser shows;
+   ``--steps plain``: the plain steps only, the controller of before, for comparison);
 2. ``--moves`` random targets within +-200 um, moved to one after the other, window one laser
    count, dwell 50 ms, then held for ``--hold-s``: final |error| (true slider position at the end,
    and as the laser shows it: the mean of the last 32 words), whether it stayed in the window
@@ -21,7 +21,8 @@ sensor noise, at N = 128 and N = 256:
 4. the open-loop way on the same targets: the mean step per cycle from a 40-cycle run each way
    (what ``idmbench run --json`` reports as mean_step_m), then round(distance / mean step) cycles
    from the true start position (the most favourable open loop: it knows where it starts);
-5. the reach of the map's full-amplitude single steps from 0 each way (``reach``).
+5. the reach of full-amplitude single steps from 0 each way (``reach``): of the shaped ones when
+   the map has them.
 
 Prints Markdown tables.
 """
@@ -194,7 +195,7 @@ def main() -> None:
     ap.add_argument("--dwell-ms", type=float, default=50.0)
     ap.add_argument("--hold-s", type=float, default=1.0)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--steps", choices=["shaped", "plain"], default="shaped", help="single steps of the map")
+    ap.add_argument("--steps", choices=["both", "plain"], default="both", help="single steps of the map")
     ap.add_argument("--optics", type=int, nargs="+", default=[128, 256])
     ap.add_argument("--profiles", nargs="+", default=list(PROFILES), choices=list(PROFILES))
     ap.add_argument("--verbose", action="store_true", help="details of the moves that failed, corrected or missed")

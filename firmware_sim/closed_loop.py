@@ -152,7 +152,8 @@ class ClosedLoopRequests:
         if self.step_map is None:
             return Nak(ErrorCode.NOT_CONFIGURED, "no step map: UploadStepMap first")
         try:
-            self.step_map = replace(self.step_map, shaper_half_ticks=int(msg.shaper_half_ticks))
+            self.step_map = replace(self.step_map, shaper_half_ticks=int(msg.shaper_half_ticks),
+                                    shaped_forward_m=msg.forward_m, shaped_backward_m=msg.backward_m)
         except StepMapError as exc:
             return Nak(ErrorCode.BAD_PARAMETER, str(exc)[:200])
         return Ack()

@@ -316,7 +316,8 @@ class BenchClient:
                                    average_ticks=int(m.average_ticks), amp_v=m.amp_v, forward_m=m.forward_m,
                                    backward_m=m.backward_m))
         if m.shaper_half_ticks:  # only then: a device that predates shaped steps still takes plain maps
-            self.request(SetStepShape(shaper_half_ticks=int(m.shaper_half_ticks)))
+            self.request(SetStepShape(shaper_half_ticks=int(m.shaper_half_ticks), forward_m=m.shaped_forward_m,
+                                      backward_m=m.shaped_backward_m))
 
     def configure_move(self, msg: ConfigureMove) -> None:
         self.request(msg)

@@ -374,35 +374,51 @@ def test_shaped_map_file_and_device_message_keep_older_maps_plain(tmp_path, step
 
     assert step_map.shaper_half_ticks == 4 and float(step_map.meta["ringing_hz"]) == pytest.approx(2500, rel=0.1)
     text = step_map.to_csv()
-    assert "# shaper_half_ticks: 4\n" in text
-    assert StepMap.parse(text).shaper_half_ticks == 4
-    old = "\n".join(line for line in text.splitlines() if "shaper_half_ticks" not in line)
-    assert StepMap.parse(old).shaper_half_ticks == 0  # a map file from before shaped steps: plain steps
+    assert "# shaper_half_ticks: 4\n" in text and "amp_v,forward_m,backward_m,shaped_forward_m,shaped_backward_m\n" in text
+    back = StepMap.parse(text)
+    assert back.shaper_half_ticks == 4 and np.allclose(back.shaped_backward_m, step_map.shaped_backward_m, rtol=1e-5)
+    assert back.tables(128).has_shaped and np.array_equal(back.tables(128).forward, StepMap.parse(text).tables(128).forward)
+    # a map file from before shaped steps (three columns, no key): plain steps only, the same plain table
+    old = "\n".join(",".join(line.split(",")[:3]) for line in text.splitlines() if "shaper_half_ticks" not in line)
+    plain = StepMap.parse(old)
+    assert plain.shaper_half_ticks == 0 and not plain.tables(128).has_shaped
+    assert np.array_equal(plain.tables(128).backward, back.tables(128).backward)
     with pytest.raises(StepMapError, match="shaper_half_ticks"):
         StepMap.parse(text.replace("shaper_half_ticks: 4", "shaper_half_ticks: 65"))
+    with pytest.raises(StepMapError, match="without shaper_half_ticks"):
+        StepMap.parse(text.replace("# shaper_half_ticks: 4\n", ""))
 
     s = DeviceSession(DeviceProfile())
-    assert isinstance(s.handle(SetStepShape(4)), Nak)  # no map yet
     m = step_map
+    shape = SetStepShape(4, m.shaped_forward_m, m.shaped_backward_m)
+    assert isinstance(s.handle(shape), Nak)  # no map yet
     s.handle(UploadStepMap(m.freq_hz, m.settle_ticks, m.average_ticks, m.amp_v, m.forward_m, m.backward_m))
-    assert s.step_map.shaper_half_ticks == 0  # UploadStepMap alone: plain
-    bad = s.handle(SetStepShape(65))
-    assert isinstance(bad, Nak) and bad.error == ErrorCode.BAD_PARAMETER
-    assert s.handle(SetStepShape(4)).__class__.__name__ == "Ack" and s.step_map.shaper_half_ticks == 4
+    assert s.step_map.shaper_half_ticks == 0  # UploadStepMap alone: plain steps only
+    for bad in (SetStepShape(65, m.shaped_forward_m, m.shaped_backward_m), SetStepShape(4, m.shaped_forward_m[:-1],
+                                                                                        m.shaped_backward_m)):
+        nak = s.handle(bad)
+        assert isinstance(nak, Nak) and nak.error == ErrorCode.BAD_PARAMETER
+    assert s.handle(shape).__class__.__name__ == "Ack" and s.step_map == m  # the device has the host's map
     s.handle(UploadStepMap(m.freq_hz, m.settle_ticks, m.average_ticks, m.amp_v, m.forward_m, m.backward_m))
     assert s.step_map.shaper_half_ticks == 0
 
 
 def test_a_cable_near_its_reach_is_a_target_for_shaped_steps_not_for_plain_ones():
     """-190 um on a 3000 N/m cable is beyond the reach of plain steps (about -110 um): the move with
-    the plain map ends in NO_MOTION; with the shaped map (its shaper from the probe) it settles."""
+    a plain map ends in NO_MOTION; with both kinds (the shaper from the probe) the controller turns
+    to the shaped steps where the plain ones fall short, and settles."""
     cable = parse_profile("[effects.cable_spring]\nk_n_per_m = 3000.0\n[sensor]\nnoise_m = 2e-9\n", "cable")
-    for kind, want in (("shaped", MoveState.SETTLED), ("plain", MoveState.FAILED)):
+    for kind, want in (("both", MoveState.SETTLED), ("plain", MoveState.FAILED)):
         m = calibrate_on_model(cable, CalibrationPlan(500.0, steps=kind))
-        assert m.shaper_half_ticks == (4 if kind == "shaped" else 0)
+        assert m.shaper_half_ticks == (4 if kind == "both" else 0)
         ctl, _, _ = run(cable, config(-190e-6, timeout_ticks=40_000), m)
         assert ctl.state == want, (kind, ctl.transitions)
-        if kind == "shaped":
-            assert abs(ctl.last_error) <= 1.0
+        if kind == "both":
+            assert abs(ctl.last_error) <= 1.0 and ctl.shaped[-1]  # against the cable: shaped steps
         else:
             assert ctl.reason == FailReason.NO_MOTION
+
+
+def test_on_the_nominal_bench_the_plain_steps_stay(step_map):
+    ctl, _, _ = run(DeviceProfile(), config(-60e-6), step_map)
+    assert ctl.state == MoveState.SETTLED and ctl.shaped == {+1: False, -1: False}

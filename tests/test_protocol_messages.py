@@ -165,7 +165,7 @@ _f64s = st.lists(f64, max_size=12).map(tuple)
 MESSAGE_STRATEGIES.update({
     UploadStepMap: st.builds(UploadStepMap, freq_hz=f64, settle_ticks=u16, average_ticks=u16, amp_v=_f64s,
                              forward_m=_f64s, backward_m=_f64s),
-    SetStepShape: st.builds(SetStepShape, shaper_half_ticks=u16),
+    SetStepShape: st.builds(SetStepShape, shaper_half_ticks=u16, forward_m=_f64s, backward_m=_f64s),
     ConfigureMove: st.builds(ConfigureMove, target_counts=f64, tol_counts=f64, dwell_ticks=u32, timeout_ticks=u32,
                              hold_ticks=u32, max_amp_v=f64, freq_hz=f64),
     GetMoveStatus: st.just(GetMoveStatus()),

@@ -214,9 +214,9 @@ def calibrate() -> None:
               help="Also keep the calibration run's recording (bench only).")
 @click.option("--stage", type=click.Choice(["linear", "planar"]), default="linear", show_default=True,
               help="planar: the planar step table (eight step kinds: coarse cycles and single steps).")
-@click.option("--steps", "step_kind", type=click.Choice(["shaped", "plain"]), default="shaped", show_default=True,
-              help="Linear stage: shaped single steps (ZVD-shaped, bounded acceleration; reach further against "
-                   "a cable) or the plain sawtooth steps.")
+@click.option("--steps", "step_kind", type=click.Choice(["both", "plain"]), default="both", show_default=True,
+              help="Linear stage: measure the plain and the shaped single steps (ZVD-shaped, bounded acceleration: they "
+                   "reach further against a cable), or the plain ones only.")
 @click.option("--shaper-half-ticks", type=int, default=None,
               help="Shaped steps: the ZVD spacing, ticks (half the ringing period, e.g. from identify); "
                    "default: measured first by a ringing probe run.")

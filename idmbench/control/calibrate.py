@@ -45,18 +45,25 @@ def calibration_table(freq_hz: float, settle_ticks: int = 40, average_ticks: int
     return np.concatenate(parts), readings
 
 
-def analyse(counts: np.ndarray, readings: list[tuple[int, int]], freq_hz: float, optics_n: int, settle_ticks: int = 40,
-            average_ticks: int = 32, codes=DEFAULT_CODES, meta: dict | None = None,
-            shaper_half_ticks: int = 0) -> StepMap:
-    """The step-size map from the counts of a calibration run (``calibration_table``'s layout)."""
+def step_sizes(counts: np.ndarray, readings: list[tuple[int, int]], optics_n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Forward and backward step sizes (m, signed) from the counts of a calibration run."""
     counts = np.asarray(counts, dtype=np.float64)
     if len(counts) < readings[-1][1]:
         raise ValueError(f"calibration run has {len(counts)} samples, needs {readings[-1][1]}")
-    x = np.array([counts[a:b].mean() for a, b in readings]) * count_m(optics_n)
-    d = np.diff(x)
+    d = np.diff(np.array([counts[a:b].mean() for a, b in readings]) * count_m(optics_n))
+    return d[0::2], d[1::2]
+
+
+def analyse(counts: np.ndarray, readings: list[tuple[int, int]], freq_hz: float, optics_n: int, settle_ticks: int = 40,
+            average_ticks: int = 32, codes=DEFAULT_CODES, meta: dict | None = None, shaped=None,
+            shaper_half_ticks: int = 0) -> StepMap:
+    """The step-size map from the counts of a calibration run (``calibration_table``'s layout);
+    ``shaped``: the counts and readings of the run of shaped steps (spacing ``shaper_half_ticks``)."""
+    fwd, bwd = step_sizes(counts, readings, optics_n)
+    sf, sb = step_sizes(*shaped, optics_n) if shaped is not None else ((), ())
     meta = {"optics_n": optics_n, **(meta or {})}
-    return StepMap(tuple(code_volts(c) for c in codes), tuple(d[0::2]), tuple(d[1::2]), freq_hz, settle_ticks,
-                   average_ticks, meta, shaper_half_ticks)
+    return StepMap(tuple(code_volts(c) for c in codes), tuple(fwd), tuple(bwd), freq_hz, settle_ticks,
+                   average_ticks, meta, shaper_half_ticks if shaped is not None else 0, tuple(sf), tuple(sb))
 
 
 PROBE_TICKS = 40  # ticks after a fast edge in which the ringing is read

@@ -49,6 +49,8 @@ MIN_PREDICTED_COUNTS = 10.0  # steps the map predicts smaller than this do not c
 MIN_ADAPT_COUNTS = 1.0  # ... nor, below this, adapt the gain (a reading is good to about 0.1 count)
 GAIN_LIMITS = (0.02, 4.0)
 WINDOW_EXIT_READINGS = 4
+SHAPED_SWITCH = 0.8  # a direction's plain steps give way to the shaped ones when, as measured, they make
+# less than this share of the shaped steps' speed (< 1: at nominal both are about as fast)
 
 
 FailReason = MoveFail  # the protocol's enums are the controller's states, one definition
@@ -69,8 +71,9 @@ class MoveConfig:
     period_ticks : ticks of one step period (the step frequency)
     settle_ticks : ticks at rest after a step before its result is read (and at a backward peak)
     average_ticks : ticks averaged per position reading
-    shaper_half_ticks : single steps are shaped steps with this ZVD spacing (half the ringing period
-        measured on the bench, ticks); 0: plain steps (idmbench/control/steps.py)
+    shaper_half_ticks : ZVD spacing of the shaped steps (half the ringing period measured on the
+        bench, ticks), used where the tables have shaped steps and the plain ones fall short
+        (idmbench/control/steps.py); 0: plain steps only
     """
 
     target_counts: float
@@ -273,8 +276,11 @@ class MoveController(SegmentedMove):
         self.position = math.nan  # counts, last averaged reading
         self.max_hold_error = 0.0  # counts, over the readings after the first settle
         self.gain = {+1: 1.0, -1: 1.0}
+        # per direction: shaped steps in use (for the rest of the move), the plain steps' measured efficiency
+        self.shaped = {+1: False, -1: False}
+        self.efficiency = {+1: 1.0, -1: 1.0}
         self._dead = 0
-        self._step: tuple | None = None  # (position before, predicted, gain used, code)
+        self._step: tuple | None = None  # (position before, predicted, gain used, code, shaped)
         self._coarse: dict | None = None
         self._coarse_off: set[int] = set()  # directions where coarse cycles proved slower than single steps
         self._measure(settle=False)
@@ -301,7 +307,7 @@ class MoveController(SegmentedMove):
         if self._arrive(e, lambda err: abs(err) <= c.tol_counts):
             return
         direction = 1 if e > 0 else -1
-        full_step = self.tables.largest(direction, c.max_code) * self.gain[direction]
+        full_step = self.tables.largest(direction, c.max_code, self.shaped[direction]) * self.gain[direction]
         if direction not in self._coarse_off and abs(e) > COARSE_ENTRY_STEPS * full_step:
             self._start_coarse(direction, x)
         else:
@@ -309,13 +315,13 @@ class MoveController(SegmentedMove):
 
     def _single_step(self, direction: int, distance: float, x: float) -> None:
         c = self.cfg
-        g = self.gain[direction]
-        code, predicted = self.tables.choose(direction, distance, c.max_code, g)
+        g, shaped = self.gain[direction], self.shaped[direction]
+        code, predicted = self.tables.choose(direction, distance, c.max_code, g, shaped)
         if code == 0:  # the map knows no amplitude that moves the slider this way
             self.fail(FailReason.NO_MOTION)
             return
-        codes = single_step(code, c.period_ticks, direction, c.settle_ticks, c.shaper_half_ticks)
-        self._step = (x, predicted, g, code)
+        codes = single_step(code, c.period_ticks, direction, c.settle_ticks, c.shaper_half_ticks if shaped else 0)
+        self._step = (x, predicted, g, code, shaped)
         self._recent = []  # readings from before a step say nothing about after it
         self.steps += 1
         self._begin("step", np.concatenate([codes, np.zeros(c.average_ticks, np.uint8)]), len(codes))
@@ -324,13 +330,22 @@ class MoveController(SegmentedMove):
         """After a single step: adapt the gain of its direction (a step that fell short or went the
         wrong way halves it, so the next step is larger); steps that moved the slider by almost
         nothing of what the map predicts, DEAD_STEPS in a row, fail the move (no motion)."""
-        before, predicted, g, _code = self._step
+        before, predicted, g, _code, shaped = self._step
         self._step = None
         raw = abs(predicted) / g  # what the map itself predicts for this code
         if raw < MIN_ADAPT_COUNTS:
             return
         d = 1 if predicted > 0 else -1
         moved = (x - before) * d
+        if not shaped and self.tables.has_shaped and raw >= MIN_PREDICTED_COUNTS:
+            # how well the plain steps do what the map says: a step short by half or twice as long
+            # both count 0.5 (a force against the motion shortens them, one with it makes them slide on)
+            r = moved / raw
+            self.efficiency[d] = 0.5 * self.efficiency[d] + 0.5 * (r if r <= 1.0 else 1.0 / r)
+            if self.efficiency[d] * self._single_step_speed(d, False, 1.0) < SHAPED_SWITCH * self._single_step_speed(d, True, 1.0):
+                # a force opposes this direction (a cable, a tilt): shaped steps for the rest of the move
+                self.shaped[d], self.gain[d], self._dead = True, 1.0, 0
+                return
         if raw >= MIN_PREDICTED_COUNTS:
             # judged against the map, not the adapted gain: a slider whose steps keep shrinking
             # (blocked, a cable at the end of its reach) ends in NO_MOTION, not in a timeout
@@ -343,7 +358,8 @@ class MoveController(SegmentedMove):
         if ratio < SHORT_STEP_FRACTION:
             self.gain[d] = max(lo, 0.5 * g)
         else:
-            self.gain[d] = min(hi, max(lo, 0.5 * g + 0.5 * g * ratio))
+            w = 1.0 if shaped else 0.5
+            self.gain[d] = min(hi, max(lo, (1 - w) * g + w * g * ratio))
 
     def _start_coarse(self, direction: int, x: float) -> None:
         self._coarse = {"dir": direction, "start": x, "ref": x, "cycles": 0}
@@ -382,11 +398,14 @@ class MoveController(SegmentedMove):
         else:
             self._coarse_cycle()
 
-    def _single_step_speed(self, d: int) -> float:
-        """Counts per tick of full-amplitude single steps in direction ``d`` (map x gain)."""
+    def _single_step_speed(self, d: int, shaped: bool | None = None, gain: float | None = None) -> float:
+        """Counts per tick of full-amplitude single steps in direction ``d`` (map x gain), of the
+        kind in use (``shaped``: of that kind; ``gain``: with that gain)."""
         c = self.cfg
-        ticks = len(single_step(c.max_code, c.period_ticks, d, c.settle_ticks, c.shaper_half_ticks)) + c.average_ticks
-        return self.tables.largest(d, c.max_code) * self.gain[d] / ticks
+        shaped = self.shaped[d] if shaped is None else shaped
+        gain = self.gain[d] if gain is None else gain
+        ticks = len(single_step(c.max_code, c.period_ticks, d, c.settle_ticks, c.shaper_half_ticks if shaped else 0))
+        return self.tables.largest(d, c.max_code, shaped) * gain / (ticks + c.average_ticks)
 
     # -- what the device reports -------------------------------------------------------------------
     def status(self) -> dict:

@@ -8,17 +8,18 @@ File format (CSV with a ``#`` metadata header, like recordings)::
     # average_ticks: 32
     # optics_n: 128
     # source: idmbench calibrate steps --model
-    # shaper_half_ticks: 4          (optional: the steps were shaped; absent or 0: plain steps)
-    amp_v,forward_m,backward_m
+    # shaper_half_ticks: 4        (optional, with the two shaped_ columns)
+    amp_v,forward_m,backward_m[,shaped_forward_m,shaped_backward_m]
     0.3922,0,0
     ...
 
 ``amp_v`` is the step amplitude at the piezo (V, increasing), ``forward_m`` / ``backward_m`` the
 signed displacement of one single step from rest (m; forward positive, backward negative where
 the step works). The map is only valid for the step shapes it was measured with (``freq_hz``,
-``settle_ticks``, ``shaper_half_ticks``; :mod:`idmbench.control.steps`). Files without
-``shaper_half_ticks`` (older ones) are maps of plain steps; readers that do not know the key keep
-it as metadata.
+``settle_ticks``; :mod:`idmbench.control.steps`). The optional columns ``shaped_forward_m``,
+``shaped_backward_m`` are the same for the shaped steps with the ZVD spacing ``shaper_half_ticks``
+(metadata, ticks): maps without them (older files) have plain steps only; readers that do not
+know them ignore the extra columns and keep the key as metadata.
 
 :class:`StepTables` is what the controller uses: the map interpolated linearly onto every DA code
 (0 below the first amplitude, the last value above it), in laser counts.
@@ -38,6 +39,7 @@ from idmbench.model.constants import count_m
 
 HEADER = "idmbench step-size map"
 COLUMNS = ("amp_v", "forward_m", "backward_m")
+SHAPED_COLUMNS = ("shaped_forward_m", "shaped_backward_m")
 RESERVED_META = ("freq_hz", "settle_ticks", "average_ticks")
 MAX_POINTS = 256
 MIN_USEFUL_STEP_M = 10e-9  # a map whose largest steps are smaller than this cannot position anything
@@ -59,7 +61,9 @@ class StepMap:
     settle_ticks : ticks waited at rest after a step (and at the peak of a backward step)
     average_ticks : ticks averaged to read a position
     meta : other metadata (source, optics_n, ringing_hz, ...)
-    shaper_half_ticks : the single steps were shaped steps with this ZVD spacing, ticks; 0: plain
+    shaper_half_ticks : ZVD spacing of the shaped steps, ticks (0: the map has no shaped steps)
+    shaped_forward_m, shaped_backward_m : the same as forward_m / backward_m for shaped steps, m;
+        empty when ``shaper_half_ticks`` is 0
     """
 
     amp_v: tuple[float, ...]
@@ -70,9 +74,11 @@ class StepMap:
     average_ticks: int = 32
     meta: dict = field(default_factory=dict, compare=False)
     shaper_half_ticks: int = 0
+    shaped_forward_m: tuple[float, ...] = ()
+    shaped_backward_m: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
-        for name in ("amp_v", "forward_m", "backward_m"):
+        for name in ("amp_v", "forward_m", "backward_m", *SHAPED_COLUMNS):
             object.__setattr__(self, name, tuple(float(v) for v in getattr(self, name)))
         self.validate()
 
@@ -95,6 +101,13 @@ class StepMap:
             raise StepMapError("step map: settle_ticks and average_ticks must be in 1..10000")
         if not 0 <= int(self.shaper_half_ticks) <= MAX_SHAPER_HALF_TICKS:
             raise StepMapError(f"step map: shaper_half_ticks {self.shaper_half_ticks!r} outside 0..{MAX_SHAPER_HALF_TICKS}")
+        n_shaped = len(a) if self.shaper_half_ticks else 0
+        if len(self.shaped_forward_m) != n_shaped or len(self.shaped_backward_m) != n_shaped:
+            raise StepMapError("step map: shaped steps need shaper_half_ticks > 0 and one forward and one backward "
+                               "value per amplitude" if n_shaped else "step map: shaped steps without shaper_half_ticks")
+        shaped = np.concatenate([self.shaped_forward_m, self.shaped_backward_m])
+        if not np.all(np.isfinite(shaped)) or (shaped.size and np.max(np.abs(shaped)) > 1e-4):
+            raise StepMapError("step map: a shaped step is not finite or larger than 100 um")
         if max(self.forward_m) < MIN_USEFUL_STEP_M or min(self.backward_m) > -MIN_USEFUL_STEP_M:
             raise StepMapError(f"step map: no amplitude moves the slider {MIN_USEFUL_STEP_M * 1e9:.0f} nm both ways "
                                f"(largest steps {max(self.forward_m) * 1e9:.3g} nm forward, "
@@ -110,9 +123,11 @@ class StepMap:
                 **shape, **{k: v for k, v in self.meta.items() if k not in (*RESERVED_META, "shaper_half_ticks")}}
         for k, v in meta.items():
             buf.write(f"# {k}: {str(v).replace(chr(10), ' ')}\n")
-        buf.write(",".join(COLUMNS) + "\n")
-        for a, f, b in zip(self.amp_v, self.forward_m, self.backward_m):
-            buf.write(f"{a:.6g},{f:.6e},{b:.6e}\n")
+        shaped = bool(self.shaper_half_ticks)
+        buf.write(",".join(COLUMNS + (SHAPED_COLUMNS if shaped else ())) + "\n")
+        for i, (a, f, b) in enumerate(zip(self.amp_v, self.forward_m, self.backward_m)):
+            more = f",{self.shaped_forward_m[i]:.6e},{self.shaped_backward_m[i]:.6e}" if shaped else ""
+            buf.write(f"{a:.6g},{f:.6e},{b:.6e}{more}\n")
         return buf.getvalue()
 
     def write(self, path: str | Path) -> Path:
@@ -144,12 +159,13 @@ class StepMap:
                 header = [h.strip().lower() for h in s.split(",")]
                 if any(c not in header for c in COLUMNS):
                     raise StepMapError(f"{source}: header must have columns {', '.join(COLUMNS)} (line {lineno})")
+                cols = COLUMNS + (SHAPED_COLUMNS if all(c in header for c in SHAPED_COLUMNS) else ())
                 continue
             parts = s.split(",")
             try:
-                rows.append([float(parts[header.index(c)]) for c in COLUMNS])
+                rows.append([float(parts[header.index(c)]) for c in cols])
             except (ValueError, IndexError):
-                raise StepMapError(f"{source}: line {lineno} is not three numbers") from None
+                raise StepMapError(f"{source}: line {lineno} is not {len(cols)} numbers") from None
         if header is None or not rows:
             raise StepMapError(f"{source}: no step-size rows (amp_v,forward_m,backward_m)")
         try:
@@ -163,7 +179,8 @@ class StepMap:
             raise StepMapError(f"{source}: freq_hz, settle_ticks, average_ticks or shaper_half_ticks is not a number") from None
         arr = np.asarray(rows)
         try:
-            return cls(tuple(arr[:, 0]), tuple(arr[:, 1]), tuple(arr[:, 2]), freq, settle, average, meta, shaper)
+            shaped = (tuple(arr[:, 3]), tuple(arr[:, 4])) if arr.shape[1] == 5 else ((), ())
+            return cls(tuple(arr[:, 0]), tuple(arr[:, 1]), tuple(arr[:, 2]), freq, settle, average, meta, shaper, *shaped)
         except StepMapError as exc:
             raise StepMapError(f"{source}: {exc}") from None
 
@@ -180,40 +197,56 @@ class StepMap:
         return StepTables.from_map(self, optics_n)
 
 
+def _on_every_code(amp_v, steps_m, optics_n: int) -> np.ndarray:
+    """Steps (m) at amplitudes ``amp_v`` (V) -> counts on every DA code (linear; from 0 V below the first)."""
+    code_v = np.arange(256) * 100.0 / 255.0
+    a, cm = np.asarray(amp_v), count_m(optics_n)
+    out = np.interp(code_v, a, np.asarray(steps_m) / cm, left=0.0)
+    out[code_v < a[0]] = code_v[code_v < a[0]] / a[0] * steps_m[0] / cm
+    return out
+
+
 @dataclass(frozen=True)
 class StepTables:
-    """The map on every DA code, in laser counts: ``forward[c]``, ``backward[c]`` (signed)."""
+    """The map on every DA code, in laser counts: ``forward[c]``, ``backward[c]`` (signed), and the
+    shaped steps' ``shaped_forward``, ``shaped_backward`` (None when the map has none)."""
 
     forward: np.ndarray
     backward: np.ndarray
+    shaped_forward: np.ndarray | None = None
+    shaped_backward: np.ndarray | None = None
 
     @classmethod
     def from_map(cls, m: StepMap, optics_n: int) -> "StepTables":
-        code_v = np.arange(256) * 100.0 / 255.0
-        a = np.asarray(m.amp_v)
-        cm = count_m(optics_n)
-        fwd = np.interp(code_v, a, np.asarray(m.forward_m) / cm, left=0.0)
-        bwd = np.interp(code_v, a, np.asarray(m.backward_m) / cm, left=0.0)
-        fwd[code_v < a[0]] = code_v[code_v < a[0]] / a[0] * m.forward_m[0] / cm  # linear from 0 V
-        bwd[code_v < a[0]] = code_v[code_v < a[0]] / a[0] * m.backward_m[0] / cm
-        return cls(fwd, bwd)
+        shaped = ((_on_every_code(m.amp_v, m.shaped_forward_m, optics_n),
+                   _on_every_code(m.amp_v, m.shaped_backward_m, optics_n)) if m.shaper_half_ticks else (None, None))
+        return cls(_on_every_code(m.amp_v, m.forward_m, optics_n), _on_every_code(m.amp_v, m.backward_m, optics_n),
+                   *shaped)
 
-    def signed(self, direction: int) -> np.ndarray:
+    @property
+    def has_shaped(self) -> bool:
+        return self.shaped_forward is not None
+
+    def signed(self, direction: int, shaped: bool = False) -> np.ndarray:
+        if shaped:
+            return self.shaped_forward if direction > 0 else self.shaped_backward
         return self.forward if direction > 0 else self.backward
 
-    def largest(self, direction: int, max_code: int) -> float:
+    def largest(self, direction: int, max_code: int, shaped: bool = False) -> float:
         """The largest step (counts, > 0) in ``direction`` with codes up to ``max_code``; 0 if none."""
-        s = self.signed(direction)[: max_code + 1] * direction
+        s = self.signed(direction, shaped)[: max_code + 1] * direction
         return float(max(0.0, s.max()))
 
-    def choose(self, direction: int, distance: float, max_code: int, gain: float = 1.0) -> tuple[int, float]:
-        """DA code whose predicted step (x ``gain``) best covers ``distance`` counts (> 0) in ``direction``.
+    def choose(self, direction: int, distance: float, max_code: int, gain: float = 1.0,
+               shaped: bool = False) -> tuple[int, float]:
+        """DA code whose predicted step (x ``gain``) best covers ``distance`` counts (> 0) in ``direction``
+        (of the shaped steps if ``shaped``).
 
         Beyond the largest step the distance is split into equal steps (the remaining error divided
         by the predicted step). Returns ``(code, predicted signed step in counts)``; code 0 when no
         amplitude moves that way.
         """
-        s = self.signed(direction)[: max_code + 1] * direction * gain
+        s = self.signed(direction, shaped)[: max_code + 1] * direction * gain
         usable = np.flatnonzero(s > 0)
         if usable.size == 0:
             return 0, 0.0

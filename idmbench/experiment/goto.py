@@ -246,22 +246,23 @@ def status_dict(st) -> dict:
 # ------------------------------------------------------------------------------------ calibration
 
 
-STEP_KINDS = ("shaped", "plain")
+STEP_KINDS = ("both", "plain")
 
 
 @dataclass(frozen=True)
 class CalibrationPlan:
     """How the step map is measured.
 
-    ``steps``: ``"shaped"`` (default: shaped single steps, whose ZVD spacing is ``shaper_half_ticks``
-    or, when None, measured first by the ringing probe) or ``"plain"`` (the plain sawtooth steps).
+    ``steps``: ``"both"`` (default: the plain steps and the shaped ones, whose ZVD spacing is
+    ``shaper_half_ticks`` or, when None, measured first by the ringing probe; the controller uses
+    the shaped steps in a direction where the plain ones fall short) or ``"plain"`` (plain only).
     ``ringing``: (Hz, damping ratio) the probe found (noted in the map's metadata).
     """
 
     freq_hz: float = DEFAULT_FREQ_HZ
     settle_ticks: int = 40
     average_ticks: int = 32
-    steps: str = "shaped"
+    steps: str = "both"
     shaper_half_ticks: int | None = None
     ringing: tuple[float, float] | None = None
 
@@ -276,7 +277,7 @@ class CalibrationPlan:
 
     @property
     def needs_probe(self) -> bool:
-        return self.steps == "shaped" and self.shaper_half_ticks is None
+        return self.steps == "both" and self.shaper_half_ticks is None
 
     def probe(self):
         from idmbench.control.calibrate import ringing_probe_table
@@ -296,12 +297,15 @@ class CalibrationPlan:
     def half_ticks(self) -> int:
         return 0 if self.steps == "plain" else int(self.shaper_half_ticks or 0)
 
-    def table(self):
+    def table(self, shaped: bool = False):
+        """The calibration run of the plain steps (of the shaped ones if ``shaped``): codes, readings."""
         from idmbench.control.calibrate import calibration_table
 
-        return calibration_table(self.freq_hz, self.settle_ticks, self.average_ticks, shaper_half_ticks=self.half_ticks())
+        return calibration_table(self.freq_hz, self.settle_ticks, self.average_ticks,
+                                 shaper_half_ticks=self.half_ticks() if shaped else 0)
 
-    def analyse(self, counts, readings, optics_n: int, source: str) -> StepMap:
+    def analyse(self, counts, readings, optics_n: int, source: str, shaped=None) -> StepMap:
+        """The map from the plain run's counts and readings (and ``shaped``: the shaped run's)."""
         from idmbench.control.calibrate import analyse
 
         meta = {"source": source}
@@ -309,23 +313,31 @@ class CalibrationPlan:
             f, zeta = self.ringing
             meta.update(ringing_hz=f"{f:.1f}", ringing_damping=f"{zeta:.3f}")
         return analyse(counts, readings, self.freq_hz, optics_n, self.settle_ticks, self.average_ticks,
-                       meta=meta, shaper_half_ticks=self.half_ticks())
+                       meta=meta, shaped=shaped if self.half_ticks() else None, shaper_half_ticks=self.half_ticks())
 
 
 def calibrate_on_model(profile: DeviceProfile, plan: CalibrationPlan, bench=None) -> StepMap:
-    """The step map measured on the host model (a fresh bench unless ``bench`` is given); with
-    shaped steps and no spacing given, the ringing probe first (each run starts from rest)."""
+    """The step map measured on the host model (a fresh bench unless ``bench`` is given): the
+    ringing probe when needed, the plain steps, the shaped steps (each run starts from rest)."""
     from idmbench.model.bench import BenchModel
 
     bench = bench or BenchModel(profile, "idm")
+
+    def run(codes):
+        bench.reset()  # as a device run starts from rest
+        return bench.step(codes)
+
     if plan.needs_probe:
         probe, edges = plan.probe()
-        bench.reset()
-        plan = plan.shaper_from_probe(bench.step(probe), edges, bench.plant.fs_hz)
+        plan = plan.shaper_from_probe(run(probe), edges, bench.plant.fs_hz)
     table, readings = plan.table()
-    bench.reset()  # as a device run starts from rest
-    counts = bench.step(table)
-    return plan.analyse(counts, readings, profile.sensor.optics_n, f"idmbench calibrate steps --model ({profile.source})")
+    counts = run(table)
+    shaped = None
+    if plan.half_ticks():
+        s_table, s_readings = plan.table(shaped=True)
+        shaped = (run(s_table), s_readings)
+    return plan.analyse(counts, readings, profile.sensor.optics_n, f"idmbench calibrate steps --model ({profile.source})",
+                        shaped)
 
 
 def _table_run(client, info, table: np.ndarray, meta: dict, out_csv: Path | None) -> np.ndarray:
@@ -354,14 +366,15 @@ def _table_run(client, info, table: np.ndarray, meta: dict, out_csv: Path | None
     return counts
 
 
-def probe_path(out_csv: Path) -> Path:
-    """Where the ringing probe of a calibration recorded to ``out_csv`` is recorded."""
-    return out_csv.with_name(out_csv.stem + "-probe" + out_csv.suffix)
+def part_path(out_csv: Path, part: str) -> Path:
+    """Where the ``part`` run (probe, shaped) of a calibration recorded to ``out_csv`` is recorded."""
+    return out_csv.with_name(f"{out_csv.stem}-{part}{out_csv.suffix}")
 
 
 def calibrate_on_bench(bench, plan: CalibrationPlan, out_csv: Path | None = None) -> StepMap:
-    """The step map measured on the connected bench: one DA-table run (recorded to ``out_csv``),
-    after the ringing probe run when the plan needs it (recorded to ``probe_path(out_csv)``)."""
+    """The step map measured on the connected bench: a DA-table run of the plain steps (recorded to
+    ``out_csv``), before it the ringing probe when the plan needs it, after it the run of the shaped
+    steps (recorded to ``part_path(out_csv, "probe")``, ``part_path(out_csv, "shaped")``)."""
     client = bench.client
     info = client.info or client.hello()
     meta = {"mode": "calibrate_steps", "setup": "idm", "fs_hz": int(info.fs_hz), "optics_n": info.optics_n,
@@ -369,14 +382,17 @@ def calibrate_on_bench(bench, plan: CalibrationPlan, out_csv: Path | None = None
     if plan.needs_probe:
         probe, edges = plan.probe()
         counts = _table_run(client, info, probe, {**meta, "mode": "ringing_probe"},
-                            probe_path(out_csv) if out_csv else None)
+                            part_path(out_csv, "probe") if out_csv else None)
         plan = plan.shaper_from_probe(counts, edges, float(info.fs_hz))
-    if plan.half_ticks():
-        meta["shaper_half_ticks"] = plan.half_ticks()
     table, readings = plan.table()
     counts = _table_run(client, info, table, meta, out_csv)
+    shaped = None
+    if plan.half_ticks():
+        s_table, s_readings = plan.table(shaped=True)
+        shaped = (_table_run(client, info, s_table, {**meta, "shaper_half_ticks": plan.half_ticks()},
+                             part_path(out_csv, "shaped") if out_csv else None), s_readings)
     return plan.analyse(counts, readings, int(info.optics_n), f"idmbench calibrate steps ({info.device_name} "
-                                                              f"{info.firmware_version})")
+                                                              f"{info.firmware_version})", shaped)
 
 
 # ------------------------------------------------------------------------------------ running

@@ -482,11 +482,17 @@ class UploadStepMap(RequestMessage):
 
 @dataclass(frozen=True)
 class SetStepShape(RequestMessage):
-    """The uploaded step map's steps are shaped steps with this ZVD spacing (half the ringing
-    period, ticks; 0: plain steps). UploadStepMap resets it to 0, so a map is plain unless this
-    follows it. Reply: Ack or Nak (docs/closed-loop.md "Shaped steps")."""
+    """The shaped steps of the uploaded step map: their ZVD spacing (half the ringing period,
+    ticks) and their signed sizes (m) at the map's amplitudes. UploadStepMap clears them, so a map
+    has plain steps only unless this follows it. Reply: Ack or Nak (docs/closed-loop.md "Shaped steps")."""
 
     shaper_half_ticks: int
+    forward_m: tuple[float, ...]
+    backward_m: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        for name in ("forward_m", "backward_m"):
+            object.__setattr__(self, name, _as_tuple(getattr(self, name)))
 
 
 @dataclass(frozen=True)
@@ -974,7 +980,16 @@ MESSAGE_SPECS: tuple[MessageSpec, ...] = (
         reply=Ack,
     ),
     MessageSpec(0x12, GetMoveStatus, (), reply=MoveStatus),
-    MessageSpec(0x16, SetStepShape, (_f("shaper_half_ticks", U16),), reply=Ack),
+    MessageSpec(
+        0x16,
+        SetStepShape,
+        (
+            _f("shaper_half_ticks", U16),
+            _f("forward_m", _F64Array(MAX_STEP_MAP_POINTS)),
+            _f("backward_m", _F64Array(MAX_STEP_MAP_POINTS)),
+        ),
+        reply=Ack,
+    ),
     MessageSpec(
         0x90,
         MoveStatus,
