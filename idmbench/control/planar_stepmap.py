@@ -34,8 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
+from idmbench.control.mapfile import StepMapError, header_text, pop_shape, read_text, split_rows, write_atomic
 from idmbench.control.planar import STEP_KINDS, PlanarStepTable
-from idmbench.control.stepmap import StepMapError
 from idmbench.control.steps import code_volts
 
 HEADER = "idmbench planar step table"
@@ -114,15 +114,10 @@ class PlanarStepMap:
 
     # -- file ---------------------------------------------------------------------------------
     def to_csv(self) -> str:
-        buf = io.StringIO()
-        buf.write(f"# {HEADER}\n")
-        meta = {"freq_hz": f"{self.freq_hz:g}", "settle_ticks": self.settle_ticks, "average_ticks": self.average_ticks,
-                "coarse_cycles": self.coarse_cycles,
-                **{k: v for k, v in self.meta.items()
-                   if k not in ("freq_hz", "settle_ticks", "average_ticks", "coarse_cycles")}}
-        for k, v in meta.items():
-            buf.write(f"# {k}: {str(v).replace(chr(10), ' ')}\n")
-        buf.write(",".join(COLUMNS) + "\n")
+        first = {"freq_hz": f"{self.freq_hz:g}", "settle_ticks": self.settle_ticks, "average_ticks": self.average_ticks,
+                 "coarse_cycles": self.coarse_cycles}
+        buf = io.StringIO(header_text(HEADER, first, self.meta, COLUMNS))
+        buf.seek(0, io.SEEK_END)
         for i, kind in enumerate(STEP_KINDS):
             buf.write(f"{kind},cycle,{self.coarse_amp_v:.9g},{self.coarse[i, 0]:.6e},{self.coarse[i, 1]:.6e},"
                       f"{self.coarse[i, 2]:.6e}\n")
@@ -133,37 +128,14 @@ class PlanarStepMap:
         return buf.getvalue()
 
     def write(self, path: str | Path) -> Path:
-        p = Path(path)
-        try:
-            p.parent.mkdir(parents=True, exist_ok=True)
-            tmp = p.with_name(p.name + ".tmp")
-            tmp.write_text(self.to_csv(), encoding="utf-8")
-            tmp.replace(p)
-        except OSError as exc:
-            raise StepMapError(f"cannot write planar step table {p}: {exc.strerror or exc}") from None
-        return p
+        return write_atomic(path, self.to_csv(), "planar step table")
 
     @classmethod
     def parse(cls, text: str, source: str = "<string>") -> "PlanarStepMap":
-        meta: dict[str, str] = {}
-        header = None
+        meta, header, lines = split_rows(text, COLUMNS, source)
         cycle: dict[str, tuple[float, np.ndarray]] = {}
         single: dict[tuple[str, float], np.ndarray] = {}
-        for lineno, line in enumerate(text.splitlines(), 1):
-            s = line.strip()
-            if not s:
-                continue
-            if s.startswith("#"):
-                key, sep, value = s[1:].partition(":")
-                if sep and header is None:
-                    meta[key.strip().lower()] = value.strip()
-                continue
-            if header is None:
-                header = [h.strip().lower() for h in s.split(",")]
-                if any(c not in header for c in COLUMNS):
-                    raise StepMapError(f"{source}: header must have columns {', '.join(COLUMNS)} (line {lineno})")
-                continue
-            parts = [p.strip() for p in s.split(",")]
+        for lineno, parts in lines:
             try:
                 kind, mode = parts[header.index("kind")], parts[header.index("mode")].lower()
                 amp, dx, dy, dth = (float(parts[header.index(c)]) for c in COLUMNS[2:])
@@ -177,7 +149,7 @@ class PlanarStepMap:
                 cycle[kind] = (amp, vec)
             else:
                 single[(kind, amp)] = vec
-        if header is None or not cycle:
+        if not cycle:
             raise StepMapError(f"{source}: no step rows ({','.join(COLUMNS)})")
         missing = [k for k in STEP_KINDS if k not in cycle]
         amps = sorted({a for _, a in single})
@@ -186,15 +158,7 @@ class PlanarStepMap:
                                + (f" (missing {', '.join(missing)})" if missing else ""))
         if len({a for a, _ in cycle.values()}) != 1:
             raise StepMapError(f"{source}: the cycle rows differ in amplitude")
-        try:
-            freq = float(meta.pop("freq_hz"))
-            settle = int(meta.pop("settle_ticks", 40))
-            average = int(meta.pop("average_ticks", 32))
-            ncyc = int(meta.pop("coarse_cycles", 10))
-        except KeyError:
-            raise StepMapError(f"{source}: metadata lacks '# freq_hz: ...'") from None
-        except ValueError:
-            raise StepMapError(f"{source}: freq_hz, settle_ticks, average_ticks or coarse_cycles is not a number") from None
+        freq, settle, average, ncyc = pop_shape(meta, source, coarse_cycles=10)
         coarse = np.array([cycle[k][1] for k in STEP_KINDS])
         sing = np.array([[single[(k, a)] for a in amps] for k in STEP_KINDS])
         try:
@@ -204,12 +168,7 @@ class PlanarStepMap:
 
     @classmethod
     def read(cls, path: str | Path) -> "PlanarStepMap":
-        p = Path(path)
-        try:
-            text = p.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise StepMapError(f"cannot read planar step table {p}: {exc.strerror or exc}") from None
-        return cls.parse(text, str(p))
+        return cls.parse(*read_text(path, "planar step table"))
 
 
 @dataclass(frozen=True)

@@ -34,19 +34,15 @@ from pathlib import Path
 
 import numpy as np
 
+from idmbench.control.mapfile import StepMapError, header_text, pop_shape, read_text, split_rows, write_atomic
 from idmbench.control.steps import MAX_SHAPER_HALF_TICKS
 from idmbench.model.constants import count_m
 
 HEADER = "idmbench step-size map"
 COLUMNS = ("amp_v", "forward_m", "backward_m")
 SHAPED_COLUMNS = ("shaped_forward_m", "shaped_backward_m")
-RESERVED_META = ("freq_hz", "settle_ticks", "average_ticks")
 MAX_POINTS = 256
 MIN_USEFUL_STEP_M = 10e-9  # a map whose largest steps are smaller than this cannot position anything
-
-
-class StepMapError(ValueError):
-    """A step-size map that cannot be used (the message says why, and where)."""
 
 
 @dataclass(frozen=True)
@@ -116,67 +112,33 @@ class StepMap:
 
     # -- file ---------------------------------------------------------------------------------
     def to_csv(self) -> str:
-        buf = io.StringIO()
-        buf.write(f"# {HEADER}\n")
-        shape = {"shaper_half_ticks": int(self.shaper_half_ticks)} if self.shaper_half_ticks else {}
-        meta = {"freq_hz": f"{self.freq_hz:g}", "settle_ticks": self.settle_ticks, "average_ticks": self.average_ticks,
-                **shape, **{k: v for k, v in self.meta.items() if k not in (*RESERVED_META, "shaper_half_ticks")}}
-        for k, v in meta.items():
-            buf.write(f"# {k}: {str(v).replace(chr(10), ' ')}\n")
         shaped = bool(self.shaper_half_ticks)
-        buf.write(",".join(COLUMNS + (SHAPED_COLUMNS if shaped else ())) + "\n")
+        first = {"freq_hz": f"{self.freq_hz:g}", "settle_ticks": self.settle_ticks, "average_ticks": self.average_ticks,
+                 **({"shaper_half_ticks": int(self.shaper_half_ticks)} if shaped else {})}
+        meta = {k: v for k, v in self.meta.items() if k != "shaper_half_ticks"}
+        buf = io.StringIO(header_text(HEADER, first, meta, COLUMNS + (SHAPED_COLUMNS if shaped else ())))
+        buf.seek(0, io.SEEK_END)
         for i, (a, f, b) in enumerate(zip(self.amp_v, self.forward_m, self.backward_m)):
             more = f",{self.shaped_forward_m[i]:.6e},{self.shaped_backward_m[i]:.6e}" if shaped else ""
             buf.write(f"{a:.6g},{f:.6e},{b:.6e}{more}\n")
         return buf.getvalue()
 
     def write(self, path: str | Path) -> Path:
-        p = Path(path)
-        try:
-            p.parent.mkdir(parents=True, exist_ok=True)
-            tmp = p.with_name(p.name + ".tmp")
-            tmp.write_text(self.to_csv(), encoding="utf-8")
-            tmp.replace(p)
-        except OSError as exc:
-            raise StepMapError(f"cannot write step map {p}: {exc.strerror or exc}") from None
-        return p
+        return write_atomic(path, self.to_csv(), "step map")
 
     @classmethod
     def parse(cls, text: str, source: str = "<string>") -> "StepMap":
-        meta: dict[str, str] = {}
-        header = None
+        meta, header, lines = split_rows(text, COLUMNS, source)
+        cols = COLUMNS + (SHAPED_COLUMNS if all(c in header for c in SHAPED_COLUMNS) else ())
         rows = []
-        for lineno, line in enumerate(text.splitlines(), 1):
-            s = line.strip()
-            if not s:
-                continue
-            if s.startswith("#"):
-                key, sep, value = s[1:].partition(":")
-                if sep and header is None:
-                    meta[key.strip().lower()] = value.strip()
-                continue
-            if header is None:
-                header = [h.strip().lower() for h in s.split(",")]
-                if any(c not in header for c in COLUMNS):
-                    raise StepMapError(f"{source}: header must have columns {', '.join(COLUMNS)} (line {lineno})")
-                cols = COLUMNS + (SHAPED_COLUMNS if all(c in header for c in SHAPED_COLUMNS) else ())
-                continue
-            parts = s.split(",")
+        for lineno, parts in lines:
             try:
                 rows.append([float(parts[header.index(c)]) for c in cols])
             except (ValueError, IndexError):
                 raise StepMapError(f"{source}: line {lineno} is not {len(cols)} numbers") from None
-        if header is None or not rows:
+        if not rows:
             raise StepMapError(f"{source}: no step-size rows (amp_v,forward_m,backward_m)")
-        try:
-            freq = float(meta.pop("freq_hz"))
-            settle = int(meta.pop("settle_ticks", 40))
-            average = int(meta.pop("average_ticks", 32))
-            shaper = int(meta.pop("shaper_half_ticks", 0))
-        except KeyError:
-            raise StepMapError(f"{source}: metadata lacks '# freq_hz: ...'") from None
-        except ValueError:
-            raise StepMapError(f"{source}: freq_hz, settle_ticks, average_ticks or shaper_half_ticks is not a number") from None
+        freq, settle, average, shaper = pop_shape(meta, source, shaper_half_ticks=0)
         arr = np.asarray(rows)
         try:
             shaped = (tuple(arr[:, 3]), tuple(arr[:, 4])) if arr.shape[1] == 5 else ((), ())
@@ -186,12 +148,7 @@ class StepMap:
 
     @classmethod
     def read(cls, path: str | Path) -> "StepMap":
-        p = Path(path)
-        try:
-            text = p.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise StepMapError(f"cannot read step map {p}: {exc.strerror or exc}") from None
-        return cls.parse(text, str(p))
+        return cls.parse(*read_text(path, "step map"))
 
     def tables(self, optics_n: int) -> "StepTables":
         return StepTables.from_map(self, optics_n)
