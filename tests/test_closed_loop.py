@@ -420,5 +420,9 @@ def test_a_cable_near_its_reach_is_a_target_for_shaped_steps_not_for_plain_ones(
 
 
 def test_on_the_nominal_bench_the_plain_steps_stay(step_map):
-    ctl, _, _ = run(DeviceProfile(), config(-60e-6), step_map)
+    """Where the plain steps do what the map says, the move is the one of a plain-only map, bit for bit."""
+    plain = dataclasses.replace(step_map, shaper_half_ticks=0, shaped_forward_m=(), shaped_backward_m=())
+    ctl, words, codes = run(DeviceProfile(), config(-60e-6), step_map)
     assert ctl.state == MoveState.SETTLED and ctl.shaped == {+1: False, -1: False}
+    ctl0, words0, codes0 = run(DeviceProfile(), config(-60e-6), plain)
+    assert np.array_equal(words, words0) and np.array_equal(codes, codes0)

@@ -318,7 +318,8 @@ class CalibrationPlan:
 
 def calibrate_on_model(profile: DeviceProfile, plan: CalibrationPlan, bench=None) -> StepMap:
     """The step map measured on the host model (a fresh bench unless ``bench`` is given): the
-    ringing probe when needed, the plain steps, the shaped steps (each run starts from rest)."""
+    ringing probe when needed, the shaped steps, the plain steps (each run starts from rest; the
+    plain run last, so the bench is left as a plain-only calibration leaves it)."""
     from idmbench.model.bench import BenchModel
 
     bench = bench or BenchModel(profile, "idm")
@@ -330,12 +331,12 @@ def calibrate_on_model(profile: DeviceProfile, plan: CalibrationPlan, bench=None
     if plan.needs_probe:
         probe, edges = plan.probe()
         plan = plan.shaper_from_probe(run(probe), edges, bench.plant.fs_hz)
-    table, readings = plan.table()
-    counts = run(table)
     shaped = None
     if plan.half_ticks():
         s_table, s_readings = plan.table(shaped=True)
         shaped = (run(s_table), s_readings)
+    table, readings = plan.table()
+    counts = run(table)
     return plan.analyse(counts, readings, profile.sensor.optics_n, f"idmbench calibrate steps --model ({profile.source})",
                         shaped)
 
@@ -372,9 +373,9 @@ def part_path(out_csv: Path, part: str) -> Path:
 
 
 def calibrate_on_bench(bench, plan: CalibrationPlan, out_csv: Path | None = None) -> StepMap:
-    """The step map measured on the connected bench: a DA-table run of the plain steps (recorded to
-    ``out_csv``), before it the ringing probe when the plan needs it, after it the run of the shaped
-    steps (recorded to ``part_path(out_csv, "probe")``, ``part_path(out_csv, "shaped")``)."""
+    """The step map measured on the connected bench: the ringing probe when the plan needs it, the
+    run of the shaped steps (recorded to ``part_path(out_csv, "probe")``, ``part_path(out_csv,
+    "shaped")``), the run of the plain steps (recorded to ``out_csv``), as on the model."""
     client = bench.client
     info = client.info or client.hello()
     meta = {"mode": "calibrate_steps", "setup": "idm", "fs_hz": int(info.fs_hz), "optics_n": info.optics_n,
@@ -384,13 +385,13 @@ def calibrate_on_bench(bench, plan: CalibrationPlan, out_csv: Path | None = None
         counts = _table_run(client, info, probe, {**meta, "mode": "ringing_probe"},
                             part_path(out_csv, "probe") if out_csv else None)
         plan = plan.shaper_from_probe(counts, edges, float(info.fs_hz))
-    table, readings = plan.table()
-    counts = _table_run(client, info, table, meta, out_csv)
     shaped = None
     if plan.half_ticks():
         s_table, s_readings = plan.table(shaped=True)
         shaped = (_table_run(client, info, s_table, {**meta, "shaper_half_ticks": plan.half_ticks()},
                              part_path(out_csv, "shaped") if out_csv else None), s_readings)
+    table, readings = plan.table()
+    counts = _table_run(client, info, table, meta, out_csv)
     return plan.analyse(counts, readings, int(info.optics_n), f"idmbench calibrate steps ({info.device_name} "
                                                               f"{info.firmware_version})", shaped)
 
