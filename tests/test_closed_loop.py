@@ -426,3 +426,49 @@ def test_on_the_nominal_bench_the_plain_steps_stay(step_map):
     assert ctl.state == MoveState.SETTLED and ctl.shaped == {+1: False, -1: False}
     ctl0, words0, codes0 = run(DeviceProfile(), config(-60e-6), plain)
     assert np.array_equal(words, words0) and np.array_equal(codes, codes0)
+
+
+def test_the_device_runs_the_shaped_steps_like_the_host_model():
+    """UploadStepMap + SetStepShape, a move on a cable bench where the shaped steps take over: the
+    device session's words and codes equal the host model's, tick for tick."""
+    from firmware_sim.session import DeviceSession
+    from idmbench.protocol import ConfigureMove, Read, SetStepShape, Start, UploadStepMap
+
+    cable = parse_profile("[effects.cable_spring]\nk_n_per_m = 3000.0\n[sensor]\nnoise_m = 2e-9\n", "cable")
+    m = calibrate_on_model(cable, CalibrationPlan(500.0))
+    target = -150e-6
+    ctl, words, codes = run(cable, config(target, dwell_ticks=400, timeout_ticks=40_000), m)
+    assert ctl.state == MoveState.SETTLED and ctl.shaped[-1]
+    s = DeviceSession(cable)
+    s.handle(UploadStepMap(m.freq_hz, m.settle_ticks, m.average_ticks, m.amp_v, m.forward_m, m.backward_m))
+    s.handle(SetStepShape(m.shaper_half_ticks, m.shaped_forward_m, m.shaped_backward_m))
+    ack = s.handle(ConfigureMove(target_counts=target / ONE, tol_counts=1.0, dwell_ticks=400, timeout_ticks=40_000,
+                                 hold_ticks=0, max_amp_v=100.0, freq_hz=500.0))
+    assert ack.__class__.__name__ == "Ack" and s.handle(Start()).__class__.__name__ == "Ack"
+    got_w, got_c = [], []
+    while s.running or len(got_w) < len(words):
+        s.advance(4000)
+        data = s.handle(Read(len(got_w), 1600))
+        got_w += list(data.words)
+        got_c += list(data.codes)
+        if not s.running and not data.words:
+            break
+    assert np.array_equal(np.asarray(got_w, np.uint32), words) and np.array_equal(np.frombuffer(bytes(got_c), np.uint8), codes)
+
+
+def test_calibrate_steps_options_for_the_step_kinds(tmp_path, step_map):
+    from click.testing import CliRunner
+
+    from idmbench.cli.main import cli
+
+    out = tmp_path / "given.csv"
+    r = CliRunner().invoke(cli, ["calibrate", "steps", "--model", "--out", str(out), "--shaper-half-ticks", "4", "--json"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.output)["shaper_half_ticks"] == 4 and json.loads(r.output)["ringing_hz"] is None
+    given = StepMap.read(out)  # the spacing given instead of probed: the same steps as the probe's choice
+    assert np.allclose(given.shaped_forward_m, step_map.shaped_forward_m, rtol=1e-5, atol=1e-14)
+    r = CliRunner().invoke(cli, ["calibrate", "steps", "--model", "--out", str(tmp_path / "p.csv"), "--steps", "plain"])
+    assert r.exit_code == 0 and StepMap.read(tmp_path / "p.csv").shaper_half_ticks == 0
+    r = CliRunner().invoke(cli, ["calibrate", "steps", "--model", "--out", str(tmp_path / "x.csv"), "--shaper-half-ticks", "0"])
+    assert r.exit_code != 0 and "shaper half-period 0 ticks outside 1..64" in str(r.exception)
+    assert not (tmp_path / "x.csv").exists()
