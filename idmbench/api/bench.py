@@ -352,7 +352,9 @@ class Bench:
 def calibration_json(m, out: Path) -> dict:
     """``idmbench calibrate steps --json`` of a step map written to ``out``."""
     return {"out": str(out), "freq_hz": m.freq_hz, "points": len(m.amp_v), "largest_forward_m": max(m.forward_m),
-            "largest_backward_m": min(m.backward_m), "source": m.meta.get("source", "")}
+            "largest_backward_m": min(m.backward_m), "source": m.meta.get("source", ""),
+            "shaper_half_ticks": m.shaper_half_ticks,
+            "ringing_hz": float(m.meta["ringing_hz"]) if "ringing_hz" in m.meta else None}
 
 
 def goto_json(results: list) -> dict:

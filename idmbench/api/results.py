@@ -247,7 +247,9 @@ class PlanarGotoResult(Result):
 
 class CalibrationResult(Result):
     """``idmbench calibrate steps --json``'s fields: ``out`` (the map CSV), ``freq_hz``, ``points``,
-    ``largest_forward_m``, ``largest_backward_m``, ``source``; ``raw`` is the StepMap."""
+    ``largest_forward_m``, ``largest_backward_m``, ``source``, ``shaper_half_ticks`` (the shaped
+    steps' ZVD spacing, 0: plain steps only), ``ringing_hz`` (what the probe saw, or None);
+    ``raw`` is the StepMap."""
 
     def summary(self) -> str:
         d = self._data

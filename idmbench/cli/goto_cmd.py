@@ -257,11 +257,10 @@ def steps(out_file, freq_hz, record_file, stage, step_kind, shaper_half_ticks, u
 
         with open_bench(port=port, device_file=device_file, **link) as bench:
             m = calibrate_on_bench(bench, plan, Path(record_file) if record_file else None)
-    m.write(out)
-    fwd, bwd = max(m.forward_m), min(m.backward_m)
-    obj = {"out": str(out), "freq_hz": m.freq_hz, "points": len(m.amp_v), "largest_forward_m": fwd,
-           "largest_backward_m": bwd, "source": m.meta.get("source", ""), "shaper_half_ticks": m.shaper_half_ticks,
-           "ringing_hz": float(m.meta["ringing_hz"]) if "ringing_hz" in m.meta else None}
+    from idmbench.api.bench import calibration_json
+
+    obj = calibration_json(m, m.write(out))
+    fwd, bwd = obj["largest_forward_m"], obj["largest_backward_m"]
     if as_json:
         output.print_json(obj)
         return
