@@ -337,7 +337,7 @@ class MoveController(SegmentedMove):
             return
         d = 1 if predicted > 0 else -1
         moved = (x - before) * d
-        if not shaped and self.tables.has_shaped and raw >= MIN_PREDICTED_COUNTS:
+        if not shaped and self.tables.has_shaped and self.cfg.shaper_half_ticks and raw >= MIN_PREDICTED_COUNTS:
             # how well the plain steps do what the map says: a step short by half or twice as long
             # both count 0.5 (a force against the motion shortens them, one with it makes them slide on)
             r = moved / raw
