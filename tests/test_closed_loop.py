@@ -6,6 +6,7 @@ the emulator (pty) and checks that the host model gives exactly the emulator's r
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -40,6 +41,7 @@ def config(target_m, **kw) -> MoveConfig:
 
 
 def run(profile, cfg, step_map, step=None, invalid_from=None):
+    cfg = dataclasses.replace(cfg, shaper_half_ticks=step_map.shaper_half_ticks)  # the map's steps, as move_config
     bench = BenchModel(profile, "idm")
     ctl = MoveController(cfg, step_map.tables(profile.sensor.optics_n))
     words, codes = MoveLoop(ctl, step or bench.step, invalid_from).advance(10**7)
@@ -172,7 +174,7 @@ def test_holding_corrects_a_disturbance_after_settling(step_map):
     assert states[-3:] == ["settled", "holding", "settled"] and ctl.finished
     t_hold = [t for s, t in ctl.transitions if s == "holding"][0]
     assert bump_at < t_hold < bump_at + 200 and abs(ctl.last_error) <= 1.0
-    assert ctl.max_hold_error > 7  # it saw the knock
+    assert ctl.max_hold_error > 4  # it saw the knock (the first reading after it straddles it: half of it)
 
 
 # ---------------------------------------------------------------------------------- host: refusals
@@ -307,3 +309,166 @@ def test_calibrate_steps_on_the_model_writes_the_map(tmp_path, step_map):
     m = StepMap.read(out)
     assert m.meta["source"].startswith("idmbench calibrate steps --model")
     assert np.allclose(m.forward_m, step_map.forward_m, rtol=1e-5, atol=1e-14)  # the same bench, the same map
+
+
+# -- shaped steps: the study of the cable's reach (docs/closed-loop.md "Shaped steps") ---------------
+
+def test_zvd_shaper_and_shaped_steps_stay_within_the_da_range():
+    from idmbench.control.steps import shaped_step, zvd_shaper
+
+    taps = zvd_shaper(4)
+    assert taps.sum() == pytest.approx(1.0) and list(np.flatnonzero(taps)) == [0, 4, 8]
+    with pytest.raises(ValueError):
+        zvd_shaper(0)
+    for d in (1, -1):
+        for code in (255, 100, 3):
+            s = shaped_step(code, 40, d, 4)
+            assert s[0] == 0 and s[-1] == 0 and 0.75 * code - 1 <= s.max() <= code  # rests at 0 V, never above the amplitude
+    fwd = shaped_step(255, 40, 1, 4).astype(int)
+    fall = np.diff(fwd)[np.diff(fwd) < -20]
+    assert len(fall) == 3  # the fast edge is split in three parts (ZVD), not one jump
+
+
+def test_estimate_ringing_recovers_a_damped_oscillation_and_refuses_none():
+    from idmbench.control.calibrate import estimate_ringing, shaper_half_ticks
+
+    t = np.arange(60) / 20000.0
+    f, zeta = 2500.0, 0.15
+    wd = 2 * np.pi * f * math.sqrt(1 - zeta**2)
+    x = 300 + 200 * np.exp(-zeta * 2 * np.pi * f * t) * np.cos(wd * t) + np.random.default_rng(0).normal(0, 0.4, 60)
+    fe, ze = estimate_ringing(np.concatenate([np.zeros(5), x]), 5, window_ticks=40)
+    assert fe == pytest.approx(f * math.sqrt(1 - zeta**2), rel=0.05)
+    assert ze == pytest.approx(zeta, abs=0.04)
+    assert shaper_half_ticks(fe) == 4
+    with pytest.raises(ValueError, match="no ringing"):
+        estimate_ringing(np.full(50, 7.0), 0)
+
+
+def test_shaped_steps_reach_further_against_a_cable():
+    """At 200 um out on a 3000 N/m cable (0.6 N against 0.88 N of friction) a plain forward step
+    barely gains and a plain backward one goes the wrong way; the shaped steps, with the shaper's
+    half-period from the ringing the laser shows, still move the slider by about a micrometre."""
+    from idmbench.control.calibrate import estimate_ringing, shaper_half_ticks
+    from idmbench.control.steps import shaped_step
+
+    seen = BenchModel(parse_profile("[sensor]\nnoise_m = 2e-9\n", "t"), "idm")
+    plain = single_step(255, 40, 1, 40)
+    counts = seen.step(np.concatenate([plain, np.zeros(40, np.uint8)]))
+    h = shaper_half_ticks(estimate_ringing(counts, int(np.argmax(np.diff(plain.astype(int)) < -50)))[0])
+    assert h == 4
+
+    def gain(codes, offset_m):
+        prof = parse_profile(f"[effects.cable_spring]\nk_n_per_m = 3000.0\nx0_m = {-offset_m!r}\n", "cable")
+        x = BenchModel(prof, "idm", substeps=4).plant.run(np.concatenate([codes, np.zeros(80, np.uint8)]) * (100 / 255))
+        return float(x[-1])
+
+    assert gain(single_step(255, 40, 1, 40), 200e-6) < 0.1e-6
+    assert gain(shaped_step(255, 40, 1, h), 200e-6) > 0.8e-6
+    assert gain(single_step(255, 40, -1, 40), -200e-6) > 0  # the wrong way
+    assert gain(shaped_step(255, 40, -1, h), -200e-6) < -0.5e-6
+
+
+def test_shaped_map_file_and_device_message_keep_older_maps_plain(tmp_path, step_map):
+    from firmware_sim.session import DeviceSession
+    from idmbench.protocol import ErrorCode, Nak, SetStepShape, UploadStepMap
+
+    assert step_map.shaper_half_ticks == 4 and float(step_map.meta["ringing_hz"]) == pytest.approx(2500, rel=0.1)
+    text = step_map.to_csv()
+    assert "# shaper_half_ticks: 4\n" in text and "amp_v,forward_m,backward_m,shaped_forward_m,shaped_backward_m\n" in text
+    back = StepMap.parse(text)
+    assert back.shaper_half_ticks == 4 and np.allclose(back.shaped_backward_m, step_map.shaped_backward_m, rtol=1e-5)
+    assert back.tables(128).has_shaped and np.array_equal(back.tables(128).forward, StepMap.parse(text).tables(128).forward)
+    # a map file from before shaped steps (three columns, no key): plain steps only, the same plain table
+    old = "\n".join(",".join(line.split(",")[:3]) for line in text.splitlines() if "shaper_half_ticks" not in line)
+    plain = StepMap.parse(old)
+    assert plain.shaper_half_ticks == 0 and not plain.tables(128).has_shaped
+    assert np.array_equal(plain.tables(128).backward, back.tables(128).backward)
+    with pytest.raises(StepMapError, match="shaper_half_ticks"):
+        StepMap.parse(text.replace("shaper_half_ticks: 4", "shaper_half_ticks: 65"))
+    with pytest.raises(StepMapError, match="without shaper_half_ticks"):
+        StepMap.parse(text.replace("# shaper_half_ticks: 4\n", ""))
+
+    s = DeviceSession(DeviceProfile())
+    m = step_map
+    shape = SetStepShape(4, m.shaped_forward_m, m.shaped_backward_m)
+    assert isinstance(s.handle(shape), Nak)  # no map yet
+    s.handle(UploadStepMap(m.freq_hz, m.settle_ticks, m.average_ticks, m.amp_v, m.forward_m, m.backward_m))
+    assert s.step_map.shaper_half_ticks == 0  # UploadStepMap alone: plain steps only
+    for bad in (SetStepShape(65, m.shaped_forward_m, m.shaped_backward_m), SetStepShape(4, m.shaped_forward_m[:-1],
+                                                                                        m.shaped_backward_m)):
+        nak = s.handle(bad)
+        assert isinstance(nak, Nak) and nak.error == ErrorCode.BAD_PARAMETER
+    assert s.handle(shape).__class__.__name__ == "Ack" and s.step_map == m  # the device has the host's map
+    s.handle(UploadStepMap(m.freq_hz, m.settle_ticks, m.average_ticks, m.amp_v, m.forward_m, m.backward_m))
+    assert s.step_map.shaper_half_ticks == 0
+
+
+def test_a_cable_near_its_reach_is_a_target_for_shaped_steps_not_for_plain_ones():
+    """-190 um on a 3000 N/m cable is beyond the reach of plain steps (about -110 um): the move with
+    a plain map ends in NO_MOTION; with both kinds (the shaper from the probe) the controller turns
+    to the shaped steps where the plain ones fall short, and settles."""
+    cable = parse_profile("[effects.cable_spring]\nk_n_per_m = 3000.0\n[sensor]\nnoise_m = 2e-9\n", "cable")
+    for kind, want in (("both", MoveState.SETTLED), ("plain", MoveState.FAILED)):
+        m = calibrate_on_model(cable, CalibrationPlan(500.0, steps=kind))
+        assert m.shaper_half_ticks == (4 if kind == "both" else 0)
+        ctl, _, _ = run(cable, config(-190e-6, timeout_ticks=40_000), m)
+        assert ctl.state == want, (kind, ctl.transitions)
+        if kind == "both":
+            assert abs(ctl.last_error) <= 1.0 and ctl.shaped[-1]  # against the cable: shaped steps
+        else:
+            assert ctl.reason == FailReason.NO_MOTION
+
+
+def test_on_the_nominal_bench_the_plain_steps_stay(step_map):
+    """Where the plain steps do what the map says, the move is the one of a plain-only map, bit for bit."""
+    plain = dataclasses.replace(step_map, shaper_half_ticks=0, shaped_forward_m=(), shaped_backward_m=())
+    ctl, words, codes = run(DeviceProfile(), config(-60e-6), step_map)
+    assert ctl.state == MoveState.SETTLED and ctl.shaped == {+1: False, -1: False}
+    ctl0, words0, codes0 = run(DeviceProfile(), config(-60e-6), plain)
+    assert np.array_equal(words, words0) and np.array_equal(codes, codes0)
+
+
+def test_the_device_runs_the_shaped_steps_like_the_host_model():
+    """UploadStepMap + SetStepShape, a move on a cable bench where the shaped steps take over: the
+    device session's words and codes equal the host model's, tick for tick."""
+    from firmware_sim.session import DeviceSession
+    from idmbench.protocol import ConfigureMove, Read, SetStepShape, Start, UploadStepMap
+
+    cable = parse_profile("[effects.cable_spring]\nk_n_per_m = 3000.0\n[sensor]\nnoise_m = 2e-9\n", "cable")
+    m = calibrate_on_model(cable, CalibrationPlan(500.0))
+    target = -150e-6
+    ctl, words, codes = run(cable, config(target, dwell_ticks=400, timeout_ticks=40_000), m)
+    assert ctl.state == MoveState.SETTLED and ctl.shaped[-1]
+    s = DeviceSession(cable)
+    s.handle(UploadStepMap(m.freq_hz, m.settle_ticks, m.average_ticks, m.amp_v, m.forward_m, m.backward_m))
+    s.handle(SetStepShape(m.shaper_half_ticks, m.shaped_forward_m, m.shaped_backward_m))
+    ack = s.handle(ConfigureMove(target_counts=target / ONE, tol_counts=1.0, dwell_ticks=400, timeout_ticks=40_000,
+                                 hold_ticks=0, max_amp_v=100.0, freq_hz=500.0))
+    assert ack.__class__.__name__ == "Ack" and s.handle(Start()).__class__.__name__ == "Ack"
+    got_w, got_c = [], []
+    while s.running or len(got_w) < len(words):
+        s.advance(4000)
+        data = s.handle(Read(len(got_w), 1600))
+        got_w += list(data.words)
+        got_c += list(data.codes)
+        if not s.running and not data.words:
+            break
+    assert np.array_equal(np.asarray(got_w, np.uint32), words) and np.array_equal(np.frombuffer(bytes(got_c), np.uint8), codes)
+
+
+def test_calibrate_steps_options_for_the_step_kinds(tmp_path, step_map):
+    from click.testing import CliRunner
+
+    from idmbench.cli.main import cli
+
+    out = tmp_path / "given.csv"
+    r = CliRunner().invoke(cli, ["calibrate", "steps", "--model", "--out", str(out), "--shaper-half-ticks", "4", "--json"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(r.output)["shaper_half_ticks"] == 4 and json.loads(r.output)["ringing_hz"] is None
+    given = StepMap.read(out)  # the spacing given instead of probed: the same steps as the probe's choice
+    assert np.allclose(given.shaped_forward_m, step_map.shaped_forward_m, rtol=1e-5, atol=1e-14)
+    r = CliRunner().invoke(cli, ["calibrate", "steps", "--model", "--out", str(tmp_path / "p.csv"), "--steps", "plain"])
+    assert r.exit_code == 0 and StepMap.read(tmp_path / "p.csv").shaper_half_ticks == 0
+    r = CliRunner().invoke(cli, ["calibrate", "steps", "--model", "--out", str(tmp_path / "x.csv"), "--shaper-half-ticks", "0"])
+    assert r.exit_code != 0 and "shaper half-period 0 ticks outside 1..64" in str(r.exception)
+    assert not (tmp_path / "x.csv").exists()

@@ -69,6 +69,7 @@ __all__ = [
     "MoveState",
     "MoveFail",
     "UploadStepMap",
+    "SetStepShape",
     "ConfigureMove",
     "GetMoveStatus",
     "MoveStatus",
@@ -476,6 +477,21 @@ class UploadStepMap(RequestMessage):
 
     def __post_init__(self) -> None:
         for name in ("amp_v", "forward_m", "backward_m"):
+            object.__setattr__(self, name, _as_tuple(getattr(self, name)))
+
+
+@dataclass(frozen=True)
+class SetStepShape(RequestMessage):
+    """The shaped steps of the uploaded step map: their ZVD spacing (half the ringing period,
+    ticks) and their signed sizes (m) at the map's amplitudes. UploadStepMap clears them, so a map
+    has plain steps only unless this follows it. Reply: Ack or Nak (docs/closed-loop.md "Shaped steps")."""
+
+    shaper_half_ticks: int
+    forward_m: tuple[float, ...]
+    backward_m: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        for name in ("forward_m", "backward_m"):
             object.__setattr__(self, name, _as_tuple(getattr(self, name)))
 
 
@@ -964,6 +980,16 @@ MESSAGE_SPECS: tuple[MessageSpec, ...] = (
         reply=Ack,
     ),
     MessageSpec(0x12, GetMoveStatus, (), reply=MoveStatus),
+    MessageSpec(
+        0x16,
+        SetStepShape,
+        (
+            _f("shaper_half_ticks", U16),
+            _f("forward_m", _F64Array(MAX_STEP_MAP_POINTS)),
+            _f("backward_m", _F64Array(MAX_STEP_MAP_POINTS)),
+        ),
+        reply=Ack,
+    ),
     MessageSpec(
         0x90,
         MoveStatus,
