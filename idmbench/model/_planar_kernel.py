@@ -318,9 +318,18 @@ def _taylor(sparse, c, z, terms, nterms, evo, nevo):
     for n in range(1, nterms + 1):
         for k in range(NZ):
             terms[n, k] = 0.0
+        # The nonzeros are listed row by row: accumulate each row in a register (a sum
+        # through terms[n, r] in memory chains every addition through a store and a load).
+        r = int(sparse[c, 1, 0]) if nnz > 0 else 0
+        acc = 0.0
         for e in range(1, nnz + 1):
-            r = int(sparse[c, e, 0])
-            terms[n, r] += sparse[c, e, 2] * terms[n - 1, int(sparse[c, e, 1])]
+            re = int(sparse[c, e, 0])
+            if re != r:
+                terms[n, r] = acc
+                r, acc = re, 0.0
+            acc += sparse[c, e, 2] * terms[n - 1, int(sparse[c, e, 1])]
+        if nnz > 0:
+            terms[n, r] = acc
         inv = _INV[n]
         for a in range(nevo[c]):
             terms[n, evo[c, a]] *= inv
@@ -337,10 +346,13 @@ def _state_at(terms, nterms, s, z, c, evo, nevo):
 
 
 @_jit_inline
-def _functional_coefs(base, terms, nterms, coefs):
-    """coefs[e, n]: Taylor coefficients of the functionals (G x, G y, Q, vx, vy, omega)."""
+def _functional_coefs(base, terms, nterms, coefs, need_g, need_q):
+    """coefs[e, n]: Taylor coefficients of the functionals (G x, G y, Q, vx, vy, omega); the
+    force rows only where an active event uses them (need_g: G x, G y; need_q: Q)."""
     for n in range(nterms + 1):
         for e in range(3):
+            if (e < 2 and not need_g) or (e == 2 and not need_q):
+                continue
             s = 0.0
             for k in range(NZ):
                 s += base[e, k] * terms[n, k]
@@ -441,7 +453,10 @@ def _resolve_cell(z, length, amat, base, istate, fstate, fpar, nterms, terms, co
         if rem <= tol or nsw >= MAX_SWITCHES_PER_TICK:
             _state_at(terms, nterms, rem, z, c, evo, nevo)
             return nsw
-        _functional_coefs(base, terms, nterms, coefs)
+        tm0, rm0 = istate[S_TMODE], istate[S_RMODE]
+        lim0 = fpar[P_LAW] == LAW_LIMIT
+        _functional_coefs(base, terms, nterms, coefs, tm0 == 0,
+                          (lim0 and tm0 == 0) or (not lim0 and rm0 == 0))
         nk = _active_kinds(istate, fpar, kinds)
         best_s = 2.0 * rem
         best_k = -1
