@@ -9,7 +9,10 @@ figure by the bench's 20,000 ticks/s.
 The independent reference (tests/planar_reference.py, RK4 2.5 us with located events) is
 timed in the same run on the first --ref-ticks ticks of each case, for the ratio. First-call
 time: a fresh interpreter with an empty numba cache (compile) and with the cache (load).
-Markdown table, then one JSON line.
+Where the time goes: the switches per tick by kind (translation / rotation: stick, breakaway,
+reversal) and the CPU time per switch, (us per tick - us per tick of a plate at rest) / switches
+per tick; the plate at rest (0 V on all channels) is timed as its own row.
+Markdown tables, then one JSON line.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ import sys
 import tempfile
 import time
 
+import numpy as np
 from _planar_cases import ROOT, cases
 
 sys.path.insert(0, str(ROOT / "tests"))
@@ -66,7 +70,11 @@ def main() -> None:
     build_warm, run_warm = first_call_s(None)
 
     rows = []
-    for name, (params, drive) in cases(args.cycles).items():
+    all_cases = cases(args.cycles)
+    p0 = next(iter(all_cases.values()))[0]
+    n0 = len(next(iter(all_cases.values()))[1])
+    all_cases["plate at rest (0 V)"] = (p0, np.zeros((n0, 3)))
+    for name, (params, drive) in all_cases.items():
         plant = PlanarPlant(params)
         plant.run(drive[:8])
         wall, cpu = [], []
@@ -83,7 +91,8 @@ def main() -> None:
         ref.run(drive[:args.ref_ticks])
         ref_tps = args.ref_ticks / (time.process_time() - c0)
         w = plant.work_counts
-        rows.append({"case": name, "ticks": len(drive), "ticks_per_s_wall": tps_wall,
+        ev = {k: v / len(drive) for k, v in plant.event_counts.items()}
+        rows.append({"events_per_tick": ev, "case": name, "ticks": len(drive), "ticks_per_s_wall": tps_wall,
                      "ticks_per_s_cpu": tps, "x_real_time": tps / FS_HZ, "us_per_tick": 1e6 / tps,
                      "switches_per_tick": plant.switch_count / len(drive),
                      "fine_intervals_per_tick": w["fine_intervals"] / len(drive),
@@ -100,12 +109,28 @@ def main() -> None:
               f"{r['x_real_time']:.1f} | {r['us_per_tick']:.2f} | {r['switches_per_tick']:.2f} | "
               f"{r['fine_intervals_per_tick']:.2f} | {r['cells_per_tick']:.2f} | "
               f"{r['reference_ticks_per_s_cpu']:,.1f} | {r['ratio_to_reference']:,.0f} |")
+    rest = rows[-1]["us_per_tick"]
+    print("\nswitches per tick by kind (t: translation, r: rotation; limit surface: joint "
+          "switches counted as translation) and CPU time per switch\n")
+    print("| case | t stick | t breakaway | t reversal | r stick | r breakaway | r reversal "
+          "| turns | us per switch (CPU) |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for r in rows[:-1]:
+        e = r["events_per_tick"]
+        r["us_per_switch"] = ((r["us_per_tick"] - rest) / r["switches_per_tick"]
+                              if r["switches_per_tick"] > 0 else float("nan"))
+        print(f"| {r['case']} | {e['translation_stick']:.3f} | {e['translation_breakaway']:.3f} | "
+              f"{e['translation_reversal']:.3f} | {e['rotation_stick']:.3f} | "
+              f"{e['rotation_breakaway']:.3f} | {e['rotation_reversal']:.3f} | {e['turns']:.3f} | "
+              f"{r['us_per_switch']:.2f} |")
+    load = os.getloadavg()
+    print(f"\nload average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} cores")
     print(f"\nfirst call, fresh interpreter: empty numba cache {build_cold + run_cold:.1f} s "
           f"(import+build {build_cold:.1f} s, compile+run {run_cold:.1f} s); "
           f"from cache {build_warm + run_warm:.2f} s")
     print(json.dumps({"benchmark": "planar_plant_speed", "rows": rows,
                       "compile_s": run_cold, "cold_total_s": build_cold + run_cold,
-                      "cache_total_s": build_warm + run_warm}))
+                      "cache_total_s": build_warm + run_warm, "load_average": load}))
 
 
 if __name__ == "__main__":
