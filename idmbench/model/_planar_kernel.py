@@ -116,7 +116,7 @@ def _prop(phis, c, j, z, tmp, evo, nevo):
         z[r] = tmp[r]
 
 
-@_jit_inline
+@_jit
 def _prop_to(phis, c, j, z, out, evo, nevo):
     """out <- Phi_c(j) z (all rows: held rows copied)."""
     for k in range(NZ):
@@ -179,14 +179,14 @@ def _event_rows(rows, c, q, z, istate, fstate, fpar):
     return _any_event(gx, gy, qq, vx, vy, w, istate, fstate, fpar)
 
 
-@_jit_inline
+@_jit
 def _event_state(base, z, istate, fstate, fpar):
     return _any_event(_bdot(base, EGX, z), _bdot(base, EGY, z), _bdot(base, EQ, z),
                       z[IVX], z[IVY], z[IW], istate, fstate, fpar)
 
 
 # ------------------------------------------------------------------------------ mode changes
-@_jit_inline
+@_jit
 def _set_slots(z, istate, fstate, fpar):
     fs = fpar[P_FS]
     ex, ey, mx = fstate[F_EXB], fstate[F_EYB], fpar[P_MEXT]
@@ -306,7 +306,7 @@ def _switch(kind, z, base, istate, fstate, fpar, counters):
 
 
 # ------------------------------------------------------------------------------ in-cell solution
-@_jit_inline
+@_jit
 def _taylor(sparse, c, z, terms, nterms, evo, nevo):
     """terms[n] = n-th Taylor coefficient of z(s) about s = 0 in class c (held rows: constant).
 
@@ -335,7 +335,7 @@ def _taylor(sparse, c, z, terms, nterms, evo, nevo):
             terms[n, evo[c, a]] *= inv
 
 
-@_jit_inline
+@_jit
 def _state_at(terms, nterms, s, z, c, evo, nevo):
     for a in range(nevo[c]):
         r = evo[c, a]
@@ -345,7 +345,7 @@ def _state_at(terms, nterms, s, z, c, evo, nevo):
         z[r] = acc
 
 
-@_jit_inline
+@_jit
 def _functional_coefs(base, terms, nterms, coefs, need_g, need_q):
     """coefs[e, n]: Taylor coefficients of the functionals (G x, G y, Q, vx, vy, omega); the
     force rows only where an active event uses them (need_g: G x, G y; need_q: Q)."""
@@ -372,7 +372,7 @@ def _horner(coefs, e, nterms, s):
     return p, dp
 
 
-@_jit_inline
+@_jit
 def _kind_val(kind, coefs, nterms, s, sg, istate, fstate, fpar):
     """Event function of `kind` and its derivative at s (sg: sign for K_RBREAK)."""
     fs, ms = fpar[P_FS], fpar[P_MS]
@@ -430,7 +430,7 @@ def _find_root(kind, coefs, nterms, length, sg, tol, istate, fstate, fpar):
     return hi
 
 
-@_jit_inline
+@_jit
 def _active_kinds(istate, fpar, kinds):
     if fpar[P_LAW] == LAW_LIMIT:
         kinds[0] = K_LBREAK if istate[S_TMODE] == 0 else K_LSTOP
@@ -483,7 +483,7 @@ def _resolve_cell(z, length, amat, base, istate, fstate, fpar, nterms, terms, co
         nsw += _switch(best_k, z, base, istate, fstate, fpar, counters)
 
 
-@_jit_inline
+@_jit
 def _slide_dir_from_velocity(z, fstate, fpar):
     lim = fpar[P_LAW] == LAW_LIMIT
     n0, n1 = z[IVX], z[IVY]
