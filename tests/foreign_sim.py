@@ -51,6 +51,11 @@ Effects (``ForeignBench.effects = {name: {param: value}}``; all optional, see EF
 ``amp_2nd_order``     f_hz, zeta: amplifier second-order low-pass instead of first order
 ``guide_waviness``    a, lambda_m, phase_rad: mu(x) = mu (1 + a sin(2 pi x / lambda + phase))
 ``mass_change``       extra_kg: payload on the slider (inertia and normal force (M + extra + m) g)
+``floor_vibration``   accel_m_s2, freq_hz, phase_rad, random_phase: the floor (guide and laser) accelerates
+                      a(t) = accel sin(2 pi f t + phase); in the guide's frame both masses feel -mass a(t).
+                      random_phase 1: each recording starts at its own phase (seeded by its drive)
+``detent``            F_N, lambda_m, phase_rad: a force periodic along the guide on the slider,
+                      -F sin(2 pi x / lambda + phase) (a magnetic detent or cogging)
 
 Nuisances are the bench's own fields (k, c, mu, d, M, m, amp_hz). Effects compose (gains multiply).
 The default magnitudes in EFFECTS are the recommended "concealed" ones.
@@ -89,6 +94,8 @@ EFFECTS: dict[str, dict[str, float]] = {
     "amp_2nd_order": {"f_hz": 3000.0, "zeta": 0.7},
     "guide_waviness": {"a": 0.1, "lambda_m": 10e-6, "phase_rad": 0.0},
     "mass_change": {"extra_kg": 0.05},
+    "floor_vibration": {"accel_m_s2": 0.3, "freq_hz": 120.0, "phase_rad": 0.0, "random_phase": 1.0},
+    "detent": {"F_N": 0.05, "lambda_m": 8e-6, "phase_rad": 0.0},
 }
 
 # the characterize plan: (name, setup, wave, amp_v, freq_hz, duty, cycles, hold_s)
@@ -191,7 +198,7 @@ def minor_loop_codes(fs_hz: int = FS_HZ) -> np.ndarray:
 
 (P_K, P_C, P_D, P_M, P_MC, P_TAU, P_AMP2, P_W, P_ZETA, P_SLEW, P_BW, P_BWA, P_BWB, P_BWG, P_A2,
  P_MSF, P_MSB, P_MKF, P_MKB, P_VS, P_B, P_FGS, P_FGC, P_N, P_CF0, P_CL, P_CX0, P_CHF, P_CHK,
- P_WA, P_WL, P_WP, P_NP) = range(33)
+ P_WA, P_WL, P_WP, P_VA, P_VW, P_VP, P_DA, P_DL, P_DP, P_NP) = range(39)
 
 
 def effect_params(bench: ForeignBench) -> dict[str, dict[str, float]]:
@@ -261,6 +268,12 @@ def _param_vector(bench: ForeignBench, setup: str) -> np.ndarray:
     if "guide_waviness" in e:
         w = e["guide_waviness"]
         p[P_WA], p[P_WL], p[P_WP] = w["a"], w["lambda_m"], w["phase_rad"]
+    if "floor_vibration" in e:
+        fv = e["floor_vibration"]
+        p[P_VA], p[P_VW], p[P_VP] = fv["accel_m_s2"], 2 * math.pi * fv["freq_hz"], fv["phase_rad"]
+    if "detent" in e:
+        dt_ = e["detent"]
+        p[P_DA], p[P_DL], p[P_DP] = dt_["F_N"], dt_["lambda_m"], dt_["phase_rad"]
     return p
 
 
@@ -338,6 +351,8 @@ def _other_force(y, p):
     f = -p[P_FGS] - y[7]
     if p[P_CF0] != 0.0:
         f -= p[P_CF0] * math.tanh((y[0] - p[P_CX0]) / p[P_CL])
+    if p[P_DA] != 0.0:
+        f -= p[P_DA] * math.sin(2.0 * math.pi * y[0] / p[P_DL] + p[P_DP])
     return f
 
 
@@ -537,6 +552,7 @@ def _simulate(volts, creep, p, nsub, tick, y0, clamped):
     h = tick / nsub
     mode = 0
     events = 0
+    fgs, fgc = p[P_FGS], p[P_FGC]
     for i in range(n):
         x1[i] = y[0]
         x2[i] = y[2]
@@ -547,6 +563,12 @@ def _simulate(volts, creep, p, nsub, tick, y0, clamped):
             # the drive rate (hence the damper force) jumps at a tick boundary: re-decide at once
             mode = _decide(y, 0.0, u, c0, cs, p)
         for k in range(nsub):
+            if p[P_VA] != 0.0:
+                # the floor's acceleration acts on both masses like gravity along the guide; held
+                # over each 0.5 us sub-step at its mid-point value
+                a = p[P_VA] * math.sin(p[P_VW] * (i * tick + (k + 0.5) * h) + p[P_VP])
+                p[P_FGS] = fgs + p[P_M] * a
+                p[P_FGC] = fgc + p[P_MC] * a
             mode, ev = _advance(y, mode, h, k * h, u, c0, cs, p, clamped, ynew, ytry, w)
             events += ev
     return x1, x2, events
@@ -568,6 +590,8 @@ def simulate(bench: ForeignBench, setup: str, codes: np.ndarray, dt: float | Non
     tick = 1.0 / FS_HZ
     nsub = max(1, int(round(tick / (dt or bench.dt))))
     p = _param_vector(bench, setup)
+    if p[P_VA] != 0.0 and effect_params(bench)["floor_vibration"]["random_phase"]:
+        p[P_VP] += 2 * math.pi * (zlib.crc32(b"vib" + setup.encode() + codes.tobytes()) % 10007) / 10007
     creep = _creep_table(bench, codes)
     y0 = np.zeros(8)
     y0[2] = -p[P_FGC] / p[P_K]  # counter-mass at rest on its spring (tilt)

@@ -174,6 +174,27 @@ def test_guide_waviness_modulates_the_step_with_position():
     assert spread(ForeignBench(effects={"guide_waviness": {"a": 0.1, "lambda_m": 10e-6}})) > 5e-9
 
 
+def test_detent_modulates_the_step_alike_both_ways_and_floor_vibration_shakes_the_rest():
+    codes = drive_codes("sawtooth", 100, 600, 0.95, 60, 0.0)
+
+    def spread(b, c=codes, duty_cycles=60):
+        s = cycle_steps(simulate(b, "idm", c)["x"], 600, duty_cycles)[3:57]
+        return np.std(s.reshape(-1, 3).mean(axis=1))
+
+    assert spread(ForeignBench(effects={"detent": {"F_N": 0.05, "lambda_m": 8e-6}})) > 5e-9
+    # the floor shakes the counter-mass on the rig too (it is on the same floor); a held piezo
+    # at rest stays at rest without it
+    hold = np.zeros(2000, np.uint8)
+    assert np.all(simulate(ForeignBench(), "piezo", hold)["x"] == 0.0)
+    xv = simulate(ForeignBench(effects={"floor_vibration": {"accel_m_s2": 1.0, "freq_hz": 100.0}}), "piezo", hold)["x"]
+    assert 4e-10 < np.ptp(xv[400:]) < 2e-8  # m a / k = 5 nN/N... a 0.05 kg mass on a 1e7 N/m spring: ~1e-8 m pp
+    # each recording its own phase (random_phase), the same one for the same drive
+    fv = {"floor_vibration": {"accel_m_s2": 1.0, "freq_hz": 100.0}}
+    a = simulate(ForeignBench(effects=fv), "piezo", hold)["x"]
+    b = simulate(ForeignBench(effects=fv), "piezo", np.concatenate([hold, hold[:1]]))["x"][:2000]
+    assert np.array_equal(a, xv) and not np.allclose(a, b)
+
+
 def test_payload_shortens_the_steps():
     assert steps_nm(ForeignBench(effects={"mass_change": {"extra_kg": 0.05}}), cycles=9).mean() < 0.9 * 1090
 
@@ -184,7 +205,8 @@ def test_unknown_effect_or_parameter_is_refused():
     with pytest.raises(ValueError, match="unknown parameter"):
         simulate(ForeignBench(effects={"tilt": {"angle": 1}}), "idm", np.zeros(10, np.uint8))
     assert set(EFFECTS) >= {"bouc_wen", "log_creep", "poly_nonlinearity", "stribeck_exp", "tilt", "asym_friction",
-                            "viscous", "cable", "slew", "amp_2nd_order", "guide_waviness", "mass_change"}
+                            "viscous", "cable", "slew", "amp_2nd_order", "guide_waviness", "mass_change",
+                            "floor_vibration", "detent"}
 
 
 # --- recordings -----------------------------------------------------------------------------
