@@ -95,7 +95,7 @@ EFFECTS: dict[str, dict[str, float]] = {
     "guide_waviness": {"a": 0.1, "lambda_m": 10e-6, "phase_rad": 0.0},
     "mass_change": {"extra_kg": 0.05},
     "floor_vibration": {"accel_m_s2": 0.3, "freq_hz": 120.0, "phase_rad": 0.0, "random_phase": 1.0},
-    "detent": {"F_N": 0.05, "lambda_m": 8e-6, "phase_rad": 0.0},
+    "detent": {"F_N": 0.01, "lambda_m": 8e-6, "phase_rad": 0.0},
 }
 
 # the characterize plan: (name, setup, wave, amp_v, freq_hz, duty, cycles, hold_s)

@@ -71,6 +71,15 @@ def _show(j: dict) -> None:
             o.print(f"  - {output.escape(p)}")
         for loc in j["locations"][:12]:
             o.print(f"  - {output.escape(loc['recording'])} ({loc['t_start_s']:.4f}-{loc['t_end_s']:.4f} s): {output.escape(loc['what'])}")
+    disc = j.get("discovered")
+    if disc:
+        if disc["found"]:
+            for term in disc["terms"]:
+                o.print(f"[bold]discovered[/] ({term['library']}): {output.escape(term['equation'])}")
+            o.print(f"  rms {disc['rms_before_m'] * 1e9:.4g} -> {disc['rms_after_m'] * 1e9:.4g} nm re-simulated with it; "
+                    f"held-out residual x{disc['cv_ratio']:.2f} (leave-one-recording-out)")
+        else:
+            o.print(f"no term outside the library found: {output.escape(disc['notes'][-1] if disc['notes'] else '')}")
     t = Table(title="rms per recording (nm)", title_justify="left")
     for col in ("recording", "setup", "nominal", "final"):
         t.add_column(col)

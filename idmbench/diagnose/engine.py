@@ -16,7 +16,7 @@ import multiprocessing as mp
 import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 from idmbench.diagnose import locate, search
@@ -29,6 +29,9 @@ from idmbench.ident.stats import autocorr_time
 from idmbench.model.effects import LIBRARY, Effect, EffectSet, physics_of
 from idmbench.model.params import PlantParams
 from idmbench.recording import Recording
+
+if TYPE_CHECKING:
+    from idmbench.diagnose.discover import Discovery
 
 SIGNIFICANT_RATIO = 1.5
 """The nominal residual is a real discrepancy when its rms exceeds this many noise floors."""
@@ -75,6 +78,8 @@ class Diagnosis:
     patterns: list[str]
     n_eff: float
     warnings: list[str]
+    discovered: "Discovery | None" = None
+    """A term outside the library, looked for when the verdict is ``unexplained`` (discover.py)."""
 
     def as_json(self) -> dict:
         nom = self.nominal.params
@@ -98,6 +103,8 @@ class Diagnosis:
         }
         if self.selected:
             out["final_fit"] = {k: getattr(self.final.params, k) for k in ("k", "c", "d", "mu")}
+        if self.discovered is not None:
+            out["discovered"] = self.discovered.as_json()
         return out
 
 
@@ -138,14 +145,15 @@ def _bic(f: Fit, n_eff: float, p: int, weights) -> float:
 
 def diagnose(recordings: list[Recording], model: PlantParams | None = None,
              progress: Callable[[str, int, int], None] | None = None,
-             library: tuple[str, ...] = tuple(LIBRARY)) -> Diagnosis:
-    """Diagnose ``recordings`` against ``model`` (fixed M, m, g, amplifier; start for k, c, d, mu)."""
+             library: tuple[str, ...] = tuple(LIBRARY), discover_terms: bool = True) -> Diagnosis:
+    """Diagnose ``recordings`` against ``model`` (fixed M, m, g, amplifier; start for k, c, d, mu).
+    ``discover_terms``: when nothing in the library explains, look for a term outside it."""
     # tens of thousands of tiny matrix calls: OpenBLAS threads only cost here (ident/_blas.py)
     with single_threaded_blas():
-        return _diagnose(recordings, model, progress, library)
+        return _diagnose(recordings, model, progress, library, discover_terms)
 
 
-def _diagnose(recordings, model, progress, library) -> Diagnosis:
+def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diagnosis:
     model = model or PlantParams()
     warnings: list[str] = []
     preps = prepare_all(recordings)
@@ -237,7 +245,15 @@ def _diagnose(recordings, model, progress, library) -> Diagnosis:
                         f"{nominal.rms * 1e9:.3g} -> {final.rms * 1e9:.3g} nm, not enough to call it explained")
         selected = []
         final = nominal
-    return Diagnosis(verdict, floor, nominal, final, preps, candidates, selected, locations, patterns, n_eff, warnings)
+    discovered = None
+    if verdict == "unexplained" and discover_terms:
+        # 8. nothing in the library explains: look for the missing term itself (discover.py)
+        tick("discovery", steps - 1)
+        from idmbench.diagnose.discover import discover
+
+        discovered = discover(preps, nominal.params, weights, floor, prefixes=problem.prefix)
+    return Diagnosis(verdict, floor, nominal, final, preps, candidates, selected, locations, patterns, n_eff, warnings,
+                     discovered)
 
 
 def _family(name: str) -> str:

@@ -49,6 +49,11 @@ def write_report(d: Diagnosis, out_dir: str | Path) -> Path:
         ax2.plot(t, r0 * 1e9, color="C3", lw=0.7, label=f"residual, nominal: {d.nominal.rms_of(i) * 1e9:.3g} nm rms")
         if d.selected:
             ax2.plot(t, r1 * 1e9, color="C2", lw=0.7, label=f"residual, explained: {d.final.rms_of(i) * 1e9:.3g} nm rms")
+        disc = d.discovered
+        if disc is not None and disc.found:
+            rd = disc.resid[i]
+            ax2.plot(t, rd * 1e9, color="C0", lw=0.7,
+                     label=f"residual, with the discovered term: {float(np.sqrt(np.mean(rd * rd))) * 1e9:.3g} nm rms")
         ax2.axhspan(-d.noise_floor_m * 1e9, d.noise_floor_m * 1e9, color="0.85", label="noise floor")
         ax2.set_xlabel("time (ms)")
         ax2.set_ylabel("residual (nm)")
@@ -60,6 +65,22 @@ def write_report(d: Diagnosis, out_dir: str | Path) -> Path:
         images.append((p.name, name))
     (out / "report.md").write_text(markdown(d, images))
     return out / "report.md"
+
+
+def discovered_markdown(disc: dict) -> list[str]:
+    """The "Discovered" section: a term outside the library (diagnose/discover.py)."""
+    lines = ["## Discovered outside the library", ""]
+    if not disc["found"]:
+        return lines + [f"Nothing found: {disc['notes'][-1] if disc['notes'] else ''}", ""]
+    lines += ["| term | equation | library | share of the residual |", "|---|---|---|---|"]
+    for t in disc["terms"]:
+        lines.append(f"| {t['name']} | {t['equation']} | {t['library']} | {t['contribution']:.0%} |")
+    fit = disc["fit"]
+    lines += ["", f"Re-simulated with the terms (k = {fit['k']:.5g} N/m, c = {fit['c']:.5g} N s/m, d = {fit['d']:.5g} m/V, "
+              f"mu = {fit['mu']:.4g} refitted alongside): rms {disc['rms_before_m'] * 1e9:.4g} -> "
+              f"{disc['rms_after_m'] * 1e9:.4g} nm; held-out residual (leave one recording out) x{disc['cv_ratio']:.2f}. "
+              f"{disc['method']}.", ""]
+    return lines
 
 
 def markdown(d: Diagnosis, images: list[tuple[str, str]]) -> str:
@@ -77,6 +98,8 @@ def markdown(d: Diagnosis, images: list[tuple[str, str]]) -> str:
             ps = ", ".join(f"{k} = {v:.4g} +- {e['stderr'].get(k, float('nan')):.2g}" for k, v in e["params"].items())
             lines.append(f"| {e['name']} | {ps} | {e['delta_ic']:.1f} | {', '.join(e['equivalent_to']) or '-'} | {e['evidence']} |")
         lines.append("")
+    if j.get("discovered"):
+        lines += discovered_markdown(j["discovered"])
     lines += ["## Candidates", "", "| effect | what | rms (nm) | delta BIC | parameters |", "|---|---|---|---|---|"]
     for c in j["candidates"]:
         ps = ", ".join(f"{k} = {v:.4g}" for k, v in c["params"].items())
