@@ -82,6 +82,9 @@ def test_effect_outside_the_library_is_unexplained_and_located():
     assert j["verdict"] == "unexplained" and j["effects"] == []
     assert j["locations"] and any("not a harmonic of the drive" in loc["what"] for loc in j["locations"])
     assert all(loc["t_end_s"] > loc["t_start_s"] for loc in j["locations"])
+    disc = j["discovered"]  # the term itself, found outside the library (diagnose/discover.py)
+    assert disc["found"] and [t["side"] for t in disc["terms"]] == ["sensor"]
+    assert disc["terms"][0]["scale"] == pytest.approx(47.0, rel=1e-3)
 
 
 def test_characterize_then_diagnose_through_the_emulator_and_cli(tmp_path):

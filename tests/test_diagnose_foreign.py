@@ -50,6 +50,10 @@ def test_foreign_clean_bench_is_no_discrepancy():
 def test_foreign_physics_outside_the_library_is_unexplained():
     j = run({"guide_waviness": {}})
     assert j["verdict"] == "unexplained" and j["effects"] == [] and j["locations"]
+    disc = j["discovered"]  # mu (1 + 0.1 sin(2 pi x / 10 um)), found outside the library (diagnose/discover.py)
+    assert disc["found"] and [t["kinds"] for t in disc["terms"]] == [["mu_sin_x", "mu_cos_x"]]
+    assert disc["terms"][0]["scale"] == pytest.approx(10e-6, rel=0.02)
+    assert disc["terms"][0]["coefs"][0] == pytest.approx(0.1, rel=0.1)
 
 
 # --- the user's 10 recordings of issue 12 (tests/foreign_sim.py USER_PLAN) -------------------

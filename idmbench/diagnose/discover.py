@@ -444,7 +444,7 @@ def build_columns(sim: Simulator, base: Model, groups: list[Group], resid: list[
         for ki, kind in enumerate(g.kinds):
             h = EPS[kind]
             if g.side == "sensor":
-                per = [h * _sensor_column(p, kind, g.scale) / h for p in sim.preps]
+                per = [_sensor_column(p, kind, g.scale) for p in sim.preps]
             else:
                 probe = Model(base.params, base.groups + [g], dict(base.shared), dict(base.per_rec))
                 gk = len(base.groups)
@@ -551,6 +551,34 @@ def cross_validate(cols: Columns, threshold: float, norm2: float, only: set[int]
     return np.array(folds)
 
 
+def stepwise(cols: Columns, active: set[int], norm2: float, min_gain: float) -> set[int]:
+    """Polish a selection on the held-out error itself: add the term that cuts it most, drop the
+    one whose removal costs least, while a change is worth ``min_gain`` (weighted SSE). A term
+    that only trades with another (a force and a sensor sinusoid at one frequency; terms that
+    cancel each other) goes; one that STLSQ dropped because a rival shared its explanation
+    comes back."""
+    def cv(a: set[int]) -> float:
+        return float(cross_validate(cols, 0.0, norm2, a).sum()) if a else float(cross_validate(cols, math.inf, norm2).sum())
+
+    now = cv(active)
+    for _ in range(2 * len(cols.group_cols)):
+        changed = False
+        rest = [gi for gi in cols.group_cols if gi not in active and len(cols.group_cols[gi])]
+        if rest:
+            trial = {gi: cv(active | {gi}) for gi in rest}
+            gi = min(trial, key=trial.get)
+            if now - trial[gi] >= min_gain:
+                active, now, changed = active | {gi}, trial[gi], True
+        if len(active) > 1:
+            trial = {gi: cv(active - {gi}) for gi in active}
+            gi = min(trial, key=trial.get)
+            if trial[gi] - now < min_gain:
+                active, now, changed = active - {gi}, trial[gi], True
+        if not changed:
+            break
+    return active
+
+
 # ---------------------------------------------------------------------------------- 4. refine
 
 
@@ -594,7 +622,6 @@ def refine(sim: Simulator, model: Model, sel: list[int], weights: list[float],
     """Damped Gauss-Newton in output error on the selected groups' coefficients, their scales
     and k, c, d, mu; finite-difference Jacobian by re-simulation. Never ends worse than it began."""
     u, unpack, labels = _pack(model, sel)
-    n_rec = len(sim.preps)
 
     def wres(m: Model) -> list[np.ndarray]:
         return [weights[j] * r for j, r in enumerate(sim.residuals(m))]
@@ -732,20 +759,12 @@ def discover(preps: list[Prepared], params: PlantParams, weights: list[float], f
     path = {t: cross_validate(cols, t, norm2) for t in THRESHOLDS}
     best = min(path, key=lambda t: path[t].sum())
     thr = max(t for t, f in path.items() if f.sum() <= path[best].sum() * (1 + PARSIMONY))
-    cv = float(path[thr].sum())
     coef, active = stlsq(g_all, b_all, cols.group_cols, cols.nominal, thr, norm2)
-    # backward elimination on the held-out error itself: a term that cuts it by less than
-    # MIN_CV_TERM of the base model's held-out error goes (terms that only trade with each other)
-    while len(active) > 1:
-        trial = {gi: float(cross_validate(cols, 0.0, norm2, active - {gi}).sum()) for gi in active}
-        weakest = min(trial, key=trial.get)
-        if trial[weakest] - float(cross_validate(cols, 0.0, norm2, active).sum()) >= MIN_CV_TERM * cv0:
-            break
-        active = active - {weakest}
+    active = stepwise(cols, active, norm2, MIN_CV_TERM * cv0)
     coef, active = stlsq(g_all, b_all, {gi: cols.group_cols[gi] for gi in active}, cols.nominal, 0.0, norm2)
     cv = float(cross_validate(cols, 0.0, norm2, active).sum())
     cv_ratio = math.sqrt(cv / cv0) if cv0 > 0 else 1.0
-    wl = {k: v for k, v in lams.items()}
+    wl = dict(lams)
     recs_before = {p.name: float(np.sqrt(np.mean(r * r))) for p, r in zip(preps, resid)}
     if not active or cv > MIN_CV_GAIN ** 2 * cv0:
         notes.append(f"no sparse combination of the dictionary lowers the held-out residual by {1 - MIN_CV_GAIN:.0%} "
@@ -769,7 +788,9 @@ def discover(preps: list[Prepared], params: PlantParams, weights: list[float], f
             per_rec[new] = arr
         else:
             shared[new] = coef[c].copy()
-    nom = params.with_(**{n: getattr(params, n) * (1 + NOMINAL_STEP * coef[i]) for i, n in zip(cols.nominal, NOMINAL)})
+    # a nominal column is d(position) / d(relative change): its coefficient is that change
+    nom = params.with_(**{n: getattr(params, n) * math.exp(float(np.clip(coef[i], -0.5, 0.5)))
+                          for i, n in zip(cols.nominal, NOMINAL)})
     model = Model(nom, sel_groups, shared, per_rec)
     model, resid1 = refine(sim, model, list(range(len(sel_groups))), weights)
     # a term the linear step needed but the re-simulated fit does not (its removal costs less than
