@@ -106,6 +106,7 @@ def test_friction_varying_along_the_guide_is_discovered_with_its_wavelength():
     assert d.rms_after_m < 1.5 * floor < 0.1 * d.rms_before_m
     assert d.cv_ratio < 0.5  # held out: a recording the coefficients were not fitted on
     assert d.params.mu == pytest.approx(0.31, rel=0.01)
+    assert "[not in the library]" in d.summary() and "held-out" in d.summary()
 
 
 def emulator_set(profile_text):

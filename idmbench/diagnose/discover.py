@@ -85,10 +85,13 @@ THRESHOLDS = (0.02, 0.03, 0.05, 0.08, 0.12, 0.2, 0.3, 0.5)
 PARSIMONY = 0.02
 """The sparsest threshold whose cross-validated error is within this fraction of the best."""
 MIN_KEEP = 0.05
-"""After re-simulation a term must still explain this share of the base residual norm (or the
-chosen threshold, if higher), else it is dropped."""
+"""After re-simulation a term must still explain this share of the base residual norm (the SSE
+its removal costs), else it is dropped."""
 MIN_CV_TERM = 0.01
 """Each term kept must cut the held-out weighted SSE by this share of the base model's."""
+MAX_SPREAD = 1.0
+"""A per-recording sinusoid's amplitudes may differ between recordings by at most this much
+(max - min over the median)."""
 MIN_CV_GAIN = 0.9
 """A discovery must cut the held-out (weighted) residual norm to below this fraction."""
 WAVELENGTHS_M = np.geomspace(2e-6, 200e-6, 600)
@@ -410,6 +413,8 @@ class Columns:
     gram: list[np.ndarray]
     rhs: list[np.ndarray]
     rr: list[float]
+    halves: list[tuple[tuple[np.ndarray, np.ndarray, float], tuple[np.ndarray, np.ndarray, float]]]
+    """Per recording, (gram, rhs, rr) of its first and its second half in time."""
     nominal: np.ndarray  # column indices never thresholded
     group_cols: dict[int, np.ndarray]
     col_rec: np.ndarray  # recording of a per-recording column, -1 for shared
@@ -462,18 +467,21 @@ def build_columns(sim: Simulator, base: Model, groups: list[Group], resid: list[
             else:
                 cols.append(per)
                 names.append(("term", gi, ki, None))
-    gram, rhs, rr = [], [], []
+    gram, rhs, rr, halves = [], [], [], []
     for j in range(n_rec):
         a = np.stack([c[j] for c in cols], axis=1) * weights[j]
         rw = resid[j] * weights[j]
-        gram.append(a.T @ a)
-        rhs.append(a.T @ rw)
-        rr.append(float(rw @ rw))
+        h = len(rw) // 2
+        parts = tuple((a[s_].T @ a[s_], a[s_].T @ rw[s_], float(rw[s_] @ rw[s_])) for s_ in (slice(0, h), slice(h, None)))
+        halves.append(parts)
+        gram.append(parts[0][0] + parts[1][0])
+        rhs.append(parts[0][1] + parts[1][1])
+        rr.append(parts[0][2] + parts[1][2])
     nominal = np.array([i for i, n in enumerate(names) if n[0] == "nominal"])
     group_cols = {gi: np.array([i for i, n in enumerate(names) if n[0] == "term" and n[1] == gi])
                   for gi in range(len(groups))}
     col_rec = np.array([n[3] if n[0] == "term" and n[3] is not None else -1 for n in names])
-    return Columns(names, gram, rhs, rr, nominal, group_cols, col_rec)
+    return Columns(names, gram, rhs, rr, halves, nominal, group_cols, col_rec)
 
 
 # ------------------------------------------------------------------------------------ 3. STLSQ
@@ -529,7 +537,8 @@ def _sse(g: np.ndarray, b: np.ndarray, rr: float, c: np.ndarray) -> float:
 
 def cross_validate(cols: Columns, threshold: float, norm2: float, only: set[int] | None = None) -> np.ndarray:
     """Leave-one-recording-out weighted SSE of STLSQ at ``threshold``: trained on the other
-    recordings; the held-out recording's own per-recording columns fitted on it. Per fold."""
+    recordings; the held-out recording's own per-recording columns fitted on one half of it and
+    scored on the other. Per fold."""
     folds = []
     n_rec = len(cols.gram)
     g_all, b_all = sum(cols.gram), sum(cols.rhs)
@@ -542,13 +551,37 @@ def cross_validate(cols: Columns, threshold: float, norm2: float, only: set[int]
         coef, active = stlsq(g_tr, b_tr, groups, cols.nominal, threshold, norm2 * (n_rec - 1) / n_rec)
         gj, bj, rj = cols.gram[j], cols.rhs[j], cols.rr[j]
         mine = np.array([c for c in own if any(c in cols.group_cols[gi] for gi in active)], dtype=int)
-        if len(mine):  # the held-out recording's phases: fitted on it, the rest held
-            rest = bj[mine] - gj[np.ix_(mine, np.arange(len(coef)))] @ coef
-            gm = gj[np.ix_(mine, mine)]
-            coef = coef.copy()
-            coef[mine] = np.linalg.lstsq(gm + 1e-9 * np.diag(np.maximum(np.diag(gm), 1e-300)), rest, rcond=None)[0]
-        folds.append(_sse(gj, bj, rj, coef))
+        if not len(mine):
+            folds.append(_sse(gj, bj, rj, coef))
+            continue
+        # the held-out recording's own phases: fitted on one half of it, scored on the other
+        # (both ways), the rest held; fitted and scored on the same samples, a per-recording
+        # sinusoid would always look useful
+        err = 0.0
+        for fit_half, score_half in ((0, 1), (1, 0)):
+            ga, ba, _ = cols.halves[j][fit_half]
+            rest = ba[mine] - ga[np.ix_(mine, np.arange(len(coef)))] @ coef
+            gm = ga[np.ix_(mine, mine)]
+            c = coef.copy()
+            c[mine] = np.linalg.lstsq(gm + 1e-9 * np.diag(np.maximum(np.diag(gm), 1e-300)), rest, rcond=None)[0]
+            err += _sse(*cols.halves[j][score_half], c)
+        folds.append(err)
     return np.array(folds)
+
+
+def _amplitude_spread(cols: Columns, gi: int, coef: np.ndarray, idm: list[int]) -> float:
+    """(max - min) / median of a per-recording sinusoid's output amplitude over the recordings
+    it acts on (weighted columns: sqrt(c' G c / n) per recording is its rms in the fit's units)."""
+    amps = []
+    for j in range(len(cols.gram)):
+        c = np.array([ci for ci in cols.group_cols[gi] if cols.col_rec[ci] == j], dtype=int)
+        if not len(c) or not np.any(np.diag(cols.gram[j])[c] > 0):
+            continue
+        amps.append(float(np.hypot(*coef[c][:2])))
+    if len(amps) < 2:
+        return 0.0
+    med = float(np.median(amps))
+    return float(np.ptp(amps)) / med if med > 0 else math.inf
 
 
 def stepwise(cols: Columns, active: set[int], norm2: float, min_gain: float) -> set[int]:
@@ -760,7 +793,23 @@ def discover(preps: list[Prepared], params: PlantParams, weights: list[float], f
     best = min(path, key=lambda t: path[t].sum())
     thr = max(t for t, f in path.items() if f.sum() <= path[best].sum() * (1 + PARSIMONY))
     coef, active = stlsq(g_all, b_all, cols.group_cols, cols.nominal, thr, norm2)
+    kept = active
     active = stepwise(cols, active, norm2, MIN_CV_TERM * cv0)
+    for _ in range(len(groups)):
+        # a vibration has one amplitude in every recording (only its phase depends on when the
+        # recording was made): a per-recording sinusoid whose amplitudes disagree is fitting
+        # whatever else each recording misses, and leaves the dictionary
+        # (each judged fitted alone with k, c, d, mu: alongside other terms it shares their errors)
+        bad = [gi for gi in active if groups[gi].per_recording and _amplitude_spread(
+            cols, gi, stlsq(g_all, b_all, {gi: cols.group_cols[gi]}, cols.nominal, 0.0, norm2)[0], idm) > MAX_SPREAD]
+        if not bad:
+            break
+        for gi in bad:
+            notes.append(f"{groups[gi].label}: amplitudes disagree between recordings; left out")
+            cols.group_cols[gi] = cols.group_cols[gi][:0]
+        active = stepwise(cols, active - set(bad), norm2, MIN_CV_TERM * cv0)
+    notes.append(f"STLSQ kept {', '.join(groups[g].label for g in sorted(kept)) or 'nothing'}; polished on the held-out "
+                 f"error: {', '.join(groups[g].label for g in sorted(active)) or 'nothing'}")
     coef, active = stlsq(g_all, b_all, {gi: cols.group_cols[gi] for gi in active}, cols.nominal, 0.0, norm2)
     cv = float(cross_validate(cols, 0.0, norm2, active).sum())
     cv_ratio = math.sqrt(cv / cv0) if cv0 > 0 else 1.0
@@ -794,10 +843,17 @@ def discover(preps: list[Prepared], params: PlantParams, weights: list[float], f
     model = Model(nom, sel_groups, shared, per_rec)
     model, resid1 = refine(sim, model, list(range(len(sel_groups))), weights)
     # a term the linear step needed but the re-simulated fit does not (its removal costs less than
-    # the threshold, now in output error) is dropped, and the rest refined again
-    keep = [i for i in range(len(model.groups))
-            if _wsse(sim.residuals(_without(model, i)), weights) - _wsse(resid1, weights) >= max(thr, MIN_KEEP) ** 2 * norm2]
-    if keep and len(keep) < len(model.groups):
+    # MIN_KEEP of the residual norm, now in output error) is dropped, the weakest first, and the
+    # rest refined again
+    for _ in range(2):
+        if len(model.groups) < 2:
+            break
+        cost = {i: _wsse(sim.residuals(_without(model, i)), weights) - _wsse(resid1, weights)
+                for i in range(len(model.groups))}
+        weakest = min(cost, key=cost.get)
+        if cost[weakest] >= MIN_KEEP ** 2 * norm2:
+            break
+        keep = [i for i in range(len(model.groups)) if i != weakest]
         model = _subset(model, keep)
         contrib = {new: contrib[old] for new, old in enumerate(keep)}
         model, resid1 = refine(sim, model, list(range(len(model.groups))), weights)
