@@ -97,7 +97,7 @@ def sindy(recs, case: str, oracle: bool) -> dict:
         f = ORACLE[case][1] * 1e-3  # per ms
         us = [np.concatenate([u, np.sin(2 * np.pi * f * np.arange(len(u)) * dt)[:, None],
                               np.cos(2 * np.pi * f * np.arange(len(u)) * dt)[:, None]], axis=1) for u in us]
-        hidden = "s"
+        hidden = ("s", "c")
     model = ps.SINDy(feature_library=lib, optimizer=ps.STLSQ(threshold=0.05), differentiation_method=diff)
     feat = ["x", "v", "u"] + (["s", "c"] if us[0].shape[1] == 3 else [])
     t0 = time.perf_counter()
@@ -110,7 +110,10 @@ def sindy(recs, case: str, oracle: bool) -> dict:
     coefs = model.coefficients()[1]
     fnames = model.get_feature_names()
     n_terms = int(np.count_nonzero(coefs))
-    hid = [f"{c:.3g} {n}" for c, n in zip(coefs, fnames) if hidden and c != 0 and n.startswith(hidden)]
+    def is_hidden(name: str) -> bool:
+        return name in hidden if isinstance(hidden, tuple) else bool(hidden) and name.startswith(hidden)
+
+    hid = [f"{c:.3g} {n}" for c, n in zip(coefs, fnames) if c != 0 and is_hidden(n)]
     # re-simulate x from rest by the learned equations (RK4 on the sample grid), first 20 ms
     x0, u0 = xs[0], us[0]
     n = min(400, len(x0))
@@ -145,29 +148,30 @@ def main() -> int:
     rows = []
     for case in args.cases.split(","):
         recs = recordings(case)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         d = diagnose(recs) if args.full else diagnose(recs, library=())
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         j = d.as_json()
         disc = j.get("discovered") or {}
         row = {"case": case, "hidden": CASES[case][0], "verdict": j["verdict"], "floor_nm": j["noise_floor_m"] * 1e9,
                "rms_nominal_nm": j["rms_nominal_m"] * 1e9, "found": disc.get("found", False),
                "terms": [f"{t['equation']} [{t['library']}]" for t in disc.get("terms", [])],
                "rms_after_nm": disc.get("rms_after_m", j["rms_nominal_m"]) * 1e9, "cv_ratio": disc.get("cv_ratio"),
-               "diagnose_s": wall,
+               "diagnose_s": wall, "diagnose_cpu_s": cpu,
                "sindy": sindy(recs, case, False), "sindy_oracle": sindy(recs, case, True)}
         rows.append(row)
         print(f"# {case} done in {wall:.0f} s", file=sys.stderr)
     if args.json:
         print(json.dumps(rows, indent=1, default=float))
         return 0
-    print("| case | hidden | verdict | discovered | rms nominal -> with it (nm) | floor (nm) | held-out x | diagnose (s) |")
+    print("| case | hidden | verdict | discovered | rms nominal -> with it (nm) | floor (nm) | held-out x | diagnose wall / CPU (s) |")
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         terms = "; ".join(r["terms"]) or "-"
         cv = f"{r['cv_ratio']:.2f}" if r["cv_ratio"] is not None else "-"
         print(f"| {r['case']} | {r['hidden']} | {r['verdict']} | {terms} | {r['rms_nominal_nm']:.4g} -> "
-              f"{r['rms_after_nm']:.3g} | {r['floor_nm']:.3g} | {cv} | {r['diagnose_s']:.0f} |")
+              f"{r['rms_after_nm']:.3g} | {r['floor_nm']:.3g} | {cv} | {r['diagnose_s']:.0f} / {r['diagnose_cpu_s']:.0f} |")
+    print(f"\n(CPU: this process; --full adds the candidates' fit workers. Load average at the end: {os.getloadavg()[0]:.1f})\n")
     print()
     print("| case | PySINDy library | terms in dv/dt | hidden basis found (um/ms^2) | truth | held-out R^2 of the derivatives | x re-simulated, first 20 ms (nm rms) |")
     print("|---|---|---|---|---|---|---|")
