@@ -55,3 +55,12 @@ def test_batch_edge_cases_and_validation():
         simulate_batch([P0], np.zeros((1, 2, 3)))
     with pytest.raises(ValueError):
         simulate_batch([P0, P0], np.zeros(5), forces=[None])
+
+
+def test_serial_batch_equals_parallel_bitwise():
+    # the one-thread loop (for forked workers) is the same computation
+    drive = _sawtooth(900)
+    params = [P0.with_(mu=mu) for mu in (0.1, 0.3, 0.5)] + [P0.with_(k=1.5e7)]
+    par = simulate_batch(params, drive)
+    ser = simulate_batch(params, drive, parallel=False)
+    assert par.tobytes() == ser.tobytes()

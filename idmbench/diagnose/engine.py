@@ -363,6 +363,9 @@ _JOB: Callable[[str], tuple[str, Fit]] | None = None
 
 
 def _run_inherited(name: str) -> tuple[str, Fit]:
+    from idmbench.diagnose import fitting
+
+    fitting.PARALLEL = False  # a forked worker: no OpenMP threads (not fork-safe), the pool has the cores
     return _JOB(name)
 
 

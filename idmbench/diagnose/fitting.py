@@ -11,6 +11,7 @@ for the residuals' correlation in time.
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -19,7 +20,7 @@ from scipy.optimize import least_squares
 from idmbench.ident.prepare import Prepared
 from idmbench.ident.slider import rest_prefix
 from idmbench.ident.stats import covariance
-from idmbench.model.effects import EffectSet, Effect
+from idmbench.model.effects import Effect, EffectSet
 from idmbench.model.params import PlantParams
 from idmbench.model.plant import Plant, SliderForces
 
@@ -32,6 +33,37 @@ FIXED_EFFECT_PARAMS: set[tuple[str, str]] = set()
 FIT_BOUNDS = {("cable_spring", "x0_m"): (-2e-4, 2e-4)}
 """Narrower than what a profile may state: a cable anchored within +-200 um of where the runs
 start. Further out, a weak spring with a far anchor is only a constant force (that is ``tilt``)."""
+
+
+SIM_MEMO = 512
+"""Simulations kept per Problem (a few MB): the last fits' evaluations of every recording."""
+DRIVE_MEMO = 64
+"""Drives through drive effects kept per Problem."""
+RIG_MU = 0.3
+"""The mu the rig's (clamped) plant is built with: it does not enter the rig's positions."""
+PARALLEL = True
+"""Batches of simulations use numba's threads (prange over the sets). Set False in processes
+forked after the parent ran a parallel region (OpenMP is not fork-safe): the diagnosis's
+candidate workers (engine._map_candidates)."""
+
+
+def drive_key(effects: EffectSet) -> tuple:
+    """What of ``effects`` transforms the drive (the effects with a drive operator): hashable."""
+    return tuple(e for e in effects.effects if type(e).operator is not Effect.operator)
+
+
+def _lru_get(memo: OrderedDict, key):
+    hit = memo.get(key)
+    if hit is not None:
+        memo.move_to_end(key)
+    return hit
+
+
+def _lru_put(memo: OrderedDict, key, value, size: int):
+    memo[key] = value
+    if len(memo) > size:
+        memo.popitem(last=False)
+    return value
 
 
 @dataclass(frozen=True)
@@ -68,6 +100,10 @@ class Problem:
         self.fs = preps[0].fs_hz
         self.prefix: list[np.ndarray | None] = [None] * len(preps)
         self._plants: dict[str, tuple[tuple, Plant]] = {}
+        self._sims: OrderedDict[tuple, np.ndarray] = OrderedDict()
+        self._drives: OrderedDict[tuple, tuple[np.ndarray | None, np.ndarray]] = OrderedDict()
+        self.simulations = 0
+        """Simulations run (not served from the memo): a counter for benchmarks/profiles."""
 
     def choose_starts(self, params: PlantParams) -> list[str]:
         """For recordings whose drive starts above 0 V: at rest at 0 V (a step at t = 0) or at
@@ -97,21 +133,94 @@ class Problem:
         plant.reset()
         return plant
 
-    def simulate(self, j: int, params: PlantParams, effects: EffectSet) -> np.ndarray:
-        """Model position of recording j at the start of each tick, m (no noise, no quantisation)."""
-        p = self.preps[j]
+    def _drive(self, j: int, effects: EffectSet) -> tuple[np.ndarray | None, np.ndarray]:
+        """(rest prefix, drive) of recording j through the drive effects, memoised: a fit
+        changes k, c, d, mu far more often than a drive effect."""
+        key = (j, drive_key(effects), self.prefix[j] is not None)
+        hit = _lru_get(self._drives, key)
+        if hit is None:
+            op = effects.drive_operator()
+            pre, v = self.prefix[j], self.preps[j].v
+            if op is not None:
+                pre = None if pre is None else op(pre)  # the operator's state runs on into v
+                v = op(v)
+            hit = _lru_put(self._drives, key, (pre, v), DRIVE_MEMO)
+        return hit
+
+    def _key(self, j: int, params: PlantParams, effects: EffectSet) -> tuple[tuple, PlantParams, dict]:
+        """(memo key, plant parameters, slider forces) of recording j under a model."""
         pp, forces = effects.plant(params)
-        plant = self._plant(p.setup, pp, forces)
-        op = effects.drive_operator()
-        pre = self.prefix[j]
+        if self.preps[j].setup == "piezo":
+            # bitwise the same positions whatever mu and the slider forces (tests/test_diagnose_speed.py)
+            pp, forces = pp.with_(mu=RIG_MU), {}
+        return (j, pp, tuple(sorted(forces.items())), drive_key(effects), self.prefix[j] is not None), pp, forces
+
+    def simulate(self, j: int, params: PlantParams, effects: EffectSet) -> np.ndarray:
+        """Model position of recording j at the start of each tick, m (no noise, no quantisation).
+
+        Memoised on what the simulation depends on (the returned array is read-only): the
+        rig's (a clamped slider) does not depend on mu or any slider force, so the rig
+        recordings of a fit's mu and slider-effect steps are never simulated again.
+        """
+        key, pp, forces = self._key(j, params, effects)
+        hit = _lru_get(self._sims, key)
+        if hit is not None:
+            return hit
+        plant = self._plant(self.preps[j].setup, pp, forces)
+        pre, v = self._drive(j, effects)
         if pre is not None:
-            plant.run(op(pre) if op else pre)
-        v = op(p.v) if op else p.v
-        return plant.run(v)
+            plant.run(pre)
+        x = plant.run(v)
+        x.setflags(write=False)
+        self.simulations += 1
+        return _lru_put(self._sims, key, x, SIM_MEMO)
+
+    def simulate_many(self, j: int, models: list[tuple[PlantParams, EffectSet]]) -> list[np.ndarray]:
+        """:meth:`simulate` of recording j under each (params, effects), bit for bit, the ones
+        not memoised in one :func:`~idmbench.model.batch.simulate_batch` call (parallel over
+        the cores in the main process, see :data:`PARALLEL`)."""
+        if len(models) == 1:
+            return [self.simulate(j, *models[0])]
+        from idmbench.model.batch import simulate_batch
+
+        keys = [self._key(j, p, e) for p, e in models]
+        out: list[np.ndarray | None] = [_lru_get(self._sims, k[0]) for k in keys]
+        todo: dict[tuple, list[int]] = {}
+        for i, (o, k) in enumerate(zip(out, keys)):
+            if o is None:
+                todo.setdefault(k[0], []).append(i)  # the same model twice: simulated once
+        if todo:
+            first = [idx[0] for idx in todo.values()]
+            drives = {key[3]: None for key in todo}  # one drive per distinct drive chain
+            for i in first:
+                if drives[keys[i][0][3]] is None:
+                    pre, v = self._drive(j, models[i][1])
+                    drives[keys[i][0][3]] = v if pre is None else np.concatenate([pre, v])
+            n_pre = 0 if self.prefix[j] is None else len(self.prefix[j])
+            rows = [drives[keys[i][0][3]] for i in first]
+            xs = simulate_batch([keys[i][1] for i in first], rows[0] if len(drives) == 1 else np.stack(rows),
+                                self.preps[j].setup, forces=[SliderForces(**keys[i][2]) for i in first],
+                                fs_hz=self.fs, parallel=PARALLEL)
+            for (key, idx), x in zip(todo.items(), xs):
+                x = np.ascontiguousarray(x[n_pre:])
+                x.setflags(write=False)
+                self.simulations += 1
+                _lru_put(self._sims, key, x, SIM_MEMO)
+                for i in idx:
+                    out[i] = x
+        return out
+
+    def residual_of(self, j: int, x: np.ndarray) -> np.ndarray:
+        """Residual of recording j against simulated positions ``x`` (laser zero removed)."""
+        r = self.preps[j].x - x
+        return r - r.mean()  # the laser zero of each recording, solved exactly
 
     def residual(self, j: int, params: PlantParams, effects: EffectSet) -> np.ndarray:
-        r = self.preps[j].x - self.simulate(j, params, effects)
-        return r - r.mean()  # the laser zero of each recording, solved exactly
+        return self.residual_of(j, self.simulate(j, params, effects))
+
+    def residuals_many(self, j: int, models: list[tuple[PlantParams, EffectSet]]) -> list[np.ndarray]:
+        """:meth:`residual` of recording j under each model (:meth:`simulate_many`)."""
+        return [self.residual_of(j, x) for x in self.simulate_many(j, models)]
 
 
 @dataclass
@@ -208,6 +317,14 @@ def fit(problem: Problem, params: PlantParams, effects: tuple[Effect, ...], nomi
         p, es = _apply(frees, u, params, effects)
         return np.concatenate([w[j] * problem.residual(j, p, es) for j in recs])
 
+    def columns(_fun, us):
+        # the finite-difference Jacobian's points (scipy's own steps), every recording's
+        # simulations of them in one batch: the same bits as fun's, one compiled call
+        models = [_apply(frees, u, params, effects) for u in us]
+        nfev[0] += len(models)
+        per_rec = [problem.residuals_many(j, models) for j in recs]
+        return [np.concatenate([w[j] * r[i] for j, r in zip(recs, per_rec)]) for i in range(len(models))]
+
     if not frees:
         p, es = params, EffectSet(effects)
         return Fit(p, es, [], [problem.residual(j, p, es) for j in recs])
@@ -215,7 +332,8 @@ def fit(problem: Problem, params: PlantParams, effects: tuple[Effect, ...], nomi
     # a thousandth of the typical magnitude in a linear one (the stick-slip output is only
     # piecewise smooth: much smaller finite-difference steps see its kinks)
     res = least_squares(fun, u0, bounds=(lb, ub), method="trf", diff_step=1e-3,
-                        x_scale=1.0, max_nfev=max_nfev or 25 * len(frees), xtol=1e-8, ftol=1e-8)
+                        x_scale=1.0, max_nfev=max_nfev or 25 * len(frees), xtol=1e-8, ftol=1e-8,
+                        workers=columns)
     p, es = _apply(frees, res.x, params, effects)
     resid = [problem.residual(j, p, es) for j in recs]
     # stderr of the unweighted model: d(resid)/d(value) = jac_w / w_row / (d value / d u)

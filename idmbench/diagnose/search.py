@@ -83,7 +83,10 @@ def profile_mu(problem: Problem, params: PlantParams, effects: EffectSet, weight
         return cost(problem, params.with_(mu=math.exp(log_mu)), effects, weights, recs)
 
     logs = np.log(grid)
-    costs = [c(g) for g in logs]
+    # the scan: every recording's grid values in one batch (the same bits as c's)
+    models = [(params.with_(mu=math.exp(g)), effects) for g in logs]
+    per_rec = [problem.residuals_many(j, models) for j in recs]
+    costs = [sum(float(np.sum((weights[j] * r[i]) ** 2)) for j, r in zip(recs, per_rec)) for i in range(len(logs))]
     i = int(np.argmin(costs))
     lo, hi = logs[max(0, i - 1)], logs[min(len(logs) - 1, i + 1)]
     res = minimize_scalar(c, bounds=(lo, hi), method="bounded", options={"xatol": 1e-4, "maxiter": 30})

@@ -40,6 +40,18 @@ def _run_batch(drives, shared_drive, outs, zs, istates, counters, phis, rows, fp
                      tmp[s], terms[s], coef[s])
 
 
+@njit(cache=True, nogil=True)
+def _run_batch_serial(drives, shared_drive, outs, zs, istates, counters, phis, rows, fphis, frows,
+                      avs, bvs, frow, fpar, nterms, meas, clamped, tmp, terms, coef):
+    # the same loop on one thread: for processes forked after a parallel region had run
+    # (numba's OpenMP layer is not fork-safe)
+    for s in range(outs.shape[0]):
+        d = drives[0] if shared_drive else drives[s]
+        _k.run_ticks(d, outs[s], zs[s], istates[s], counters[s], phis[s], rows[s], fphis[s],
+                     frows[s], avs[s], bvs[s], frow[s], fpar[s], nterms[s], meas, clamped,
+                     tmp[s], terms[s], coef[s])
+
+
 def _plants(params_list, setup, forces, fs_hz, substeps) -> list[Plant]:
     n = len(params_list)
     if forces is None or isinstance(forces, SliderForces):
@@ -54,7 +66,7 @@ def _plants(params_list, setup, forces, fs_hz, substeps) -> list[Plant]:
 
 def simulate_batch(params_list: Sequence[PlantParams], drive_v: np.ndarray, setup: str = "idm", *,
                    forces: SliderForces | Sequence[SliderForces | None] | None = None,
-                   fs_hz: float = float(FS_HZ), substeps: int = 8) -> np.ndarray:
+                   fs_hz: float = float(FS_HZ), substeps: int = 8, parallel: bool = True) -> np.ndarray:
     """Measured coordinate (m) at the start of every tick, for every parameter set, from rest.
 
     params_list : the parameter sets (SI), n_sets >= 0
@@ -63,6 +75,9 @@ def simulate_batch(params_list: Sequence[PlantParams], drive_v: np.ndarray, setu
     setup       : ``"idm"`` (slider x1) or ``"piezo"`` (rig, counter-mass x2), as Plant
     forces      : None, one SliderForces for all sets, or one (or None) per set
     fs_hz, substeps : as Plant
+    parallel    : one set per thread (numba prange); False runs the sets one after the other on
+                  the calling thread (same bits), for processes forked from one that already ran
+                  a parallel region
 
     Returns an (n_sets, n_ticks) float64 array; row s == simulate(params_list[s], drive, ...)
     bitwise.
@@ -103,10 +118,11 @@ def simulate_batch(params_list: Sequence[PlantParams], drive_v: np.ndarray, setu
         coef = np.empty((len(ps), max_terms + 1))
         sub_out = np.empty((len(ps), n_ticks))
         sub_drives = drives if shared else np.ascontiguousarray(drives[idx])
-        _run_batch(sub_drives, shared, sub_out, stack("_z"), stack("_istate"), stack("_counters"),
-                   stack("_phis"), stack("_rows"), stack("_fphis"), stack("_frows"), stack("_av"),
-                   stack("_bv"), stack("_frow"), stack("_fpar"),
-                   np.array([p._nterms for p in ps], dtype=np.int64), ps[0]._meas,
-                   ps[0]._clamped, stack("_tmp"), terms, coef)
+        run = _run_batch if parallel else _run_batch_serial
+        run(sub_drives, shared, sub_out, stack("_z"), stack("_istate"), stack("_counters"),
+            stack("_phis"), stack("_rows"), stack("_fphis"), stack("_frows"), stack("_av"),
+            stack("_bv"), stack("_frow"), stack("_fpar"),
+            np.array([p._nterms for p in ps], dtype=np.int64), ps[0]._meas,
+            ps[0]._clamped, stack("_tmp"), terms, coef)
         out[idx] = sub_out
     return out

@@ -119,6 +119,72 @@ def _expm(a: np.ndarray) -> np.ndarray:
     return expm(a)
 
 
+_TABLES: dict[bytes, tuple] = {}
+_TABLES_MAX = 64
+"""Transition tables by their inputs (the two mode matrices, the force row, the sub-step count,
+the tick): a fit changes mu, a friction law or a constant force far more often than k, c, d,
+and those leave every matrix as it was. About 30 kB an entry."""
+
+
+def _tables(a_stuck: np.ndarray, a_slide: np.ndarray, frow: np.ndarray, substeps: int,
+            dt_s: float, clamped: bool) -> tuple[int, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(sub-steps per tick, Taylor terms, Phi at the sub-points, their event rows, Phi at the
+    fine points, their event rows) of the two modes; memoised, the same arrays for the same
+    inputs (read only by the kernel).
+
+    ``clamped`` (the piezo rig): the kernel only ever applies the stuck mode's whole tick,
+    Phi_stuck(tick) = Phi_stuck(h)^K; only that product is computed (the same bits as the
+    full tables'), every other entry is left zero."""
+    key = b"".join((a_stuck.tobytes(), a_slide.tobytes(), frow.tobytes(),
+                    np.array([substeps, dt_s]).tobytes(), b"c" if clamped else b"f"))
+    hit = _TABLES.get(key)
+    if hit is not None:
+        return hit
+    rho = max(float(np.max(np.abs(np.linalg.eigvals(a)))) for a in (a_stuck, a_slide))
+    n_fine = _N_FINE
+    k_sub = max(substeps, math.ceil(rho * dt_s / (n_fine * _MAX_RHO_H)))
+    h = dt_s / k_sub
+    rho_hf = rho * h / n_fine
+    nterms, term = 0, 1.0
+    while nterms < 4 or term > _TAYLOR_TAIL:
+        nterms += 1
+        term *= rho_hf / (nterms + 1)
+    nterms = min(nterms, _k.MAX_TERMS)
+
+    def transitions(count: int, step: float) -> np.ndarray:
+        out = np.empty((2, count + 1, _k.NZ, _k.NZ))
+        if clamped:
+            out[:] = 0.0
+        for cls, a in enumerate((a_stuck,) if clamped else (a_stuck, a_slide)):
+            out[cls, 0] = np.eye(_k.NZ)
+            # Phi(j h) = Phi(h)^j: one expm per mode (a fit builds thousands of plants);
+            # the products drift from expm(a j h) by a few ulps only
+            e = _expm(a * step)
+            for j in range(1, count + 1):
+                out[cls, j] = np.einsum("ij,jk->ik", out[cls, j - 1], e)  # no BLAS threads for 8x8
+        # Constant rows exactly identity/zero: a held x1 and the mode constants never drift.
+        out[0, :, _k.IX1] = 0.0
+        out[0, :, _k.IX1, _k.IX1] = 1.0
+        out[0, :, _k.IV1] = 0.0
+        return out
+
+    def event_rows(ph: np.ndarray) -> np.ndarray:
+        rows = np.empty(ph.shape[:3])
+        rows[0] = frow @ ph[0]             # Fnet at the points, stuck (row vector @ Phi)
+        rows[1] = ph[1][:, _k.IV1, :]      # v1 at the points, sliding
+        return rows
+
+    phis = transitions(k_sub, h)
+    fphis = np.zeros((2, n_fine + 1, _k.NZ, _k.NZ)) if clamped else transitions(n_fine, h / n_fine)
+
+    out = (k_sub, nterms, np.ascontiguousarray(phis), np.ascontiguousarray(event_rows(phis)),
+           np.ascontiguousarray(fphis), np.ascontiguousarray(event_rows(fphis)))
+    if len(_TABLES) >= _TABLES_MAX:
+        _TABLES.pop(next(iter(_TABLES)))  # the oldest
+    _TABLES[key] = out
+    return out
+
+
 class Plant:
     """Stateful stick-slip plant advanced tick by tick (50 us ticks at fs_hz=20000).
 
@@ -198,40 +264,9 @@ class Plant:
         a_stuck[_k.IV1] = 0.0
         a_stuck[_k.IR, _k.IV1] = 0.0  # v1 is 0 while stuck
 
-        rho = max(float(np.max(np.abs(np.linalg.eigvals(a)))) for a in (a_stuck, a_slide))
-        n_fine = _N_FINE
-        k_sub = max(substeps, math.ceil(rho * self.dt_s / (n_fine * _MAX_RHO_H)))
+        k_sub, nterms, phis, rows, fphis, frows = _tables(a_stuck, a_slide, frow, substeps, self.dt_s,
+                                                              self.setup == "piezo")
         h = self.dt_s / k_sub
-        rho_hf = rho * h / n_fine
-        nterms, term = 0, 1.0
-        while nterms < 4 or term > _TAYLOR_TAIL:
-            nterms += 1
-            term *= rho_hf / (nterms + 1)
-        nterms = min(nterms, _k.MAX_TERMS)
-
-        def transitions(count: int, step: float) -> np.ndarray:
-            out = np.empty((2, count + 1, _k.NZ, _k.NZ))
-            for cls, a in enumerate((a_stuck, a_slide)):
-                out[cls, 0] = np.eye(_k.NZ)
-                # Phi(j h) = Phi(h)^j: one expm per mode (a fit builds thousands of plants);
-                # the products drift from expm(a j h) by a few ulps only
-                e = _expm(a * step)
-                for j in range(1, count + 1):
-                    out[cls, j] = np.einsum("ij,jk->ik", out[cls, j - 1], e)  # no BLAS threads for 8x8
-            # Constant rows exactly identity/zero: a held x1 and the mode constants never drift.
-            out[0, :, _k.IX1] = 0.0
-            out[0, :, _k.IX1, _k.IX1] = 1.0
-            out[0, :, _k.IV1] = 0.0
-            return out
-
-        def event_rows(ph: np.ndarray) -> np.ndarray:
-            rows = np.empty(ph.shape[:3])
-            rows[0] = frow @ ph[0]             # Fnet at the points, stuck (row vector @ Phi)
-            rows[1] = ph[1][:, _k.IV1, :]      # v1 at the points, sliding
-            return rows
-
-        phis = transitions(k_sub, h)
-        fphis = transitions(n_fine, h / n_fine)
 
         fpar = np.zeros(_k.N_FPAR)
         fpar[_k.P_FS_POS], fpar[_k.P_FS_NEG] = sp * n_force, sn * n_force
@@ -243,10 +278,10 @@ class Plant:
 
         self._substeps = k_sub
         self._nterms = nterms
-        self._phis = np.ascontiguousarray(phis)
-        self._rows = np.ascontiguousarray(event_rows(phis))
-        self._fphis = np.ascontiguousarray(fphis)
-        self._frows = np.ascontiguousarray(event_rows(fphis))
+        self._phis = phis
+        self._rows = rows
+        self._fphis = fphis
+        self._frows = frows
         self._av = np.ascontiguousarray(a_slide[_k.IV1])
         self._bv = np.ascontiguousarray(a_slide[_k.IV2])
         self._frow = frow

@@ -1,0 +1,111 @@
+"""The diagnosis's speed-ups change no bit: memoised simulations, batched Jacobian columns and
+grids, the rig's plant built without the tables it never uses, shared transition tables."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from idmbench.diagnose import fitting
+from idmbench.diagnose.fitting import Problem, fit
+from idmbench.experiment.characterize import PLAN
+from idmbench.experiment.plan import record_on_model
+from idmbench.ident.prepare import prepare_all
+from idmbench.model import plant as plant_mod
+from idmbench.model.effects import LIBRARY, EffectSet
+from idmbench.model.params import PlantParams
+from idmbench.model.plant import Plant, SliderForces, simulate
+from idmbench.model.profile import parse_profile
+
+P0 = PlantParams()
+
+
+@pytest.fixture(scope="module")
+def problem() -> Problem:
+    """Three short recordings (two rig runs, one forward sawtooth) of a bench with a tilt and creep."""
+    keep = {"piezo-step-hold", "piezo-triangle", "idm-fwd-100V-300Hz"}
+    plan = tuple(dataclasses.replace(e, spec=dataclasses.replace(e.spec, cycles=min(e.spec.cycles, 4)))
+                 for e in PLAN if e.name in keep)
+    recs = record_on_model(parse_profile("[plant]\nk = 1.03e7\nmu = 0.3\n[effects.tilt]\nangle_deg = 0.4\n"
+                                         "[effects.creep]\nrate = 0.02\n"), plan)
+    return Problem(prepare_all(recs))
+
+
+def _fresh_simulation(pr: Problem, j: int, params: PlantParams, effects: EffectSet) -> np.ndarray:
+    """Recording j simulated the way the fits did before any memo: a new plant, a new operator."""
+    p = pr.preps[j]
+    pp, forces = effects.plant(params)
+    op = effects.drive_operator()
+    return simulate(pp, op(p.v) if op else p.v, p.setup, forces=SliderForces(**forces), fs_hz=pr.fs)
+
+
+MODELS = [
+    (P0, EffectSet()),
+    (P0.with_(mu=0.41), EffectSet()),
+    (P0.with_(k=1.2e7), EffectSet()),
+    (P0, EffectSet((LIBRARY["tilt"](angle_deg=0.3),))),
+    (P0, EffectSet((LIBRARY["creep"](rate=0.03),))),
+    (P0.with_(mu=0.2), EffectSet((LIBRARY["creep"](rate=0.03), LIBRARY["viscous_friction"](b_n_s_per_m=40.0)))),
+    (P0.with_(mu=0.41), EffectSet()),  # a repeat: served from the memo
+]
+
+
+def test_rig_positions_do_not_depend_on_mu_or_slider_forces():
+    # what lets the memo share the rig's simulations across mu and every slider effect
+    drive = np.repeat(np.random.default_rng(3).uniform(0.0, 100.0, 300), 12)
+    ref = simulate(P0, drive, "piezo")
+    for mu, forces in ((0.05, SliderForces()), (1.4, SliderForces(f_ext_n=0.2, viscous_n_s_per_m=80.0,
+                                                                   cable_n_per_m=3000.0, cable_x0_m=3e-5)),
+                       (0.3, SliderForces(mu_k_pos=0.3, mu_s_pos=0.6))):
+        assert simulate(P0.with_(mu=mu), drive, "piezo", forces=forces).tobytes() == ref.tobytes()
+
+
+def test_rig_tables_and_shared_tables_give_the_same_bits():
+    drive = np.repeat(np.random.default_rng(4).uniform(0.0, 100.0, 200), 10)
+    for setup in ("piezo", "idm"):
+        plant_mod._TABLES.clear()
+        first = Plant(P0, setup)
+        again = Plant(P0.with_(mu=0.5), setup)  # the same matrices: the memoised tables
+        assert again._phis is first._phis
+        plant_mod._TABLES.clear()
+        fresh = Plant(P0.with_(mu=0.5), setup)
+        assert fresh.run(drive).tobytes() == again.run(drive).tobytes()
+    # the rig's whole-tick matrix is the full tables' one, bit for bit
+    rig, idm = Plant(P0, "piezo"), Plant(P0, "idm")
+    assert rig._phis[0, -1].tobytes() == idm._phis[0, -1].tobytes()
+
+
+@pytest.mark.parametrize("parallel", [True, False])
+def test_simulate_many_and_memo_equal_fresh_simulations(problem, parallel, monkeypatch):
+    monkeypatch.setattr(fitting, "PARALLEL", parallel)
+    pr = Problem(problem.preps)
+    for j in range(len(pr.preps)):
+        many = pr.simulate_many(j, MODELS)
+        for x, (params, effects) in zip(many, MODELS):
+            ref = _fresh_simulation(pr, j, params, effects)
+            assert x.tobytes() == ref.tobytes()
+            assert pr.simulate(j, params, effects).tobytes() == ref.tobytes()
+            assert not x.flags.writeable  # shared with the memo
+    rig = [j for j, p in enumerate(pr.preps) if p.setup == "piezo"]
+    n = pr.simulations
+    for j in rig:  # mu and a slider effect do not enter the rig: nothing simulated again
+        pr.simulate(j, P0.with_(mu=0.77), EffectSet((LIBRARY["tilt"](angle_deg=-0.2),)))
+    assert pr.simulations == n
+
+
+def test_batched_jacobian_gives_the_same_fit(problem, monkeypatch):
+    weights = [1.0] * len(problem.preps)
+    effect = (LIBRARY["tilt"](angle_deg=0.2),)
+    batched = fit(Problem(problem.preps), P0, effect, ["k", "mu"], weights=weights, max_nfev=6)
+
+    def no_workers(*a, workers=None, **k):
+        return real(*a, **k)
+
+    real = fitting.least_squares
+    monkeypatch.setattr(fitting, "least_squares", no_workers)
+    plain = fit(Problem(problem.preps), P0, effect, ["k", "mu"], weights=weights, max_nfev=6)
+    assert batched.nfev == plain.nfev
+    assert batched.params == plain.params and batched.effects == plain.effects
+    assert all(a.tobytes() == b.tobytes() for a, b in zip(batched.resid, plain.resid))
