@@ -7,7 +7,16 @@ the recordings. Prints one Markdown table (effect, true value, verdict, named, f
 rms before/after, time) and a JSON line. Then times diagnose on a folder of 10 recordings of
 about 60,000 samples (the issue's speed target, < 60 s).
 
+``--compare TREE ...`` (issue 14: diagnose >= 3x faster than at a reference commit) times
+diagnose on the same cases in this tree and in other checkouts (e.g. a detached worktree of the
+commit the issue was filed at), in fresh interpreters, interleaved case by case so that each
+pair sees the same load; the recordings are made once, by this tree, and read from CSV by
+every tree. Prints wall and CPU (the process and its fit workers) per case and tree, the
+medians and their ratios; each tree compiles its numba kernels once before the timed runs.
+
     python benchmarks/diagnose_matrix.py [--skip-speed] [--only NAME ...]
+    git -C . worktree add --detach /tmp/baseline 2ae886a
+    nice -n 10 python benchmarks/diagnose_matrix.py --compare /tmp/baseline [--only NAME ...]
 """
 
 from __future__ import annotations
@@ -16,7 +25,10 @@ import argparse
 import dataclasses
 import json
 import os
+import statistics
+import subprocess
 import sys
+import tempfile
 import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -29,17 +41,39 @@ from idmbench.diagnose.engine import diagnose  # noqa: E402
 from idmbench.experiment.characterize import PLAN  # noqa: E402
 from idmbench.experiment.plan import record_on_model  # noqa: E402
 from idmbench.model.profile import parse_profile  # noqa: E402
+from idmbench.recording import write_recording  # noqa: E402
+
+ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
+CHILD = r"""
+import json, os, sys, time
+tree, folder = sys.argv[1], sys.argv[2]
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+sys.path.insert(0, tree)
+from idmbench.recording import read_recordings
+from idmbench.diagnose.engine import diagnose
+recs = read_recordings([folder])
+t, t0 = os.times(), time.perf_counter()
+j = diagnose(recs).as_json()
+dt, u = time.perf_counter() - t0, os.times()
+cpu = sum(u[:4]) - sum(t[:4])  # user + system of this process and its reaped fit workers
+print(json.dumps({"seconds": dt, "cpu_s": cpu, "verdict": j["verdict"], "named": [e["name"] for e in j["effects"]]}))
+"""
 
 EXTRA = [("(none: clean bench)", None, None, "k = 1.07e7\nc = 185\nmu = 0.27\nd = 1.03e-7"),
          ("floor_vibration (outside the library)", "amplitude_m", 2e-8, "k = 1.05e7\nmu = 0.31")]
 
 
-def run_case(hidden, param, true, nuisance):
+def case_recordings(hidden, param, true, nuisance):
     text = f"[plant]\n{nuisance}\n"
     name = hidden.split(" ")[0]
     if param:
         text += f"[effects.{name}]\n{param} = {true}\n" + ("freq_hz = 47.0\n" if name == "floor_vibration" else "")
-    recs = record_on_model(parse_profile(text), PLAN)
+    return record_on_model(parse_profile(text), PLAN)
+
+
+def run_case(hidden, param, true, nuisance):
+    name = hidden.split(" ")[0]
+    recs = case_recordings(hidden, param, true, nuisance)
     t0 = time.perf_counter()
     j = diagnose(recs).as_json()
     dt = time.perf_counter() - t0
@@ -67,12 +101,54 @@ def speed_plan():
     return tuple(out)
 
 
+def _time_in(tree: str, folder: str) -> dict:
+    out = subprocess.run([sys.executable, "-c", CHILD, tree, folder], capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def compare(cases, trees: list[str]) -> dict:
+    """diagnose's wall and CPU seconds on every case in each tree, interleaved (see the module doc)."""
+    trees = [ROOT] + [os.path.abspath(t) for t in trees]
+    with tempfile.TemporaryDirectory() as tmp:
+        folders = []
+        for i, c in enumerate(cases):
+            folder = os.path.join(tmp, f"case{i:02d}")
+            os.makedirs(folder)
+            for r in case_recordings(*c):
+                write_recording(os.path.join(folder, f"{r.name}.csv"), r)
+            folders.append(folder)
+        for t in trees:  # compile (or load) each tree's kernels outside the timed runs
+            _time_in(t, folders[0])
+        rows = []
+        for c, folder in zip(cases, folders):
+            runs = {t: _time_in(t, folder) for t in trees}
+            rows.append({"effect": c[0], "runs": runs})
+            print(f"| {c[0]} | " + " | ".join(f"{runs[t]['seconds']:.1f} / {runs[t]['cpu_s']:.1f} "
+                                              f"({runs[t]['verdict']}: {', '.join(runs[t]['named']) or '-'})"
+                                              for t in trees) + " |", flush=True)
+    med = {t: {k: statistics.median(r["runs"][t][k] for r in rows) for k in ("seconds", "cpu_s")} for t in trees}
+    print()
+    for t in trees[1:]:
+        print(f"{os.path.basename(t) or t}: median wall {med[t]['seconds']:.1f} s, CPU {med[t]['cpu_s']:.1f} s; this tree "
+              f"{med[ROOT]['seconds']:.1f} s, CPU {med[ROOT]['cpu_s']:.1f} s: ratio of medians (reference / this) wall "
+              f"{med[t]['seconds'] / med[ROOT]['seconds']:.2f}x, CPU {med[t]['cpu_s'] / med[ROOT]['cpu_s']:.2f}x "
+              f"({len(rows)} cases, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the end)")
+    return {"trees": trees, "rows": rows, "medians": med}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--skip-speed", action="store_true")
     ap.add_argument("--only", nargs="*")
+    ap.add_argument("--compare", nargs="+", metavar="TREE", help="time diagnose here and in these checkouts instead")
     a = ap.parse_args()
     cases = [getattr(c, "values", c) for c in CASES] + EXTRA  # the tests mark some cases long: their values
+    if a.compare:
+        chosen = [c for c in cases if not a.only or c[0].split(" ")[0] in a.only]
+        print("| hidden effect | " + " | ".join(["this tree"] + a.compare) + " |   (wall / CPU s (verdict: named))")
+        print("|---|" + "---|" * (1 + len(a.compare)))
+        print(json.dumps({"benchmark": "diagnose_matrix --compare", **compare(chosen, a.compare)}, default=float))
+        return
     rows = [run_case(*c) for c in cases if not a.only or c[0].split(" ")[0] in a.only]
     print("| hidden effect | true | verdict | named | fitted | rms nominal (nm) | rms final (nm) | time (s) |")
     print("|---|---|---|---|---|---|---|---|")
