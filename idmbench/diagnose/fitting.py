@@ -52,6 +52,12 @@ def drive_key(effects: EffectSet) -> tuple:
     return tuple(e for e in effects.effects if type(e).operator is not Effect.operator)
 
 
+def _general(effects: EffectSet) -> bool:
+    """Does ``effects`` need a plant other than the exact stick-slip engine's (a friction law
+    it cannot hold)? Such models are simulated one by one, never batched."""
+    return bool(getattr(effects, "needs_general_plant", False))
+
+
 def _lru_get(memo: OrderedDict, key):
     hit = memo.get(key)
     if hit is not None:
@@ -149,6 +155,8 @@ class Problem:
 
     def _key(self, j: int, params: PlantParams, effects: EffectSet) -> tuple[tuple, PlantParams, dict]:
         """(memo key, plant parameters, slider forces) of recording j under a model."""
+        if _general(effects):  # a plant of its own: keyed by everything
+            return (j, params, tuple(effects.effects), self.prefix[j] is not None), params, {}
         pp, forces = effects.plant(params)
         if self.preps[j].setup == "piezo":
             # bitwise the same positions whatever mu and the slider forces (tests/test_diagnose_speed.py)
@@ -166,7 +174,10 @@ class Problem:
         hit = _lru_get(self._sims, key)
         if hit is not None:
             return hit
-        plant = self._plant(self.preps[j].setup, pp, forces)
+        if _general(effects):
+            plant = effects.make_plant(params, self.preps[j].setup, fs_hz=self.fs)
+        else:
+            plant = self._plant(self.preps[j].setup, pp, forces)
         pre, v = self._drive(j, effects)
         if pre is not None:
             plant.run(pre)
@@ -179,8 +190,8 @@ class Problem:
         """:meth:`simulate` of recording j under each (params, effects), bit for bit, the ones
         not memoised in one :func:`~idmbench.model.batch.simulate_batch` call (parallel over
         the cores in the main process, see :data:`PARALLEL`)."""
-        if len(models) == 1:
-            return [self.simulate(j, *models[0])]
+        if len(models) == 1 or any(_general(e) for _, e in models):
+            return [self.simulate(j, p, e) for p, e in models]
         from idmbench.model.batch import simulate_batch
 
         keys = [self._key(j, p, e) for p, e in models]
