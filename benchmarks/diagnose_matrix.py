@@ -16,7 +16,7 @@ medians and their ratios; each tree compiles its numba kernels once before the t
 
     python benchmarks/diagnose_matrix.py [--skip-speed] [--only NAME ...]
     git -C . worktree add --detach /tmp/baseline 2ae886a
-    nice -n 10 python benchmarks/diagnose_matrix.py --compare /tmp/baseline [--only NAME ...]
+    nice -n 10 python benchmarks/diagnose_matrix.py --compare /tmp/baseline [--only NAME ...] [--no-warmup]
 """
 
 from __future__ import annotations
@@ -106,7 +106,7 @@ def _time_in(tree: str, folder: str) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def compare(cases, trees: list[str]) -> dict:
+def compare(cases, trees: list[str], warm: bool = True) -> dict:
     """diagnose's wall and CPU seconds on every case in each tree, interleaved (see the module doc)."""
     trees = [ROOT] + [os.path.abspath(t) for t in trees]
     with tempfile.TemporaryDirectory() as tmp:
@@ -117,7 +117,7 @@ def compare(cases, trees: list[str]) -> dict:
             for r in case_recordings(*c):
                 write_recording(os.path.join(folder, f"{r.name}.csv"), r)
             folders.append(folder)
-        for t in trees:  # compile (or load) each tree's kernels outside the timed runs
+        for t in trees if warm else ():  # compile (or load) each tree's kernels outside the timed runs
             _time_in(t, folders[0])
         rows = []
         for c, folder in zip(cases, folders):
@@ -141,13 +141,14 @@ def main() -> None:
     ap.add_argument("--skip-speed", action="store_true")
     ap.add_argument("--only", nargs="*")
     ap.add_argument("--compare", nargs="+", metavar="TREE", help="time diagnose here and in these checkouts instead")
+    ap.add_argument("--no-warmup", action="store_true", help="with --compare: the trees' numba caches are already warm")
     a = ap.parse_args()
     cases = [getattr(c, "values", c) for c in CASES] + EXTRA  # the tests mark some cases long: their values
     if a.compare:
         chosen = [c for c in cases if not a.only or c[0].split(" ")[0] in a.only]
         print("| hidden effect | " + " | ".join(["this tree"] + a.compare) + " |   (wall / CPU s (verdict: named))")
         print("|---|" + "---|" * (1 + len(a.compare)))
-        print(json.dumps({"benchmark": "diagnose_matrix --compare", **compare(chosen, a.compare)}, default=float))
+        print(json.dumps({"benchmark": "diagnose_matrix --compare", **compare(chosen, a.compare, not a.no_warmup)}, default=float))
         return
     rows = [run_case(*c) for c in cases if not a.only or c[0].split(" ")[0] in a.only]
     print("| hidden effect | true | verdict | named | fitted | rms nominal (nm) | rms final (nm) | time (s) |")
