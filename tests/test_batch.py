@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from idmbench.model.batch import simulate_batch
+from idmbench.model.batch import simulate_batch, simulate_plants
 from idmbench.model.params import PlantParams
 from idmbench.model.plant import Plant, SliderForces, simulate
 
@@ -64,3 +64,13 @@ def test_serial_batch_equals_parallel_bitwise():
     par = simulate_batch(params, drive)
     ser = simulate_batch(params, drive, parallel=False)
     assert par.tobytes() == ser.tobytes()
+
+
+def test_simulate_plants_from_rest_whatever_the_plants_did_before():
+    drive = _sawtooth(700)
+    params = [P0, P0.with_(mu=0.45, k=1.2e7)]
+    plants = [Plant(p) for p in params]
+    for p in plants:
+        p.run(_sawtooth(300, 0.05))  # leave them somewhere else
+    assert simulate_plants(plants, drive).tobytes() == simulate_batch(params, drive).tobytes()
+    assert simulate_plants(plants, drive, parallel=False).tobytes() == simulate_batch(params, drive).tobytes()

@@ -37,6 +37,8 @@ start. Further out, a weak spring with a far anchor is only a constant force (th
 
 SIM_MEMO = 512
 """Simulations kept per Problem (a few MB): the last fits' evaluations of every recording."""
+PLANT_MEMO = 32
+"""Plants kept per Problem (one per parameter set of a fit's last points)."""
 DRIVE_MEMO = 64
 """Drives through drive effects kept per Problem."""
 RIG_MU = 0.3
@@ -105,7 +107,7 @@ class Problem:
         self.preps = preps
         self.fs = preps[0].fs_hz
         self.prefix: list[np.ndarray | None] = [None] * len(preps)
-        self._plants: dict[str, tuple[tuple, Plant]] = {}
+        self._plants: OrderedDict[tuple, Plant] = OrderedDict()
         self._sims: OrderedDict[tuple, np.ndarray] = OrderedDict()
         self._drives: OrderedDict[tuple, tuple[np.ndarray | None, np.ndarray]] = OrderedDict()
         self.simulations = 0
@@ -129,13 +131,13 @@ class Problem:
         return out
 
     def _plant(self, setup: str, params: PlantParams, forces: dict) -> Plant:
-        # one plant per setup and parameter set, reset per recording: building one costs ~1 ms
-        key = (params, tuple(sorted(forces.items())))
-        cached = self._plants.get(setup)
-        if cached is None or cached[0] != key:
-            cached = (key, Plant(params, setup, forces=SliderForces(**forces), fs_hz=self.fs))
-            self._plants[setup] = cached
-        plant = cached[1]
+        """The plant of a setup and parameter set (the last PLANT_MEMO kept: building one costs
+        ~0.4 ms, and a fit simulates every recording with each), reset to rest."""
+        key = (setup, params, tuple(sorted(forces.items())))
+        plant = _lru_get(self._plants, key)
+        if plant is None:
+            plant = _lru_put(self._plants, key, Plant(params, setup, forces=SliderForces(**forces), fs_hz=self.fs),
+                             PLANT_MEMO)
         plant.reset()
         return plant
 
@@ -188,11 +190,11 @@ class Problem:
 
     def simulate_many(self, j: int, models: list[tuple[PlantParams, EffectSet]]) -> list[np.ndarray]:
         """:meth:`simulate` of recording j under each (params, effects), bit for bit, the ones
-        not memoised in one :func:`~idmbench.model.batch.simulate_batch` call (parallel over
+        not memoised in one :func:`~idmbench.model.batch.simulate_plants` call (parallel over
         the cores in the main process, see :data:`PARALLEL`)."""
         if len(models) == 1 or any(_general(e) for _, e in models):
             return [self.simulate(j, p, e) for p, e in models]
-        from idmbench.model.batch import simulate_batch
+        from idmbench.model.batch import simulate_plants
 
         keys = [self._key(j, p, e) for p, e in models]
         out: list[np.ndarray | None] = [_lru_get(self._sims, k[0]) for k in keys]
@@ -209,9 +211,8 @@ class Problem:
                     drives[keys[i][0][3]] = v if pre is None else np.concatenate([pre, v])
             n_pre = 0 if self.prefix[j] is None else len(self.prefix[j])
             rows = [drives[keys[i][0][3]] for i in first]
-            xs = simulate_batch([keys[i][1] for i in first], rows[0] if len(drives) == 1 else np.stack(rows),
-                                self.preps[j].setup, forces=[SliderForces(**keys[i][2]) for i in first],
-                                fs_hz=self.fs, parallel=PARALLEL)
+            plants = [self._plant(self.preps[j].setup, keys[i][1], keys[i][2]) for i in first]
+            xs = simulate_plants(plants, rows[0] if len(drives) == 1 else np.stack(rows), parallel=PARALLEL)
             for (key, idx), x in zip(todo.items(), xs):
                 x = np.ascontiguousarray(x[n_pre:])
                 x.setflags(write=False)

@@ -27,7 +27,7 @@ from idmbench.model.constants import FS_HZ
 from idmbench.model.params import PlantParams
 from idmbench.model.plant import Plant, SliderForces
 
-__all__ = ["simulate_batch"]
+__all__ = ["simulate_batch", "simulate_plants"]
 
 
 @njit(cache=True, parallel=True)
@@ -97,16 +97,37 @@ def simulate_batch(params_list: Sequence[PlantParams], drive_v: np.ndarray, setu
         raise ValueError(f"drive_v must be 1-D or 2-D, got shape {drive.shape}")
     if not np.all(np.isfinite(drives)):
         raise ValueError("drive_v must be finite")
-    n_ticks = drives.shape[1]
-    out = np.empty((n, n_ticks))
-    if n == 0 or n_ticks == 0:
-        return out
-    plants = _plants(params_list, setup, forces, fs_hz, substeps)
+    if n == 0 or drives.shape[1] == 0:
+        return np.empty((n, drives.shape[1]))
+    return _run_plants(_plants(params_list, setup, forces, fs_hz, substeps), drives, shared, parallel)
 
-    # Group the sets whose precomputed arrays share a shape (almost always: one group).
+
+def simulate_plants(plants: Sequence[Plant], drive_v: np.ndarray, *, parallel: bool = True) -> np.ndarray:
+    """As :func:`simulate_batch` for plants already built (e.g. kept by a caller that simulates
+    many recordings with the same parameter sets): each from rest, whatever its state; the
+    plants themselves are reset and not advanced. Returns (n_plants, n_ticks) positions, m."""
+    plants = list(plants)
+    drive = np.ascontiguousarray(drive_v, dtype=np.float64)
+    shared = drive.ndim == 1
+    drives = drive[None, :] if shared else drive
+    if drive.ndim not in (1, 2) or (not shared and drives.shape[0] != len(plants)):
+        raise ValueError(f"drive_v must be (n_ticks,) or ({len(plants)}, n_ticks), got shape {drive.shape}")
+    if not np.all(np.isfinite(drives)):
+        raise ValueError("drive_v must be finite")
+    if not plants or drives.shape[1] == 0:
+        return np.empty((len(plants), drives.shape[1]))
+    for p in plants:
+        p.reset()
+    return _run_plants(plants, drives, shared, parallel)
+
+
+def _run_plants(plants: list[Plant], drives: np.ndarray, shared: bool, parallel: bool) -> np.ndarray:
+    n_ticks = drives.shape[1]
+    out = np.empty((len(plants), n_ticks))
+    # Group the sets whose precomputed arrays share a shape and a setup (almost always: one group).
     groups: dict[tuple, list[int]] = {}
     for i, p in enumerate(plants):
-        groups.setdefault((p._phis.shape, p._fphis.shape), []).append(i)
+        groups.setdefault((p._phis.shape, p._fphis.shape, p.setup), []).append(i)
     for idx in groups.values():
         ps = [plants[i] for i in idx]
         max_terms = max(p._nterms for p in ps)
