@@ -11,6 +11,7 @@ for the residuals' correlation in time.
 from __future__ import annotations
 
 import math
+import os
 from collections import OrderedDict
 from dataclasses import dataclass, field
 
@@ -23,6 +24,11 @@ from idmbench.ident.stats import covariance
 from idmbench.model.effects import Effect, EffectSet
 from idmbench.model.params import PlantParams
 from idmbench.model.plant import Plant, SliderForces
+
+# Idle OpenMP threads sleep instead of spinning (libgomp reads this when numba first loads it,
+# at the first parallel batch): the fits' batches are short and many, and on a shared machine a
+# spinning thread burns a core another process needs (same results; docs/speed.md).
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 HAC_LAG = 50
 LOG_PARAMS = {"k", "c", "d", "mu", "cutoff_hz", "slew_v_per_s", "b_n_s_per_m"}

@@ -17,13 +17,7 @@ NUMBA_NUM_THREADS, e.g. inside worker processes that already use every core.
 
 from __future__ import annotations
 
-import os
 from typing import Sequence
-
-# Idle OpenMP threads sleep instead of spinning (libgomp reads this when numba first loads it):
-# the batches' parallel regions are short and many, and on a shared machine a spinning thread
-# burns a core another process needs (same results; measured in docs/speed.md).
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import numpy as np
 from numba import njit, prange
