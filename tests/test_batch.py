@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from idmbench.model.batch import simulate_batch
+from idmbench.model.batch import simulate_batch, simulate_plants
 from idmbench.model.params import PlantParams
 from idmbench.model.plant import Plant, SliderForces, simulate
 
@@ -55,3 +55,22 @@ def test_batch_edge_cases_and_validation():
         simulate_batch([P0], np.zeros((1, 2, 3)))
     with pytest.raises(ValueError):
         simulate_batch([P0, P0], np.zeros(5), forces=[None])
+
+
+def test_serial_batch_equals_parallel_bitwise():
+    # the one-thread loop (for forked workers) is the same computation
+    drive = _sawtooth(900)
+    params = [P0.with_(mu=mu) for mu in (0.1, 0.3, 0.5)] + [P0.with_(k=1.5e7)]
+    par = simulate_batch(params, drive)
+    ser = simulate_batch(params, drive, parallel=False)
+    assert par.tobytes() == ser.tobytes()
+
+
+def test_simulate_plants_from_rest_whatever_the_plants_did_before():
+    drive = _sawtooth(700)
+    params = [P0, P0.with_(mu=0.45, k=1.2e7)]
+    plants = [Plant(p) for p in params]
+    for p in plants:
+        p.run(_sawtooth(300, 0.05))  # leave them somewhere else
+    assert simulate_plants(plants, drive).tobytes() == simulate_batch(params, drive).tobytes()
+    assert simulate_plants(plants, drive, parallel=False).tobytes() == simulate_batch(params, drive).tobytes()

@@ -27,13 +27,25 @@ from idmbench.model.constants import FS_HZ
 from idmbench.model.params import PlantParams
 from idmbench.model.plant import Plant, SliderForces
 
-__all__ = ["simulate_batch"]
+__all__ = ["simulate_batch", "simulate_plants"]
 
 
 @njit(cache=True, parallel=True)
 def _run_batch(drives, shared_drive, outs, zs, istates, counters, phis, rows, fphis, frows, avs,
                bvs, frow, fpar, nterms, meas, clamped, tmp, terms, coef):
     for s in prange(outs.shape[0]):
+        d = drives[0] if shared_drive else drives[s]
+        _k.run_ticks(d, outs[s], zs[s], istates[s], counters[s], phis[s], rows[s], fphis[s],
+                     frows[s], avs[s], bvs[s], frow[s], fpar[s], nterms[s], meas, clamped,
+                     tmp[s], terms[s], coef[s])
+
+
+@njit(cache=True, nogil=True)
+def _run_batch_serial(drives, shared_drive, outs, zs, istates, counters, phis, rows, fphis, frows,
+                      avs, bvs, frow, fpar, nterms, meas, clamped, tmp, terms, coef):
+    # the same loop on one thread: for processes forked after a parallel region had run
+    # (numba's OpenMP layer is not fork-safe)
+    for s in range(outs.shape[0]):
         d = drives[0] if shared_drive else drives[s]
         _k.run_ticks(d, outs[s], zs[s], istates[s], counters[s], phis[s], rows[s], fphis[s],
                      frows[s], avs[s], bvs[s], frow[s], fpar[s], nterms[s], meas, clamped,
@@ -54,7 +66,7 @@ def _plants(params_list, setup, forces, fs_hz, substeps) -> list[Plant]:
 
 def simulate_batch(params_list: Sequence[PlantParams], drive_v: np.ndarray, setup: str = "idm", *,
                    forces: SliderForces | Sequence[SliderForces | None] | None = None,
-                   fs_hz: float = float(FS_HZ), substeps: int = 8) -> np.ndarray:
+                   fs_hz: float = float(FS_HZ), substeps: int = 8, parallel: bool = True) -> np.ndarray:
     """Measured coordinate (m) at the start of every tick, for every parameter set, from rest.
 
     params_list : the parameter sets (SI), n_sets >= 0
@@ -63,6 +75,9 @@ def simulate_batch(params_list: Sequence[PlantParams], drive_v: np.ndarray, setu
     setup       : ``"idm"`` (slider x1) or ``"piezo"`` (rig, counter-mass x2), as Plant
     forces      : None, one SliderForces for all sets, or one (or None) per set
     fs_hz, substeps : as Plant
+    parallel    : one set per thread (numba prange); False runs the sets one after the other on
+                  the calling thread (same bits), for processes forked from one that already ran
+                  a parallel region
 
     Returns an (n_sets, n_ticks) float64 array; row s == simulate(params_list[s], drive, ...)
     bitwise.
@@ -82,16 +97,37 @@ def simulate_batch(params_list: Sequence[PlantParams], drive_v: np.ndarray, setu
         raise ValueError(f"drive_v must be 1-D or 2-D, got shape {drive.shape}")
     if not np.all(np.isfinite(drives)):
         raise ValueError("drive_v must be finite")
-    n_ticks = drives.shape[1]
-    out = np.empty((n, n_ticks))
-    if n == 0 or n_ticks == 0:
-        return out
-    plants = _plants(params_list, setup, forces, fs_hz, substeps)
+    if n == 0 or drives.shape[1] == 0:
+        return np.empty((n, drives.shape[1]))
+    return _run_plants(_plants(params_list, setup, forces, fs_hz, substeps), drives, shared, parallel)
 
-    # Group the sets whose precomputed arrays share a shape (almost always: one group).
+
+def simulate_plants(plants: Sequence[Plant], drive_v: np.ndarray, *, parallel: bool = True) -> np.ndarray:
+    """As :func:`simulate_batch` for plants already built (e.g. kept by a caller that simulates
+    many recordings with the same parameter sets): each from rest, whatever its state; the
+    plants themselves are reset and not advanced. Returns (n_plants, n_ticks) positions, m."""
+    plants = list(plants)
+    drive = np.ascontiguousarray(drive_v, dtype=np.float64)
+    shared = drive.ndim == 1
+    drives = drive[None, :] if shared else drive
+    if drive.ndim not in (1, 2) or (not shared and drives.shape[0] != len(plants)):
+        raise ValueError(f"drive_v must be (n_ticks,) or ({len(plants)}, n_ticks), got shape {drive.shape}")
+    if not np.all(np.isfinite(drives)):
+        raise ValueError("drive_v must be finite")
+    if not plants or drives.shape[1] == 0:
+        return np.empty((len(plants), drives.shape[1]))
+    for p in plants:
+        p.reset()
+    return _run_plants(plants, drives, shared, parallel)
+
+
+def _run_plants(plants: list[Plant], drives: np.ndarray, shared: bool, parallel: bool) -> np.ndarray:
+    n_ticks = drives.shape[1]
+    out = np.empty((len(plants), n_ticks))
+    # Group the sets whose precomputed arrays share a shape and a setup (almost always: one group).
     groups: dict[tuple, list[int]] = {}
     for i, p in enumerate(plants):
-        groups.setdefault((p._phis.shape, p._fphis.shape), []).append(i)
+        groups.setdefault((p._phis.shape, p._fphis.shape, p.setup), []).append(i)
     for idx in groups.values():
         ps = [plants[i] for i in idx]
         max_terms = max(p._nterms for p in ps)
@@ -103,10 +139,11 @@ def simulate_batch(params_list: Sequence[PlantParams], drive_v: np.ndarray, setu
         coef = np.empty((len(ps), max_terms + 1))
         sub_out = np.empty((len(ps), n_ticks))
         sub_drives = drives if shared else np.ascontiguousarray(drives[idx])
-        _run_batch(sub_drives, shared, sub_out, stack("_z"), stack("_istate"), stack("_counters"),
-                   stack("_phis"), stack("_rows"), stack("_fphis"), stack("_frows"), stack("_av"),
-                   stack("_bv"), stack("_frow"), stack("_fpar"),
-                   np.array([p._nterms for p in ps], dtype=np.int64), ps[0]._meas,
-                   ps[0]._clamped, stack("_tmp"), terms, coef)
+        run = _run_batch if parallel else _run_batch_serial
+        run(sub_drives, shared, sub_out, stack("_z"), stack("_istate"), stack("_counters"),
+            stack("_phis"), stack("_rows"), stack("_fphis"), stack("_frows"), stack("_av"),
+            stack("_bv"), stack("_frow"), stack("_fpar"),
+            np.array([p._nterms for p in ps], dtype=np.int64), ps[0]._meas,
+            ps[0]._clamped, stack("_tmp"), terms, coef)
         out[idx] = sub_out
     return out
