@@ -1,7 +1,7 @@
 """Fast CSV rows, byte for byte what ``np.savetxt(fmt=[...], delimiter=",")`` writes.
 
 The recording writer's column formats are printf conversions: ``%.Nf``, ``%.Ne`` and ``%d``
-(see idmbench/recording.py). A compiled loop formats them into one byte buffer (about 10x
+(see idmbench/recording.py). A compiled loop formats them into one byte buffer (about 20x
 faster than savetxt's per-row Python ``%``). printf rounds the exact binary value to the nearest
 decimal (ties to even); the loop scales in floating point, which is off by an ulp or two, so
 every value whose scaled fraction lies within a few ulps of .5 (a possible tie), every
@@ -21,6 +21,8 @@ import numpy as np
 
 KIND_FIXED, KIND_EXP, KIND_INT, KIND_PY = 0, 1, 2, 3
 MARKER = 0xFF  # never in ASCII output: where a Python-formatted field goes
+FIELD_BYTES = 25
+"""Upper bound of one formatted field of the compiled kinds and its separator."""
 _FMT_RE = re.compile(r"^%\.(\d+)([fe])$")
 
 _kernels = None
@@ -29,9 +31,9 @@ _kernels = None
 def _compile():
     global _kernels
     if _kernels is None:
-        from idmbench._csvfmt_kernels import P10, render
+        from idmbench._csvfmt_kernels import render
 
-        _kernels = (render, P10)
+        _kernels = render
     return _kernels
 
 
@@ -44,44 +46,77 @@ def _kind(fmt: str, col: np.ndarray) -> tuple[int, int]:
     return KIND_PY, 0
 
 
+class RowFormatter:
+    """Formats blocks of rows of fixed columns (their formats and dtypes) into one reused buffer.
+
+    :meth:`format` returns a view of that buffer: valid until the next call (write it out first).
+    """
+
+    def __init__(self, fmts: list[str], dtypes: list[np.dtype]):
+        self.fmts = list(fmts)
+        kinds = [_kind(f, np.empty(0, dtype=d)) for f, d in zip(fmts, dtypes)]
+        self._kinds = np.array([k for k, _ in kinds], dtype=np.int64)
+        self._precs = np.array([p for _, p in kinds], dtype=np.int64)
+        self._float_cols = [j for j, (k, _) in enumerate(kinds) if k in (KIND_FIXED, KIND_EXP)]
+        self._int_cols = [j for j, (k, _) in enumerate(kinds) if k == KIND_INT]
+        src = np.full(len(kinds), -1, dtype=np.int64)
+        src[self._float_cols] = np.arange(len(self._float_cols))
+        src[self._int_cols] = np.arange(len(self._int_cols))
+        self._src = src
+        self._out = np.empty(0, dtype=np.uint8)
+        self._fl = np.empty(0)
+        self._it = np.empty(0, dtype=np.int64)
+        self._flags = np.empty((2, 0), dtype=np.int64)
+
+    def _scratch(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        # flat buffers reused across blocks, viewed C-contiguous (n_columns, n): one compiled
+        # signature whatever the block length
+        nf, ni = len(self._float_cols), len(self._int_cols)
+        if len(self._fl) < nf * n:
+            self._fl = np.empty(nf * n)
+        if len(self._it) < ni * n:
+            self._it = np.empty(ni * n, dtype=np.int64)
+        need = n * (FIELD_BYTES * len(self.fmts) + 1)
+        if len(self._out) < need:
+            self._out = np.empty(need, dtype=np.uint8)
+        if self._flags.shape[1] < n * len(self.fmts):
+            self._flags = np.empty((2, n * len(self.fmts)), dtype=np.int64)
+        return self._fl[:nf * n].reshape(nf, n), self._it[:ni * n].reshape(ni, n)
+
+    def format(self, cols: list[np.ndarray]) -> memoryview:
+        """CSV rows (``\\n`` line ends, ``,`` between fields) of equal-length 1-D columns."""
+        n = len(cols[0]) if cols else 0
+        if n == 0:
+            return memoryview(b"")
+        render = _compile()
+        fl, it = self._scratch(n)
+        for s, j in enumerate(self._float_cols):
+            fl[s] = cols[j]
+        for s, j in enumerate(self._int_cols):
+            it[s] = cols[j]
+        end, nflag = render(self._out, self._flags, fl, it, self._kinds, self._precs, self._src)
+        view = memoryview(self._out)[:end]
+        if nflag == 0:
+            return view
+        return memoryview(self._splice(bytes(view), cols, self._flags[0, :nflag], self._flags[1, :nflag]))
+
+    def _splice(self, out: bytes, cols: list[np.ndarray], fi: np.ndarray, fj: np.ndarray) -> bytes:
+        # Python's % for the flagged fields, spliced in at the markers (in row-major order)
+        # (on the Python scalars savetxt's object table holds: what .item() / .tolist() give)
+        n = len(cols[0])
+        parts = out.split(bytes([MARKER]))
+        counts = np.bincount(fj, minlength=len(cols))
+        whole = {j: cols[j].tolist() for j in range(len(cols)) if counts[j] > n // 8}
+        pieces = [parts[0]]
+        for q, (i, j) in enumerate(zip(fi.tolist(), fj.tolist())):
+            v = whole[j][i] if j in whole else cols[j][i].item()
+            pieces.append((self.fmts[j] % v).encode())
+            pieces.append(parts[q + 1])
+        return b"".join(pieces)
+
+
 def format_rows(cols: list[np.ndarray], fmts: list[str]) -> bytes:
     """CSV rows (``\\n`` line ends, ``,`` between fields) of equal-length 1-D columns, each in
     its printf format: byte-identical to ``np.savetxt`` on an object table of the columns."""
-    n = len(cols[0]) if cols else 0
-    if n == 0:
-        return b""
-    render, p10 = _compile()
-    kinds, precs, src = [], [], []
-    floats, ints = [], []
-    for c, f in zip(cols, fmts):
-        k, p = _kind(f, c)
-        kinds.append(k)
-        precs.append(p)
-        if k == KIND_INT:
-            src.append(len(ints))
-            ints.append(np.ascontiguousarray(c, dtype=np.int64))
-        elif k in (KIND_FIXED, KIND_EXP):
-            src.append(len(floats))
-            floats.append(np.ascontiguousarray(c, dtype=np.float64))
-        else:
-            src.append(-1)
-    # dummies keep the tuples non-empty (never indexed)
-    fl = tuple(floats) if floats else (np.zeros(n),)
-    it = tuple(ints) if ints else (np.zeros(n, dtype=np.int64),)
-    buf, fi, fj = render(n, fl, it, np.array(kinds, dtype=np.int64), np.array(precs, dtype=np.int64),
-                         np.array(src, dtype=np.int64), p10)
-    out = buf.tobytes()
-    if len(fi) == 0:
-        return out
-    # Python's % for the flagged fields, spliced in at the markers (in row-major order)
-    # (on the Python scalars savetxt's object table holds: what .item() / .tolist() give)
-    parts = out.split(bytes([MARKER]))
-    fj_l = fj.tolist()
-    counts = np.bincount(fj, minlength=len(cols))
-    whole = {j: cols[j].tolist() for j in range(len(cols)) if counts[j] > n // 8}
-    pieces = [parts[0]]
-    for q, (i, j) in enumerate(zip(fi.tolist(), fj_l)):
-        v = whole[j][i] if j in whole else cols[j][i].item()
-        pieces.append((fmts[j] % v).encode())
-        pieces.append(parts[q + 1])
-    return b"".join(pieces)
+    cols = [np.asarray(c) for c in cols]
+    return bytes(RowFormatter(fmts, [c.dtype for c in cols]).format(cols))

@@ -244,19 +244,32 @@ def _h5py():
 
 
 class _CsvSink:
-    """The CSV file behind a RecordingWriter (the default, documented interchange format)."""
+    """The CSV file behind a RecordingWriter (the default, documented interchange format).
+
+    Rows are formatted by one compiled :class:`~idmbench._csvfmt.RowFormatter` a block at a
+    time into a reused buffer and written from it as they are (binary file: no str copies)."""
 
     def __init__(self, partial: Path, meta: Mapping[str, object], names: tuple[str, ...]):
-        self._fh = open(partial, "w", encoding="utf-8", newline="\n")
-        self._fh.write(_format_meta({**meta, "complete": "false"}))
-        self._fh.write(",".join(names) + "\n")
+        self._fh = open(partial, "wb")
+        self._fh.write(_format_meta({**meta, "complete": "false"}).encode("utf-8"))
+        self._fh.write((",".join(names) + "\n").encode("utf-8"))
         self._fh.flush()
+        self._names = names
+        self._fmt = None  # made for the columns' dtypes at the first block
+        self._dtypes: list = []
 
     def write(self, cols: Mapping[str, np.ndarray]) -> None:
+        arrays = [np.asarray(cols[k]) for k in self._names]
+        dtypes = [a.dtype for a in arrays]
+        if self._fmt is None or dtypes != self._dtypes:
+            from idmbench._csvfmt import RowFormatter  # numba on first use only
+
+            self._fmt = RowFormatter([_column_format(k, a) for k, a in zip(self._names, arrays)], dtypes)
+            self._dtypes = dtypes
         # formatted a block at a time: memory bounded by the block, whatever the chunk size
-        n = len(next(iter(cols.values())))
+        n = len(arrays[0])
         for a in range(0, n, FORMAT_BLOCK_ROWS):
-            self._fh.write(_format_rows({k: v[a:a + FORMAT_BLOCK_ROWS] for k, v in cols.items()}))
+            self._fh.write(self._fmt.format([c[a:a + FORMAT_BLOCK_ROWS] for c in arrays]))
         self._fh.flush()
 
     def close(self) -> None:

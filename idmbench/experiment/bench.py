@@ -520,12 +520,12 @@ def simulate_request(req: RunRequest, drive_file: str | None = None, setup_overr
         x_m = np.empty(spec.total_ticks(FS_HZ))
         done = 0
         try:
-            for codes, counts in simulate_run_chunks(req.profile, spec, req.setup):
+            for codes, volts, counts in simulate_run_chunks(req.profile, spec, req.setup):
                 x = counts_to_m(counts, n)
                 x_m[done:done + len(x)] = x
                 done += len(x)
                 if sink:
-                    sink.append(codes_to_volts(codes), x, **raw_columns(encode_words(counts), codes))
+                    sink.append(volts, x, **raw_columns(encode_words(counts), codes))
             if sink:
                 sink.close()
         except BaseException as exc:

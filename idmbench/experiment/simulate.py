@@ -6,6 +6,7 @@ from typing import Iterator
 
 import numpy as np
 
+from idmbench.experiment.pipeline import prefetched, single_threaded_blas
 from idmbench.model.bench import BenchModel
 from idmbench.model.constants import FS_HZ, V_MAX
 from idmbench.model.drive import WaveSpec, codes_to_volts, da_codes
@@ -19,22 +20,30 @@ SIM_CHUNK_TICKS = 1 << 14
 for the recording of one chunk to overlap the simulation of the next)."""
 
 
+def bench_model(profile: DeviceProfile, setup: str, substeps: int = 8) -> BenchModel:
+    """The bench model of a profile, built with one BLAS thread (its small matrix exponentials
+    cost 100x more with OpenBLAS's threads on a busy machine)."""
+    with single_threaded_blas():
+        return BenchModel(profile, setup, substeps)
+
+
 def simulate_run_chunks(profile: DeviceProfile, spec: WaveSpec, setup: str, substeps: int = 8,
-                        chunk: int = SIM_CHUNK_TICKS) -> Iterator[tuple[np.ndarray, np.ndarray]]:
-    """:func:`simulate_run` a chunk at a time: (DA codes, counts) of consecutive ticks, the same
-    values bit for bit (the model is chunk invariant), memory bounded by the chunk."""
+                        chunk: int = SIM_CHUNK_TICKS) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """:func:`simulate_run` a chunk at a time: (DA codes, their volts, counts) of consecutive
+    ticks, the same values bit for bit (the model is chunk invariant), memory bounded by the
+    chunk. The codes of the next chunks are made on a worker thread while the plant runs."""
     total = spec.total_ticks(FS_HZ)
-    bench = BenchModel(profile, setup, substeps)
-    for start in range(0, total, chunk):
-        codes = da_codes(spec, start, min(chunk, total - start), FS_HZ)
-        yield codes, bench.step(codes)
+    bench = bench_model(profile, setup, substeps)
+    starts = range(0, total, chunk)
+    for codes in prefetched(da_codes(spec, start, min(chunk, total - start), FS_HZ) for start in starts):
+        volts = codes_to_volts(codes)
+        yield codes, volts, bench.step_volts(volts)
 
 
 def simulate_run(profile: DeviceProfile, spec: WaveSpec, setup: str, substeps: int = 8) -> tuple[np.ndarray, np.ndarray]:
     """DA codes and position-register counts of a whole run, exactly as the emulator makes them."""
     codes = da_codes(spec, 0, None, FS_HZ)
-    bench = BenchModel(profile, setup, substeps)
-    return codes, bench.step(codes)
+    return codes, bench_model(profile, setup, substeps).step(codes)
 
 
 def drive_to_codes(drive_v: np.ndarray, da_code: np.ndarray | None = None) -> np.ndarray | None:
@@ -54,7 +63,7 @@ def drive_to_codes(drive_v: np.ndarray, da_code: np.ndarray | None = None) -> np
 def simulate_drive(profile: DeviceProfile, rec: Recording, setup: str | None = None, substeps: int = 8) -> Recording:
     """Replay a recording's drive through the model; returns the model's recording of it."""
     setup = setup or rec.setup
-    bench = BenchModel(profile, setup, substeps)
+    bench = bench_model(profile, setup, substeps)
     codes = drive_to_codes(rec.drive_v, rec.extra.get("da_code"))
     volts = codes_to_volts(codes) if codes is not None else np.asarray(rec.drive_v, dtype=np.float64)
     counts = bench.step_volts(volts)
