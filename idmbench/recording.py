@@ -243,20 +243,65 @@ def _h5py():
     return h5py
 
 
+def _header(meta: Mapping[str, object], names: tuple[str, ...]) -> bytes:
+    return (_format_meta(meta) + ",".join(names) + "\n").encode("utf-8")
+
+
+def _open_unnamed(folder: Path):
+    """An unnamed file in ``folder`` (Linux O_TMPFILE: gone if the process dies), opened for
+    binary writing and linkable by :func:`_link_unnamed`; None where unsupported."""
+    flag = getattr(os, "O_TMPFILE", None)
+    if flag is None or not os.path.isdir("/proc/self/fd"):
+        return None
+    try:
+        fd = os.open(folder, flag | os.O_WRONLY, 0o666)
+    except OSError:
+        return None
+    return open(fd, "wb")
+
+
+def _link_unnamed(fh, path: Path) -> bool:
+    """Give the unnamed file ``fh`` the name ``path`` (replacing a stale one); False if refused."""
+    try:
+        if os.path.lexists(path):
+            os.unlink(path)
+        folder = os.open(path.parent, os.O_RDONLY | os.O_DIRECTORY)
+        try:
+            # a dir fd makes os.link call linkat(..., AT_SYMLINK_FOLLOW): the file behind the
+            # /proc link, not the link itself
+            os.link(f"/proc/self/fd/{fh.fileno()}", path.name, dst_dir_fd=folder, follow_symlinks=True)
+        finally:
+            os.close(folder)
+    except OSError:
+        return False
+    return True
+
+
 class _CsvSink:
     """The CSV file behind a RecordingWriter (the default, documented interchange format).
 
     Rows are formatted by one compiled :class:`~idmbench._csvfmt.RowFormatter` a block at a
-    time into a reused buffer and written from it as they are (binary file: no str copies)."""
+    time into a reused buffer and written from it as they are (binary file: no str copies).
 
-    def __init__(self, partial: Path, meta: Mapping[str, object], names: tuple[str, ...]):
+    ``final_meta`` (the metadata finalize will write, when known from the start): the finished
+    file is also written as the rows arrive, unnamed and synced chunk by chunk, so that
+    ``complete`` only links it instead of copying and syncing every row at the end.
+    """
+
+    def __init__(self, partial: Path, meta: Mapping[str, object], names: tuple[str, ...],
+                 final_meta: Mapping[str, object] | None = None):
         self._fh = open(partial, "wb")
-        self._fh.write(_format_meta({**meta, "complete": "false"}).encode("utf-8"))
-        self._fh.write((",".join(names) + "\n").encode("utf-8"))
+        self._fh.write(_header({**meta, "complete": "false"}, names))
         self._fh.flush()
         self._names = names
         self._fmt = None  # made for the columns' dtypes at the first block
         self._dtypes: list = []
+        self._final = None
+        if final_meta is not None:
+            self._final = _open_unnamed(partial.parent)
+            self._final_header = _header(final_meta, names)
+            if self._final is not None:
+                self._final.write(self._final_header)
 
     def write(self, cols: Mapping[str, np.ndarray]) -> None:
         arrays = [np.asarray(cols[k]) for k in self._names]
@@ -269,14 +314,36 @@ class _CsvSink:
         # formatted a block at a time: memory bounded by the block, whatever the chunk size
         n = len(arrays[0])
         for a in range(0, n, FORMAT_BLOCK_ROWS):
-            self._fh.write(self._fmt.format([c[a:a + FORMAT_BLOCK_ROWS] for c in arrays]))
+            rows = self._fmt.format([c[a:a + FORMAT_BLOCK_ROWS] for c in arrays])
+            self._fh.write(rows)
+            if self._final is not None:
+                self._final.write(rows)
         self._fh.flush()
+        if self._final is not None:
+            self._final.flush()
+            os.fdatasync(self._final.fileno())  # on the disk as we go, not all at finalize
 
     def close(self) -> None:
         if not self._fh.closed:
             self._fh.close()
 
+    def discard(self) -> None:
+        """Close the unnamed finished file, if any (it vanishes)."""
+        if self._final is not None:
+            self._final.close()
+            self._final = None
+
     def complete(self, partial: Path, tmp: Path, meta: Mapping[str, object]) -> None:
+        final, self._final = self._final, None
+        if final is not None:
+            try:
+                if _header(meta, self._names) == self._final_header:
+                    final.flush()
+                    os.fsync(final.fileno())
+                    if _link_unnamed(final, tmp):
+                        return
+            finally:
+                final.close()
         # rewrite the metadata lines, then copy the rows as they are
         with open(partial, "rb") as src, open(tmp, "wb") as dst:
             for line in src:
@@ -322,6 +389,9 @@ class _Hdf5Sink:
         if self._h5.id.valid:
             self._h5.close()
 
+    def discard(self) -> None:
+        pass
+
     def complete(self, partial: Path, tmp: Path, meta: Mapping[str, object]) -> None:
         with _h5py().File(partial, "a") as h5:
             for k in [k for k in h5.attrs if k.startswith("meta:")]:
@@ -349,10 +419,14 @@ class RecordingWriter:
     fs_hz : tick rate, Hz (for the ``t_s`` column)
     stage : ``linear`` (t_s, drive_v, x_m) or ``planar`` (t_s, drive1..3_v, x_m, y_m, theta_rad);
         a planar file gets ``# stage: planar``
+    final_meta_known : True when :meth:`finalize` will add no metadata (``sim``, a whole
+        recording): the finished CSV is then written alongside as rows arrive (an unnamed file,
+        Linux), so finalize links it instead of copying every row; otherwise (or should
+        finalize add metadata after all) the rows are copied from the partial file as usual
     """
 
     def __init__(self, path: str | os.PathLike, meta: Mapping[str, object], extra_columns: Iterable[str] = (),
-                 fs_hz: float = 20000.0, stage: str = "linear"):
+                 fs_hz: float = 20000.0, stage: str = "linear", final_meta_known: bool = False):
         if stage not in STAGES:
             raise ValueError(f"stage {stage!r} unknown (expected {' or '.join(STAGES)})")
         self.stage = stage
@@ -372,7 +446,11 @@ class RecordingWriter:
                           for n in self.columns + self.extra_columns})
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._sink = sink(self.partial_path, self.meta, self.columns + self.extra_columns)
+            names = self.columns + self.extra_columns
+            if sink is _CsvSink and final_meta_known:
+                self._sink = sink(self.partial_path, self.meta, names, final_meta={**self.meta, "complete": "true"})
+            else:
+                self._sink = sink(self.partial_path, self.meta, names)
         except OSError as exc:
             raise RecordingError(f"cannot write {self.path}: {exc.strerror or exc}") from None
 
@@ -413,11 +491,13 @@ class RecordingWriter:
     def abandon(self, reason: str) -> Path:
         """Close after a fault: keep the partial file (``complete: false``) with the reason appended."""
         self._sink.close()
+        self._sink.discard()
         self._sink.mark_incomplete(self.partial_path, reason)
         return self.partial_path
 
     def close(self) -> None:
         self._sink.close()
+        self._sink.discard()
 
 
 class BackgroundAppender:
@@ -429,7 +509,7 @@ class BackgroundAppender:
     finalised or abandoned by the caller as usual.
     """
 
-    def __init__(self, writer: RecordingWriter, depth: int = 2):
+    def __init__(self, writer: RecordingWriter, depth: int = 4):
         import queue
         import threading
 
@@ -471,7 +551,7 @@ def write_recording(path: str | os.PathLike, rec: "Recording | PlanarRecording")
     """Write a whole recording (linear or planar) at once (atomically)."""
     extra_names = list(rec.extra)
     w = RecordingWriter(path, rec.meta, extra_names, fs_hz=rec.fs_hz if rec.meta.get("fs_hz") else 20000.0,
-                        stage=rec.stage)
+                        stage=rec.stage, final_meta_known=True)
     if rec.stage == "planar":
         w.append_planar(rec.drive_v, rec.pose, **rec.extra)
     else:

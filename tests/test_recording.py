@@ -78,3 +78,50 @@ def test_planar_round_trip_and_stage_checks(tmp_path):
     bad.write_text("# stage: spherical\nt_s,drive_v,x_m\n0,0,0\n")
     with pytest.raises(RecordingError, match="stage 'spherical' unknown"):
         read_recording(bad, stage=None)
+
+
+def _write_chunks(path, known, finalize_meta=None, n=3000):
+    rng = np.random.default_rng(5)
+    drive = np.round(rng.integers(0, 256, n) * 100.0 / 255.0, 12)
+    x = np.cumsum(rng.normal(0, 1e-8, n))
+    words = rng.integers(0, 2**32, n).astype(np.uint32)
+    w = RecordingWriter(path, {"source": "test", "cycles": 3}, ["word"], final_meta_known=known)
+    for a in range(0, n, 1000):
+        w.append(drive[a:a + 1000], x[a:a + 1000], word=words[a:a + 1000])
+    return w, w.finalize(**(finalize_meta or {}))
+
+
+def test_finished_file_written_alongside_is_the_same_file(tmp_path):
+    # final_meta_known: the finished CSV is written as rows arrive and linked at finalize;
+    # the bytes are those of the copying path, no other file is left behind
+    _, copied = _write_chunks(tmp_path / "a" / "r.csv", known=False)
+    w, linked = _write_chunks(tmp_path / "b" / "r.csv", known=True)
+    assert linked.read_bytes() == copied.read_bytes()
+    assert "# complete: true\n" in linked.read_text()
+    assert sorted(p.name for p in linked.parent.iterdir()) == ["r.csv"]
+    # finalize adding metadata after all: the rows are copied under the new header
+    _, more = _write_chunks(tmp_path / "c" / "r.csv", known=True, finalize_meta={"samples": 3000})
+    _, want = _write_chunks(tmp_path / "d" / "r.csv", known=False, finalize_meta={"samples": 3000})
+    assert more.read_bytes() == want.read_bytes() and "# samples: 3000\n" in more.read_text()
+    assert sorted(p.name for p in more.parent.iterdir()) == ["r.csv"]
+
+
+def test_abandoned_writer_with_finished_file_alongside_keeps_only_the_partial(tmp_path):
+    w = RecordingWriter(tmp_path / "r.csv", {"source": "test"}, ["word"], final_meta_known=True)
+    w.append(np.zeros(10), np.ones(10), word=np.arange(10))
+    kept = w.abandon("link lost")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.csv.partial"]
+    rec = read_recording(kept)
+    assert rec.meta["complete"] == "false" and rec.meta["incomplete"] == "link lost" and len(rec) == 10
+
+
+@pytest.mark.parametrize("broken", ["_open_unnamed", "_link_unnamed"])
+def test_finished_file_alongside_falls_back_to_the_copy(tmp_path, monkeypatch, broken):
+    # no O_TMPFILE (another OS, a file system without it) or the link refused: copied as before
+    import idmbench.recording as R
+
+    _, want = _write_chunks(tmp_path / "a" / "r.csv", known=False)
+    monkeypatch.setattr(R, broken, lambda *a: None if broken == "_open_unnamed" else False)
+    _, got = _write_chunks(tmp_path / "b" / "r.csv", known=True)
+    assert got.read_bytes() == want.read_bytes()
+    assert sorted(p.name for p in got.parent.iterdir()) == ["r.csv"]

@@ -514,7 +514,8 @@ def simulate_request(req: RunRequest, drive_file: str | None = None, setup_overr
         # summary keeps the positions, 8 bytes a tick)
         n = req.profile.sensor.optics_n
         meta = {**req.meta(), "source": "idmbench sim (host model)"}
-        writer = RecordingWriter(req.out, meta, LINEAR_EXTRA_COLUMNS, fs_hz=float(meta["fs_hz"])) if req.out else None
+        writer = (RecordingWriter(req.out, meta, LINEAR_EXTRA_COLUMNS, fs_hz=float(meta["fs_hz"]), final_meta_known=True)
+                  if req.out else None)
         sink = BackgroundAppender(writer) if writer else None  # writing overlaps the plant
         spec = req.spec
         x_m = np.empty(spec.total_ticks(FS_HZ))
