@@ -65,6 +65,13 @@ def raw_columns(words: np.ndarray, codes: np.ndarray) -> dict[str, np.ndarray]:
             "word_x": words[:, 0], "word_y1": words[:, 1], "word_y2": words[:, 2]}
 
 
+def planar_columns(drive_v: np.ndarray, pose: np.ndarray) -> dict[str, np.ndarray]:
+    """The required planar columns after ``t_s`` of drives (n, 3) V and poses (n, 3)."""
+    d, p = np.asarray(drive_v), np.asarray(pose)
+    return {"drive1_v": d[:, 0], "drive2_v": d[:, 1], "drive3_v": d[:, 2], "x_m": p[:, 0], "y_m": p[:, 1],
+            "theta_rad": p[:, 2]}
+
+
 def stage_of(meta: Mapping[str, str]) -> str:
     """The stage a recording's metadata declares (``linear`` when absent); raises on an unknown one."""
     stage = str(meta.get("stage", "linear")).strip().lower() or "linear"
@@ -170,9 +177,7 @@ class PlanarRecording:
 
     def columns(self) -> dict[str, np.ndarray]:
         """The required planar columns (after ``t_s``) by name."""
-        d, p = self.drive_v, self.pose
-        return {"drive1_v": d[:, 0], "drive2_v": d[:, 1], "drive3_v": d[:, 2], "x_m": p[:, 0], "y_m": p[:, 1],
-                "theta_rad": p[:, 2]}
+        return planar_columns(self.drive_v, self.pose)
 
     def to_pandas(self):
         """A pandas DataFrame of the file's columns (t_s, drive1..3_v, x_m, y_m, theta_rad, extras);
@@ -460,9 +465,7 @@ class RecordingWriter:
 
     def append_planar(self, drive_v: np.ndarray, pose: np.ndarray, **extra: np.ndarray) -> None:
         """Append planar rows: ``drive_v`` (n, 3) V, ``pose`` (n, 3) x_m, y_m, theta_rad."""
-        d, p = np.asarray(drive_v), np.asarray(pose)
-        self.append_columns(drive1_v=d[:, 0], drive2_v=d[:, 1], drive3_v=d[:, 2], x_m=p[:, 0], y_m=p[:, 1],
-                            theta_rad=p[:, 2], **extra)
+        self.append_columns(**planar_columns(drive_v, pose), **extra)
 
     def append_columns(self, **cols: np.ndarray) -> None:
         """Append rows given every required column but ``t_s`` and every extra column, by name."""
@@ -532,6 +535,9 @@ class BackgroundAppender:
 
     def append(self, drive_v: np.ndarray, x_m: np.ndarray, **extra: np.ndarray) -> None:
         self.append_columns(drive_v=drive_v, x_m=x_m, **extra)
+
+    def append_planar(self, drive_v: np.ndarray, pose: np.ndarray, **extra: np.ndarray) -> None:
+        self.append_columns(**planar_columns(drive_v, pose), **extra)
 
     def append_columns(self, **cols: np.ndarray) -> None:
         if self._error is not None:

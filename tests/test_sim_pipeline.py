@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import threading
 
 import numpy as np
@@ -64,3 +65,40 @@ def test_model_built_with_one_blas_thread_is_the_emulators_bit_for_bit():
     a, b = BenchModel(profile, "idm").plant, bench_model(profile, "idm").plant
     for name in ("_phis", "_rows", "_fphis", "_frows"):
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
+
+
+def _old_sim_recording(req):
+    """What sim wrote before it streamed: the whole run in memory, then write_recording."""
+    from idmbench.experiment.simulate import simulate_planar_run
+    from idmbench.model.constants import FS_HZ
+    from idmbench.model.sensor import counts_to_m, encode_words
+    from idmbench.recording import PlanarRecording, Recording, raw_columns
+
+    meta = {**req.meta(), "source": "idmbench sim (host model)"}
+    if req.planar:
+        codes, counts, pose = simulate_planar_run(req.profile, req.spec)
+        return PlanarRecording(meta=meta, t_s=np.arange(len(codes)) / FS_HZ, drive_v=codes_to_volts(codes), pose=pose,
+                               extra=raw_columns(encode_words(counts), codes))
+    codes, counts = simulate_run(req.profile, req.spec, req.setup)
+    return Recording(meta=meta, t_s=np.arange(len(codes)) / FS_HZ, drive_v=codes_to_volts(codes),
+                     x_m=counts_to_m(counts, req.profile.sensor.optics_n), extra=raw_columns(encode_words(counts), codes))
+
+
+@pytest.mark.parametrize("planar", [False, True])
+def test_streamed_sim_writes_the_file_and_summary_it_built_in_memory(tmp_path, planar):
+    # several chunks (20,100 ticks > 16,384): the same bytes as the in-memory recording written at once
+    from idmbench.experiment.bench import RunRequest, simulate_request, summarize_run
+    from idmbench.model.planar_drive import pair_move
+    from idmbench.recording import write_recording
+
+    out = tmp_path / "sim.csv"
+    if planar:
+        req = RunRequest.for_planar(pair_move("+y", cycles=300, hold_s=0.005), device_file=None, out=str(out), plot=None)
+    else:
+        req = RunRequest.from_options(wave="sawtooth", amp_v=100.0, freq_hz=300.0, duty=0.95, cycles=300, hold_s=0.005,
+                                      table_file=None, setup=None, device_file=None, out=str(out), plot=None)
+    res = simulate_request(req)
+    old = _old_sim_recording(req)
+    assert res.out.read_bytes() == write_recording(tmp_path / "old.csv", old).read_bytes()
+    assert json.dumps(res.summary.as_dict()) == json.dumps(summarize_run(req, old.pose if planar else old.x_m).as_dict())
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["old.csv", "sim.csv"]

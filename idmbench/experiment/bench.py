@@ -510,34 +510,10 @@ def simulate_request(req: RunRequest, drive_file: str | None = None, setup_overr
         path = write_recording(req.out, rec) if req.out else None
         x_m = rec.x_m
     else:
-        # chunk by chunk into the writer, as a run streams: memory bounded by the chunk (the
-        # summary keeps the positions, 8 bytes a tick)
         n = req.profile.sensor.optics_n
-        meta = {**req.meta(), "source": "idmbench sim (host model)"}
-        writer = (RecordingWriter(req.out, meta, LINEAR_EXTRA_COLUMNS, fs_hz=float(meta["fs_hz"]), final_meta_known=True)
-                  if req.out else None)
-        sink = BackgroundAppender(writer) if writer else None  # writing overlaps the plant
         spec = req.spec
-        x_m = np.empty(spec.total_ticks(FS_HZ))
-        done = 0
-        try:
-            for codes, volts, counts in simulate_run_chunks(req.profile, spec, req.setup):
-                x = counts_to_m(counts, n)
-                x_m[done:done + len(x)] = x
-                done += len(x)
-                if sink:
-                    sink.append(volts, x, **raw_columns(encode_words(counts), codes))
-            if sink:
-                sink.close()
-        except BaseException as exc:
-            if writer:
-                try:
-                    sink.close()
-                except BaseException:
-                    pass
-                writer.abandon(str(exc) or type(exc).__name__)
-            raise
-        path = writer.finalize() if writer else None
+        x_m, path = _stream_simulation(req, simulate_run_chunks(req.profile, spec, req.setup),
+                                       lambda counts: counts_to_m(counts, n))
     plot = plot_recordings([read_recording(path)], req.plot) if (req.plot and path) else None
     return RunResult(summarize(x_m, spec, FS_HZ), [], path, plot, {"name": "host model"}, {})
 
@@ -545,7 +521,8 @@ def simulate_request(req: RunRequest, drive_file: str | None = None, setup_overr
 def simulate_planar_request(req: RunRequest, drive_file: str | None = None) -> RunResult:
     """``idmbench sim --stage planar``: the host's planar model, the emulator's recording bit for bit;
     ``drive_file``: replay the three drive columns of a planar recording (any source)."""
-    from idmbench.experiment.simulate import simulate_planar_drive, simulate_planar_run
+    from idmbench.experiment.simulate import simulate_planar_drive, simulate_planar_run_chunks
+    from idmbench.model.planar_sensor import counts_to_pose
 
     if drive_file:
         src = read_recording(drive_file, stage="planar")
@@ -553,16 +530,50 @@ def simulate_planar_request(req: RunRequest, drive_file: str | None = None) -> R
             raise ConfigError(f"{drive_file}: fs_hz {src.fs_hz:g}, the model runs at {FS_HZ} Hz")
         rec = simulate_planar_drive(req.profile, src)
         spec = replay_planar_spec(src)
+        path = write_recording(req.out, rec) if req.out else None
+        pose = rec.pose
     else:
-        codes, counts, pose = simulate_planar_run(req.profile, req.spec)
-        meta = {**req.meta(), "source": "idmbench sim (host model)"}
-        words = encode_words(counts)
-        rec = PlanarRecording(meta=meta, t_s=np.arange(len(codes)) / FS_HZ, drive_v=codes_to_volts(codes), pose=pose,
-                              extra=raw_columns(words, codes))
+        g, n = req.profile.planar_laser, req.profile.sensor.optics_n
         spec = req.spec
-    path = write_recording(req.out, rec) if req.out else None
+        pose, path = _stream_simulation(req, simulate_planar_run_chunks(req.profile, spec),
+                                        lambda counts: counts_to_pose(counts, g, n))
     plot = plot_run(path, req.plot) if (req.plot and path) else None
-    return RunResult(summarize_planar(rec.pose, spec, FS_HZ), [], path, plot, {"name": "host model", "stage": "planar"}, {})
+    return RunResult(summarize_planar(pose, spec, FS_HZ), [], path, plot, {"name": "host model", "stage": "planar"}, {})
+
+
+def _stream_simulation(req: RunRequest, chunks, positions: Callable[[np.ndarray], np.ndarray]) -> tuple[np.ndarray, Path | None]:
+    """A simulation's chunks (DA codes, volts, counts) into the request's recording, as a run
+    streams: the CSV formatted and written on a worker thread while the model makes the next
+    chunk (both release the GIL); memory bounded by the chunk, but for the positions kept for
+    the summary (8 bytes a tick, 24 planar). Returns those positions (m; planar poses (n, 3))
+    and the recording's path (None without ``req.out``)."""
+    meta = {**req.meta(), "source": "idmbench sim (host model)"}
+    stage = "planar" if req.planar else "linear"
+    writer = (RecordingWriter(req.out, meta, PLANAR_EXTRA_COLUMNS if req.planar else LINEAR_EXTRA_COLUMNS,
+                              fs_hz=float(meta["fs_hz"]), stage=stage, final_meta_known=True) if req.out else None)
+    sink = BackgroundAppender(writer) if writer else None
+    total = req.total_ticks
+    out = np.empty((total, 3) if req.planar else total)
+    done = 0
+    try:
+        for codes, volts, counts in chunks:
+            pos = positions(counts)
+            out[done:done + len(pos)] = pos
+            done += len(pos)
+            if sink:
+                append = sink.append_planar if req.planar else sink.append
+                append(volts, pos, **raw_columns(encode_words(counts), codes))
+        if sink:
+            sink.close()
+    except BaseException as exc:
+        if writer:
+            try:
+                sink.close()
+            except BaseException:
+                pass
+            writer.abandon(str(exc) or type(exc).__name__)
+        raise
+    return out, (writer.finalize() if writer else None)
 
 
 def replay_planar_spec(src: PlanarRecording) -> PlanarDriveSpec:

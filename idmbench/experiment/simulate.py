@@ -76,21 +76,42 @@ def simulate_drive(profile: DeviceProfile, rec: Recording, setup: str | None = N
                      x_m=counts_to_m(counts, profile.sensor.optics_n), extra=extra, name=f"{rec.name}-sim")
 
 
+def planar_bench_model(profile: DeviceProfile, substeps: int | None = None):
+    """The planar bench model of a profile, built with one BLAS thread (as :func:`bench_model`)."""
+    from idmbench.model.planar_bench import PlanarBenchModel
+
+    with single_threaded_blas():
+        return PlanarBenchModel(profile, substeps)
+
+
+def simulate_planar_run_chunks(profile: DeviceProfile, spec, substeps: int | None = None,
+                               chunk: int = SIM_CHUNK_TICKS) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """:func:`simulate_planar_run` a chunk at a time: DA codes (n, 3), their volts (n, 3) and
+    laser counts (n, 3) of consecutive ticks, bit for bit those of the whole run (the planar
+    model is chunk invariant, as the emulator's streaming relies on), memory bounded by the chunk."""
+    from idmbench.model.planar_drive import planar_da_codes
+
+    total = spec.total_ticks(FS_HZ)
+    bench = planar_bench_model(profile, substeps)
+    starts = range(0, total, chunk)
+    for codes in prefetched(planar_da_codes(spec, start, min(chunk, total - start), FS_HZ) for start in starts):
+        volts = codes_to_volts(codes)
+        yield codes, volts, bench.step_volts(volts)
+
+
 def simulate_planar_run(profile: DeviceProfile, spec, substeps: int | None = None):
     """DA codes (n, 3), laser counts (n, 3) and measured poses (n, 3) of a whole planar run, exactly
     as the emulator makes them."""
-    from idmbench.model.planar_bench import PlanarBenchModel
     from idmbench.model.planar_drive import planar_da_codes
     from idmbench.model.planar_sensor import counts_to_pose
 
     codes = planar_da_codes(spec, 0, None, FS_HZ)
-    counts = PlanarBenchModel(profile, substeps).step(codes)
+    counts = planar_bench_model(profile, substeps).step(codes)
     return codes, counts, counts_to_pose(counts, profile.planar_laser, profile.sensor.optics_n)
 
 
 def simulate_planar_drive(profile: DeviceProfile, rec, substeps: int | None = None):
     """Replay a planar recording's three drive columns through the model; returns the model's recording."""
-    from idmbench.model.planar_bench import PlanarBenchModel
     from idmbench.model.planar_sensor import counts_to_pose
     from idmbench.recording import PlanarRecording, raw_columns
 
@@ -100,7 +121,7 @@ def simulate_planar_drive(profile: DeviceProfile, rec, substeps: int | None = No
         volts = codes_to_volts(codes)
     else:
         codes, volts = None, np.asarray(rec.drive_v, dtype=np.float64)
-    counts = PlanarBenchModel(profile, substeps).step_volts(volts)
+    counts = planar_bench_model(profile, substeps).step_volts(volts)
     extra = raw_columns(encode_words(counts), codes if codes is not None else np.zeros(counts.shape, np.uint8))
     if codes is None:  # a drive that is not 8-bit DA codes has no DA columns
         extra = {k: v for k, v in extra.items() if not k.startswith("da")}
