@@ -83,3 +83,30 @@ def test_nominal_bench_three_cycle_pattern_at_rest():
     assert np.array(s.step_pattern_m) * 1e6 == pytest.approx([1.062, 1.176, 1.032], abs=0.005)
     assert s.step_std_m < 10e-9  # noise and word quantisation only (at cycle starts it was ~355 nm)
     assert s.first_step_m == pytest.approx(1.058e-6, abs=5e-9)
+
+
+@pytest.mark.parametrize("planar", [False, True])
+@pytest.mark.parametrize("cut", [None, 5000])
+def test_summary_from_streamed_rest_samples_equals_the_whole_array(planar, cut):
+    # run and sim keep only what the summary reads (first, last, the rest ticks) as chunks stream by
+    import json
+
+    from idmbench.experiment.planar_summary import rest_indices as planar_rest
+    from idmbench.experiment.planar_summary import summarize_planar, summarize_planar_rest
+    from idmbench.experiment.summary import RestSampler, rest_indices, summarize_rest
+    from idmbench.model.planar_drive import pair_move
+
+    spec = pair_move("+y", cycles=120, hold_s=0.01) if planar else WaveSpec("sawtooth", 100, 300, 0.95, 120, hold_s=0.01)
+    total = spec.total_ticks(20000)
+    rng = np.random.default_rng(7)
+    pos = np.cumsum(rng.normal(0, 1e-8, (total, 3) if planar else total), axis=0)[:cut]
+    sampler = RestSampler((planar_rest if planar else rest_indices)(spec, total, 20000), (3,) if planar else ())
+    edges = np.sort(rng.choice(np.arange(1, len(pos)), 12, replace=False))
+    for part in np.split(pos, edges):
+        sampler.add(part)
+    if planar:
+        got, want = summarize_planar_rest(sampler.samples(), spec, 20000), summarize_planar(pos, spec, 20000)
+    else:
+        got, want = summarize_rest(sampler.samples(), spec, 20000), summarize(pos, spec, 20000)
+    assert json.dumps(got.as_dict()) == json.dumps(want.as_dict())
+    assert got.samples == len(pos) and (cut is None) == (got.cycles == 120)

@@ -17,9 +17,10 @@ import numpy as np
 
 from idmbench.client import BenchClient
 from idmbench.errors import BenchFault, ConfigError, IdmbenchError, Interrupted, LinkError
-from idmbench.experiment.planar_summary import PlanarSummary, reference_channel, summarize_planar
+from idmbench.experiment.planar_summary import PlanarSummary, reference_channel, summarize_planar, summarize_planar_rest
+from idmbench.experiment.planar_summary import rest_indices as planar_rest_indices
 from idmbench.experiment.runner import RunOutcome, device_dict, run_on_bench
-from idmbench.experiment.summary import RunSummary, summarize
+from idmbench.experiment.summary import RestSampler, RestSamples, RunSummary, rest_indices, summarize, summarize_rest
 from idmbench.model.constants import FS_HZ, V_MAX
 from idmbench.model.drive import MAX_FREQ_HZ, WaveSpec, codes_to_volts
 from idmbench.model.planar_drive import PlanarDriveSpec
@@ -339,13 +340,14 @@ class Bench:
                   if req.out else None)
         cam = req.camera
         arm = (lambda: self.client.configure_camera(cam.every_ticks, cam.exposure_ticks)) if cam else None
+        sink = SummaryTee(writer, rest_sampler(req))  # the summary without an array of every position
         try:
-            outcome = run_on_bench(self.client, req.spec, req.setup, writer, progress, geometry=req.profile.planar_laser,
+            outcome = run_on_bench(self.client, req.spec, req.setup, sink, progress, geometry=req.profile.planar_laser,
                                    before_start=arm)
         except BenchFault as fault:
             outcome = fault.outcome
             kept = writer.abandon(fault.args[0]) if writer else None
-            fault.result = self._result(req, outcome, kept, complete=False)
+            fault.result = self._result(req, outcome, sink, kept, complete=False)
             raise
         except KeyboardInterrupt:
             kept = writer.abandon("interrupted") if writer else None
@@ -361,7 +363,7 @@ class Bench:
                     raise type(exc)(f"{exc}; the {writer.rows} samples received are kept in {kept}") from None
             raise
         path = writer.finalize(samples=outcome.samples) if writer else None
-        return self._result(req, outcome, path, complete=True)
+        return self._result(req, outcome, sink, path, complete=True)
 
     def _stack_frames(self, req: RunRequest, n_ticks: int, complete: bool, wait: bool = True) -> dict | None:
         """The camera's frames of the run as one TIFF stack beside the recording (also after a fault).
@@ -384,10 +386,11 @@ class Bench:
         return {"frames": count, "out": str(path) if path else None, "every_ticks": cam.every_ticks,
                 "exposure_ticks": cam.exposure_ticks}
 
-    def _result(self, req: RunRequest, outcome: RunOutcome, path: Path | None, complete: bool) -> RunResult:
-        summary = summarize_run(req, outcome.pose if req.planar else outcome.x_m)
+    def _result(self, req: RunRequest, outcome: RunOutcome, sink: "SummaryTee", path: Path | None,
+                complete: bool) -> RunResult:
+        summary = summarize_samples(req, sink.sampler.samples())
         plot = None
-        if req.plot and path is not None and len(outcome.x_m):
+        if req.plot and path is not None and outcome.samples:
             plot = plot_run(path, req.plot)
         link = {"url": self.url, "requests": self.client.stats.requests, "retransmissions": self.client.stats.retransmissions,
                 "framing_errors": self.client.framing_errors}
@@ -396,6 +399,25 @@ class Bench:
 
     def close(self) -> None:
         self.client.transport.close()
+
+
+class SummaryTee:
+    """A run's sink: each chunk to the recording (if any), then its positions to the summary's
+    :class:`~idmbench.experiment.summary.RestSampler`."""
+
+    def __init__(self, writer: RecordingWriter | None, sampler: RestSampler):
+        self.writer = writer
+        self.sampler = sampler
+
+    def append(self, drive_v: np.ndarray, x_m: np.ndarray, **extra: np.ndarray) -> None:
+        if self.writer is not None:
+            self.writer.append(drive_v, x_m, **extra)
+        self.sampler.add(x_m)
+
+    def append_planar(self, drive_v: np.ndarray, pose: np.ndarray, **extra: np.ndarray) -> None:
+        if self.writer is not None:
+            self.writer.append_planar(drive_v, pose, **extra)
+        self.sampler.add(pose)
 
 
 def check_stage(req: RunRequest, info) -> None:
@@ -416,6 +438,20 @@ def summarize_run(req: RunRequest, positions: np.ndarray) -> RunSummary | Planar
     if req.planar:
         return summarize_planar(positions, req.spec, FS_HZ)
     return summarize(positions, req.spec, FS_HZ)
+
+
+def rest_sampler(req: RunRequest) -> RestSampler:
+    """What the run's summary reads, gathered as its positions stream by (O(cycles) memory)."""
+    if req.planar:
+        return RestSampler(planar_rest_indices(req.spec, req.total_ticks, FS_HZ), (3,))
+    return RestSampler(rest_indices(req.spec, req.total_ticks, FS_HZ))
+
+
+def summarize_samples(req: RunRequest, samples: RestSamples) -> RunSummary | PlanarSummary:
+    """:func:`summarize_run` from the samples a :func:`rest_sampler` gathered."""
+    if req.planar:
+        return summarize_planar_rest(samples, req.spec, FS_HZ)
+    return summarize_rest(samples, req.spec, FS_HZ)
 
 
 def plot_run(path: Path, plot: Path) -> Path:
@@ -506,16 +542,15 @@ def simulate_request(req: RunRequest, drive_file: str | None = None, setup_overr
         if abs(src.fs_hz - FS_HZ) > 1e-6:
             raise ConfigError(f"{drive_file}: fs_hz {src.fs_hz:g}, the model runs at {FS_HZ} Hz")
         rec = simulate_drive(req.profile, src, setup=setup_override)
-        spec = _replay_spec(src, len(rec))
         path = write_recording(req.out, rec) if req.out else None
-        x_m = rec.x_m
+        summary = summarize(rec.x_m, _replay_spec(src, len(rec)), FS_HZ)
     else:
         n = req.profile.sensor.optics_n
-        spec = req.spec
-        x_m, path = _stream_simulation(req, simulate_run_chunks(req.profile, spec, req.setup),
-                                       lambda counts: counts_to_m(counts, n))
+        samples, path = _stream_simulation(req, simulate_run_chunks(req.profile, req.spec, req.setup),
+                                           lambda counts: counts_to_m(counts, n))
+        summary = summarize_samples(req, samples)
     plot = plot_recordings([read_recording(path)], req.plot) if (req.plot and path) else None
-    return RunResult(summarize(x_m, spec, FS_HZ), [], path, plot, {"name": "host model"}, {})
+    return RunResult(summary, [], path, plot, {"name": "host model"}, {})
 
 
 def simulate_planar_request(req: RunRequest, drive_file: str | None = None) -> RunResult:
@@ -531,35 +566,31 @@ def simulate_planar_request(req: RunRequest, drive_file: str | None = None) -> R
         rec = simulate_planar_drive(req.profile, src)
         spec = replay_planar_spec(src)
         path = write_recording(req.out, rec) if req.out else None
-        pose = rec.pose
+        summary = summarize_planar(rec.pose, spec, FS_HZ)
     else:
         g, n = req.profile.planar_laser, req.profile.sensor.optics_n
-        spec = req.spec
-        pose, path = _stream_simulation(req, simulate_planar_run_chunks(req.profile, spec),
-                                        lambda counts: counts_to_pose(counts, g, n))
+        samples, path = _stream_simulation(req, simulate_planar_run_chunks(req.profile, req.spec),
+                                           lambda counts: counts_to_pose(counts, g, n))
+        summary = summarize_samples(req, samples)
     plot = plot_run(path, req.plot) if (req.plot and path) else None
-    return RunResult(summarize_planar(pose, spec, FS_HZ), [], path, plot, {"name": "host model", "stage": "planar"}, {})
+    return RunResult(summary, [], path, plot, {"name": "host model", "stage": "planar"}, {})
 
 
-def _stream_simulation(req: RunRequest, chunks, positions: Callable[[np.ndarray], np.ndarray]) -> tuple[np.ndarray, Path | None]:
+def _stream_simulation(req: RunRequest, chunks, positions: Callable[[np.ndarray], np.ndarray]) -> tuple[RestSamples, Path | None]:
     """A simulation's chunks (DA codes, volts, counts) into the request's recording, as a run
     streams: the CSV formatted and written on a worker thread while the model makes the next
-    chunk (both release the GIL); memory bounded by the chunk, but for the positions kept for
-    the summary (8 bytes a tick, 24 planar). Returns those positions (m; planar poses (n, 3))
-    and the recording's path (None without ``req.out``)."""
+    chunk (both release the GIL); memory bounded by the chunk. Returns what the summary reads
+    of the positions (m; planar poses) and the recording's path (None without ``req.out``)."""
     meta = {**req.meta(), "source": "idmbench sim (host model)"}
     stage = "planar" if req.planar else "linear"
     writer = (RecordingWriter(req.out, meta, PLANAR_EXTRA_COLUMNS if req.planar else LINEAR_EXTRA_COLUMNS,
                               fs_hz=float(meta["fs_hz"]), stage=stage, final_meta_known=True) if req.out else None)
     sink = BackgroundAppender(writer) if writer else None
-    total = req.total_ticks
-    out = np.empty((total, 3) if req.planar else total)
-    done = 0
+    sampler = rest_sampler(req)
     try:
         for codes, volts, counts in chunks:
             pos = positions(counts)
-            out[done:done + len(pos)] = pos
-            done += len(pos)
+            sampler.add(pos)
             if sink:
                 append = sink.append_planar if req.planar else sink.append
                 append(volts, pos, **raw_columns(encode_words(counts), codes))
@@ -573,7 +604,7 @@ def _stream_simulation(req: RunRequest, chunks, positions: Callable[[np.ndarray]
                 pass
             writer.abandon(str(exc) or type(exc).__name__)
         raise
-    return out, (writer.finalize() if writer else None)
+    return sampler.samples(), (writer.finalize() if writer else None)
 
 
 def replay_planar_spec(src: PlanarRecording) -> PlanarDriveSpec:

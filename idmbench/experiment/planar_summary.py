@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from idmbench.experiment.summary import pattern_cycles, step_statistics
+from idmbench.experiment.summary import RestSamples, pattern_cycles, step_statistics
 from idmbench.experiment.summary import rest_indices as linear_rest_indices
 from idmbench.model.drive import WaveSpec
 from idmbench.model.planar_drive import ChannelSpec, PlanarDriveSpec
@@ -97,16 +97,22 @@ class PlanarSummary:
 def summarize_planar(pose: np.ndarray, spec: PlanarDriveSpec, fs_hz: float) -> PlanarSummary:
     """Summary of a planar run's poses (n, 3) [x_m, y_m, theta_rad]; a run cut short counts its whole cycles."""
     p = np.asarray(pose, dtype=np.float64).reshape(-1, 3)
-    n = len(p)
-    net = tuple(float(v) for v in (p[-1] - p[0])) if n else (0.0, 0.0, 0.0)
-    idx = rest_indices(spec, n, fs_hz) if n else np.zeros(0, np.int64)
-    steps = np.diff(p[idx], axis=0) if len(idx) > 1 else np.zeros((0, 3))
+    idx = rest_indices(spec, len(p), fs_hz) if len(p) else np.zeros(0, np.int64)
+    return summarize_planar_rest(RestSamples.of(p, idx), spec, fs_hz)
+
+
+def summarize_planar_rest(s: RestSamples, spec: PlanarDriveSpec, fs_hz: float) -> PlanarSummary:
+    """:func:`summarize_planar` from the samples it reads (:class:`RestSamples` of poses)."""
+    n = s.n
+    net = tuple(float(v) for v in (s.last - s.first)) if n else (0.0, 0.0, 0.0)
+    rest = s.at_rest.reshape(-1, 3)
+    steps = np.diff(rest, axis=0) if len(rest) > 1 else np.zeros((0, 3))
     zero = (0.0, 0.0, 0.0)
     first, pattern_arr, spread = step_statistics(steps, pattern_cycles(reference_wave(spec), fs_hz))
     first = zero if first is None else tuple(float(v) for v in first)
     mean = tuple(float(v) for v in steps[1:].mean(axis=0)) if len(steps) > 1 else first
     std = zero if spread is None else tuple(float(v) for v in spread)
     pattern = tuple(tuple(float(v) for v in row) for row in pattern_arr) if len(pattern_arr) > 1 else ()
-    cycles = int(spec.cycles) if n >= spec.total_ticks(fs_hz) else max(0, len(idx) - 1)
+    cycles = int(spec.cycles) if n >= spec.total_ticks(fs_hz) else max(0, len(rest) - 1)
     return PlanarSummary(samples=n, duration_s=n / fs_hz, cycles=cycles, net=net, first_step=first,
                          step_mean=mean, step_std=std, pattern=pattern, steps=steps)

@@ -6,6 +6,8 @@ as they arrive, so a fault, a crash or Ctrl-C never loses what was already taken
 
 from __future__ import annotations
 
+import functools
+
 from dataclasses import dataclass, field
 from typing import Callable, Protocol
 
@@ -60,18 +62,33 @@ class RunOutcome:
     Linear: ``words``, ``codes``, ``x_m``, ``drive_v`` are (n,). Planar: ``words`` and ``codes``
     (n, 3), ``drive_v`` (n, 3) V, ``pose`` (n, 3) [x_m, y_m, theta_rad] and ``x_m`` its x column.
     When the samples were streamed to a sink, the DA codes are not kept (``codes`` and
-    ``drive_v`` are None): memory grows by the words' 4 bytes a tick (12 planar), and the
-    positions are made from them at the end.
+    ``drive_v`` are None): memory grows by the words' 4 bytes a tick (12 planar). The positions
+    are made from the words when first asked for (``x_m``, ``pose``): 8 bytes a tick (24
+    planar) and a multiple of that while they are made, which a caller whose sink saw every
+    position (``run``'s summary) never pays.
     """
 
     words: np.ndarray
     codes: np.ndarray | None
-    x_m: np.ndarray
     drive_v: np.ndarray | None
     faults: list[dict] = field(default_factory=list)
     device: dict = field(default_factory=dict)
-    pose: np.ndarray | None = None
     samples: int = 0
+    planar: bool = False
+    positions_of: Callable[[np.ndarray], np.ndarray] | None = field(default=None, repr=False)
+
+    @functools.cached_property
+    def _positions(self) -> np.ndarray:
+        return self.positions_of(self.words)
+
+    @property
+    def x_m(self) -> np.ndarray:
+        p = self._positions
+        return p[:, 0] if self.planar else p
+
+    @property
+    def pose(self) -> np.ndarray | None:
+        return self._positions if self.planar else None
 
 
 FAULT_TEXT = {
@@ -184,14 +201,13 @@ def start_and_stream(
                 pass
     width = (3,) if planar else ()
     words = np.concatenate(words_parts) if words_parts else np.zeros((0,) + width, np.uint32)
-    pos = positions(words)
     if sink is not None:
         codes = drive = None
     else:
         codes = np.concatenate(codes_parts) if codes_parts else np.zeros((0,) + width, np.uint8)
         drive = codes_to_volts(codes)
-    outcome = RunOutcome(words, codes, pos[:, 0] if planar else pos, drive, device=device_dict(info),
-                         pose=pos if planar else None, samples=n_samples)
+    outcome = RunOutcome(words, codes, drive, device=device_dict(info), samples=n_samples, planar=planar,
+                         positions_of=positions)
     if st.fault not in (FaultCode.NONE,) and st.fault_tick >= 0:
         fault = {"code": st.fault.name.lower(), "tick": int(st.fault_tick), "t_s": st.fault_tick / fs,
                  "what": FAULT_TEXT.get(st.fault, st.fault.name)}

@@ -133,15 +133,69 @@ def step_statistics(steps: np.ndarray, period: int):
     return steps[0], pattern, spread
 
 
+@dataclass(frozen=True)
+class RestSamples:
+    """What a run's summary reads of its positions: how many there are (``n``), the first and
+    the last, and those at the rest ticks inside the recording (``at_rest``, in tick order; see
+    :func:`rest_indices`): O(cycles) numbers, whatever the run's length. Linear positions are
+    scalars, planar poses rows of 3."""
+
+    n: int
+    first: np.ndarray
+    last: np.ndarray
+    at_rest: np.ndarray
+
+    @classmethod
+    def of(cls, positions: np.ndarray, rest: np.ndarray) -> "RestSamples":
+        """Those of a whole run's positions (n,) or (n, 3); ``rest``: its rest ticks."""
+        p = np.asarray(positions, dtype=np.float64)
+        zero = np.zeros(p.shape[1:])
+        return cls(len(p), p[0] if len(p) else zero, p[-1] if len(p) else zero, p[rest])
+
+
+class RestSampler:
+    """:class:`RestSamples` gathered from chunks of positions as they stream by, so a run's
+    summary needs no array of every position (8 bytes a tick, 24 planar).
+
+    ``rest``: the rest ticks of the whole run, ascending (a run cut short keeps those it reached,
+    as :func:`rest_indices` of its length would give)."""
+
+    def __init__(self, rest: np.ndarray, width: tuple[int, ...] = ()):
+        self.rest = np.asarray(rest, dtype=np.int64)
+        self._at_rest = np.zeros((len(self.rest),) + width)
+        self._first = self._last = np.zeros(width)
+        self.n = 0
+
+    def add(self, positions: np.ndarray) -> None:
+        """The positions of the next ticks, (k,) or (k, 3)."""
+        p = np.asarray(positions, dtype=np.float64)
+        if len(p) == 0:
+            return
+        if self.n == 0:
+            self._first = p[0].copy()
+        lo, hi = np.searchsorted(self.rest, [self.n, self.n + len(p)])
+        self._at_rest[lo:hi] = p[self.rest[lo:hi] - self.n]
+        self._last = p[-1].copy()
+        self.n += len(p)
+
+    def samples(self) -> RestSamples:
+        reached = int(np.searchsorted(self.rest, self.n))
+        return RestSamples(self.n, self._first, self._last, self._at_rest[:reached].copy())
+
+
 def summarize(x_m: np.ndarray, spec: WaveSpec, fs_hz: float) -> RunSummary:
     """Summary of a run's positions (m); a run cut short by a fault counts only its whole cycles."""
     x = np.asarray(x_m, dtype=np.float64)
-    n = len(x)
-    net = float(x[-1] - x[0]) if n else 0.0
+    return summarize_rest(RestSamples.of(x, rest_indices(spec, len(x), fs_hz)), spec, fs_hz)
+
+
+def summarize_rest(s: RestSamples, spec: WaveSpec, fs_hz: float) -> RunSummary:
+    """:func:`summarize` from the samples it reads (:class:`RestSamples`, m)."""
+    n = s.n
+    net = float(s.last - s.first) if n else 0.0
     starts = cycle_start_indices(spec, n, fs_hz) if n else np.zeros(1, np.int64)
     cycles = int(spec.cycles) if n >= spec.total_ticks(fs_hz) else max(1, len(starts) - 1)
-    rest = rest_indices(spec, n, fs_hz)
-    steps = np.diff(x[rest]) if len(rest) > 1 else np.zeros(0)
+    steps = np.diff(s.at_rest) if len(s.at_rest) > 1 else np.zeros(0)
     first, pattern, spread = step_statistics(steps, pattern_cycles(spec, fs_hz))
     first = None if first is None else float(first)
     pattern = tuple(float(v) for v in pattern)
