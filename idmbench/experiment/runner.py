@@ -154,7 +154,10 @@ def start_and_stream(
         counts, _ = decode_words(words)
         return counts_to_pose(counts, geometry, optics_n) if planar else counts_to_m(counts, optics_n)
 
-    words_parts: list[np.ndarray] = []
+    width = (3,) if planar else ()
+    # the words filled into one array of the run's length: no concatenation at the end (a
+    # second copy of them at the peak)
+    words_all = np.empty((max(0, int(total)),) + width, np.uint32)
     codes_parts: list[np.ndarray] = []
     n_samples = 0
     finished = False
@@ -184,7 +187,10 @@ def start_and_stream(
                         sink.append(codes_to_volts(codes), positions(words), **raw_columns(words, codes))
                 else:
                     codes_parts.append(codes)  # the sink has them; kept only without one
-                words_parts.append(words)
+                if n_samples > len(words_all):  # more than asked for: grow (never from our emulator)
+                    words_all = np.concatenate([words_all[:n_samples - len(words)],
+                                                np.empty((n_samples,) + width, np.uint32)])
+                words_all[n_samples - len(words):n_samples] = words
                 if progress:
                     progress(next_index, total)
                 continue
@@ -199,8 +205,7 @@ def start_and_stream(
                 client.stop()
             except IdmbenchError:
                 pass
-    width = (3,) if planar else ()
-    words = np.concatenate(words_parts) if words_parts else np.zeros((0,) + width, np.uint32)
+    words = words_all[:n_samples]
     if sink is not None:
         codes = drive = None
     else:
