@@ -5,7 +5,8 @@
 A linear run's columns (t_s, drive_v, x_m, da_code, word: what ``run``/``sim`` write) streamed
 through RecordingWriter in chunks, as a run does, to CSV (the default) and HDF5 (.h5), and read
 back with read_recording. The CSV writer is compared, in the same run, with the np.savetxt path
-it replaced (recording._format_rows_savetxt), whose bytes it must equal (checked here too).
+it replaced (recording._format_rows_savetxt), whose bytes it must equal (checked here too), and
+with the finished file written alongside (``final_meta_known``, what sim uses; same bytes).
 Medians over the repeats; target (issue 14): CSV writer >= 1,000,000 rows/s. Last line is JSON.
 """
 
@@ -37,9 +38,9 @@ def _columns(n: int) -> dict[str, np.ndarray]:
             "da_code": codes, "word": (counts & 0x7FFFFFFF).astype(np.uint32)}
 
 
-def _write(path: Path, cols: dict[str, np.ndarray], chunk: int) -> float:
+def _write(path: Path, cols: dict[str, np.ndarray], chunk: int, alongside: bool = False) -> float:
     t = time.perf_counter()
-    w = R.RecordingWriter(path, {"source": "benchmark"}, ["da_code", "word"])
+    w = R.RecordingWriter(path, {"source": "benchmark"}, ["da_code", "word"], final_meta_known=alongside)
     n = len(cols["x_m"])
     for a in range(0, n, chunk):
         w.append(**{k: v[a:a + chunk] for k, v in cols.items()})
@@ -62,17 +63,19 @@ def main() -> None:
     res: dict[str, float] = {}
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
-        csv_w, old_fmt, new_fmt = [], [], []
+        csv_w, csv_a, old_fmt, new_fmt = [], [], [], []
         for i in range(args.repeats):
             csv_w.append(_write(d / f"w{i}.csv", cols, args.chunk))
+            csv_a.append(_write(d / f"a{i}.csv", cols, args.chunk, alongside=True))
             t = time.perf_counter()
             old = R._format_rows_savetxt(table)
             old_fmt.append(time.perf_counter() - t)
             t = time.perf_counter()
             new = R._format_rows(table)
             new_fmt.append(time.perf_counter() - t)
-        identical = old == new
+        identical = old == new and (d / "a0.csv").read_bytes() == (d / "w0.csv").read_bytes()
         res["csv_write_rows_per_s"] = n / med(csv_w)
+        res["csv_write_alongside_rows_per_s"] = n / med(csv_a)
         res["format_rows_per_s"] = n / med(new_fmt)
         res["savetxt_rows_per_s"] = n / med(old_fmt)
         res["format_x_savetxt"] = med(o / f for o, f in zip(old_fmt, new_fmt))
@@ -90,6 +93,8 @@ def main() -> None:
     print(f"recording, {n} rows (t_s, drive_v, x_m, da_code, word) in chunks of {args.chunk}, "
           f"median of {args.repeats}, load average {os.getloadavg()[0]:.2f}")
     print(f"  CSV writer (RecordingWriter, whole run)  {res['csv_write_rows_per_s']:12,.0f} rows/s")
+    print(f"  CSV writer, finished file alongside      {res['csv_write_alongside_rows_per_s']:12,.0f} rows/s "
+          f"(final_meta_known: sim's path, synced per chunk, no copy at finalize)")
     print(f"  CSV row formatting, compiled             {res['format_rows_per_s']:12,.0f} rows/s")
     print(f"  CSV row formatting, np.savetxt (before)  {res['savetxt_rows_per_s']:12,.0f} rows/s "
           f"-> x{res['format_x_savetxt']:.1f}; bytes identical: {identical}")

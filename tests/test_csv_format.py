@@ -74,3 +74,20 @@ def test_writer_file_is_what_savetxt_would_write(tmp_path):
                                          "word": words})
     rec = read_recording(path)
     assert np.array_equal(rec.extra["word"], words) and len(rec) == n
+
+
+def test_smooth_columns_and_decade_crossings_match_printf():
+    # neighbouring values share their exponent (the formatter tries the previous one first):
+    # slow drifts, runs across powers of ten both ways, signs flipping, zeros between
+    rng = np.random.default_rng(21)
+    drift = np.cumsum(rng.normal(0.0, 1e-9, N)) + 3e-6
+    decades = np.concatenate([np.geomspace(1e-12, 1e3, N // 4), np.geomspace(1e3, 1e-12, N // 4)])
+    near = 10.0 ** rng.integers(-9, 4, N // 2) * (1.0 - rng.integers(0, 3, N // 2) * 2.2e-16)  # just below 10^k
+    near[::7] = 0.0
+    near[::5] *= -1.0
+    for x in (drift, decades, near):
+        for fmt in ("%.6e", "%.8e", "%.5f"):
+            assert format_rows([x], [fmt]).decode() == "".join(f"{fmt % v}\n" for v in x)
+    # a block of integers: negative, the int64 extremes (the most negative one formatted by Python)
+    ints = np.array([0, -1, 9, 10, 99, 100, -(2**63), 2**63 - 1, -(2**63) + 1, 12345678901234567], dtype=np.int64)
+    assert format_rows([ints], ["%d"]).decode() == "".join(f"{v}\n" for v in ints.tolist())
