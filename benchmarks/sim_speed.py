@@ -7,8 +7,8 @@ sawtooth, the planar stage's ``--move +y``. Measured in one run, medians over th
 
 * kernel: Plant.run (PlanarPlant.run) on the run's drive (the DA codes' volts), ticks/s;
 * sim pipeline in process: simulate_request (drive codes, drive chain, plant, laser words,
-  the CSV recording streamed to disk, the summary) after the imports, ticks/s and its ratio to
-  the kernel measured in the same repeat (interleaved);
+  the CSV recording streamed to a new file, the summary) after the imports, ticks/s and its
+  ratio to the kernel measured in the same repeat (interleaved);
 * the command as a process, ``python -m idmbench sim --cycles N --out F`` (linear), wall time
   and ticks/s (interpreter start, imports and numba cache loads included), at N and 10 N cycles:
   wall = start-up + ticks / rate fitted through both, and the bench time from which the process
@@ -66,6 +66,7 @@ def in_process(stage: str, cycles: int, repeats: int, out: Path) -> dict:
         t = time.perf_counter()
         plant.run(volts)
         kernel.append(time.perf_counter() - t)
+        out.unlink()  # a new file each time: freeing the last one's blocks is not the sim's work
         t = time.perf_counter()
         simulate_request(req)
         pipe.append(time.perf_counter() - t)
@@ -78,6 +79,7 @@ def in_process(stage: str, cycles: int, repeats: int, out: Path) -> dict:
 def process_wall(cycles: int, out: Path, repeats: int) -> float:
     walls = []
     for _ in range(repeats):
+        out.unlink(missing_ok=True)
         t = time.perf_counter()
         subprocess.run([sys.executable, "-m", "idmbench", "sim", "--cycles", str(cycles), "--out", str(out), "--json"],
                        cwd=ROOT, check=True, capture_output=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
