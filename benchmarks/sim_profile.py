@@ -56,7 +56,8 @@ def main() -> None:
     args = ap.parse_args()
     planar = args.stage == "planar"
     timed(simulate, "planar_bench_model" if planar else "bench_model", "build the model")
-    timed(simulate, "planar_da_codes" if planar else "da_codes", "drive codes")
+    if not planar:
+        timed(simulate, "da_codes", "drive codes")
     if planar:
         from idmbench.model import planar_drive
 
