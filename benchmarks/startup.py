@@ -38,10 +38,10 @@ import time
 t0 = time.perf_counter()
 import idmbench.cli.main
 import numpy as np
-from idmbench.model.bench import BenchModel
+from idmbench.experiment.simulate import bench_model
 from idmbench.model.profile import DeviceProfile
 t1 = time.perf_counter()
-BenchModel(DeviceProfile(), "idm").step(np.zeros(1, dtype=np.uint8))
+bench_model(DeviceProfile(), "idm").step(np.zeros(1, dtype=np.uint8))  # as sim builds it
 print(time.time(), t1 - t0)
 """
 
