@@ -7,7 +7,6 @@ as they arrive, so a fault, a crash or Ctrl-C never loses what was already taken
 from __future__ import annotations
 
 import functools
-
 from dataclasses import dataclass, field
 from typing import Callable, Protocol
 
