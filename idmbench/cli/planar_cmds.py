@@ -113,8 +113,10 @@ def thesis() -> None:
 @click.option("--port", default=None, help="With --bench: device port or pyserial URL.")
 @click.option("--long-s", type=click.FloatRange(0.05, 600), default=30.0, show_default=True,
               help="Length of the long runs of Fig. 3.4-3.6, s (the thesis: 30 s).")
+@click.option("--gap-fit", "gap_fit", is_flag=True,
+              help="Add the section fitting effect sizes to the thesis' measured steps (a few minutes on the model).")
 @click.option("--json", "as_json", is_flag=True, help="Print the report as one JSON object.")
-def thesis_planar(out_dir, device_file, on_bench, port, long_s, as_json):
+def thesis_planar(out_dir, device_file, on_bench, port, long_s, gap_fit, as_json):
     """The thesis' 2-D programme: Fig. 3.4-3.6, experiments 1-3, six directions, rotation sweeps."""
     import tempfile
     from pathlib import Path
@@ -143,9 +145,15 @@ def thesis_planar(out_dir, device_file, on_bench, port, long_s, as_json):
         with output.status("running the programme on the model", enabled=not as_json):
             rep, long = run_programme(lambda spec: simulate_planar_run(profile, spec)[2], long_s=long_s)
         source = f"host model, {profile.source}"
-    path = write_report(rep, long, out, source)
+    gap = None
+    if gap_fit:
+        from idmbench.diagnose.planar_gap import gap_fits
+
+        with output.status("fitting effect sizes to the thesis' steps", enabled=not as_json):
+            gap = gap_fits(profile.planar)
+    path = write_report(rep, long, out, source, gap)
     if as_json:
-        output.print_json({**rep.as_dict(), "report": str(path)})
+        output.print_json({**rep.as_dict(), **({"gap": gap} if gap else {}), "report": str(path)})
         return
     rows = [(r.name, f"model {r.model[1] * 1e6:+.3f} um y, {r.model[2] * 1e3:+.4f} mdeg") for r in rep.rows]
     output.out.print(output.summary_table(f"thesis planar -> {path}", rows))

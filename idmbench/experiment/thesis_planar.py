@@ -173,8 +173,9 @@ def _figures(rep: PlanarReport, long: dict, out: Path) -> None:
     rep.figures.append("rotation_sweeps.png")
 
 
-def write_report(rep: PlanarReport, long: dict, out: Path, source: str) -> Path:
-    """report.md, report.json and the figures in folder ``out``."""
+def write_report(rep: PlanarReport, long: dict, out: Path, source: str, gap: dict | None = None) -> Path:
+    """report.md, report.json and the figures in folder ``out``; ``gap`` (from
+    :func:`idmbench.diagnose.planar_gap.gap_fits`) adds the section on what could close the gap."""
     out.mkdir(parents=True, exist_ok=True)
     _figures(rep, long, out)
     lines = [f"# The thesis' 2-D programme ({source})", "",
@@ -207,7 +208,12 @@ def write_report(rep: PlanarReport, long: dict, out: Path, source: str) -> Path:
     lines += ["", f"Conclusion 1 (more voltage, faster rotation): {'holds' if mono_v else 'does not hold'} in the model. "
               f"Conclusion 4 (a bigger lag, a slower rotation): {'holds monotonically' if mono_lag else 'holds only on the whole, not lag by lag'} "
               "in the model; a lag other than 1/3 cycle also translates the plate.", ""]
+    if gap is not None:
+        from idmbench.diagnose.planar_gap import markdown
+
+        lines += markdown(gap)
     lines += [f"![{f}]({f})" for f in rep.figures]
     (out / "report.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
-    (out / "report.json").write_text(json.dumps(rep.as_dict(), indent=2), encoding="utf-8")
+    (out / "report.json").write_text(json.dumps({**rep.as_dict(), **({"gap": gap} if gap else {})}, indent=2),
+                                     encoding="utf-8")
     return out / "report.md"

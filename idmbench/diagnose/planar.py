@@ -1,0 +1,708 @@
+"""Diagnosis of the planar (2-D, three-actuator) stage (docs/diagnosis-planar.md).
+
+The 1-D procedure (:mod:`idmbench.diagnose.engine`) on planar recordings: sees only the
+recordings (``# stage: planar``: three drive columns, x, y, theta) and the model's
+:class:`~idmbench.model.planar_params.PlanarParams`, never a device profile.
+
+1. Nominal refit of the thesis' model (identical actuators): d, k, c, mu, by output error on all
+   recordings (every run simulated from rest through amplifiers and plant), mu profiled first.
+   The residual of a recording is x, y and R theta (m; R the plate radius), each with its own
+   laser zero (its mean) removed after the simulation.
+2. Noise floor from the settled holds (second differences), never below the quantisation.
+3. Significance: rms above 1.5 floors, else ``no_discrepancy``.
+4. Locations: per recording, how far the per-cycle steps are off (dx, dy, dtheta).
+5. Candidates, each with d, k, c, mu free alongside (:data:`CANDIDATES`).
+6. Selection by BIC on the effective number of independent residuals, the best must beat the
+   nominal model by delta BIC < -10 and cut its rms by 10 %; equivalent explanations (rms within
+   3 %) named; ``explained`` when the rms is within 2 floors or below 30 % of the nominal.
+
+Plant hooks: the planar plant takes a constant external force and one mu per construction; the
+cable (a position-dependent force) and direction-dependent friction (one mu per direction of
+travel) are set through :func:`retune` between chunks / runs, checked against a freshly built
+plant by tests/test_diagnose_planar.py.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Callable
+
+import numpy as np
+
+from idmbench.ident.prepare import hold_floor
+from idmbench.ident.stats import autocorr_time
+from idmbench.model.constants import FS_HZ, count_m
+from idmbench.model.planar_params import PlanarParams
+
+SIGNIFICANT_RATIO = 1.5
+EXPLAINED_RATIO = 2.0
+EXPLAINED_CUT = 0.3
+MIN_DELTA_BIC = -10.0
+EQUIVALENT_RMS = 0.03
+ACF_LAG = 400
+SETTLE_TICKS = 40
+"""2 ms at 20 kHz: a hold counts as settled this long after the last drive change (the piezos'
+ringing, ~2 kHz with the counter-masses, decays within ~0.5 ms)."""
+CABLE_CHUNK = 10
+"""Ticks over which a cable's force is held (0.5 ms: the plate moves nanometres)."""
+CANDIDATE_NFEV = 25
+"""Function evaluations (each: every recording simulated) per candidate's local fit."""
+MU_GRID = (0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5, 0.7, 1.0, 1.5)
+
+
+# ---------------------------------------------------------------------------- the model
+@dataclass(frozen=True)
+class PlanarModel:
+    """What is simulated: parameters plus the diagnosis' forms of the planar effects.
+
+    tilt_n : constant force on the plate (x, y), N (``planar_tilt``)
+    cable : (K N/m, anchor x m, anchor y m): force -K (p - anchor) on the plate centre, the
+        anchor relative to where each run starts (``planar_cable``)
+    aniso : (ax, ay): friction mu (1 + ax cos psi + ay sin psi) for a run travelling along psi
+        (``direction_friction``)
+    """
+
+    params: PlanarParams
+    tilt_n: tuple[float, float] = (0.0, 0.0)
+    cable: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    aniso: tuple[float, float] = (0.0, 0.0)
+
+
+def retune(plant, *, mu: float | None = None, ext_force_n: tuple[float, float] | None = None) -> None:
+    """Change a built PlanarPlant's mu or constant external force without rebuilding it (the
+    matrices do not depend on either). Uses the plant's private slots: checked by a test."""
+    from idmbench.model import _planar_kernel as k
+
+    p = plant.params
+    if mu is not None:
+        new = p.with_(mu=mu)
+        old_fs = plant._fpar[k.P_FS]
+        plant.params = new
+        plant._fpar[k.P_FS] = new.friction_force_n
+        plant._fpar[k.P_MS] = new.friction_moment_nm
+        if old_fs > 0:
+            plant._fpar[k.P_VSTOP] *= new.friction_force_n / old_fs
+    if ext_force_n is not None:
+        fx, fy = float(ext_force_n[0]), float(ext_force_n[1])
+        if fx == 0.0 and fy == 0.0:
+            fx = 1e-300  # keeps the kernel's per-tick update of the force switched on
+        plant.ext_force_n = (fx, fy)
+        plant._fpar[k.P_FEXTX], plant._fpar[k.P_FEXTY] = fx, fy
+
+
+def _build(params: PlanarParams, ext=(0.0, 0.0)):
+    from idmbench.model.planar_plant import PlanarPlant
+
+    return PlanarPlant(params, fs_hz=FS_HZ, ext_force_n=ext)
+
+
+@dataclass
+class PlanarPrepared:
+    """One planar recording as the diagnosis sees it (SI units)."""
+
+    name: str
+    drive_v: np.ndarray
+    pose: np.ndarray
+    floor_m: float | None
+    hold_samples: int
+    quantisation_m: float
+    direction: float | None
+    """Direction of net travel, rad (None: the run mostly turns)."""
+    rest: np.ndarray
+    """Ticks just before each fast edge of the first driven channel (per-cycle steps)."""
+
+    @property
+    def n(self) -> int:
+        return len(self.pose)
+
+
+def _rest_ticks(v: np.ndarray) -> np.ndarray:
+    """Indices where the first driven channel's voltage drops or jumps by > 20 % of its range."""
+    for j in range(3):
+        col = v[:, j]
+        span = float(col.max() - col.min())
+        if span <= 0:
+            continue
+        jumps = np.flatnonzero(np.abs(np.diff(col)) > 0.2 * span)
+        if len(jumps):
+            starts = jumps[np.concatenate([[True], np.diff(jumps) > 1])]
+            return starts
+    return np.zeros(0, np.int64)
+
+
+def prepare_planar(rec, plate_r_m: float) -> PlanarPrepared:
+    """A PlanarRecording ready for the fits (residual channels x, y, R theta)."""
+    v = np.asarray(rec.drive_v, dtype=np.float64)
+    pose = np.asarray(rec.pose, dtype=np.float64).copy()
+    pose[:, 2] *= plate_r_m
+    key = v[:, 0] + 1e3 * v[:, 1] + 1e6 * v[:, 2]
+    floors, used = [], 0
+    for j in range(3):
+        f, _, n = hold_floor(pose[:, j], key, SETTLE_TICKS)
+        if f is not None:
+            floors.append(f)
+            used = n
+    optics = rec.meta_float("optics_n", 128.0) or 128.0
+    base = rec.meta_float("laser_baseline_m", 0.08) or 0.08
+    q = count_m(int(optics)) / math.sqrt(12.0)
+    q = math.sqrt((2 * q * q + (q * math.sqrt(2) / base * plate_r_m) ** 2) / 3)
+    net = pose[-1] - pose[0]
+    direction = math.atan2(net[1], net[0]) if math.hypot(net[0], net[1]) > 0.3 * abs(net[2]) else None
+    return PlanarPrepared(rec.name, v, pose, math.sqrt(np.mean(np.square(floors))) if floors else None,
+                          used, q, direction, _rest_ticks(v))
+
+
+def simulate(model: PlanarModel, preps: list[PlanarPrepared], plate_r_m: float) -> list[np.ndarray]:
+    """Simulated poses (x, y, R theta) of every recording from rest, one plant per call."""
+    p = model.params
+    plant = _build(p, (1e-300, 0.0))
+    ax, ay = model.aniso
+    kc, cx, cy = model.cable
+    out = []
+    for prep in preps:
+        plant.reset()
+        mu = p.mu
+        if (ax or ay) and prep.direction is not None:
+            mu = p.mu * max(0.05, 1.0 + ax * math.cos(prep.direction) + ay * math.sin(prep.direction))
+        retune(plant, mu=mu)
+        if kc:
+            pose = np.empty((prep.n, 3))
+            pos = np.zeros(2)
+            for a in range(0, prep.n, CABLE_CHUNK):
+                f = (model.tilt_n[0] - kc * (pos[0] - cx), model.tilt_n[1] - kc * (pos[1] - cy))
+                retune(plant, ext_force_n=f)
+                chunk = plant.run(prep.drive_v[a:a + CABLE_CHUNK])
+                pose[a:a + len(chunk)] = chunk
+                st = plant.state
+                pos[:] = st["x_m"], st["y_m"]
+        else:
+            retune(plant, ext_force_n=model.tilt_n)
+            plant.reset()
+            pose = plant.run(prep.drive_v)
+        pose = pose.copy()
+        pose[:, 2] *= plate_r_m
+        out.append(pose)
+    return out
+
+
+# ---------------------------------------------------------------------------- free parameters
+@dataclass(frozen=True)
+class Free:
+    """One fitted parameter: u is what the optimiser moves (log of the ratio to the start for
+    positive ones, value / scale for the others)."""
+
+    name: str
+    start: float
+    log: bool = True
+    scale: float = 1.0
+    lo: float = -np.inf
+    hi: float = np.inf
+
+    def value(self, u: float) -> float:
+        return self.start * math.exp(u) if self.log else u * self.scale
+
+    def u0(self) -> float:
+        return 0.0 if self.log else self.start / self.scale
+
+    def bounds(self) -> tuple[float, float]:
+        if self.log:
+            lo = math.log(self.lo / self.start) if self.lo > 0 else -np.inf
+            hi = math.log(self.hi / self.start) if np.isfinite(self.hi) else np.inf
+            return lo, hi
+        return self.lo / self.scale, self.hi / self.scale
+
+
+def _set(model: PlanarModel, name: str, value: float) -> PlanarModel:
+    p = model.params
+    if name in ("d", "k", "c"):
+        return replace(model, params=p.with_(**{name: value}))
+    if name[:-1] in ("d", "k") and name[-1] in "123":
+        vals = list(getattr(p, name[:-1]))
+        vals[int(name[-1]) - 1] = value
+        return replace(model, params=p.with_(**{name[:-1]: tuple(vals)}))
+    if name in ("mu", "moment_factor"):
+        return replace(model, params=p.with_(**{name: value}))
+    if name in ("fx", "fy"):
+        t = list(model.tilt_n)
+        t[name == "fy"] = value
+        return replace(model, tilt_n=tuple(t))
+    if name in ("cable_k", "anchor_x", "anchor_y"):
+        c = list(model.cable)
+        c[("cable_k", "anchor_x", "anchor_y").index(name)] = value
+        return replace(model, cable=tuple(c))
+    if name in ("aniso_x", "aniso_y"):
+        a = list(model.aniso)
+        a[name == "aniso_y"] = value
+        return replace(model, aniso=tuple(a))
+    raise KeyError(name)
+
+
+def _get(model: PlanarModel, name: str) -> float:
+    p = model.params
+    if name in ("d", "k", "c"):
+        return float(np.mean(getattr(p, name)))
+    if name[:-1] in ("d", "k") and name[-1] in "123":
+        return float(getattr(p, name[:-1])[int(name[-1]) - 1])
+    if name in ("mu", "moment_factor"):
+        return float(getattr(p, name))
+    return float(dict(zip(("fx", "fy"), model.tilt_n)).get(name) if name in ("fx", "fy") else
+                 dict(zip(("cable_k", "anchor_x", "anchor_y"), model.cable)).get(name) if name.startswith(("cable", "anchor")) else
+                 dict(zip(("aniso_x", "aniso_y"), model.aniso))[name])
+
+
+NOMINAL = ("d", "k", "c", "mu")
+
+
+def _frees(model: PlanarModel, names) -> list[Free]:
+    out = []
+    for n in names:
+        v = _get(model, n)
+        if n in ("d", "k", "c", "mu") or n[:-1] in ("d", "k"):
+            lo = {"mu": 0.01, "c": 1.0}.get(n, 1e-12)
+            out.append(Free(n, max(v, 1e-3 if n == "mu" else 1.0 if n == "c" else 1e-12), True, 1.0, lo, np.inf))
+        elif n == "moment_factor":
+            out.append(Free(n, v, False, 0.1, 0.5, 1.0))
+        elif n in ("fx", "fy"):
+            out.append(Free(n, v, False, 0.05, -5.0, 5.0))
+        elif n == "cable_k":
+            out.append(Free(n, max(v, 1.0), True, 1.0, 1.0, 1e6))
+        elif n.startswith("anchor"):
+            out.append(Free(n, v, False, 20e-6, -5e-3, 5e-3))
+        else:
+            out.append(Free(n, v, False, 0.05, -0.6, 0.6))
+    return out
+
+
+# ---------------------------------------------------------------------------- fits
+@dataclass
+class PlanarFit:
+    model: PlanarModel
+    free: list[str]
+    resid: list[np.ndarray]
+    sim: list[np.ndarray]
+    stderr: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return sum(r.size for r in self.resid)
+
+    @property
+    def rms(self) -> float:
+        return math.sqrt(sum(float(np.sum(r * r)) for r in self.resid) / max(1, self.n))
+
+    def rms_of(self, j: int) -> float:
+        return float(np.sqrt(np.mean(self.resid[j] ** 2)))
+
+
+class PlanarProblem:
+    """Recordings, the plate radius for the theta channel, and per-recording weights."""
+
+    def __init__(self, preps: list[PlanarPrepared], plate_r_m: float):
+        self.preps = preps
+        self.plate_r_m = plate_r_m
+        self.weights = [1.0] * len(preps)
+        self.evaluations = 0
+
+    def residuals(self, model: PlanarModel) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        self.evaluations += 1
+        sims = simulate(model, self.preps, self.plate_r_m)
+        res = []
+        for prep, s in zip(self.preps, sims):
+            r = s - prep.pose
+            r -= r.mean(axis=0)  # each axis' laser zero, solved exactly
+            res.append(r)
+        return res, sims
+
+    def cost(self, model: PlanarModel) -> float:
+        res, _ = self.residuals(model)
+        return sum(w * w * float(np.sum(r * r)) for w, r in zip(self.weights, res))
+
+    def fit(self, model: PlanarModel, names, max_nfev: int = 40) -> PlanarFit:
+        from scipy.optimize import least_squares
+
+        frees = _frees(model, names)
+
+        def apply(u):
+            m = model
+            for f, ui in zip(frees, u):
+                m = _set(m, f.name, f.value(ui))
+            return m
+
+        def fun(u):
+            res, _ = self.residuals(apply(u))
+            return np.concatenate([w * r.ravel() for w, r in zip(self.weights, res)])
+
+        u0 = np.array([f.u0() for f in frees])
+        lo = np.array([f.bounds()[0] for f in frees])
+        hi = np.array([f.bounds()[1] for f in frees])
+        u0 = np.clip(u0, lo + 1e-9, hi - 1e-9) if len(u0) else u0
+        if len(frees):
+            sol = least_squares(fun, u0, bounds=(lo, hi), method="trf", diff_step=1e-4, x_scale=1.0,
+                                max_nfev=max_nfev, xtol=1e-8, ftol=1e-10)
+            u, jac = sol.x, sol.jac
+        else:
+            u, jac = u0, None
+        best = apply(u)
+        res, sims = self.residuals(best)
+        stderr = {}
+        if jac is not None and jac.size:
+            r = np.concatenate([w * rr.ravel() for w, rr in zip(self.weights, res)])
+            n_eff = _n_eff(res)
+            s2 = float(r @ r) / max(1.0, n_eff - len(u))
+            try:
+                cov = np.linalg.pinv(jac.T @ jac) * s2 * (r.size / n_eff)
+                for f, ui, var in zip(frees, u, np.diag(cov)):
+                    sd_u = math.sqrt(max(float(var), 0.0))
+                    stderr[f.name] = sd_u * abs(f.value(ui)) if f.log else sd_u * f.scale
+            except np.linalg.LinAlgError:
+                pass
+        return PlanarFit(best, list(names), res, sims, stderr)
+
+
+def _n_eff(res: list[np.ndarray]) -> float:
+    flat, segs, a = [], [], 0
+    for r in res:
+        for j in range(3):
+            flat.append(r[:, j])
+            segs.append((a, a + len(r)))
+            a += len(r)
+    return max(10.0, a / autocorr_time(np.concatenate(flat), segs, ACF_LAG))
+
+
+# ---------------------------------------------------------------------------- candidates
+@dataclass(frozen=True)
+class PlanarCandidate:
+    """A planar effect the diagnosis tries: its parameters, how it is set up, and what it is."""
+
+    name: str
+    physics: str
+    what: str
+    params: tuple[str, ...]
+    setup: Callable[[PlanarModel, "PlanarFit", list], list[PlanarModel]]
+    """Starting models (the effect switched on, its grid of starts) from the nominal refit's
+    model, the nominal fit and the prepared recordings."""
+    report: Callable[[PlanarModel], dict[str, float]]
+
+
+def _mismatch_starts(m, nominal, preps):
+    """Equal actuators, and each stroke scaled by how far its single-actuator runs travel against
+    the nominal model's (a start from the data, refined by the fit)."""
+    p = m.params
+    equal = replace(m, params=p.with_(d=float(np.mean(p.d)), k=float(np.mean(p.k))))
+    ratios = [[], [], []]
+    for j, pr in enumerate(preps):
+        on = [i for i in range(3) if np.any(pr.drive_v[:, i] != 0)]
+        if len(on) == 1:
+            meas = np.hypot(*(pr.pose[-1, :2] - pr.pose[0, :2]))
+            sim = np.hypot(*(nominal.sim[j][-1, :2] - nominal.sim[j][0, :2]))
+            if sim > 0 and meas > 0:
+                ratios[on[0]].append(meas / sim)
+    if not all(ratios):
+        return [equal]
+    d = tuple(float(np.mean(p.d)) * float(np.median(r)) for r in ratios)
+    return [equal, replace(equal, params=equal.params.with_(d=d))]
+
+
+def _tilt_report(m):
+    fx, fy = m.tilt_n
+    w = (m.params.M + sum(m.params.m)) * m.params.g
+    return {"angle_deg": math.degrees(math.asin(min(1.0, math.hypot(fx, fy) / w))),
+            "uphill_azimuth_deg": math.degrees(math.atan2(-fy, -fx)) % 360.0, "fx_n": fx, "fy_n": fy}
+
+
+def _aniso_report(m):
+    ax, ay = m.aniso
+    return {"asymmetry": math.hypot(ax, ay), "higher_toward_deg": math.degrees(math.atan2(ay, ax)) % 360.0}
+
+
+CANDIDATES: dict[str, PlanarCandidate] = {c.name: c for c in (
+    PlanarCandidate("actuator_mismatch", "actuators", "per-actuator stroke d_i and stiffness k_i differ",
+                    ("d1", "d2", "d3", "k1", "k2", "k3"), _mismatch_starts,
+                    lambda m: {**{f"d{i + 1}_m_per_v": v for i, v in enumerate(m.params.d)},
+                               **{f"k{i + 1}_n_per_m": v for i, v in enumerate(m.params.k)}}),
+    PlanarCandidate("limit_surface", "friction law", "coupled friction: force and moment share one budget "
+                    "(ellipsoidal limit surface)", (), lambda m: [replace(m, params=m.params.with_(friction="limit_surface"))],
+                    lambda m: {}),
+    PlanarCandidate("contact_pressure", "friction law", "contact pressure toward the rim: friction moment factor "
+                    "above 2/3", ("moment_factor",),
+                    lambda m, f, pr: [replace(m, params=m.params.with_(moment_factor=x)) for x in (0.75, 0.9)],
+                    lambda m: {"moment_factor": m.params.moment_factor}),
+    PlanarCandidate("planar_tilt", "constant force", "guide tilt in 2-D: a constant force on the plate", ("fx", "fy"),
+                    lambda m, f, pr: [m], _tilt_report),
+    PlanarCandidate("planar_cable", "position force", "a cable: a linear spring -K (p - anchor) on the plate",
+                    ("cable_k", "anchor_x", "anchor_y"),
+                    lambda m, f, pr: [replace(m, cable=(k, 0.0, 0.0)) for k in (300.0, 3000.0)],
+                    lambda m: {"k_n_per_m": m.cable[0], "anchor_x_m": m.cable[1], "anchor_y_m": m.cable[2]}),
+    PlanarCandidate("direction_friction", "friction law", "friction depends on the direction of travel "
+                    "(forward against backward): mu (1 + a cos(psi - psi0))", ("aniso_x", "aniso_y"),
+                    lambda m, f, pr: [m], _aniso_report),
+)}
+
+
+@dataclass
+class PlanarCandidateFit:
+    name: str
+    fit: PlanarFit
+    delta_bic: float
+    equivalent_to: list[str] = field(default_factory=list)
+    evidence: str = ""
+
+
+@dataclass
+class PlanarDiagnosis:
+    verdict: str
+    noise_floor_m: float
+    nominal: PlanarFit
+    final: PlanarFit
+    preps: list[PlanarPrepared]
+    candidates: list[PlanarCandidateFit]
+    selected: list[PlanarCandidateFit]
+    locations: list[dict]
+    patterns: list[str]
+    warnings: list[str]
+    evaluations: int = 0
+
+    def as_json(self) -> dict:
+        p = self.nominal.model.params
+        out = {
+            "stage": "planar",
+            "verdict": self.verdict,
+            "noise_floor_m": self.noise_floor_m,
+            "rms_nominal_m": self.nominal.rms,
+            "rms_final_m": self.final.rms,
+            "nominal_fit": {"k": p.k[0], "c": p.c[0], "d": p.d[0], "mu": p.mu},
+            "nominal_stderr": self.nominal.stderr,
+            "effects": [self._effect(c) for c in self.selected],
+            "locations": self.locations,
+            "patterns": self.patterns,
+            "recordings": {pr.name: {"setup": "planar", "samples": pr.n, "rms_nominal_m": self.nominal.rms_of(j),
+                                     "rms_final_m": self.final.rms_of(j)} for j, pr in enumerate(self.preps)},
+            "candidates": [{"name": c.name, "rms_m": c.fit.rms, "delta_ic": c.delta_bic,
+                            "params": _floats(CANDIDATES[c.name].report(c.fit.model))}
+                           for c in sorted(self.candidates, key=lambda c: c.delta_bic)],
+            "criterion": "BIC over the effective number of independent residuals (n / autocorrelation time)",
+            "residual": "x, y and R theta (m), R the plate radius; each axis' mean removed per recording",
+            "warnings": self.warnings,
+        }
+        if self.selected:
+            q = self.final.model.params
+            out["final_fit"] = {"k": list(q.k), "c": list(q.c), "d": list(q.d), "mu": q.mu}
+        return out
+
+    @staticmethod
+    def _effect(c: PlanarCandidateFit) -> dict:
+        cand = CANDIDATES[c.name]
+        return {"name": c.name, "physics": cand.physics, "params": _floats(cand.report(c.fit.model)),
+                "stderr": {k: v for k, v in c.fit.stderr.items() if k in cand.params},
+                "delta_ic": c.delta_bic, "equivalent_to": c.equivalent_to, "evidence": c.evidence, "what": cand.what}
+
+
+def _floats(d: dict) -> dict:
+    return {k: float(v) for k, v in d.items()}
+
+
+def _bic(f: PlanarFit, n_eff: float, p: int, weights) -> float:
+    sse = sum(w * w * float(np.sum(r * r)) for w, r in zip(weights, f.resid))
+    return n_eff * math.log(max(sse, 1e-300) / f.n) + p * math.log(n_eff)
+
+
+def _floor(preps: list[PlanarPrepared]) -> float:
+    num = sum((p.floor_m or 0.0) ** 2 * p.hold_samples for p in preps if p.floor_m is not None)
+    den = sum(p.hold_samples for p in preps if p.floor_m is not None)
+    q = max(p.quantisation_m for p in preps)
+    return max(math.sqrt(num / den) if den else 0.0, q) or 1e-9
+
+
+def _steps(pose: np.ndarray, rest: np.ndarray) -> np.ndarray | None:
+    """Mean per-cycle (dx, dy, R dtheta) after the first cycle, or None (too few cycles)."""
+    if len(rest) < 3:
+        return None
+    return np.diff(pose[rest], axis=0)[1:].mean(axis=0)
+
+
+def _locations(preps, fit: PlanarFit, floor: float, plate_r: float) -> list[dict]:
+    out = []
+    for j, pr in enumerate(preps):
+        if fit.rms_of(j) <= SIGNIFICANT_RATIO * floor:
+            continue
+        meas, sim = _steps(pr.pose, pr.rest), _steps(fit.sim[j], pr.rest)
+        worst = ("x", "y", "R theta")[int(np.argmax(np.sqrt(np.mean(fit.resid[j] ** 2, axis=0))))]
+        what = f"rms {fit.rms_of(j) * 1e9:.3g} nm ({fit.rms_of(j) / floor:.1f} floors), mostly in {worst}"
+        if meas is not None:
+            dd = sim - meas
+            what += (f"; per cycle the model is off by dx {dd[0] * 1e9:+.3g} nm, dy {dd[1] * 1e9:+.3g} nm, "
+                     f"dtheta {dd[2] / plate_r * 1e6:+.3g} urad (measured {meas[0] * 1e9:+.4g} / {meas[1] * 1e9:+.4g} nm, "
+                     f"{meas[2] / plate_r * 1e6:+.4g} urad)")
+        out.append({"recording": pr.name, "t_start_s": 0.0, "t_end_s": pr.n / FS_HZ, "what": what})
+    return out
+
+
+def _patterns(preps, fit: PlanarFit) -> list[str]:
+    """Forward against backward single-actuator runs: measured and model step ratios."""
+    out = []
+    by = {p.name: (j, p) for j, p in enumerate(preps)}
+    for name, (j, p) in by.items():
+        if "-fwd-" not in name:
+            continue
+        other = by.get(name.replace("-fwd-", "-bwd-"))
+        if other is None:
+            continue
+        jb, pb = other
+        mf, mb = _steps(p.pose, p.rest), _steps(pb.pose, pb.rest)
+        sf, sb = _steps(fit.sim[j], p.rest), _steps(fit.sim[jb], pb.rest)
+        if mf is None or mb is None:
+            continue
+        ratio = np.hypot(mb[0], mb[1]) / max(1e-15, np.hypot(mf[0], mf[1]))
+        mratio = np.hypot(sb[0], sb[1]) / max(1e-15, np.hypot(sf[0], sf[1]))
+        out.append(f"{name.split('-fwd-')[0]}: backward / forward step {ratio:.4f} measured, {mratio:.4f} in the model")
+    return out
+
+
+def diagnose_planar(recordings, params: PlanarParams | None = None,
+                    progress: Callable[[str, int, int], None] | None = None,
+                    library: tuple[str, ...] = tuple(CANDIDATES)) -> PlanarDiagnosis:
+    """Diagnose planar recordings against ``params`` (fixed masses, geometry, amplifier; starting
+    values for d, k, c, mu). The same verdicts as the 1-D diagnosis."""
+    from idmbench.ident._blas import single_threaded_blas
+
+    with single_threaded_blas():
+        return _diagnose(recordings, params or PlanarParams(), progress, library)
+
+
+def _diagnose(recordings, params, progress, library) -> PlanarDiagnosis:
+    steps = 2 + len(library)
+    tick = (lambda what, i: progress(what, i, steps)) if progress else (lambda what, i: None)
+    plate_r = params.R
+    preps = [prepare_planar(r, plate_r) for r in recordings]
+    problem = PlanarProblem(preps, plate_r)
+    floor = _floor(preps)
+    warnings: list[str] = []
+    start = PlanarModel(params.with_(d=float(np.mean(params.d)), k=float(np.mean(params.k)), c=float(np.mean(params.c))))
+    res0, _ = problem.residuals(start)
+    problem.weights = [1.0 / max(float(np.sqrt(np.mean(r * r))), floor) / math.sqrt(r.size) for r in res0]
+
+    # 1. nominal refit: mu profiled on a grid, then d, k, c, mu jointly
+    tick("nominal refit", 0)
+    costs = [(problem.cost(_set(start, "mu", mu)), mu) for mu in MU_GRID]
+    best_mu = min(costs)[1]
+    nominal = problem.fit(_set(start, "mu", best_mu), NOMINAL)
+    patterns = _patterns(preps, nominal)
+    locations = _locations(preps, nominal, floor, plate_r)
+    if nominal.rms <= SIGNIFICANT_RATIO * floor:
+        return PlanarDiagnosis("no_discrepancy", floor, nominal, nominal, preps, [], [], [], patterns, warnings,
+                               problem.evaluations)
+
+    # 5. candidates from the nominal refit, nominal parameters free alongside
+    from idmbench.diagnose.engine import _map_candidates
+
+    job = _CandidateJob(problem, nominal)
+    fits = []
+    for i, (name, f) in enumerate(_map_candidates(job, list(library))):
+        tick(f"candidate {name}", 1 + i)
+        fits.append((name, f))
+    n_eff = max(_n_eff(nominal.resid), _n_eff(min((f for _, f in fits), key=lambda f: _wsse(f, problem.weights)).resid)) \
+        if fits else _n_eff(nominal.resid)
+    bic0 = _bic(nominal, n_eff, len(NOMINAL), problem.weights)
+    cands = [PlanarCandidateFit(n, f, _bic(f, n_eff, len(f.free), problem.weights) - bic0) for n, f in fits]
+
+    # 6. selection
+    tick("selection", steps - 1)
+    ranked = sorted(cands, key=lambda c: c.delta_bic)
+    selected = []
+    if ranked and ranked[0].delta_bic < MIN_DELTA_BIC and ranked[0].fit.rms < 0.9 * nominal.rms:
+        best = ranked[0]
+        w = {c.name: _wsse(c.fit, problem.weights) for c in ranked}
+        best.equivalent_to = [c.name for c in ranked[1:] if w[c.name] <= w[best.name] * (1 + EQUIVALENT_RMS) ** 2]
+        ps = ", ".join(f"{k} = {v:.4g}" for k, v in CANDIDATES[best.name].report(best.fit.model).items())
+        best.evidence = (f"{CANDIDATES[best.name].what} ({ps}) cuts the rms {nominal.rms * 1e9:.3g} -> "
+                         f"{best.fit.rms * 1e9:.3g} nm (noise floor {floor * 1e9:.3g} nm); delta BIC {best.delta_bic:.1f}")
+        selected = [best]
+    final = selected[0].fit if selected else nominal
+    explained = bool(selected) and (final.rms <= EXPLAINED_RATIO * floor or final.rms <= EXPLAINED_CUT * nominal.rms)
+    if not explained and selected:
+        warnings.append(f"best partial explanation: {selected[0].name} cuts the rms {nominal.rms * 1e9:.3g} -> "
+                        f"{final.rms * 1e9:.3g} nm, not enough to call it explained")
+        selected, final = [], nominal
+    return PlanarDiagnosis("explained" if explained else "unexplained", floor, nominal, final, preps, cands, selected,
+                           locations, patterns, warnings, problem.evaluations)
+
+
+@dataclass
+class _CandidateJob:
+    """One candidate's fit from each of its starts, d, k, c, mu free alongside (picklable for the
+    worker processes of engine._map_candidates)."""
+
+    problem: PlanarProblem
+    nominal: PlanarFit
+
+    def __call__(self, name: str) -> tuple[str, PlanarFit]:
+        from idmbench.ident._blas import single_threaded_blas
+
+        cand = CANDIDATES[name]
+        frees = tuple(n for n in NOMINAL if not (name == "actuator_mismatch" and n in ("d", "k"))) + cand.params
+        best = None
+        with single_threaded_blas():
+            starts = cand.setup(self.nominal.model, self.nominal, self.problem.preps)
+            # the cheapest start is fitted in full, the others only if they start within 2x of it
+            costs = [self.problem.cost(m0) for m0 in starts]
+            for c0, m0 in sorted(zip(costs, starts), key=lambda t: t[0]):
+                if best is not None and c0 > 2.0 * min(costs):
+                    break
+                f = self.problem.fit(m0, frees, max_nfev=CANDIDATE_NFEV)
+                if best is None or _wsse(f, self.problem.weights) < _wsse(best, self.problem.weights):
+                    best = f
+        return name, best
+
+
+def _wsse(f: PlanarFit, weights) -> float:
+    return sum(w * w * float(np.sum(r * r)) for w, r in zip(weights, f.resid))
+
+
+# ---------------------------------------------------------------------------- files
+def recording_files(paths) -> list:
+    """The recording files named by ``paths`` (a folder: its *.csv and *.h5, sorted)."""
+    from pathlib import Path
+
+    from idmbench.errors import RecordingError
+    from idmbench.recording import HDF5_SUFFIXES
+
+    files = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            found = sorted(f for f in p.iterdir() if f.suffix.lower() in (".csv", *HDF5_SUFFIXES) and f.is_file())
+            if not found:
+                raise RecordingError(f"{p}: no recordings (*.csv) in this folder, nor HDF5 ones (*.h5)")
+            files.extend(found)
+        elif p.exists():
+            files.append(p)
+        else:
+            raise RecordingError(f"{p}: no such file or folder")
+    return files
+
+
+def stage_of_paths(paths) -> str:
+    """``planar`` when every recording named by ``paths`` is planar, ``linear`` when none is;
+    RecordingError (one line) for a mixture."""
+    from idmbench.errors import RecordingError
+    from idmbench.recording import peek_stage
+
+    stages = {f: peek_stage(f) for f in recording_files(paths)}
+    kinds = set(stages.values())
+    if len(kinds) > 1:
+        planar = [f.name for f, s in stages.items() if s == "planar"][:3]
+        raise RecordingError(f"planar and linear recordings mixed ({', '.join(planar)} ... are planar): "
+                             "diagnose one stage at a time")
+    return kinds.pop() if kinds else "linear"
+
+
+def read_planar_recordings(paths) -> list:
+    """Planar recordings from files and folders, names made unique."""
+    from idmbench.recording import read_recording
+
+    recs = [read_recording(f, stage="planar") for f in recording_files(paths)]
+    names = [r.name for r in recs]
+    for i, r in enumerate(recs):
+        if names.count(r.name) > 1:
+            r.name = f"{r.name}#{i}"
+    return recs

@@ -1,0 +1,105 @@
+"""Planar diagnosis (idmbench/diagnose/planar.py) on recordings of the foreign planar simulator.
+
+Short: a four-run subset of the planar plan and a two-member library; the full plan and every
+candidate are benchmarks/diagnose_planar.py's job.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+import foreign_planar_sim as F  # noqa: E402
+from idmbench.diagnose import planar as P  # noqa: E402
+from idmbench.diagnose.planar_plan import PLANAR_PLAN, planar_plan  # noqa: E402
+from idmbench.model.drive import codes_to_volts  # noqa: E402
+from idmbench.model.planar_drive import planar_da_codes  # noqa: E402
+from idmbench.model.planar_params import PlanarParams  # noqa: E402
+from idmbench.model.planar_plant import PlanarPlant  # noqa: E402
+
+SUBSET = ("a1-fwd-100V-300Hz", "a1-bwd-100V-300Hz", "pair-90deg-100V-300Hz", "pair-270deg-100V-300Hz")
+
+
+def _small_plan():
+    return tuple(e for e in planar_plan(cycles=6) if e.name in SUBSET)
+
+
+def test_plan_has_every_run_the_effects_need():
+    names = {e.name for e in PLANAR_PLAN}
+    for i in (1, 2, 3):
+        assert {f"a{i}-fwd-100V-300Hz", f"a{i}-bwd-100V-300Hz", f"a{i}-fwd-60V-1000Hz"} <= names
+    assert {"rot-cw-100V-300Hz", "rot-ccw-100V-300Hz", "pair-90deg-100V-300Hz", "pair-270deg-100V-300Hz"} <= names
+    assert all(e.spec.hold_s * 20000 - P.SETTLE_TICKS >= 100 for e in PLANAR_PLAN)  # a noise floor in every run
+    assert sum(e.spec.total_ticks() for e in PLANAR_PLAN) < 20000  # short: the fits simulate it hundreds of times
+
+
+def test_retune_gives_what_a_fresh_plant_gives():
+    """The diagnosis changes mu and the external force of a built plant (private slots): must be exact."""
+    v = codes_to_volts(planar_da_codes(PLANAR_PLAN[2].spec))[:600]
+    fresh = PlanarPlant(PlanarParams().with_(mu=0.42), ext_force_n=(0.11, -0.07)).run(v)
+    plant = P._build(PlanarParams(), (1e-300, 0.0))
+    plant.run(v[:50])
+    P.retune(plant, mu=0.42, ext_force_n=(0.11, -0.07))
+    plant.reset()
+    assert np.array_equal(plant.run(v), fresh)
+
+
+def test_foreign_simulator_agrees_with_the_plant_on_the_nominal_stage():
+    """Two independent numerics of the same equations: the +y pair and actuator 1 alone agree to 0.2 %."""
+    stage = F.ForeignPlanar(h_s=0.125e-6)
+    for ex in (e for e in planar_plan(cycles=4) if e.name in ("pair-90deg-100V-300Hz", "a1-fwd-100V-300Hz")):
+        v = codes_to_volts(planar_da_codes(ex.spec))
+        a = F.simulate(stage, v)[-1]
+        b = PlanarPlant(PlanarParams()).run(v)[-1]
+        assert np.hypot(*(a[:2] - b[:2])) < 2e-3 * np.hypot(*b[:2])
+        assert abs(a[2] - b[2]) < 2e-3 * abs(b[2]) + 1e-9
+
+
+@pytest.fixture(scope="module")
+def nominal_recs():
+    return F.plan_recordings(F.ForeignPlanar(mu=0.31, d=(0.99e-7,) * 3, seed=5), _small_plan())
+
+
+def test_nominal_foreign_stage_gives_no_discrepancy(nominal_recs):
+    d = P.diagnose_planar(nominal_recs, library=())
+    j = d.as_json()
+    assert j["verdict"] == "no_discrepancy", j
+    assert j["nominal_fit"]["mu"] == pytest.approx(0.31, rel=0.03)
+    assert j["rms_nominal_m"] < 1.5 * j["noise_floor_m"]
+
+
+def test_hidden_tilt_is_named_with_its_direction():
+    """A 0.3 deg tilt uphill toward +y in the simulator's own form (counter-masses loaded too)."""
+    stage = F.ForeignPlanar(tilt_deg=0.3, tilt_azimuth_deg=90.0, seed=6)
+    recs = F.plan_recordings(stage, _small_plan())
+    j = P.diagnose_planar(recs, library=("planar_tilt", "contact_pressure")).as_json()
+    assert j["verdict"] == "explained", j["warnings"]
+    e = j["effects"][0]
+    assert e["name"] == "planar_tilt"
+    assert e["params"]["angle_deg"] == pytest.approx(0.3, rel=0.15)
+    assert e["params"]["uphill_azimuth_deg"] == pytest.approx(90.0, abs=10.0)
+    assert j["rms_final_m"] < 0.3 * j["rms_nominal_m"]
+
+
+def test_planar_folders_are_detected_and_mixtures_refused(tmp_path, nominal_recs):
+    import subprocess
+
+    from idmbench.recording import Recording, write_recording
+
+    for r in nominal_recs[:2]:
+        write_recording(tmp_path / "planar" / f"{r.name}.csv", r)
+    assert P.stage_of_paths([tmp_path / "planar"]) == "planar"
+    assert sorted(r.name for r in P.read_planar_recordings([tmp_path / "planar"])) == sorted(r.name for r in nominal_recs[:2])
+    lin = Recording(meta={"setup": "idm", "fs_hz": "20000"}, t_s=np.arange(300) / 20000.0, drive_v=np.zeros(300),
+                    x_m=np.zeros(300), name="lin")
+    write_recording(tmp_path / "planar" / "lin.csv", lin)
+    res = subprocess.run([sys.executable, "-m", "idmbench", "diagnose", str(tmp_path / "planar")],
+                         cwd=Path(__file__).parents[1], capture_output=True, text=True, timeout=60)
+    assert res.returncode != 0
+    err = (res.stdout + res.stderr).strip()
+    assert "mixed" in err and err.count("\n") == 0, err
