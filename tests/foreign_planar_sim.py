@@ -12,7 +12,7 @@ damper c_i between plate and counter-mass, rest extension d_i Va_i, Va_i the fir
 amplifier output (integrated exactly per sub-step).
 
 Numerics: Moreau-Jean velocity time-stepping with friction as a set-valued law at a fixed
-sub-step (default 0.25 us): per sub-step the free velocity, then the friction impulse on the
+sub-step (default 62.5 ns): per sub-step the free velocity, then the friction impulse on the
 plate rows from the Delassus matrix W (plate block of the inverse mass matrix): stuck if the
 impulse that stops the plate lies inside the friction set, otherwise the impulse on the boundary
 of the set opposite to the end velocity (a fixed point); no event location, first order in the
@@ -89,7 +89,7 @@ class ForeignPlanar:
     seed: int = 1
     baseline_m: float = 0.08
     mirror_m: float = 0.062
-    h_s: float = 0.25e-6
+    h_s: float = 0.0625e-6
     meta: dict = field(default_factory=dict)
 
     def vector(self) -> np.ndarray:

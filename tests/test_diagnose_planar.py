@@ -32,7 +32,7 @@ def _small_plan():
 def test_plan_has_every_run_the_effects_need():
     names = {e.name for e in PLANAR_PLAN}
     for i in (1, 2, 3):
-        assert {f"a{i}-fwd-100V-300Hz", f"a{i}-bwd-100V-300Hz", f"a{i}-fwd-60V-1000Hz"} <= names
+        assert {f"a{i}-fwd-100V-300Hz", f"a{i}-bwd-100V-300Hz", f"a{i}-fwd-60V-600Hz"} <= names
     assert {"rot-cw-100V-300Hz", "rot-ccw-100V-300Hz", "pair-90deg-100V-300Hz", "pair-270deg-100V-300Hz"} <= names
     assert all(e.spec.hold_s * 20000 - P.SETTLE_TICKS >= 100 for e in PLANAR_PLAN)  # a noise floor in every run
     assert sum(e.spec.total_ticks() for e in PLANAR_PLAN) < 20000  # short: the fits simulate it hundreds of times
@@ -50,14 +50,14 @@ def test_retune_gives_what_a_fresh_plant_gives():
 
 
 def test_foreign_simulator_agrees_with_the_plant_on_the_nominal_stage():
-    """Two independent numerics of the same equations: the +y pair and actuator 1 alone agree to 0.2 %."""
-    stage = F.ForeignPlanar(h_s=0.125e-6)
+    """Two independent numerics of the same equations: the +y pair and actuator 1 alone agree to 0.05 %."""
+    stage = F.ForeignPlanar()
     for ex in (e for e in planar_plan(cycles=4) if e.name in ("pair-90deg-100V-300Hz", "a1-fwd-100V-300Hz")):
         v = codes_to_volts(planar_da_codes(ex.spec))
         a = F.simulate(stage, v)[-1]
         b = PlanarPlant(PlanarParams()).run(v)[-1]
-        assert np.hypot(*(a[:2] - b[:2])) < 2e-3 * np.hypot(*b[:2])
-        assert abs(a[2] - b[2]) < 2e-3 * abs(b[2]) + 1e-9
+        assert np.hypot(*(a[:2] - b[:2])) < 5e-4 * np.hypot(*b[:2])
+        assert abs(a[2] - b[2]) < 5e-4 * abs(b[2]) + 1e-9
 
 
 @pytest.fixture(scope="module")

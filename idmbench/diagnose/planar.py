@@ -48,6 +48,12 @@ CABLE_CHUNK = 10
 """Ticks over which a cable's force is held (0.5 ms: the plate moves nanometres)."""
 CANDIDATE_NFEV = 25
 """Function evaluations (each: every recording simulated) per candidate's local fit."""
+K_GRID = (0.6, 0.75, 0.9, 1.0, 1.1, 1.25, 1.5)
+"""Stiffness factors scanned (the step is not monotonic in k: the counter-mass rings at ~2 kHz
+and where in its ringing a fast edge falls decides the step, so a local fit of k from the
+model's value can stop in the wrong valley)."""
+K_FINE = tuple(0.5 + 0.04 * i for i in range(26))
+"""Stiffness factors scanned per actuator for the mismatch (its valleys are narrow)."""
 MU_GRID = (0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5, 0.7, 1.0, 1.5)
 
 
@@ -314,9 +320,17 @@ class PlanarProblem:
             res.append(r)
         return res, sims
 
-    def cost(self, model: PlanarModel) -> float:
-        res, _ = self.residuals(model)
-        return sum(w * w * float(np.sum(r * r)) for w, r in zip(self.weights, res))
+    def cost(self, model: PlanarModel, idx: list[int] | None = None) -> float:
+        """Weighted sum of squares over all recordings (or those in ``idx``)."""
+        idx = list(range(len(self.preps))) if idx is None else idx
+        sims = simulate(model, [self.preps[j] for j in idx], self.plate_r_m)
+        self.evaluations += 1
+        total = 0.0
+        for j, sim in zip(idx, sims):
+            r = sim - self.preps[j].pose
+            r -= r.mean(axis=0)
+            total += self.weights[j] ** 2 * float(np.sum(r * r))
+        return total
 
     def fit(self, model: PlanarModel, names, max_nfev: int = 40) -> PlanarFit:
         from scipy.optimize import least_squares
@@ -379,29 +393,48 @@ class PlanarCandidate:
     physics: str
     what: str
     params: tuple[str, ...]
-    setup: Callable[[PlanarModel, "PlanarFit", list], list[PlanarModel]]
+    setup: Callable[[PlanarModel, "PlanarFit", "PlanarProblem"], list[PlanarModel]]
     """Starting models (the effect switched on, its grid of starts) from the nominal refit's
-    model, the nominal fit and the prepared recordings."""
+    model, the nominal fit and the problem (recordings, weights)."""
     report: Callable[[PlanarModel], dict[str, float]]
 
 
-def _mismatch_starts(m, nominal, preps):
-    """Equal actuators, and each stroke scaled by how far its single-actuator runs travel against
-    the nominal model's (a start from the data, refined by the fit)."""
-    p = m.params
-    equal = replace(m, params=p.with_(d=float(np.mean(p.d)), k=float(np.mean(p.k))))
-    ratios = [[], [], []]
+def _single_runs(preps) -> list[list[int]]:
+    """Indices of the recordings that drive actuator i alone, per actuator."""
+    out = [[], [], []]
     for j, pr in enumerate(preps):
         on = [i for i in range(3) if np.any(pr.drive_v[:, i] != 0)]
         if len(on) == 1:
-            meas = np.hypot(*(pr.pose[-1, :2] - pr.pose[0, :2]))
-            sim = np.hypot(*(nominal.sim[j][-1, :2] - nominal.sim[j][0, :2]))
-            if sim > 0 and meas > 0:
-                ratios[on[0]].append(meas / sim)
-    if not all(ratios):
+            out[on[0]].append(j)
+    return out
+
+
+def _mismatch_starts(m, nominal, problem):
+    """Equal actuators, and a start from a scan of each actuator's own d_i, k_i on the runs that
+    drive it alone (its stroke from how far they travel against the nominal model, its stiffness
+    on K_GRID: the cost is not monotonic in k)."""
+    p = m.params
+    d0, k0 = float(np.mean(p.d)), float(np.mean(p.k))
+    equal = replace(m, params=p.with_(d=d0, k=k0))
+    runs = _single_runs(problem.preps)
+    if not all(runs):
         return [equal]
-    d = tuple(float(np.mean(p.d)) * float(np.median(r)) for r in ratios)
-    return [equal, replace(equal, params=equal.params.with_(d=d))]
+    d, k = list(equal.params.d), list(equal.params.k)
+    for i, idx in enumerate(runs):
+        meas = np.mean([np.hypot(*(problem.preps[j].pose[-1, :2] - problem.preps[j].pose[0, :2])) for j in idx])
+        sim = np.mean([np.hypot(*(nominal.sim[j][-1, :2] - nominal.sim[j][0, :2])) for j in idx])
+        ratio = meas / sim if sim > 0 and meas > 0 else 1.0
+        d_i = d0 * ratio
+        scan = sorted((problem.cost(_set(_set(equal, f"k{i + 1}", k0 * kf), f"d{i + 1}", d_i), idx), kf)
+                      for kf in K_FINE)
+        best = None
+        for _, kf in scan[:3]:  # the three best stiffnesses, each with its stroke refined
+            for df in (0.95, 1.0, 1.05):
+                c = problem.cost(_set(_set(equal, f"k{i + 1}", k0 * kf), f"d{i + 1}", d_i * df), idx)
+                if best is None or c < best[0]:
+                    best = (c, k0 * kf, d_i * df)
+        k[i], d[i] = best[1], best[2]
+    return [replace(equal, params=equal.params.with_(d=tuple(d), k=tuple(k))), equal]
 
 
 def _tilt_report(m):
@@ -584,9 +617,12 @@ def _diagnose(recordings, params, progress, library) -> PlanarDiagnosis:
 
     # 1. nominal refit: mu profiled on a grid, then d, k, c, mu jointly
     tick("nominal refit", 0)
-    costs = [(problem.cost(_set(start, "mu", mu)), mu) for mu in MU_GRID]
-    best_mu = min(costs)[1]
-    nominal = problem.fit(_set(start, "mu", best_mu), NOMINAL)
+    m = start
+    for name, grid in (("mu", MU_GRID), ("k", K_GRID), ("mu", MU_GRID)):
+        base = _get(m, name) if name == "mu" else float(np.mean(start.params.k))
+        values = grid if name == "mu" else [base * f for f in grid]
+        m = min(((problem.cost(_set(m, name, v)), _set(m, name, v)) for v in values), key=lambda t: t[0])[1]
+    nominal = problem.fit(m, NOMINAL)
     patterns = _patterns(preps, nominal)
     locations = _locations(preps, nominal, floor, plate_r)
     if nominal.rms <= SIGNIFICANT_RATIO * floor:
@@ -643,7 +679,7 @@ class _CandidateJob:
         frees = tuple(n for n in NOMINAL if not (name == "actuator_mismatch" and n in ("d", "k"))) + cand.params
         best = None
         with single_threaded_blas():
-            starts = cand.setup(self.nominal.model, self.nominal, self.problem.preps)
+            starts = cand.setup(self.nominal.model, self.nominal, self.problem)
             # the cheapest start is fitted in full, the others only if they start within 2x of it
             costs = [self.problem.cost(m0) for m0 in starts]
             for c0, m0 in sorted(zip(costs, starts), key=lambda t: t[0]):

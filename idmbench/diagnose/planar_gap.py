@@ -42,6 +42,7 @@ class GapSet:
     free: tuple[str, ...]
     experiments: tuple[str, ...]
     what: str
+    friction: str = "decoupled"
 
 
 SETS = (
@@ -53,6 +54,9 @@ SETS = (
            "as above, with actuators 2 and 3 stroking r2, r3 times actuator 1"),
     GapSet("stroke+pressure+tilt", ("d", "moment_factor", "fx", "fy"), ("exp1", "exp3"),
            "as above, with a guide tilt (constant force on the plate) instead of the mismatch"),
+    GapSet("limit surface+stroke+pressure+tilt", ("d", "moment_factor", "fx", "fy"), ("exp1", "exp3"),
+           "the coupled limit surface (a turning plate slides under a small force) with stroke, "
+           "pressure and a tilt", "limit_surface"),
     GapSet("exp2: stroke+mismatch", ("d", "r2", "r3"), ("exp2",),
            "experiment 2 (the same drive as 1, another outcome) by stroke and unequal strokes"),
     GapSet("exp2: stroke+tilt", ("d", "fx", "fy"), ("exp2",), "experiment 2 by stroke and a guide tilt"),
@@ -86,10 +90,11 @@ def per_step(params: PlanarParams, force=(0.0, 0.0), amp_v: float = 100.0, freq_
     return {"exp1": out["pair"], "exp2": out["pair"], "exp3": out["rot"]}
 
 
-def _apply(params: PlanarParams, values: dict):
+def _apply(params: PlanarParams, values: dict, friction: str = "decoupled"):
     d0 = params.d[0] * values.get("d", 1.0)
     d = (d0, d0 * values.get("r2", params.d[1] / params.d[0]), d0 * values.get("r3", params.d[2] / params.d[0]))
-    p = params.with_(d=d, mu=values.get("mu", params.mu), moment_factor=values.get("moment_factor", params.moment_factor))
+    p = params.with_(d=d, mu=values.get("mu", params.mu), moment_factor=values.get("moment_factor", params.moment_factor),
+                     friction=friction)
     return p, (values.get("fx", 0.0), values.get("fy", 0.0))
 
 
@@ -110,11 +115,11 @@ def fit_set(params: PlanarParams, s: GapSet, start: dict | None = None) -> dict:
         return {n: t[1](v) for n, t, v in zip(s.free, tr, x)}
 
     def resid(x):
-        st = per_step(*_apply(params, values(x)))
+        st = per_step(*_apply(params, values(x), s.friction))
         return np.concatenate([(np.array(st[e]) - np.array(TARGETS[e])) / np.array(SCALE) for e in s.experiments])
 
     sol = least_squares(resid, x0, bounds=(lo, hi), diff_step=1e-3, max_nfev=40)
-    st = per_step(*_apply(params, values(sol.x)))
+    st = per_step(*_apply(params, values(sol.x), s.friction))
     # local non-uniqueness: singular values of the scaled Jacobian (near 0: a direction of the
     # sizes the data do not pin)
     sv = np.linalg.svd(sol.jac, compute_uv=False) if sol.jac.size else np.zeros(0)
@@ -126,7 +131,7 @@ def fit_set(params: PlanarParams, s: GapSet, start: dict | None = None) -> dict:
         fx, fy = sizes["fx"], sizes["fy"]
         sizes["tilt_deg"] = math.degrees(math.asin(min(1.0, math.hypot(fx, fy) / w)))
         sizes["uphill_azimuth_deg"] = math.degrees(math.atan2(-fy, -fx)) % 360.0
-    return {"set": s.name, "what": s.what, "experiments": list(s.experiments), "sizes": sizes, "free": list(s.free),
+    return {"set": s.name, "what": s.what, "friction": s.friction, "experiments": list(s.experiments), "sizes": sizes, "free": list(s.free),
             "model": {e: st[e] for e in (("exp2",) if "exp2" in s.experiments else ("exp1", "exp3"))},
             "misfit": float(math.sqrt(np.mean(sol.fun ** 2))), "n_data": 3 * len(s.experiments),
             "singular_values": [float(v) for v in sv], "x": {n: float(v) for n, v in values(sol.x).items()}}

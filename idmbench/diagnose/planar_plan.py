@@ -31,9 +31,9 @@ def _alone(i: int, forward: bool, amp_v: float, freq_hz: float, cycles: int) -> 
     return PlanarDriveSpec(tuple(chans), cycles, HOLD_S)  # type: ignore[arg-type]
 
 
-def planar_plan(cycles: int = 12, fast_cycles: int = 24) -> tuple[PlanarExperiment, ...]:
+def planar_plan(cycles: int = 12, fast_cycles: int = 16) -> tuple[PlanarExperiment, ...]:
     """The plan: each actuator alone forward and backward (100 V, 300 Hz), four pair moves, the two
-    rotations, and each actuator forward again at 60 V, 1 kHz (the second amplitude / frequency)."""
+    rotations, and each actuator forward again at 60 V, 600 Hz (the second amplitude / frequency)."""
     out = []
     for i in (1, 2, 3):
         for fwd in (True, False):
@@ -53,7 +53,7 @@ def planar_plan(cycles: int = 12, fast_cycles: int = 24) -> tuple[PlanarExperime
             "(a turning plate slides more easily), centre drift from mismatch"))
     for i in (1, 2, 3):
         out.append(PlanarExperiment(
-            f"a{i}-fwd-60V-1000Hz", _alone(i, True, 60.0, 1000.0, fast_cycles),
+            f"a{i}-fwd-60V-600Hz", _alone(i, True, 60.0, 600.0, fast_cycles),
             f"actuator {i} at the second amplitude and frequency: k_{i}, c_{i} and mu apart from d_{i}"))
     return tuple(out)
 
