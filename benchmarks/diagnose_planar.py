@@ -23,9 +23,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
-import foreign_planar_sim as F  # noqa: E402
-from idmbench.diagnose.planar import diagnose_planar  # noqa: E402
-from idmbench.diagnose.planar_plan import PLANAR_PLAN  # noqa: E402
+import foreign_planar_sim as F
+
+from idmbench.diagnose.planar import diagnose_planar
+from idmbench.diagnose.planar_plan import PLANAR_PLAN
 
 NUISANCE = dict(mu=0.3 * 1.04, k=(0.97e7,) * 3, c=(210.0,) * 3, d=(0.98e-7,) * 3)
 CASES = [

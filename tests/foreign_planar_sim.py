@@ -48,8 +48,8 @@ from dataclasses import dataclass, field
 
 import numba
 import numpy as np
-
 from foreign_sim import drive_codes
+
 from idmbench.recording import PlanarRecording
 
 FS_HZ = 20_000
@@ -63,7 +63,7 @@ class ForeignPlanar:
     """The foreign planar stage (SI units, angles in degrees)."""
 
     M: float = 0.25
-    I: float = 0.0008  # noqa: E741
+    I: float = 0.0008
     R: float = 0.062
     mu: float = 0.3
     g: float = 9.81
@@ -271,7 +271,7 @@ def simulate(stage: ForeignPlanar, drive_v: np.ndarray) -> np.ndarray:
     drive = np.ascontiguousarray(drive_v, dtype=np.float64)
     nsub = int(round(1.0 / FS_HZ / stage.h_s))
     out = np.empty((len(drive), 3))
-    arr = lambda t: np.array(t, dtype=np.float64)  # noqa: E731
+    arr = lambda t: np.array(t, dtype=np.float64)
     _run(drive, stage.vector(), arr(stage.m), arr(stage.k), arr(stage.c), arr(stage.r),
          np.radians(arr(stage.phi_deg)), arr(stage.d), 1.0 / FS_HZ / nsub, nsub, out)
     return out

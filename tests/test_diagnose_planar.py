@@ -14,13 +14,15 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-import foreign_planar_sim as F  # noqa: E402
-from idmbench.diagnose import planar as P  # noqa: E402
-from idmbench.diagnose.planar_plan import PLANAR_PLAN, planar_plan  # noqa: E402
-from idmbench.model.drive import codes_to_volts  # noqa: E402
-from idmbench.model.planar_drive import planar_da_codes  # noqa: E402
-from idmbench.model.planar_params import PlanarParams  # noqa: E402
-from idmbench.model.planar_plant import PlanarPlant  # noqa: E402
+import foreign_planar_sim as F
+
+from idmbench.diagnose import planar as P
+from idmbench.diagnose import planar_files as PF
+from idmbench.diagnose.planar_plan import PLANAR_PLAN, planar_plan
+from idmbench.model.drive import codes_to_volts
+from idmbench.model.planar_drive import planar_da_codes
+from idmbench.model.planar_params import PlanarParams
+from idmbench.model.planar_plant import PlanarPlant
 
 SUBSET = ("a1-fwd-100V-300Hz", "a1-bwd-100V-300Hz", "pair-90deg-100V-300Hz", "pair-270deg-100V-300Hz")
 
@@ -93,13 +95,13 @@ def test_planar_folders_are_detected_and_mixtures_refused(tmp_path, nominal_recs
 
     for r in nominal_recs[:2]:
         write_recording(tmp_path / "planar" / f"{r.name}.csv", r)
-    assert P.stage_of_paths([tmp_path / "planar"]) == "planar"
-    assert sorted(r.name for r in P.read_planar_recordings([tmp_path / "planar"])) == sorted(r.name for r in nominal_recs[:2])
+    assert PF.stage_of_paths([tmp_path / "planar"]) == "planar"
+    assert sorted(r.name for r in PF.read_planar_recordings([tmp_path / "planar"])) == sorted(r.name for r in nominal_recs[:2])
     lin = Recording(meta={"setup": "idm", "fs_hz": "20000"}, t_s=np.arange(300) / 20000.0, drive_v=np.zeros(300),
                     x_m=np.zeros(300), name="lin")
     write_recording(tmp_path / "planar" / "lin.csv", lin)
     res = subprocess.run([sys.executable, "-m", "idmbench", "diagnose", str(tmp_path / "planar")],
-                         cwd=Path(__file__).parents[1], capture_output=True, text=True, timeout=60)
+                         check=False, cwd=Path(__file__).parents[1], capture_output=True, text=True, timeout=60)
     assert res.returncode != 0
     err = (res.stdout + res.stderr).strip()
     assert "mixed" in err and err.count("\n") == 0, err

@@ -21,7 +21,7 @@ def diagnose(paths, model_file, report_dir, as_json):
     """Where and why the model and the recordings disagree; model the missing physics.
 
     Planar recordings (``# stage: planar``) get the planar diagnosis (docs/diagnosis-planar.md)."""
-    from idmbench.diagnose.planar import stage_of_paths
+    from idmbench.diagnose.planar_files import stage_of_paths
 
     if stage_of_paths(paths) == "planar":
         return _diagnose_planar(paths, model_file, report_dir, as_json)
@@ -53,7 +53,8 @@ def diagnose(paths, model_file, report_dir, as_json):
 
 
 def _diagnose_planar(paths, model_file, report_dir, as_json):
-    from idmbench.diagnose.planar import diagnose_planar, read_planar_recordings
+    from idmbench.diagnose.planar import diagnose_planar
+    from idmbench.diagnose.planar_files import read_planar_recordings
     from idmbench.experiment.bench import planar_profile
 
     params = planar_profile(model_file).planar

@@ -18,7 +18,7 @@ the thesis quotes two digits), the rotation by 0.2e-4 deg.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 

@@ -10,7 +10,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from idmbench.model.planar_drive import ChannelSpec, PlanarDriveSpec, pair_move, rotation
+from idmbench.model.planar_drive import (
+    ChannelSpec,
+    PlanarDriveSpec,
+    pair_move,
+    rotation,
+)
 
 HOLD_S = 0.01
 """The hold at 0 V after each run, s: its settled part gives the noise floor."""
