@@ -105,3 +105,17 @@ def test_planar_folders_are_detected_and_mixtures_refused(tmp_path, nominal_recs
     assert res.returncode != 0
     err = (res.stdout + res.stderr).strip()
     assert "mixed" in err and err.count("\n") == 0, err
+
+
+def test_gap_fit_of_the_stroke_reproduces_experiment_1():
+    """The thesis-gap section's machinery on its one-parameter set: the stroke that gives 0.3 um per step."""
+    from idmbench.diagnose import planar_gap as G
+
+    s = next(x for x in G.SETS if x.name == "stroke")
+    f = G.fit_set(PlanarParams(), s)
+    assert f["model"]["exp1"][1] == pytest.approx(0.3e-6, rel=0.02)
+    assert 0.1e-7 < f["sizes"]["d_m_per_v"] < 0.6e-7  # well below the nominal 1e-7 m/V
+    g = {"nominal": G.per_step(PlanarParams()), "fits": [f]}
+    assert g["nominal"]["exp1"][1] > 1.4e-6  # the gap: the nominal model steps ~5x the measured 0.3 um
+    text = "\n".join(G.markdown(g))
+    assert "| stroke | exp1 |" in text and "Not unique" in text
