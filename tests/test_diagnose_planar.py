@@ -118,4 +118,4 @@ def test_gap_fit_of_the_stroke_reproduces_experiment_1():
     g = {"nominal": G.per_step(PlanarParams()), "fits": [f]}
     assert g["nominal"]["exp1"][1] > 1.4e-6  # the gap: the nominal model steps ~5x the measured 0.3 um
     text = "\n".join(G.markdown(g))
-    assert "| stroke | exp1 |" in text and "Not unique" in text
+    assert "| stroke | exp1 |" in text and "Telling these apart" in text

@@ -168,11 +168,43 @@ def markdown(g: dict) -> list[str]:
         cond = f"{min(sv):.3g} / {max(sv):.3g}" if sv else "-"
         lines.append(f"| {f['set']} | {', '.join(f['experiments'])} | {sizes} | {model} | {f['misfit']:.3g} | "
                      f"{f['n_data']} / {len(f['free'])} | {cond} |")
-    lines += ["", "Not unique: friction and stroke trade one for one on a single step size (the `mu` and `stroke` "
-              "rows fit experiment 1 equally well); the pressure distribution is pinned only by the rotation; "
-              "experiment 3's centre drift is fitted as well by unequal strokes as by a tilt (four sizes on the "
-              "same six numbers), and experiment 2 repeats experiment 1's drive with another outcome, so no one "
-              "set of sizes explains both: the stage changed between them (a cable, the contact) or the camera "
-              "measurement differs. Telling these apart needs the planar characterisation plan "
-              "(`idmbench characterize --stage planar`, then `idmbench diagnose`).", ""]
+    lines += [""] + _conclusions(g) + [""]
     return lines
+
+
+def _conclusions(g: dict) -> list[str]:
+    """What the fits say, computed from them (so the text holds for any model file)."""
+    by = {f["set"]: f for f in g["fits"]}
+    out = []
+    mu, st = by.get("mu"), by.get("stroke")
+    if mu and st:
+        out.append(f"- Experiment 1 alone cannot tell friction from stroke: mu = {mu['sizes']['mu']:.3g} or a stroke of "
+                   f"{st['sizes']['d_m_per_v'] * 100 / 1e-6:.3g} um at 100 V both give its 0.3 um. Experiment 3 can: they "
+                   f"predict {mu['model']['exp3'][2] * 1e3:+.3f} and {st['model']['exp3'][2] * 1e3:+.3f} mdeg per step "
+                   f"against the measured {TARGETS['exp3'][2] * 1e3:+.3f}, so a smaller stroke (or drive) is far closer "
+                   "than a higher friction coefficient.")
+    six = [f for f in g["fits"] if f["experiments"] == ["exp1", "exp3"]]
+    if six:
+        best = min(six, key=lambda f: f["misfit"])
+        drift = min(six, key=lambda f: math.hypot(f["model"]["exp3"][0] - TARGETS["exp3"][0],
+                                                   f["model"]["exp3"][1] - TARGETS["exp3"][1]))
+        out.append(f"- On experiments 1 and 3 together the best set is `{best['set']}` (misfit {best['misfit']:.3g}); "
+                   f"none reproduces experiment 3's centre drift ({TARGETS['exp3'][0] * 1e6:+.2f} / "
+                   f"{TARGETS['exp3'][1] * 1e6:+.2f} um): the closest, `{drift['set']}`, gives "
+                   f"{drift['model']['exp3'][0] * 1e6:+.3f} / {drift['model']['exp3'][1] * 1e6:+.3f} um. Under the "
+                   "decoupled law a force below the friction limit cannot move a turning plate at all; under the limit "
+                   "surface it can, but not that far within these bounds.")
+        loose = [f["set"] for f in g["fits"] if f["singular_values"] and min(f["singular_values"]) < 1e-3 * max(f["singular_values"])]
+        if loose:
+            out.append(f"- Not unique: in {', '.join(f'`{n}`' for n in loose)} a combination of the sizes is not pinned "
+                       "at all (a singular value below 1e-3 of the largest): e.g. a tilt along x does nothing to "
+                       "experiments 1 and 3 under the decoupled law.")
+    e2 = [f for f in g["fits"] if f["experiments"] == ["exp2"]]
+    if e2:
+        out.append("- Experiment 2 repeats experiment 1's drive with another outcome, so no one set of sizes explains "
+                   "both: " + "; ".join(f"`{f['set']}` misfit {f['misfit']:.3g}" for f in e2) + " (three sizes on three "
+                   "numbers: a perfect fit is no evidence). The stage changed between them (a cable, the contact) or the "
+                   "measurement did.")
+    out.append("- Telling these apart needs the planar characterisation plan on the real stage "
+               "(`idmbench characterize --stage planar`, then `idmbench diagnose`): each actuator alone, both ways.")
+    return out
