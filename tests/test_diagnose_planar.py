@@ -119,3 +119,16 @@ def test_gap_fit_of_the_stroke_reproduces_experiment_1():
     assert g["nominal"]["exp1"][1] > 1.4e-6  # the gap: the nominal model steps ~5x the measured 0.3 um
     text = "\n".join(G.markdown(g))
     assert "| stroke | exp1 |" in text and "Telling these apart" in text
+
+
+def test_every_candidate_sets_up_and_reports():
+    """Each library member's starts and report work (a cheap check of the ones the short cases skip)."""
+    ex = next(e for e in planar_plan(cycles=2) if e.name == "pair-90deg-100V-300Hz")
+    rec = F.plan_recordings(F.ForeignPlanar(seed=7), (ex,))[0]
+    prob = P.PlanarProblem([P.prepare_planar(rec, PlanarParams().R)], PlanarParams().R)
+    nominal = prob.fit(P.PlanarModel(PlanarParams()), ())
+    for name, cand in P.CANDIDATES.items():
+        starts = cand.setup(nominal.model, nominal, prob)
+        assert starts and all(isinstance(m, P.PlanarModel) for m in starts), name
+        assert all(isinstance(v, float) for v in P._floats(cand.report(starts[0])).values()), name
+        assert np.isfinite(prob.cost(starts[0])), name

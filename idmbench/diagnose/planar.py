@@ -455,7 +455,7 @@ CANDIDATES: dict[str, PlanarCandidate] = {c.name: c for c in (
                     lambda m: {**{f"d{i + 1}_m_per_v": v for i, v in enumerate(m.params.d)},
                                **{f"k{i + 1}_n_per_m": v for i, v in enumerate(m.params.k)}}),
     PlanarCandidate("limit_surface", "friction law", "coupled friction: force and moment share one budget "
-                    "(ellipsoidal limit surface)", (), lambda m: [replace(m, params=m.params.with_(friction="limit_surface"))],
+                    "(ellipsoidal limit surface)", (), lambda m, f, pr: [replace(m, params=m.params.with_(friction="limit_surface"))],
                     lambda m: {}),
     PlanarCandidate("contact_pressure", "friction law", "contact pressure toward the rim: friction moment factor "
                     "above 2/3", ("moment_factor",),
