@@ -26,7 +26,7 @@ from idmbench.ident.errors import IdentificationError
 from idmbench.ident.estimate import identify
 from idmbench.ident.prepare import Prepared, prepare_all
 from idmbench.ident.stats import autocorr_time
-from idmbench.model.effects import LIBRARY, Effect, EffectSet, physics_of
+from idmbench.model.effects import LIBRARY, Effect, EffectSet, conflict, physics_of
 from idmbench.model.params import PlantParams
 from idmbench.recording import Recording
 
@@ -49,7 +49,8 @@ tried jointly with what is already selected."""
 SAME_FORCE = {"tilt", "asymmetric_friction"}
 """Members that are the same physics in 1-D (a constant force ~ mu N): never added together."""
 
-SLIDER_EFFECTS = {"tilt", "asymmetric_friction", "stribeck", "viscous_friction", "cable_spring"}
+SLIDER_EFFECTS = {"tilt", "asymmetric_friction", "stribeck", "viscous_friction", "cable_spring",
+                  "stribeck_exponential", "stribeck_gaussian", "friction_dahl", "friction_lugre", "cable_saturating"}
 """Effects that act on the slider only: recordings of the piezo rig alone cannot show them."""
 
 @dataclass
@@ -209,7 +210,9 @@ def _diagnose(recordings, model, progress, library) -> Diagnosis:
     selected: list[Candidate] = []
     if best is not None and best.delta_bic < MIN_DELTA_BIC and best.fit.rms < 0.9 * nominal.rms:
         wsse = {c.name: _wsse(c.fit, weights) for c in ranked}
-        best.equivalent_to = [c.name for c in ranked[1:] if wsse[c.name] <= wsse[best.name] * (1 + EQUIVALENT_RMS) ** 2]
+        # equivalent: as good a fit, and no strong evidence (delta BIC) for the best over it
+        best.equivalent_to = [c.name for c in ranked[1:] if wsse[c.name] <= wsse[best.name] * (1 + EQUIVALENT_RMS) ** 2
+                              and c.delta_bic - best.delta_bic < -MIN_DELTA_BIC]
         best.evidence = _evidence(best, nominal, floor)
         selected = [best]
     final = best.fit if selected else nominal
@@ -250,8 +253,9 @@ def _add_one(problem: Problem, selected: list[Candidate], current: Fit, ranked: 
     the current selection). Each try starts from the current joint fit plus the candidate's
     own single fit, and refits everything."""
     taken = {_family(c.name) for c in selected} | {n for c in selected for n in c.equivalent_to}
+    names = {c.name for c in selected}
     tries = [c for c in ranked if c.delta_bic < MIN_DELTA_BIC and _family(c.name) not in taken
-             and c.name not in taken][:ADD_TRIES]
+             and c.name not in taken and not any(conflict(c.name, n) for n in names)][:ADD_TRIES]
     if not tries:
         return None
     base = tuple(current.effects.effects)

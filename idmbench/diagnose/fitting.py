@@ -24,12 +24,13 @@ from idmbench.model.params import PlantParams
 from idmbench.model.plant import Plant, SliderForces
 
 HAC_LAG = 50
-LOG_PARAMS = {"k", "c", "d", "mu", "cutoff_hz", "slew_v_per_s", "b_n_s_per_m"}
+LOG_PARAMS = {"k", "c", "d", "mu", "cutoff_hz", "slew_v_per_s", "b_n_s_per_m", "v_s_m_s", "f_sat_n",
+              "sigma0_n_per_m"}
 """Positive parameters fitted in log space (relative steps, never crossing zero)."""
 NOMINAL_BOUNDS = {"k": (1e5, 1e9), "c": (1.0, 1e4), "d": (1e-9, 1e-5), "mu": (0.01, 2.0)}
 FIXED_EFFECT_PARAMS: set[tuple[str, str]] = set()
 """Effect parameters held at their starting value in a fit (none at present)."""
-FIT_BOUNDS = {("cable_spring", "x0_m"): (-2e-4, 2e-4)}
+FIT_BOUNDS = {("cable_spring", "x0_m"): (-2e-4, 2e-4), ("cable_saturating", "x0_m"): (-2e-4, 2e-4)}
 """Narrower than what a profile may state: a cable anchored within +-200 um of where the runs
 start. Further out, a weak spring with a far anchor is only a constant force (that is ``tilt``)."""
 
@@ -100,8 +101,11 @@ class Problem:
     def simulate(self, j: int, params: PlantParams, effects: EffectSet) -> np.ndarray:
         """Model position of recording j at the start of each tick, m (no noise, no quantisation)."""
         p = self.preps[j]
-        pp, forces = effects.plant(params)
-        plant = self._plant(p.setup, pp, forces)
+        if effects.needs_general_plant:  # a law the exact engine cannot hold (general_plant.py)
+            plant = effects.make_plant(params, p.setup, fs_hz=self.fs)
+        else:
+            pp, forces = effects.plant(params)
+            plant = self._plant(p.setup, pp, forces)
         op = effects.drive_operator()
         pre = self.prefix[j]
         if pre is not None:

@@ -58,6 +58,15 @@ GRID: dict[str, dict[str, tuple[float, ...]]] = {
                          "a_fall": (0.005, 0.02, 0.06), "tau_fall_s": (0.005, 0.05, 0.5)},
     "hysteresis_bouc_wen": {"alpha": (0.1, 0.25, 0.5), "beta": (0.002, 0.008, 0.03), "gamma": (-0.004, 0.0, 0.004)},
     "piezo_nonlinearity": {"bow": (-0.08, -0.04, -0.015, 0.0, 0.015, 0.04, 0.08)},
+    "stribeck_exponential": {"static_excess": (0.05, 0.15, 0.3, 0.5, 0.8), "v_s_m_s": (1e-4, 3e-4, 1e-3, 3e-3, 1e-2)},
+    "stribeck_gaussian": {"static_excess": (0.05, 0.15, 0.3, 0.5, 0.8), "v_s_m_s": (1e-4, 3e-4, 1e-3, 3e-3, 1e-2)},
+    "friction_dahl": {"sigma0_n_per_m": (3e4, 1e5, 3e5, 1e6, 3e6, 1e7)},
+    "friction_lugre": {"sigma0_n_per_m": (1e5, 1e6, 1e7), "static_excess": (0.0, 0.15, 0.4),
+                       "sigma1_n_s_per_m": (0.0, 30.0, 300.0)},
+    "cable_saturating": {"k_n_per_m": (300.0, 1000.0, 3000.0, 10000.0), "x0_m": (-40e-6, -15e-6, 0.0, 15e-6, 40e-6),
+                         "f_sat_n": (0.03, 0.1, 0.3, 1.0)},
+    "amp_second_order": {"cutoff_hz": (1500.0, 3000.0, 6000.0, 10000.0), "zeta": (0.4, 0.7, 1.0)},
+    "amp_slew_continuous": {"slew_v_per_s": (5e4, 1e5, 2e5, 4e5, 8e5, 1.6e6, 3.2e6)},
 }
 
 

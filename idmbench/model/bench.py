@@ -10,7 +10,6 @@ import numpy as np
 
 from idmbench.model.constants import FS_HZ
 from idmbench.model.drive import codes_to_volts
-from idmbench.model.plant import Plant, SliderForces
 from idmbench.model.profile import DeviceProfile
 from idmbench.model.sensor import LaserSensor
 
@@ -29,8 +28,8 @@ class BenchModel:
     def __init__(self, profile: DeviceProfile, setup: str, substeps: int = DEFAULT_SUBSTEPS, fs_hz: float = FS_HZ):
         self.profile = profile
         self.setup = setup
-        params, forces = profile.effects.plant(profile.plant)
-        self.plant = Plant(params, setup, forces=SliderForces(**forces), fs_hz=fs_hz, substeps=substeps)
+        # the exact plant, or the general one when an effect's law needs it (general_plant.py)
+        self.plant = profile.effects.make_plant(profile.plant, setup, fs_hz=fs_hz, substeps=substeps)
         self.drive = profile.effects.drive_operator()  # amplifier slew, piezo hysteresis/creep/nonlinearity
         self.measure = profile.effects.sensor_operator()  # effects outside the mechanics (vibration)
         s = profile.sensor

@@ -79,6 +79,17 @@ class Effect:
     def operator(self) -> DriveOperator | None:
         return None
 
+    GENERAL: ClassVar[bool] = False
+    """True for effects whose law the exact (piecewise-linear) plant cannot hold: any of them in
+    an EffectSet makes :meth:`EffectSet.make_plant` use the general plant
+    (:mod:`idmbench.model.general_plant`)."""
+    CONFLICTS: ClassVar[tuple[str, ...]] = ()
+    """Members that cannot act together with this one (both set the same part of the model)."""
+
+    def apply_general(self, params: PlantParams, spec: dict) -> None:
+        """Add to the general plant's spec: ``friction`` (FrictionLaw keywords), ``terms``
+        (ForceTerm list), ``amplifier`` (AmplifierLaw keywords). Only GENERAL effects."""
+
     def sensor_operator(self) -> DriveOperator | None:
         """A transform of the measured position (m), for effects outside the mechanics."""
         return None
@@ -455,11 +466,147 @@ class CreepAsymmetric(Effect):
         return _DirectionalCreep(self.a_rise, self.tau_rise_s, self.a_fall, self.tau_fall_s)
 
 
+# ------------------------------------------------ forms that need the general plant (general_plant.py)
+
+
+@dataclass(frozen=True)
+class StribeckExponential(Stribeck):
+    """Friction that decays with slip speed, exponential Stribeck curve: breakaway at
+    mu (1 + static_excess), sliding at mu(v) = mu (1 + static_excess exp(-|v| / v_s_m_s))."""
+
+    name: ClassVar[str] = "stribeck_exponential"
+    what: ClassVar[str] = "friction decaying with slip speed (Stribeck curve, exponential)"
+    BOUNDS: ClassVar = {"static_excess": (0.0, 2.0), "v_s_m_s": (1e-6, 1.0)}
+    SCALE: ClassVar = {"static_excess": 0.3, "v_s_m_s": 1e-3}
+    GENERAL: ClassVar[bool] = True
+    KIND: ClassVar[str] = "stribeck_exp"
+    static_excess: float = 0.0
+    v_s_m_s: float = 1e-3
+
+    def apply_general(self, params, spec):
+        spec["friction"] = {**spec.get("friction", {}), "kind": self.KIND, "v_s_m_s": self.v_s_m_s}
+
+
+@dataclass(frozen=True)
+class StribeckGaussian(StribeckExponential):
+    """As :class:`StribeckExponential` with the Gaussian curve exp(-(v / v_s_m_s)^2)."""
+
+    name: ClassVar[str] = "stribeck_gaussian"
+    what: ClassVar[str] = "friction decaying with slip speed (Stribeck curve, Gaussian)"
+    KIND: ClassVar[str] = "stribeck_gauss"
+
+
+@dataclass(frozen=True)
+class FrictionDahl(Effect):
+    """Pre-sliding friction, Dahl model: the friction force F follows
+    dF/dt = sigma0 v (1 - F / (mu N) sgn v) (no stuck mode; a micro-slip of ~mu N / sigma0 under
+    any force below breakaway), N/m."""
+
+    name: ClassVar[str] = "friction_dahl"
+    what: ClassVar[str] = "pre-sliding friction (Dahl): the contact yields elastically before it slips"
+    BOUNDS: ClassVar = {"sigma0_n_per_m": (1e3, 1e8)}
+    SCALE: ClassVar = {"sigma0_n_per_m": 1e6}
+    GENERAL: ClassVar[bool] = True
+    sigma0_n_per_m: float = 3e6
+
+    def apply_general(self, params, spec):
+        spec["friction"] = {**spec.get("friction", {}), "kind": "dahl", "sigma0_n_per_m": self.sigma0_n_per_m}
+
+
+@dataclass(frozen=True)
+class FrictionLuGre(Stribeck):
+    """Pre-sliding friction, LuGre model: bristles of stiffness sigma0 (N/m) and damping sigma1
+    (N s/m), F = sigma0 z + sigma1 z', z' = v - sigma0 |v| z / g(v), with the Gaussian Stribeck
+    curve g(v) = mu N (1 + static_excess exp(-(v / v_s_m_s)^2))."""
+
+    name: ClassVar[str] = "friction_lugre"
+    what: ClassVar[str] = "pre-sliding friction (LuGre): elastic bristles and a Stribeck curve"
+    BOUNDS: ClassVar = {"sigma0_n_per_m": (1e3, 1e8), "sigma1_n_s_per_m": (0.0, 1e4),
+                        "static_excess": (0.0, 2.0), "v_s_m_s": (1e-6, 1.0)}
+    SCALE: ClassVar = {"sigma0_n_per_m": 1e6, "sigma1_n_s_per_m": 50.0, "static_excess": 0.3, "v_s_m_s": 1e-3}
+    GENERAL: ClassVar[bool] = True
+    sigma0_n_per_m: float = 3e6
+    sigma1_n_s_per_m: float = 0.0
+    static_excess: float = 0.0
+    v_s_m_s: float = 1e-3
+
+    def apply_general(self, params, spec):
+        spec["friction"] = {**spec.get("friction", {}), "kind": "lugre", "sigma0_n_per_m": self.sigma0_n_per_m,
+                            "sigma1_n_s_per_m": self.sigma1_n_s_per_m, "v_s_m_s": self.v_s_m_s}
+
+
+@dataclass(frozen=True)
+class CableSaturating(Effect):
+    """A cable whose pull saturates: -f_sat_n tanh(k_n_per_m (x1 - x0_m) / f_sat_n), N (a linear
+    spring k near its anchor x0, at most f_sat_n far from it; f_sat_n -> inf is ``cable_spring``)."""
+
+    name: ClassVar[str] = "cable_saturating"
+    what: ClassVar[str] = "position-dependent cable force that saturates away from its anchor"
+    BOUNDS: ClassVar = {"k_n_per_m": (0.0, 1e6), "x0_m": (-1.0, 1.0), "f_sat_n": (1e-4, 100.0)}
+    SCALE: ClassVar = {"k_n_per_m": 2000.0, "x0_m": 1e-5, "f_sat_n": 0.1}
+    GENERAL: ClassVar[bool] = True
+    k_n_per_m: float = 0.0
+    x0_m: float = 0.0
+    f_sat_n: float = 10.0
+
+    def apply_general(self, params, spec):
+        from idmbench.model.general_plant import ForceTerm
+
+        if self.k_n_per_m > 0:
+            spec.setdefault("terms", []).append(
+                ForceTerm("tanh_x", -self.f_sat_n, self.f_sat_n / self.k_n_per_m, self.x0_m))
+
+
+@dataclass(frozen=True)
+class AmpSecondOrder(Effect):
+    """Amplifier of second order instead of the nominal first: w^2 / (s^2 + 2 zeta w s + w^2),
+    w = 2 pi cutoff_hz (zeta < 0.7: the piezo voltage rings after an edge)."""
+
+    name: ClassVar[str] = "amp_second_order"
+    what: ClassVar[str] = "amplifier of second order (corner and damping)"
+    BOUNDS: ClassVar = {"cutoff_hz": (50.0, 1e6), "zeta": (0.05, 5.0)}
+    SCALE: ClassVar = {"cutoff_hz": 3000.0, "zeta": 0.2}
+    GENERAL: ClassVar[bool] = True
+    CONFLICTS: ClassVar[tuple[str, ...]] = ("amp_slew_continuous", "amp_bandwidth")
+    cutoff_hz: float = 10_000.0
+    zeta: float = 1.0
+
+    def apply_general(self, params, spec):
+        spec["amplifier"] = {**spec.get("amplifier", {}), "order": 2, "f_hz": self.cutoff_hz, "zeta": self.zeta}
+
+
+@dataclass(frozen=True)
+class AmpSlewContinuous(Effect):
+    """Amplifier output rate limited in continuous time: dVa/dt = clip((Vc - Va) / tau, +-slew),
+    V/s (``amp_slew_rate`` limits the command's change per tick instead)."""
+
+    name: ClassVar[str] = "amp_slew_continuous"
+    what: ClassVar[str] = "amplifier slew-rate limit (on the output, continuous)"
+    BOUNDS: ClassVar = {"slew_v_per_s": (1e3, 1e9)}
+    SCALE: ClassVar = {"slew_v_per_s": 5e5}
+    GENERAL: ClassVar[bool] = True
+    CONFLICTS: ClassVar[tuple[str, ...]] = ("amp_second_order",)
+    slew_v_per_s: float = 1e9
+
+    def apply_general(self, params, spec):
+        spec["amplifier"] = {**spec.get("amplifier", {}), "order": 1, "slew_v_per_s": self.slew_v_per_s}
+
+
 FORMS: dict[str, str] = {
     "hysteresis": "hysteresis", "hysteresis_bouc_wen": "hysteresis",
     "creep": "creep", "creep_exponential": "creep", "creep_asymmetric": "creep",
+    "stribeck_exponential": "stribeck", "stribeck_gaussian": "stribeck",
+    "friction_dahl": "pre_sliding_friction", "friction_lugre": "pre_sliding_friction",
+    "cable_saturating": "cable_spring",
+    "amp_second_order": "amp_bandwidth",
+    "amp_slew_continuous": "amp_slew_rate",
 }
 """The physics each library member is a form of (members not listed are their own)."""
+
+
+def conflict(a: str, b: str) -> bool:
+    """Whether library members a and b cannot act together (both set the same part of the model)."""
+    return b in LIBRARY[a].CONFLICTS or a in LIBRARY[b].CONFLICTS
 
 
 def physics_of(name: str) -> str:
@@ -470,12 +617,19 @@ def physics_of(name: str) -> str:
 LIBRARY: dict[str, type[Effect]] = {
     cls.name: cls
     for cls in (Tilt, AsymmetricFriction, Stribeck, ViscousFriction, CableSpring, AmpBandwidth, AmpSlewRate,
-                Hysteresis, BoucWenHysteresis, Creep, CreepExponential, CreepAsymmetric, PiezoNonlinearity)
+                Hysteresis, BoucWenHysteresis, Creep, CreepExponential, CreepAsymmetric, PiezoNonlinearity,
+                StribeckExponential, StribeckGaussian, FrictionDahl, FrictionLuGre, CableSaturating, AmpSecondOrder,
+                AmpSlewContinuous)
 }
 """Every effect of the diagnosis library by its name (the names the diagnosis reports)."""
 
 EXTRAS: dict[str, type[Effect]] = {FloorVibration.name: FloorVibration}
 """Effects device profiles may hold that the diagnosis library leaves out (demonstrations)."""
+
+
+GENERAL_SUBSTEPS = 8
+"""RK4 steps per tick of the general plant in the host model and the diagnosis fits
+(benchmarks/general_plant_convergence.py: per-cycle steps within ~0.05 nm of the finest)."""
 
 
 class _Chain(DriveOperator):
@@ -502,6 +656,10 @@ class EffectSet:
         names = [e.name for e in self.effects]
         if len(set(names)) != len(names):
             raise ValueError(f"an effect appears twice: {names}")
+        for e in self.effects:
+            clash = {n for n in names if n in e.CONFLICTS}
+            if clash:
+                raise ValueError(f"{e.name} cannot act together with {', '.join(sorted(clash))}")
 
     def __add__(self, other: "Effect | EffectSet") -> "EffectSet":
         more = other.effects if isinstance(other, EffectSet) else (other,)
@@ -534,6 +692,35 @@ class EffectSet:
                                                    or type(e).sensor_operator is not Effect.sensor_operator):
                 raise ValueError(f"[effects.{e.name}] acts on the linear bench's slider or laser, not on the planar stage")
         return apply_planar_effects([e for e in self.effects if hasattr(e, "apply_planar")], params)
+
+    @property
+    def needs_general_plant(self) -> bool:
+        return any(e.GENERAL for e in self.effects)
+
+    def make_plant(self, params: PlantParams, setup: str, *, fs_hz: float, substeps: int = 8,
+                   general_substeps: int = GENERAL_SUBSTEPS):
+        """The plant these effects act on: the exact :class:`~idmbench.model.plant.Plant` (with
+        ``substeps`` event sub-points), or, when an effect's law needs it, a
+        :class:`~idmbench.model.general_plant.GeneralPlant` (``general_substeps`` RK4 steps per
+        tick). Both run(drive_v) and reset() alike. Drive operators are not included."""
+        from idmbench.model.plant import Plant, SliderForces
+
+        params, forces = self.plant(params)
+        if not self.needs_general_plant:
+            return Plant(params, setup, forces=SliderForces(**forces), fs_hz=fs_hz, substeps=substeps)
+        from idmbench.model.general_plant import AmplifierLaw, FrictionLaw, GeneralPlant
+
+        spec: dict = {}
+        for e in sorted(self.effects, key=lambda e: e.ORDER):
+            if e.GENERAL:
+                e.apply_general(params, spec)
+        amp = spec.get("amplifier")
+        if amp is not None and amp.get("order", 1) == 1:
+            amp = {**amp, "f_hz": params.amp_cutoff_hz}
+        return GeneralPlant(params, setup, friction=FrictionLaw(**spec.get("friction", {})),
+                            terms=spec.get("terms", ()), forces=SliderForces(**forces),
+                            amplifier=None if amp is None else AmplifierLaw(**amp),
+                            fs_hz=fs_hz, substeps=general_substeps)
 
     def drive_operator(self) -> DriveOperator | None:
         ops = [op for e in sorted(self.effects, key=lambda e: e.ORDER) if (op := e.operator()) is not None]

@@ -53,6 +53,9 @@ FRICTION_KINDS = ("coulomb", "stribeck_exp", "stribeck_gauss", "dahl", "lugre")
 TERM_KINDS = ("const", "x", "v", "v_abs_v", "sign_v", "sin_x", "cos_x", "sin_t", "cos_t", "drive",
               "drive_rate", "t", "tanh_x", "mu_sin_x", "mu_cos_x", "dahl")
 """Same order as the kernel's T_* codes (idmbench.model._general_kernel)."""
+V_SLIP_MAX = 0.2
+"""Slip speed up to which a LuGre / Dahl bristle state stays within RK4's stability, m/s
+(the IDM's fast edges at 100 V slip at < 0.1 m/s)."""
 _SCALED = {"sin_x", "cos_x", "sin_t", "cos_t", "tanh_x", "mu_sin_x", "mu_cos_x", "dahl"}
 
 
@@ -238,6 +241,11 @@ class GeneralPlant:
             f[_g.P_FS_POS], f[_g.P_FS_NEG] = f[_g.P_FK_POS], f[_g.P_FK_NEG]
         self._fpar = f
         self._free = friction.kind in ("dahl", "lugre")
+        if self._free and setup == "idm":
+            # the bristle state relaxes at sigma0 |v| / (mu N): keep RK4 within its stability
+            # (rate x step < 2) up to slip speeds of V_SLIP_MAX
+            rate = friction.sigma0_n_per_m * V_SLIP_MAX / max(min(kp, kn) * n, 1e-9)
+            self.substeps = max(self.substeps, math.ceil(rate / self.fs_hz / 2.0))
         self._tk = np.array([TERM_KINDS.index(t.kind) for t in self.terms], dtype=np.int64)
         self._tc = np.array([t.coef for t in self.terms], dtype=np.float64)
         self._ts = np.array([t.scale for t in self.terms], dtype=np.float64)
@@ -282,6 +290,11 @@ class GeneralPlant:
         return {"x1_m": float(y[0]), "v1_m_s": float(y[1]), "x2_m": float(y[0] + y[2]),
                 "v2_m_s": float(y[3]), "va_v": float(self._amp[0]), "z_m": float(y[4]),
                 "fh_n": float(y[5]), "mode": names[int(self._istate[0])], "tick": int(self._istate[1])}
+
+    @property
+    def switch_count(self) -> int:
+        """Stick/slip switches so far (stick + breakaway + direct reversal)."""
+        return int(self._counters[0] + self._counters[1] + self._counters[2])
 
     @property
     def event_counts(self) -> dict:
