@@ -28,7 +28,7 @@ def run(effects):
         pytest.param("poly_nonlinearity", {"a2": 0.19}, {"piezo_nonlinearity"},
                      lambda e, mu: -4 * e["params"]["bow"] / (1 + 4 * e["params"]["bow"]) == pytest.approx(0.19, rel=0.3),
                      marks=pytest.mark.long),
-        ("slew", {"rate_v_per_us": 0.5}, {"amp_slew_rate"},
+        ("slew", {"rate_v_per_us": 0.5}, {"amp_slew_rate", "amp_slew_continuous"},
          lambda e, mu: e["params"]["slew_v_per_s"] == pytest.approx(5e5, rel=0.3)),
     ],
     ids=["tilt", "log_creep", "poly_nonlinearity", "slew"],

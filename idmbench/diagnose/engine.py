@@ -210,9 +210,11 @@ def _diagnose(recordings, model, progress, library) -> Diagnosis:
     selected: list[Candidate] = []
     if best is not None and best.delta_bic < MIN_DELTA_BIC and best.fit.rms < 0.9 * nominal.rms:
         wsse = {c.name: _wsse(c.fit, weights) for c in ranked}
-        # equivalent: as good a fit, and no strong evidence (delta BIC) for the best over it
+        # equivalent: as good a fit (weighted and plain rms), no strong evidence (delta BIC) against it
         best.equivalent_to = [c.name for c in ranked[1:] if wsse[c.name] <= wsse[best.name] * (1 + EQUIVALENT_RMS) ** 2
-                              and c.delta_bic - best.delta_bic < -MIN_DELTA_BIC]
+                              and c.delta_bic - best.delta_bic < -MIN_DELTA_BIC
+                              and c.fit.rms <= best.fit.rms * (1 + EQUIVALENT_RMS)]
+        best.fit = _polish(problem, best.fit, nominal_free, floor)
         best.evidence = _evidence(best, nominal, floor)
         selected = [best]
     final = best.fit if selected else nominal
@@ -226,6 +228,7 @@ def _diagnose(recordings, model, progress, library) -> Diagnosis:
         if dbic >= MIN_DELTA_BIC or joint.rms >= 0.9 * final.rms:
             break
         added.delta_bic = dbic
+        joint = _polish(problem, joint, nominal_free, floor)
         for c in selected:
             c.fit = joint
         added.fit = joint
@@ -241,6 +244,21 @@ def _diagnose(recordings, model, progress, library) -> Diagnosis:
         selected = []
         final = nominal
     return Diagnosis(verdict, floor, nominal, final, preps, candidates, selected, locations, patterns, n_eff, warnings)
+
+
+def _polish(problem: Problem, f: Fit, nominal_free: list[str], floor: float) -> Fit:
+    """The selected model refitted with each recording weighted by 1 / its rms under this model.
+
+    The candidates are fitted and compared with the weights of the nominal model (1 / its rms
+    per recording), which makes a recording the nominal model missed by microns count little:
+    the fit then stops at tens of nm on it although the effect explains it to the noise. Here
+    the weights are the selected model's own (never below the noise floor), so every recording
+    counts by how far it still is from the noise. Kept only if the rms drops."""
+    if f.rms <= SIGNIFICANT_RATIO * floor:
+        return f
+    w = [1.0 / max(f.rms_of(j), floor) / math.sqrt(len(r)) for j, r in enumerate(f.resid)]
+    g = fit(problem, f.params, f.effects.effects, nominal_free, weights=w)
+    return g if g.rms < f.rms else f
 
 
 def _family(name: str) -> str:

@@ -40,7 +40,8 @@ RIG_FITS = 8
 """A drive effect's grid is scored on the rig at the rig's k, c, d; the best this many are
 then fitted with k, c, d on the rig (all of them when the grid is this small)."""
 
-# Starting grids of each candidate: parameter -> values, crossed. A cable's anchor anywhere
+# Starting grids of each candidate: parameter -> values, crossed (a tuple of parameters -> tuples
+# of their values, gridded together). A cable's anchor anywhere
 # within +-50 um of where the runs start; sizes over two decades.
 GRID: dict[str, dict[str, tuple[float, ...]]] = {
     "tilt": {"angle_deg": (-1.0, -0.4, -0.15, 0.0, 0.15, 0.4, 1.0)},
@@ -63,8 +64,10 @@ GRID: dict[str, dict[str, tuple[float, ...]]] = {
     "friction_dahl": {"sigma0_n_per_m": (3e4, 1e5, 3e5, 1e6, 3e6, 1e7)},
     "friction_lugre": {"sigma0_n_per_m": (1e5, 1e6, 1e7), "static_excess": (0.0, 0.15, 0.4),
                        "sigma1_n_s_per_m": (0.0, 30.0, 300.0)},
+    # as the linear cable (stiffness, anchor), then stiffness and saturation together (they trade:
+    # a weak spring, or a stiffer one that saturates)
     "cable_saturating": {"k_n_per_m": (300.0, 1000.0, 3000.0, 10000.0), "x0_m": (-40e-6, -15e-6, 0.0, 15e-6, 40e-6),
-                         "f_sat_n": (0.03, 0.1, 0.3, 1.0)},
+                         ("k_n_per_m", "f_sat_n"): tuple(product((300.0, 1000.0, 3000.0, 10000.0), (0.03, 0.1, 0.3, 10.0)))},
     "amp_second_order": {"cutoff_hz": (1500.0, 3000.0, 6000.0, 10000.0), "zeta": (0.4, 0.7, 1.0)},
     "amp_slew_continuous": {"slew_v_per_s": (5e4, 1e5, 2e5, 4e5, 8e5, 1.6e6, 3.2e6)},
 }
@@ -74,7 +77,15 @@ def grid_effects(name: str) -> list[Effect]:
     """Every starting point of candidate ``name`` (the effect's other parameters at default)."""
     spec = GRID.get(name) or {}
     keys = list(spec)
-    return [LIBRARY[name](**dict(zip(keys, vals))) for vals in product(*(spec[k] for k in keys))]
+    return [LIBRARY[name](**_values(keys, vals)) for vals in product(*(spec[k] for k in keys))]
+
+
+def _values(keys, vals) -> dict[str, float]:
+    """Parameter values of one grid point; a tuple key grids its parameters together (vals tuples)."""
+    out: dict[str, float] = {}
+    for k, v in zip(keys, vals):
+        out.update(zip(k, v) if isinstance(k, tuple) else ((k, v),))
+    return out
 
 
 def cost(problem: Problem, params: PlantParams, effects: EffectSet, weights, recs=None) -> float:
@@ -117,7 +128,7 @@ def slider_starts(problem: Problem, name: str, rig_params: PlantParams, refit: P
     for key, values in spec.items():
         base = best[2] if best else LIBRARY[name]()
         for value in values:
-            effect = base.with_params(**{key: value})
+            effect = base.with_params(**_values((key,), (value,)))
             f = fit(problem, rig_params.with_(mu=refit.mu), (effect,), ["mu"], recs=idm, weights=weights,
                     max_nfev=PROFILE_NFEV, effects_free=False)
             s = (sum(float(np.sum((weights[j] * r) ** 2)) for j, r in zip(idm, f.resid)), f.params, effect)

@@ -1,0 +1,66 @@
+"""The forms an expert expects, on short recordings of the foreign simulator (tests/foreign_sim.py):
+each hidden form is named (or its family with it as an equivalent), sized, and explained down
+to the noise floor (rms final <= 3 floors). The library is narrowed to the family of each case
+to keep the tests short; benchmarks/diagnose_forms.py runs the whole library on the user's plan."""
+
+import pytest
+
+from foreign_sim import ForeignBench, drive_codes, record
+from idmbench.diagnose.engine import diagnose
+
+NUISANCE = dict(k=1.04e7, c=195.0, mu=0.31)
+
+
+def recordings(effects, runs):
+    bench = ForeignBench(**NUISANCE, effects=effects)
+    out = []
+    for name, setup, wave, amp, freq, duty, cycles in runs:
+        codes = drive_codes(wave, amp, freq, duty, cycles, hold_s=0.012)
+        out.append(record(bench, setup, codes, {"name": name, "wave": wave, "amp_v": amp, "freq_hz": freq,
+                                                "duty": duty, "cycles": cycles, "hold_s": 0.012}))
+    return out
+
+
+RIG = [("rig-triangle", "piezo", "triangle", 100, 40, 0.5, 2), ("rig-step", "piezo", "square", 100, 25, 0.5, 1)]
+SLIP = [("fwd-100V", "idm", "sawtooth", 100, 300, 0.95, 12), ("bwd-60V", "idm", "sawtooth", 60, 300, 0.05, 12),
+        ("fwd-60V", "idm", "sawtooth", 60, 300, 0.95, 12), ("fwd-100V-1k", "idm", "sawtooth", 100, 1000, 0.95, 20)]
+TRAVEL = [("fwd-100V-600", "idm", "sawtooth", 100, 600, 0.95, 60), ("bwd-100V-600", "idm", "sawtooth", 100, 600, 0.05, 60)]
+
+
+def check(j, name, params):
+    assert j["verdict"] == "explained", (j["candidates"][:3], j["warnings"])
+    top = j["effects"][0]
+    assert name in (top["name"], *top["equivalent_to"]), j["candidates"][:3]
+    assert j["rms_final_m"] <= 3 * j["noise_floor_m"], (j["rms_final_m"], j["noise_floor_m"])
+    for k, (value, rel) in params.items():
+        assert top["params"][k] == pytest.approx(value, rel=rel), (k, top["params"])
+    return top
+
+
+def test_stribeck_curve_gaussian_is_chosen_and_sized():
+    j = diagnose(recordings({"stribeck_exp": {}}, RIG[:1] + SLIP[:3]),
+                 library=("stribeck", "stribeck_exponential", "stribeck_gaussian")).as_json()
+    top = check(j, "stribeck_gaussian", {"static_excess": (0.39 / 0.31 - 1, 0.1), "v_s_m_s": (1e-3, 0.2)})
+    assert top["physics"] == "stribeck" and top["name"] == "stribeck_gaussian"
+
+
+def test_saturating_cable_is_chosen_over_the_linear_one():
+    j = diagnose(recordings({"cable": {"F0": 0.08, "L": 25e-6, "x0": 10e-6}}, RIG[:1] + TRAVEL),
+                 library=("cable_spring", "cable_saturating")).as_json()
+    top = check(j, "cable_saturating", {"k_n_per_m": (0.08 / 25e-6, 0.1), "f_sat_n": (0.08, 0.1)})
+    assert top["name"] == "cable_saturating" and top["physics"] == "cable_spring"
+    assert top["params"]["x0_m"] == pytest.approx(10e-6, abs=2e-6)
+
+
+def test_second_order_amplifier_is_chosen_and_sized():
+    j = diagnose(recordings({"amp_2nd_order": {"f_hz": 3000.0, "zeta": 0.5}}, RIG + SLIP[3:]),
+                 library=("amp_bandwidth", "amp_second_order")).as_json()
+    top = check(j, "amp_second_order", {"cutoff_hz": (3000.0, 0.05), "zeta": (0.5, 0.1)})
+    assert top["name"] == "amp_second_order" and top["physics"] == "amp_bandwidth"
+
+
+def test_continuous_slew_limit_is_chosen_and_sized():
+    j = diagnose(recordings({"slew": {"rate_v_per_us": 0.4}}, RIG + SLIP[3:]),
+                 library=("amp_slew_rate", "amp_slew_continuous")).as_json()
+    top = check(j, "amp_slew_continuous", {"slew_v_per_s": (4e5, 0.05)})
+    assert top["name"] == "amp_slew_continuous" and top["physics"] == "amp_slew_rate"
