@@ -163,3 +163,27 @@ def test_effects_choose_the_plant_they_need():
     assert fs_cable.k_n_per_m == 2000.0 and np.max(np.abs(xl - xs)) < 0.2e-9
     with pytest.raises(ValueError, match="cannot act together"):
         AmpSecondOrder() + AmpSlewContinuous()
+
+
+def test_creep_enters_as_a_continuous_extension():
+    # a creep that differs between rising and falling voltage drifts without bound under a
+    # sawtooth (here ~ -100 V equivalent): held per tick, its steps shake the piezo damper
+    # each tick and the slider's steps drift from the foreign simulator's (continuous) ones
+    from idmbench.model.effects import CreepAsymmetric
+
+    c = {"a_up": 0.006, "tau_up_s": 0.03, "a_down": 0.022, "tau_down_s": 0.03}
+    codes = np.concatenate([fs.drive_codes("sawtooth", 100, 600, 0.95, 40), fs.drive_codes("sawtooth", 100, 600, 0.05, 40)])
+    v = codes * 100.0 / 255.0
+    xf = fs.simulate(fs.ForeignBench(effects={"asym_creep": c}), "idm", codes)["x"]
+    effects = EffectSet((CreepAsymmetric(c["a_up"], c["tau_up_s"], c["a_down"], c["tau_down_s"]),))
+    plant = effects.make_plant(PlantParams(), "idm", fs_hz=FS)
+    assert isinstance(plant, GeneralPlant)
+    x = effects.drive_and_run(plant, effects.drive_operator(), v)
+    assert np.max(np.abs(x - xf)) < 0.3e-9  # (8 RK4 steps per tick in the fits: 0.15 nm here)
+    held = simulate(PlantParams(), effects.drive_operator()(v), substeps=16)  # the creep held per tick
+    assert np.max(np.abs(held - xf)) > 5e-9
+    # chunked runs continue the extension exactly
+    plant.reset()
+    op = effects.drive_operator()
+    parts = np.concatenate([effects.drive_and_run(plant, op, v[:1000]), effects.drive_and_run(plant, op, v[1000:])])
+    assert np.array_equal(parts, x)

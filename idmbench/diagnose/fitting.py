@@ -109,9 +109,8 @@ class Problem:
         op = effects.drive_operator()
         pre = self.prefix[j]
         if pre is not None:
-            plant.run(op(pre) if op else pre)
-        v = op(p.v) if op else p.v
-        return plant.run(v)
+            effects.drive_and_run(plant, op, pre)
+        return effects.drive_and_run(plant, op, p.v)  # creep as a continuous extension (general plant)
 
     def residual(self, j: int, params: PlantParams, effects: EffectSet) -> np.ndarray:
         r = self.preps[j].x - self.simulate(j, params, effects)

@@ -47,3 +47,22 @@ def creep(v, w, a, g):
             w[j] += a[j] * (v[i] - w[j])
     return out
 
+
+
+@njit(cache=True)
+def creep_instants(v, w, a, g):
+    """The creep of :func:`creep` at the tick instants 0..n (V): e[i] is what creep adds over
+    tick i at its start, e[n] the value after the last tick (the next chunk's e[0])."""
+    out = np.empty(len(v) + 1)
+    for i in range(len(v)):
+        acc = 0.0
+        for j in range(len(w)):
+            acc += w[j]
+        out[i] = g * acc
+        for j in range(len(w)):
+            w[j] += a[j] * (v[i] - w[j])
+    acc = 0.0
+    for j in range(len(w)):
+        acc += w[j]
+    out[len(v)] = g * acc
+    return out

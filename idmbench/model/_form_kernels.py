@@ -83,3 +83,35 @@ def two_lags(v, w, a1, g1, a2, g2):
         w[0] += a1 * (v[i] - w[0])
         w[1] += a2 * (v[i] - w[1])
     return out
+
+
+@njit(cache=True)
+def lag_by_direction_instants(v, state, a_up, g_up, a_dn, g_dn):
+    """The creep of :func:`lag_by_direction` at the tick instants 0..n (V, n + 1 values)."""
+    out = np.empty(len(v) + 1)
+    prev, up, dn, wu, wd = state[0], state[1], state[2], state[3], state[4]
+    for i in range(len(v)):
+        dv = v[i] - prev
+        if dv > 0:
+            up += dv
+        else:
+            dn += dv
+        prev = v[i]
+        out[i] = g_up * wu + g_dn * wd
+        wu += a_up * (up - wu)
+        wd += a_dn * (dn - wd)
+    out[len(v)] = g_up * wu + g_dn * wd
+    state[0], state[1], state[2], state[3], state[4] = prev, up, dn, wu, wd
+    return out
+
+
+@njit(cache=True)
+def two_lags_instants(v, w, a1, g1, a2, g2):
+    """The creep of :func:`two_lags` at the tick instants 0..n (V, n + 1 values)."""
+    out = np.empty(len(v) + 1)
+    for i in range(len(v)):
+        out[i] = g1 * w[0] + g2 * w[1]
+        w[0] += a1 * (v[i] - w[0])
+        w[1] += a2 * (v[i] - w[1])
+    out[len(v)] = g1 * w[0] + g2 * w[1]
+    return out

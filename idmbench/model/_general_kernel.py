@@ -37,8 +37,8 @@ STUCK, SLIDE_POS, SLIDE_NEG, FREE = 0, 1, -1, 2
 
 # fpar slots.
 (P_K, P_C, P_D, P_M, P_MC, P_TAU, P_AMP_ORDER, P_W, P_ZETA, P_SLEW, P_FK_POS, P_FK_NEG,
- P_FS_POS, P_FS_NEG, P_VS, P_DELTA, P_SIG0, P_SIG1, P_SIG2, P_DT, P_TOL) = range(21)
-N_FPAR = 21
+ P_FS_POS, P_FS_NEG, P_VS, P_DELTA, P_SIG0, P_SIG1, P_SIG2, P_DT, P_TOL, P_E0, P_ES) = range(23)
+N_FPAR = 23
 
 MAX_EVENTS_PER_TICK = 64
 C_STICK, C_BREAKAWAY, C_REVERSAL, C_CAPPED = 0, 1, 2, 3
@@ -174,7 +174,9 @@ def _rhs(y, mode, t_abs, t_loc, vc, amp, fpar, tk, tc, ts, tx, ab, dy):
     va, dva = ab[0], ab[1]
     d = fpar[P_D]
     x1, v1, r, v2 = y[X1], y[V1], y[R], y[V2]
-    fp = fpar[P_K] * (r - d * va) + fpar[P_C] * (v2 - v1 - d * dva)
+    # extension l = d (Va + e), e the smooth drive part (creep) interpolated over the tick
+    le = va + fpar[P_E0] + fpar[P_ES] * t_loc
+    fp = fpar[P_K] * (r - d * le) + fpar[P_C] * (v2 - v1 - d * (dva + fpar[P_ES]))
     dy[R] = v2 - v1
     dy[V2] = -fp / fpar[P_MC]
     if mode == STUCK:
@@ -233,7 +235,8 @@ def _fnet(y, t_abs, t_loc, vc, amp, fpar, tk, tc, ts, tx, ab):
     _amp(amp, vc, t_loc, fpar, ab)
     va, dva = ab[0], ab[1]
     d = fpar[P_D]
-    fp = fpar[P_K] * (y[R] - d * va) + fpar[P_C] * (y[V2] - d * dva)
+    le = va + fpar[P_E0] + fpar[P_ES] * t_loc
+    fp = fpar[P_K] * (y[R] - d * le) + fpar[P_C] * (y[V2] - d * (dva + fpar[P_ES]))
     fa, mod = _terms(y, t_abs, va, dva, tk, tc, ts, tx)
     return fp + fa, mod
 
@@ -400,11 +403,13 @@ def _segment(y, istate, t0, a, b, vc, amp, fpar, tk, tc, ts, tx, w, ynew, ytry, 
 
 
 @njit(cache=True, _nrt=False, nogil=True)
-def run_ticks(drive, out, y, amp, istate, counters, fpar, tk, tc, ts, tx, substeps, meas_x2,
+def run_ticks(drive, ext, out, y, amp, istate, counters, fpar, tk, tc, ts, tx, substeps, meas_x2,
               clamped, w, ynew, ytry):
     """Advance the general plant by len(drive) ticks in place.
 
     drive : (n,) commanded piezo voltage per tick (held over the tick), V
+    ext   : (n + 1,) smooth part of the drive at the tick instants (creep), V: added to the
+            amplifier output, linear over each tick; or (0,) for none
     out   : (n,) measured coordinate at the START of each tick, m (x1, or x2 on the piezo rig)
     y     : (6,) [x1, v1, r = x2 - x1, v2, z, fh]; amp: (2,) [Va, Va'] at the tick start
     istate: (2,) int64 [mode, tick]; counters: (4,) int64 [stick, breakaway, reversal, capped]
@@ -416,6 +421,9 @@ def run_ticks(drive, out, y, amp, istate, counters, fpar, tk, tc, ts, tx, subste
     for i in range(drive.shape[0]):
         out[i] = y[X1] + y[R] if meas_x2 else y[X1]
         vc = drive[i]
+        if ext.shape[0] > 0:
+            fpar[P_E0] = ext[i]
+            fpar[P_ES] = (ext[i + 1] - ext[i]) / dt
         t0 = istate[1] * dt
         istate[1] += 1
         nev = 0

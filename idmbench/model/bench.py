@@ -10,6 +10,7 @@ import numpy as np
 
 from idmbench.model.constants import FS_HZ
 from idmbench.model.drive import codes_to_volts
+from idmbench.model.effects import EffectSet
 from idmbench.model.profile import DeviceProfile
 from idmbench.model.sensor import LaserSensor
 
@@ -49,9 +50,8 @@ class BenchModel:
     def step_volts(self, drive_v: np.ndarray) -> np.ndarray:
         """As :meth:`step`, for a drive given in volts at the piezo (any resolution)."""
         v = np.asarray(drive_v, dtype=np.float64)
-        if self.drive is not None:
-            v = self.drive(v)
-        x = self.plant.run(v)
+        # drive effects, then the plant (creep as the piezo's continuous extension)
+        x = EffectSet.drive_and_run(self.plant, self.drive, v)
         if self.measure is not None:
             x = self.measure(x)
         return self.sensor.counts(x)

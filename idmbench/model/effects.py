@@ -32,9 +32,18 @@ from idmbench.model.params import PlantParams
 
 
 class DriveOperator:
-    """Stateful transform of the commanded voltage, tick by tick (chunking invariant)."""
+    """Stateful transform of the commanded voltage, tick by tick (chunking invariant).
+
+    A ``SMOOTH`` operator (creep) adds a slowly varying part; :meth:`instants` gives that part
+    at the tick instants 0..n, for a plant that takes it as a continuous extension of the piezo
+    (:meth:`EffectSet.drive_and_run`) instead of a command held over each tick."""
+
+    SMOOTH = False
 
     def reset(self) -> None: ...
+
+    def instants(self, v: np.ndarray) -> np.ndarray:  # pragma: no cover - SMOOTH operators only
+        raise NotImplementedError
 
     def __call__(self, v: np.ndarray) -> np.ndarray:  # pragma: no cover - interface
         raise NotImplementedError
@@ -79,6 +88,9 @@ class Effect:
     def operator(self) -> DriveOperator | None:
         return None
 
+    SMOOTH_DRIVE: ClassVar[bool] = False
+    """True for the creep forms: their drift acts on the piezo extension continuously (linear
+    within a tick, its rate in the damper), which needs the general plant's extension input."""
     GENERAL: ClassVar[bool] = False
     """True for effects whose law the exact (piecewise-linear) plant cannot hold: any of them in
     an EffectSet makes :meth:`EffectSet.make_plant` use the general plant
@@ -284,6 +296,13 @@ class _Creep(DriveOperator):
 
         return creep(np.asarray(v, dtype=np.float64), self.w, self.alpha, self.rate)  # updates w in place
 
+    SMOOTH = True
+
+    def instants(self, v):
+        from idmbench.model._effect_kernels import creep_instants
+
+        return creep_instants(np.asarray(v, dtype=np.float64), self.w, self.alpha, self.rate)
+
 
 @dataclass(frozen=True)
 class Creep(Effect):
@@ -295,6 +314,7 @@ class Creep(Effect):
     SCALE: ClassVar = {"rate": 0.02}
     rate: float = 0.0
     ORDER: ClassVar[int] = 40
+    SMOOTH_DRIVE: ClassVar[bool] = True
 
     def operator(self):
         return _Creep(self.rate)
@@ -411,6 +431,13 @@ class _DirectionalCreep(DriveOperator):
 
         return lag_by_direction(np.asarray(v, dtype=np.float64), self.state, *self.p)
 
+    SMOOTH = True
+
+    def instants(self, v):
+        from idmbench.model._form_kernels import lag_by_direction_instants
+
+        return lag_by_direction_instants(np.asarray(v, dtype=np.float64), self.state, *self.p)
+
 
 class _TwoLagCreep(DriveOperator):
     def __init__(self, g1: float, tau1: float, g2: float, tau2: float):
@@ -424,6 +451,13 @@ class _TwoLagCreep(DriveOperator):
         from idmbench.model._form_kernels import two_lags
 
         return two_lags(np.asarray(v, dtype=np.float64), self.w, *self.p)
+
+    SMOOTH = True
+
+    def instants(self, v):
+        from idmbench.model._form_kernels import two_lags_instants
+
+        return two_lags_instants(np.asarray(v, dtype=np.float64), self.w, *self.p)
 
 
 @dataclass(frozen=True)
@@ -440,6 +474,7 @@ class CreepExponential(Effect):
     a2: float = 0.0
     tau2_s: float = 0.2
     ORDER: ClassVar[int] = 40
+    SMOOTH_DRIVE: ClassVar[bool] = True
 
     def operator(self):
         return _TwoLagCreep(self.a1, self.tau1_s, self.a2, self.tau2_s)
@@ -461,6 +496,7 @@ class CreepAsymmetric(Effect):
     a_fall: float = 0.0
     tau_fall_s: float = 0.05
     ORDER: ClassVar[int] = 40
+    SMOOTH_DRIVE: ClassVar[bool] = True
 
     def operator(self):
         return _DirectionalCreep(self.a_rise, self.tau_rise_s, self.a_fall, self.tau_fall_s)
@@ -645,6 +681,24 @@ class _Chain(DriveOperator):
             v = op(v)
         return v
 
+    @property
+    def SMOOTH(self) -> bool:  # noqa: N802 - the DriveOperator flag
+        return any(op.SMOOTH for op in self.ops)
+
+    def split(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """(command held over each tick, V; smooth part at the tick instants 0..n, V, or None).
+
+        The smooth operators (creep, last in ORDER) add to the command; a smooth operator after
+        another sees the command plus the earlier smooth part at the tick starts."""
+        smooth = None
+        for op in self.ops:
+            if op.SMOOTH:
+                e = op.instants(v if smooth is None else v + smooth[:-1])
+                smooth = e if smooth is None else smooth + e
+            else:
+                v = op(v)
+        return v, smooth
+
 
 @dataclass(frozen=True)
 class EffectSet:
@@ -695,7 +749,19 @@ class EffectSet:
 
     @property
     def needs_general_plant(self) -> bool:
-        return any(e.GENERAL for e in self.effects)
+        """An effect's law the exact plant cannot hold, or creep (a continuous piezo extension)."""
+        return any(e.GENERAL or e.SMOOTH_DRIVE for e in self.effects)
+
+    @staticmethod
+    def drive_and_run(plant, op: DriveOperator | None, v: np.ndarray) -> np.ndarray:
+        """The drive operators, then ``plant.run``: a smooth part (creep) goes in as the piezo's
+        continuous extension where the plant takes one (the general plant), else held per tick."""
+        if op is None:
+            return plant.run(v)
+        if op.SMOOTH and getattr(plant, "takes_extension", False):
+            cmd, ext = op.split(v)
+            return plant.run(cmd, extension_v=ext)
+        return plant.run(op(v))
 
     def make_plant(self, params: PlantParams, setup: str, *, fs_hz: float, substeps: int = 8,
                    general_substeps: int = GENERAL_SUBSTEPS):

@@ -266,18 +266,31 @@ class GeneralPlant:
         self._istate[:] = 0
         self._istate[0] = self._g.FREE if (self._free and self.setup == "idm") else self._g.STUCK
         self._counters[:] = 0
+        self._fpar[self._g.P_E0] = self._fpar[self._g.P_ES] = 0.0
 
-    def run(self, drive_v: np.ndarray) -> np.ndarray:
+    takes_extension = True
+    """run() takes a smooth part of the drive (EffectSet.drive_and_run passes creep this way)."""
+
+    def run(self, drive_v: np.ndarray, extension_v: np.ndarray | None = None) -> np.ndarray:
         """Measured coordinate (m) at the START of each tick, then drive_v[i] (V) held over it.
-        State persists between calls (run(a); run(b) == run(concat(a, b)))."""
+
+        ``extension_v`` (n + 1 values at the tick instants, V; None: none): a smooth part of the
+        drive that bypasses the amplifier and adds to its output, linear within each tick (its
+        rate enters the piezo damper): the piezo's creep, l = d (Va + e(t)). State persists
+        between calls (run(a); run(b) == run(concat(a, b)), extension_v continuing too)."""
         drive = np.ascontiguousarray(drive_v, dtype=np.float64)
         if drive.ndim != 1:
             raise ValueError(f"drive_v must be 1-D, got shape {drive.shape}")
         if not np.all(np.isfinite(drive)):
             raise ValueError("drive_v must be finite")
+        ext = np.zeros(0) if extension_v is None else np.ascontiguousarray(extension_v, dtype=np.float64)
+        if extension_v is not None and (ext.shape != (drive.shape[0] + 1,) or not np.all(np.isfinite(ext))):
+            raise ValueError(f"extension_v must be {drive.shape[0] + 1} finite values (one per tick instant)")
+        if extension_v is None:
+            self._fpar[self._g.P_E0] = self._fpar[self._g.P_ES] = 0.0
         out = np.empty(drive.shape[0])
         if drive.shape[0]:
-            self._g.run_ticks(drive, out, self._y, self._amp, self._istate, self._counters, self._fpar,
+            self._g.run_ticks(drive, ext, out, self._y, self._amp, self._istate, self._counters, self._fpar,
                               self._tk, self._tc, self._ts, self._tx, self.substeps,
                               self.setup == "piezo", self.setup == "piezo", self._w, self._ynew, self._ytry)
         return out
