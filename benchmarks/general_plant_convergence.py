@@ -7,7 +7,7 @@ rest, differenced; the first 3 cycles dropped) at 4..64 RK4 steps per tick, agai
 finest run: the difference of the mean step and the largest per-cycle difference, nm. For the
 Coulomb law also against the exact engine (Plant). Then the speed of one run at the default
 substeps (8 in the fits, 16 in simulate_general) against the exact engine in the same process
-(median of 5). Last line JSON.
+(CPU time, median of 5). Last line JSON.
 """
 
 from __future__ import annotations
@@ -90,9 +90,9 @@ def main() -> None:
         ts = []
         for _ in range(5):
             plant = make()
-            t = time.perf_counter()
+            t = time.process_time()  # CPU time: the shared machine's wall clock is no measure
             plant.run(drive)
-            ts.append(time.perf_counter() - t)
+            ts.append(time.process_time() - t)
         return float(np.median(ts))
 
     t_exact = timed(lambda: Plant(p))

@@ -49,6 +49,11 @@ tried jointly with what is already selected."""
 SAME_FORCE = {"tilt", "asymmetric_friction"}
 """Members that are the same physics in 1-D (a constant force ~ mu N): never added together."""
 
+ON_REQUEST = ("friction_dahl", "friction_lugre")
+"""Library members fitted only when asked for (``library=``): the pre-sliding friction forms
+have no stuck mode, their bristle state is stiff (tens of RK4 steps per tick) and no recording
+of the standard plans has shown them yet."""
+
 SLIDER_EFFECTS = {"tilt", "asymmetric_friction", "stribeck", "viscous_friction", "cable_spring",
                   "stribeck_exponential", "stribeck_gaussian", "friction_dahl", "friction_lugre", "cable_saturating"}
 """Effects that act on the slider only: recordings of the piezo rig alone cannot show them."""
@@ -139,8 +144,11 @@ def _bic(f: Fit, n_eff: float, p: int, weights) -> float:
 
 def diagnose(recordings: list[Recording], model: PlantParams | None = None,
              progress: Callable[[str, int, int], None] | None = None,
-             library: tuple[str, ...] = tuple(LIBRARY)) -> Diagnosis:
-    """Diagnose ``recordings`` against ``model`` (fixed M, m, g, amplifier; start for k, c, d, mu)."""
+             library: tuple[str, ...] | None = None) -> Diagnosis:
+    """Diagnose ``recordings`` against ``model`` (fixed M, m, g, amplifier; start for k, c, d, mu).
+
+    ``library``: the candidate effects (default: every library member but ON_REQUEST)."""
+    library = tuple(n for n in LIBRARY if n not in ON_REQUEST) if library is None else tuple(library)
     # tens of thousands of tiny matrix calls: OpenBLAS threads only cost here (ident/_blas.py)
     with single_threaded_blas():
         return _diagnose(recordings, model, progress, library)
