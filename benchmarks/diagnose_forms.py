@@ -4,7 +4,10 @@ k, c, mu changed, 2 nm noise). A case is *right* when the named effect (or an eq
 the hidden physics and the verdict is explained; the table also gives rms final in noise
 floors (the target: <= 3 where the form is in the library).
 
-    nice -n 10 python benchmarks/diagnose_forms.py [--only NAME ...] [--json]
+    nice -n 10 python benchmarks/diagnose_forms.py [--only NAME ...] [--family] [--json]
+
+``--family`` narrows each case's candidates to the members of the hidden physics' family and
+their usual confusions (quicker; the selection among forms is the same question).
 """
 
 from __future__ import annotations
@@ -50,9 +53,19 @@ CASES = {
 }
 
 
+FAMILY = {
+    "stribeck": ("stribeck", "stribeck_exponential", "stribeck_gaussian", "viscous_friction", "amp_slew_rate"),
+    "cable_spring": ("cable_spring", "cable_saturating", "tilt"),
+    "amp_bandwidth": ("amp_bandwidth", "amp_second_order", "amp_slew_rate", "amp_slew_continuous"),
+    "amp_slew_rate": ("amp_bandwidth", "amp_second_order", "amp_slew_rate", "amp_slew_continuous"),
+    "creep": ("creep", "creep_exponential", "creep_asymmetric", "hysteresis", "piezo_nonlinearity"),
+}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", nargs="+", choices=list(CASES))
+    ap.add_argument("--family", action="store_true", help="candidates: the hidden family's forms only")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
     rows = []
@@ -62,7 +75,7 @@ def main() -> int:
         physics, form, effects, what = CASES[name]
         recs = user_set(ForeignBench(**NUISANCE, effects=effects))
         t0, c0 = time.perf_counter(), _cpu()
-        j = diagnose(recs).as_json()
+        j = diagnose(recs, library=FAMILY[physics] if a.family else None).as_json()
         dt, cpu = time.perf_counter() - t0, _cpu() - c0
         res = judge(physics, j)
         named, params = "-", ""
