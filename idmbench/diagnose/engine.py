@@ -26,7 +26,7 @@ from idmbench.ident.errors import IdentificationError
 from idmbench.ident.estimate import identify
 from idmbench.ident.prepare import Prepared, prepare_all
 from idmbench.ident.stats import autocorr_time
-from idmbench.model.effects import LIBRARY, Effect, EffectSet, physics_of
+from idmbench.model.effects import LIBRARY, Effect, EffectSet, conflict, physics_of
 from idmbench.model.params import PlantParams
 from idmbench.recording import Recording
 
@@ -52,7 +52,13 @@ tried jointly with what is already selected."""
 SAME_FORCE = {"tilt", "asymmetric_friction"}
 """Members that are the same physics in 1-D (a constant force ~ mu N): never added together."""
 
-SLIDER_EFFECTS = {"tilt", "asymmetric_friction", "stribeck", "viscous_friction", "cable_spring"}
+ON_REQUEST = ("friction_dahl", "friction_lugre")
+"""Library members fitted only when asked for (``library=``): the pre-sliding friction forms
+have no stuck mode, their bristle state is stiff (tens of RK4 steps per tick) and no recording
+of the standard plans has shown them yet."""
+
+SLIDER_EFFECTS = {"tilt", "asymmetric_friction", "stribeck", "viscous_friction", "cable_spring",
+                  "stribeck_exponential", "stribeck_gaussian", "friction_dahl", "friction_lugre", "cable_saturating"}
 """Effects that act on the slider only: recordings of the piezo rig alone cannot show them."""
 
 @dataclass
@@ -145,9 +151,12 @@ def _bic(f: Fit, n_eff: float, p: int, weights) -> float:
 
 def diagnose(recordings: list[Recording], model: PlantParams | None = None,
              progress: Callable[[str, int, int], None] | None = None,
-             library: tuple[str, ...] = tuple(LIBRARY), discover_terms: bool = True) -> Diagnosis:
+             library: tuple[str, ...] | None = None, discover_terms: bool = True) -> Diagnosis:
     """Diagnose ``recordings`` against ``model`` (fixed M, m, g, amplifier; start for k, c, d, mu).
+
+    ``library``: the candidate effects (default: every library member but ON_REQUEST).
     ``discover_terms``: when nothing in the library explains, look for a term outside it."""
+    library = tuple(n for n in LIBRARY if n not in ON_REQUEST) if library is None else tuple(library)
     # tens of thousands of tiny matrix calls: OpenBLAS threads only cost here (ident/_blas.py)
     with single_threaded_blas():
         return _diagnose(recordings, model, progress, library, discover_terms)
@@ -217,7 +226,11 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
     selected: list[Candidate] = []
     if best is not None and best.delta_bic < MIN_DELTA_BIC and best.fit.rms < 0.9 * nominal.rms:
         wsse = {c.name: _wsse(c.fit, weights) for c in ranked}
-        best.equivalent_to = [c.name for c in ranked[1:] if wsse[c.name] <= wsse[best.name] * (1 + EQUIVALENT_RMS) ** 2]
+        # equivalent: as good a fit (weighted and plain rms), no strong evidence (delta BIC) against it
+        best.equivalent_to = [c.name for c in ranked[1:] if wsse[c.name] <= wsse[best.name] * (1 + EQUIVALENT_RMS) ** 2
+                              and c.delta_bic - best.delta_bic < -MIN_DELTA_BIC
+                              and c.fit.rms <= best.fit.rms * (1 + EQUIVALENT_RMS)]
+        best.fit = _polish(problem, best.fit, nominal_free, floor)
         best.evidence = _evidence(best, nominal, floor)
         selected = [best]
     final = best.fit if selected else nominal
@@ -231,6 +244,7 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
         if dbic >= MIN_DELTA_BIC or joint.rms >= 0.9 * final.rms:
             break
         added.delta_bic = dbic
+        joint = _polish(problem, joint, nominal_free, floor)
         for c in selected:
             c.fit = joint
         added.fit = joint
@@ -256,6 +270,21 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
                      discovered)
 
 
+def _polish(problem: Problem, f: Fit, nominal_free: list[str], floor: float) -> Fit:
+    """The selected model refitted with each recording weighted by 1 / its rms under this model.
+
+    The candidates are fitted and compared with the weights of the nominal model (1 / its rms
+    per recording), which makes a recording the nominal model missed by microns count little:
+    the fit then stops at tens of nm on it although the effect explains it to the noise. Here
+    the weights are the selected model's own (never below the noise floor), so every recording
+    counts by how far it still is from the noise. Kept only if the rms drops."""
+    if f.rms <= SIGNIFICANT_RATIO * floor:
+        return f
+    w = [1.0 / max(f.rms_of(j), floor) / math.sqrt(len(r)) for j, r in enumerate(f.resid)]
+    g = fit(problem, f.params, f.effects.effects, nominal_free, weights=w)
+    return g if g.rms < f.rms else f
+
+
 def _family(name: str) -> str:
     return "constant force" if name in SAME_FORCE else physics_of(name)
 
@@ -266,8 +295,9 @@ def _add_one(problem: Problem, selected: list[Candidate], current: Fit, ranked: 
     the current selection). Each try starts from the current joint fit plus the candidate's
     own single fit, and refits everything."""
     taken = {_family(c.name) for c in selected} | {n for c in selected for n in c.equivalent_to}
+    names = {c.name for c in selected}
     tries = [c for c in ranked if c.delta_bic < MIN_DELTA_BIC and _family(c.name) not in taken
-             and c.name not in taken][:ADD_TRIES]
+             and c.name not in taken and not any(conflict(c.name, n) for n in names)][:ADD_TRIES]
     if not tries:
         return None
     base = tuple(current.effects.effects)

@@ -31,12 +31,13 @@ from idmbench.model.plant import Plant, SliderForces
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 HAC_LAG = 50
-LOG_PARAMS = {"k", "c", "d", "mu", "cutoff_hz", "slew_v_per_s", "b_n_s_per_m"}
+LOG_PARAMS = {"k", "c", "d", "mu", "cutoff_hz", "slew_v_per_s", "b_n_s_per_m", "v_s_m_s", "f_sat_n",
+              "sigma0_n_per_m"}
 """Positive parameters fitted in log space (relative steps, never crossing zero)."""
 NOMINAL_BOUNDS = {"k": (1e5, 1e9), "c": (1.0, 1e4), "d": (1e-9, 1e-5), "mu": (0.01, 2.0)}
 FIXED_EFFECT_PARAMS: set[tuple[str, str]] = set()
 """Effect parameters held at their starting value in a fit (none at present)."""
-FIT_BOUNDS = {("cable_spring", "x0_m"): (-2e-4, 2e-4)}
+FIT_BOUNDS = {("cable_spring", "x0_m"): (-2e-4, 2e-4), ("cable_saturating", "x0_m"): (-2e-4, 2e-4)}
 """Narrower than what a profile may state: a cable anchored within +-200 um of where the runs
 start. Further out, a weak spring with a far anchor is only a constant force (that is ``tilt``)."""
 
@@ -182,14 +183,18 @@ class Problem:
         hit = _lru_get(self._sims, key)
         if hit is not None:
             return hit
-        if _general(effects):
+        if _general(effects):  # a law the exact engine cannot hold, or creep as a continuous extension
             plant = effects.make_plant(params, self.preps[j].setup, fs_hz=self.fs)
+            op = effects.drive_operator()  # one operator: its state runs on from the prefix into v
+            if self.prefix[j] is not None:
+                effects.drive_and_run(plant, op, self.prefix[j])
+            x = effects.drive_and_run(plant, op, self.preps[j].v)
         else:
             plant = self._plant(self.preps[j].setup, pp, forces)
-        pre, v = self._drive(j, effects)
-        if pre is not None:
-            plant.run(pre)
-        x = plant.run(v)
+            pre, v = self._drive(j, effects)
+            if pre is not None:
+                plant.run(pre)
+            x = plant.run(v)
         x.setflags(write=False)
         self.simulations += 1
         return _lru_put(self._sims, key, x, SIM_MEMO)

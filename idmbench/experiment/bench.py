@@ -22,7 +22,7 @@ from idmbench.experiment.planar_summary import rest_indices as planar_rest_indic
 from idmbench.experiment.runner import RunOutcome, device_dict, run_on_bench
 from idmbench.experiment.summary import RestSampler, RestSamples, RunSummary, rest_indices, summarize, summarize_rest
 from idmbench.model.constants import FS_HZ, V_MAX
-from idmbench.model.drive import MAX_FREQ_HZ, WaveSpec, codes_to_volts
+from idmbench.model.drive import MAX_FREQ_HZ, WaveSpec
 from idmbench.model.planar_drive import PlanarDriveSpec
 from idmbench.model.profile import DeviceProfile, ProfileError, StageConfig, load_profile
 from idmbench.model.sensor import counts_to_m, encode_words

@@ -10,7 +10,7 @@ import numpy as np
 
 from idmbench.model.constants import FS_HZ
 from idmbench.model.drive import codes_to_volts
-from idmbench.model.plant import Plant, SliderForces
+from idmbench.model.effects import EffectSet
 from idmbench.model.profile import DeviceProfile
 from idmbench.model.sensor import LaserSensor
 
@@ -29,8 +29,8 @@ class BenchModel:
     def __init__(self, profile: DeviceProfile, setup: str, substeps: int = DEFAULT_SUBSTEPS, fs_hz: float = FS_HZ):
         self.profile = profile
         self.setup = setup
-        params, forces = profile.effects.plant(profile.plant)
-        self.plant = Plant(params, setup, forces=SliderForces(**forces), fs_hz=fs_hz, substeps=substeps)
+        # the exact plant, or the general one when an effect's law needs it (general_plant.py)
+        self.plant = profile.effects.make_plant(profile.plant, setup, fs_hz=fs_hz, substeps=substeps)
         self.drive = profile.effects.drive_operator()  # amplifier slew, piezo hysteresis/creep/nonlinearity
         self.measure = profile.effects.sensor_operator()  # effects outside the mechanics (vibration)
         s = profile.sensor
@@ -50,9 +50,8 @@ class BenchModel:
     def step_volts(self, drive_v: np.ndarray) -> np.ndarray:
         """As :meth:`step`, for a drive given in volts at the piezo (any resolution)."""
         v = np.asarray(drive_v, dtype=np.float64)
-        if self.drive is not None:
-            v = self.drive(v)
-        x = self.plant.run(v)
+        # drive effects, then the plant (creep as the piezo's continuous extension)
+        x = EffectSet.drive_and_run(self.plant, self.drive, v)
         if self.measure is not None:
             x = self.measure(x)
         return self.sensor.counts(x)
