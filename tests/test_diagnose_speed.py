@@ -81,6 +81,7 @@ def test_rig_tables_and_shared_tables_give_the_same_bits():
 def test_simulate_many_and_memo_equal_fresh_simulations(problem, parallel, monkeypatch):
     monkeypatch.setattr(fitting, "PARALLEL", parallel)
     pr = Problem(problem.preps)
+    pr.smooth_creep = False  # creep held per tick: the exact engine's batched path (the screening's)
     for j in range(len(pr.preps)):
         many = pr.simulate_many(j, MODELS)
         for x, (params, effects) in zip(many, MODELS):
@@ -109,3 +110,17 @@ def test_batched_jacobian_gives_the_same_fit(problem, monkeypatch):
     assert batched.nfev == plain.nfev
     assert batched.params == plain.params and batched.effects == plain.effects
     assert all(a.tobytes() == b.tobytes() for a, b in zip(batched.resid, plain.resid))
+
+
+def test_smooth_creep_is_the_general_plant_with_the_continuous_extension(problem):
+    """With smooth_creep (the default, and the selected model's final refit) a creep model is
+    simulated as the emulator does: the general plant, creep as a continuous extension."""
+    pr = Problem(problem.preps)
+    params, effects = MODELS[4]
+    for j in range(len(pr.preps)):
+        plant = effects.make_plant(params, pr.preps[j].setup, fs_hz=pr.fs)
+        ref = effects.drive_and_run(plant, effects.drive_operator(), pr.preps[j].v)
+        assert pr.simulate(j, params, effects).tobytes() == ref.tobytes()
+        held = _fresh_simulation(pr, j, params, effects)
+        assert not np.array_equal(ref, held)  # the two creep paths really differ
+

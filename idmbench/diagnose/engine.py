@@ -203,10 +203,23 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
 
     # 5. candidates, each with the nominal parameters refitted alongside
     names = [n for n in library if has_idm or n not in SLIDER_EFFECTS]  # the rig alone cannot see slider effects
+    # Screening on the exact engine (creep held per tick); the forms that need the general plant
+    # (5-15x slower) are fitted only when the exact members leave the data unexplained.
+    problem.smooth_creep = False
     job = _CandidateJob(problem, rig_params, nominal.params, nominal_free, weights, has_rig, has_idm)
     fits = []
-    for i, (name, f) in enumerate(_map_candidates(job, names)):
+    exact = [n for n in names if not LIBRARY[n].GENERAL]
+    for i, (name, f) in enumerate(_map_candidates(job, exact)):
         tick(f"candidate {name}", 1 + i)
+        fits.append((name, f))
+    general = [n for n in names if LIBRARY[n].GENERAL]
+    if general and fits:
+        # the general forms only when the exact members leave something unexplained (their best polished)
+        best_exact = min((f for _, f in fits), key=lambda f: _wsse(f, weights))
+        if _polish(problem, best_exact, nominal_free, floor).rms <= EXPLAINED_RATIO * floor:
+            general = []
+    for i, (name, f) in enumerate(_map_candidates(job, general)):
+        tick(f"candidate {name}", 1 + len(exact) + i)
         fits.append((name, f))
     # The residuals' correlation time is that of the noise plus what a model leaves: measured on
     # the nominal model's residual, a smooth misfit counts as a few dozen points and no
@@ -252,6 +265,12 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
                           f"{_evidence(added, final, floor)}")
         selected.append(added)
         final = joint
+    if selected and any(e.SMOOTH_DRIVE for e in final.effects.effects):
+        # the selected creep refitted as the continuous piezo extension it is (general plant)
+        problem.smooth_creep = True
+        final = _polish(problem, final, nominal_free, floor, always=True)
+        for c in selected:
+            c.fit = final
     explained = bool(selected) and (final.rms <= EXPLAINED_RATIO * floor or final.rms <= EXPLAINED_CUT * nominal.rms)
     verdict = "explained" if explained else "unexplained"
     if not explained and selected:
@@ -270,7 +289,7 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
                      discovered)
 
 
-def _polish(problem: Problem, f: Fit, nominal_free: list[str], floor: float) -> Fit:
+def _polish(problem: Problem, f: Fit, nominal_free: list[str], floor: float, always: bool = False) -> Fit:
     """The selected model refitted with each recording weighted by 1 / its rms under this model.
 
     The candidates are fitted and compared with the weights of the nominal model (1 / its rms
@@ -278,11 +297,11 @@ def _polish(problem: Problem, f: Fit, nominal_free: list[str], floor: float) -> 
     the fit then stops at tens of nm on it although the effect explains it to the noise. Here
     the weights are the selected model's own (never below the noise floor), so every recording
     counts by how far it still is from the noise. Kept only if the rms drops."""
-    if f.rms <= SIGNIFICANT_RATIO * floor:
+    if f.rms <= SIGNIFICANT_RATIO * floor and not always:
         return f
     w = [1.0 / max(f.rms_of(j), floor) / math.sqrt(len(r)) for j, r in enumerate(f.resid)]
     g = fit(problem, f.params, f.effects.effects, nominal_free, weights=w)
-    return g if g.rms < f.rms else f
+    return g if g.rms < f.rms or always else f
 
 
 def _family(name: str) -> str:

@@ -61,10 +61,13 @@ def drive_key(effects: EffectSet) -> tuple:
     return tuple(e for e in effects.effects if type(e).operator is not Effect.operator)
 
 
-def _general(effects: EffectSet) -> bool:
+def _general(effects: EffectSet, smooth_creep: bool = True) -> bool:
     """Does ``effects`` need a plant other than the exact stick-slip engine's (a friction law
-    it cannot hold)? Such models are simulated one by one, never batched."""
-    return bool(getattr(effects, "needs_general_plant", False))
+    it cannot hold, or, with ``smooth_creep``, creep as a continuous piezo extension)? Such
+    models are simulated one by one, never batched."""
+    if any(e.GENERAL for e in effects.effects):
+        return True
+    return smooth_creep and bool(getattr(effects, "needs_general_plant", False))
 
 
 def _lru_get(memo: OrderedDict, key):
@@ -119,6 +122,10 @@ class Problem:
         self._drives: OrderedDict[tuple, tuple[np.ndarray | None, np.ndarray]] = OrderedDict()
         self.simulations = 0
         """Simulations run (not served from the memo): a counter for benchmarks/profiles."""
+        self.smooth_creep = True
+        """Creep as a continuous piezo extension (the general plant, exact within a tick); False:
+        the creep held per tick on the exact engine, 5-15x cheaper, for screening candidates
+        (engine.py refits the selected model with it on)."""
 
     def choose_starts(self, params: PlantParams) -> list[str]:
         """For recordings whose drive starts above 0 V: at rest at 0 V (a step at t = 0) or at
@@ -164,7 +171,7 @@ class Problem:
 
     def _key(self, j: int, params: PlantParams, effects: EffectSet) -> tuple[tuple, PlantParams, dict]:
         """(memo key, plant parameters, slider forces) of recording j under a model."""
-        if _general(effects):  # a plant of its own: keyed by everything
+        if _general(effects, self.smooth_creep):  # a plant of its own: keyed by everything
             return (j, params, tuple(effects.effects), self.prefix[j] is not None), params, {}
         pp, forces = effects.plant(params)
         if self.preps[j].setup == "piezo":
@@ -183,7 +190,7 @@ class Problem:
         hit = _lru_get(self._sims, key)
         if hit is not None:
             return hit
-        if _general(effects):  # a law the exact engine cannot hold, or creep as a continuous extension
+        if _general(effects, self.smooth_creep):  # a law the exact engine cannot hold, or creep as a continuous extension
             plant = effects.make_plant(params, self.preps[j].setup, fs_hz=self.fs)
             op = effects.drive_operator()  # one operator: its state runs on from the prefix into v
             if self.prefix[j] is not None:
@@ -203,7 +210,7 @@ class Problem:
         """:meth:`simulate` of recording j under each (params, effects), bit for bit, the ones
         not memoised in one :func:`~idmbench.model.batch.simulate_plants` call (parallel over
         the cores in the main process, see :data:`PARALLEL`)."""
-        if len(models) == 1 or any(_general(e) for _, e in models):
+        if len(models) == 1 or any(_general(e, self.smooth_creep) for _, e in models):
             return [self.simulate(j, p, e) for p, e in models]
         from idmbench.model.batch import simulate_plants
 
