@@ -23,13 +23,15 @@ def run(effects):
         ("tilt", {"angle_deg": 0.5}, {"tilt", "asymmetric_friction"},
          lambda e, mu: (math.degrees(math.asin(e["params"]["asymmetry"] * mu)) if e["name"] == "asymmetric_friction"
                         else e["params"]["angle_deg"]) == pytest.approx(0.5, rel=0.3)),
-        ("log_creep", {"gamma": 0.02}, {"creep"}, lambda e, mu: e["params"]["rate"] == pytest.approx(0.02, rel=0.3)),
+        pytest.param("log_creep", {"gamma": 0.02}, {"creep"},
+                     lambda e, mu: e["params"]["rate"] == pytest.approx(0.02, rel=0.3), marks=pytest.mark.long),
         # l = d (V + a2 V^2 / 100 V) is our bow b with a2 = -4 b / (1 + 4 b)
         pytest.param("poly_nonlinearity", {"a2": 0.19}, {"piezo_nonlinearity"},
                      lambda e, mu: -4 * e["params"]["bow"] / (1 + 4 * e["params"]["bow"]) == pytest.approx(0.19, rel=0.3),
                      marks=pytest.mark.long),
-        ("slew", {"rate_v_per_us": 0.5}, {"amp_slew_rate", "amp_slew_continuous"},
-         lambda e, mu: e["params"]["slew_v_per_s"] == pytest.approx(5e5, rel=0.3)),
+        # a general-plant form (54 s): benchmarks/diagnose_forms.py covers it
+        pytest.param("slew", {"rate_v_per_us": 0.5}, {"amp_slew_rate", "amp_slew_continuous"},
+                     lambda e, mu: e["params"]["slew_v_per_s"] == pytest.approx(5e5, rel=0.3), marks=pytest.mark.long),
     ],
     ids=["tilt", "log_creep", "poly_nonlinearity", "slew"],
 )
@@ -47,6 +49,7 @@ def test_foreign_clean_bench_is_no_discrepancy():
     assert j["verdict"] == "no_discrepancy"
 
 
+@pytest.mark.long  # every general-plant form is tried, then the discovery (54 s): benchmarks/diagnose_discover.py
 def test_foreign_physics_outside_the_library_is_unexplained():
     j = run({"guide_waviness": {}})
     assert j["verdict"] == "unexplained" and j["effects"] == [] and j["locations"]

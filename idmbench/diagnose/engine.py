@@ -204,7 +204,8 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
     # 5. candidates, each with the nominal parameters refitted alongside
     names = [n for n in library if has_idm or n not in SLIDER_EFFECTS]  # the rig alone cannot see slider effects
     # Screening on the exact engine (creep held per tick); the forms that need the general plant
-    # (5-15x slower) are fitted only when the exact members leave the data unexplained.
+    # (5-15x slower) are fitted only when the exact members leave the data unexplained, and then
+    # only as refinements of the physics the best exact members point at.
     problem.smooth_creep = False
     job = _CandidateJob(problem, rig_params, nominal.params, nominal_free, weights, has_rig, has_idm)
     fits = []
@@ -218,6 +219,8 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
         best_exact = min((f for _, f in fits), key=lambda f: _wsse(f, weights))
         if _polish(problem, best_exact, nominal_free, floor).rms <= EXPLAINED_RATIO * floor:
             general = []
+        else:  # a refinement of the physics the exact members point at (or of one they lack)
+            general = _refinements(general, fits, weights)
     for i, (name, f) in enumerate(_map_candidates(job, general)):
         tick(f"candidate {name}", 1 + len(exact) + i)
         fits.append((name, f))
@@ -287,6 +290,23 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
         discovered = discover(preps, nominal.params, weights, floor, prefixes=problem.prefix)
     return Diagnosis(verdict, floor, nominal, final, preps, candidates, selected, locations, patterns, n_eff, warnings,
                      discovered)
+
+
+REFINED_FAMILIES = 3
+"""The general-plant forms of the physics of this many best exact candidates are fitted."""
+
+
+def _refinements(names: list[str], fits: list[tuple[str, Fit]], weights) -> list[str]:
+    """The general-plant forms (refinements: a Stribeck curve of the static/kinetic split, a
+    saturating cable of the linear one, ...) of the physics the REFINED_FAMILIES best exact fits
+    describe (weighted cost), and the forms of a physics no exact member has."""
+    families: list[str] = []
+    for n, _ in sorted(fits, key=lambda nf: _wsse(nf[1], weights)):
+        if physics_of(n) not in families:
+            families.append(physics_of(n))
+    exact = set(families)
+    top = set(families[:REFINED_FAMILIES])
+    return [n for n in names if physics_of(n) in top or physics_of(n) not in exact]
 
 
 def _polish(problem: Problem, f: Fit, nominal_free: list[str], floor: float, always: bool = False) -> Fit:
