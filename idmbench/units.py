@@ -54,3 +54,15 @@ def parse_length(text: str, what: str = "length") -> float:
 def parse_duration(text: str, what: str = "time") -> float:
     """``'50ms'`` -> 0.05 (s). ConfigError names ``what`` for anything else."""
     return _parse(text, TIME_UNITS, what)
+
+
+def fmt_m(x: float | None) -> str:
+    """A length in the unit a person reads best (nm / um / mm)."""
+    if x is None or not math.isfinite(x):
+        return "-"
+    a = abs(x)
+    if a < 1e-6:
+        return f"{x * 1e9:.2f} nm"
+    if a < 1e-3:
+        return f"{x * 1e6:.4f} um"
+    return f"{x * 1e3:.4f} mm"

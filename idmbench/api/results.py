@@ -16,6 +16,8 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from idmbench.units import fmt_m
+
 
 def plain(o: Any) -> Any:
     """A JSON-ready copy: tuples -> lists, numpy scalars -> Python, paths -> str, NaN/inf -> None."""
@@ -68,18 +70,6 @@ def _unwrap(v: Any) -> Any:
     if isinstance(v, list):
         return [_unwrap(x) for x in v]
     return v
-
-
-def fmt_m(x: float | None) -> str:
-    """A length in the unit a person reads best (nm / um / mm)."""
-    if x is None or not math.isfinite(x):
-        return "-"
-    a = abs(x)
-    if a < 1e-6:
-        return f"{x * 1e9:.2f} nm"
-    if a < 1e-3:
-        return f"{x * 1e6:.4f} um"
-    return f"{x * 1e3:.4f} mm"
 
 
 class PlotImage:

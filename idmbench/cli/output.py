@@ -12,6 +12,8 @@ from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
+from idmbench.units import fmt_m  # noqa: F401  (the commands call output.fmt_m)
+
 out = Console(highlight=False)
 err = Console(stderr=True, highlight=False)
 
@@ -58,18 +60,6 @@ def status(message: str, enabled: bool = True) -> Iterator[None]:
         return
     with err.status(escape(message)):
         yield
-
-
-def fmt_m(x: float) -> str:
-    """A length in the unit a person reads best (nm / um / mm)."""
-    if x is None or not math.isfinite(x):
-        return "-"
-    a = abs(x)
-    if a < 1e-6:
-        return f"{x * 1e9:.2f} nm"
-    if a < 1e-3:
-        return f"{x * 1e6:.4f} um"
-    return f"{x * 1e3:.4f} mm"
 
 
 def summary_table(title: str, rows: list[tuple[str, str]]) -> Table:
