@@ -214,10 +214,12 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
         tick(f"candidate {name}", 1 + i)
         fits.append((name, f))
     general = [n for n in names if LIBRARY[n].GENERAL]
+    polished: dict[int, Fit] = {}  # a candidate's fit (by identity) -> its polish, done once
     if general and fits:
         # the general forms only when the exact members leave something unexplained (their best polished)
         best_exact = min((f for _, f in fits), key=lambda f: _wsse(f, weights))
-        if _polish(problem, best_exact, nominal_free, floor).rms <= EXPLAINED_RATIO * floor:
+        polished[id(best_exact)] = _polish(problem, best_exact, nominal_free, floor)
+        if polished[id(best_exact)].rms <= EXPLAINED_RATIO * floor:
             general = []
         else:  # a refinement of the physics the exact members point at (or of one they lack)
             general = _refinements(general, fits, weights)
@@ -246,7 +248,7 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
         best.equivalent_to = [c.name for c in ranked[1:] if wsse[c.name] <= wsse[best.name] * (1 + EQUIVALENT_RMS) ** 2
                               and c.delta_bic - best.delta_bic < -MIN_DELTA_BIC
                               and c.fit.rms <= best.fit.rms * (1 + EQUIVALENT_RMS)]
-        best.fit = _polish(problem, best.fit, nominal_free, floor)
+        best.fit = polished.get(id(best.fit)) or _polish(problem, best.fit, nominal_free, floor)
         best.evidence = _evidence(best, nominal, floor)
         selected = [best]
     final = best.fit if selected else nominal
