@@ -93,16 +93,35 @@ class MoveConfig:
             raise ValueError("target is not a finite number")
         if not (math.isfinite(self.tol_counts) and self.tol_counts >= 1.0):
             raise ValueError(f"tolerance {self.tol_counts:g} counts is below one laser count")
-        for name in ("dwell_ticks", "timeout_ticks", "hold_ticks", "settle_ticks", "average_ticks", "period_ticks"):
-            if int(getattr(self, name)) < 0:
-                raise ValueError(f"{name} must be >= 0")
-        if self.timeout_ticks < 1 or self.average_ticks < 1 or self.period_ticks < 8:
-            raise ValueError("timeout and average_ticks must be >= 1 tick, period_ticks >= 8")
-        if not 1 <= int(self.max_code) <= 255:
-            raise ValueError(f"max_code {self.max_code} outside 1..255")
+        check_ticks_and_code(self)
         if not 0 <= int(self.shaper_half_ticks) <= MAX_SHAPER_HALF_TICKS:
             raise ValueError(f"shaper_half_ticks {self.shaper_half_ticks} outside 0..{MAX_SHAPER_HALF_TICKS}")
         return self
+
+
+def check_ticks_and_code(cfg) -> None:
+    """Raise ValueError (one sentence) for times (ticks) or a largest DA code no move can run with.
+
+    The checks every move's config shares (the 1-D :class:`MoveConfig`, the planar one): its
+    ``dwell_ticks``, ``timeout_ticks``, ``hold_ticks``, ``settle_ticks``, ``average_ticks``,
+    ``period_ticks`` and ``max_code``."""
+    for name in ("dwell_ticks", "timeout_ticks", "hold_ticks", "settle_ticks", "average_ticks", "period_ticks"):
+        if int(getattr(cfg, name)) < 0:
+            raise ValueError(f"{name} must be >= 0")
+    if cfg.timeout_ticks < 1 or cfg.average_ticks < 1 or cfg.period_ticks < 8:
+        raise ValueError("timeout and average_ticks must be >= 1 tick, period_ticks >= 8")
+    if not 1 <= int(cfg.max_code) <= 255:
+        raise ValueError(f"max_code {cfg.max_code} outside 1..255")
+
+
+def adapted_gain(g: float, ratio: float, weight: float = 0.5) -> float:
+    """The gain after a step made with gain ``g`` moved ``ratio`` of what it predicted: halved if
+    the step fell short (below SHORT_STEP_FRACTION) or went the wrong way, else moved ``weight`` of
+    the way to the measured ``g * ratio``; within GAIN_LIMITS."""
+    lo, hi = GAIN_LIMITS
+    if ratio < SHORT_STEP_FRACTION:
+        return max(lo, 0.5 * g)
+    return min(hi, max(lo, (1 - weight) * g + weight * g * ratio))
 
 
 @dataclass
@@ -139,6 +158,7 @@ class SegmentedMove:
         self.settled_tick = -1
         self.window_tick = -1  # start of the current stretch inside the window
         self._recent: list = []  # the last readings' errors, for leaving the window
+        self._dead = 0  # steps in a row that did not move (no motion)
 
     # -- the per-tick interface ---------------------------------------------------------------
     def code(self):
@@ -219,6 +239,22 @@ class SegmentedMove:
         wait = c.settle_ticks if settle else 0
         self._begin("measure", self._rest(wait + c.average_ticks), wait)
 
+    def _step_then_read(self, kind: str, codes: np.ndarray) -> None:
+        """Run ``codes`` (a step or a train of them, ending at rest), then read for ``average_ticks``."""
+        self._recent = []  # readings from before a step say nothing about after it
+        self.steps += 1
+        self._begin(kind, np.concatenate([codes, self._rest(self.cfg.average_ticks)]), len(codes))
+
+    def _count_dead(self, moved: float, predicted: float) -> bool:
+        """Judge a step against what the map (table) predicts, not the adapted gain, so a slider
+        that does not move ends in NO_MOTION, not in a timeout: DEAD_STEPS in a row that moved less
+        than NO_MOTION_FRACTION of ``predicted`` fail the move. True if it failed."""
+        self._dead = self._dead + 1 if moved < NO_MOTION_FRACTION * predicted else 0
+        if self._dead >= DEAD_STEPS:
+            self.fail(FailReason.NO_MOTION)
+            return True
+        return False
+
     def _decide(self) -> None:
         raise NotImplementedError
 
@@ -279,7 +315,6 @@ class MoveController(SegmentedMove):
         # per direction: shaped steps in use (for the rest of the move), the plain steps' measured efficiency
         self.shaped = {+1: False, -1: False}
         self.efficiency = {+1: 1.0, -1: 1.0}
-        self._dead = 0
         self._step: tuple | None = None  # (position before, predicted, gain used, code, shaped)
         self._coarse: dict | None = None
         self._coarse_off: set[int] = set()  # directions where coarse cycles proved slower than single steps
@@ -322,9 +357,7 @@ class MoveController(SegmentedMove):
             return
         codes = single_step(code, c.period_ticks, direction, c.settle_ticks, c.shaper_half_ticks if shaped else 0)
         self._step = (x, predicted, g, code, shaped)
-        self._recent = []  # readings from before a step say nothing about after it
-        self.steps += 1
-        self._begin("step", np.concatenate([codes, np.zeros(c.average_ticks, np.uint8)]), len(codes))
+        self._step_then_read("step", codes)
 
     def _judge_step(self, x: float) -> None:
         """After a single step: adapt the gain of its direction (a step that fell short or went the
@@ -346,20 +379,10 @@ class MoveController(SegmentedMove):
                 # a force opposes this direction (a cable, a tilt): shaped steps for the rest of the move
                 self.shaped[d], self.gain[d], self._dead = True, 1.0, 0
                 return
-        if raw >= MIN_PREDICTED_COUNTS:
-            # judged against the map, not the adapted gain: a slider whose steps keep shrinking
-            # (blocked, a cable at the end of its reach) ends in NO_MOTION, not in a timeout
-            self._dead = self._dead + 1 if moved < NO_MOTION_FRACTION * raw else 0
-            if self._dead >= DEAD_STEPS:
-                self.fail(FailReason.NO_MOTION)
-                return
-        lo, hi = GAIN_LIMITS
-        ratio = moved / abs(predicted)
-        if ratio < SHORT_STEP_FRACTION:
-            self.gain[d] = max(lo, 0.5 * g)
-        else:
-            w = 1.0 if shaped else 0.5
-            self.gain[d] = min(hi, max(lo, (1 - w) * g + w * g * ratio))
+        # a slider whose steps keep shrinking (blocked, a cable at the end of its reach) is dead
+        if raw >= MIN_PREDICTED_COUNTS and self._count_dead(moved, raw):
+            return
+        self.gain[d] = adapted_gain(g, moved / abs(predicted), 1.0 if shaped else 0.5)
 
     def _start_coarse(self, direction: int, x: float) -> None:
         self._coarse = {"dir": direction, "start": x, "ref": x, "cycles": 0}

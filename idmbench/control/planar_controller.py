@@ -32,12 +32,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from idmbench.control.controller import (
-    DEAD_STEPS,
-    GAIN_LIMITS,
-    NO_MOTION_FRACTION,
-    SHORT_STEP_FRACTION,
+    MIN_ADAPT_COUNTS,
+    MIN_PREDICTED_COUNTS,
     FailReason,
     SegmentedMove,
+    adapted_gain,
+    check_ticks_and_code,
 )
 from idmbench.control.planar import STEP_KINDS, nnls
 from idmbench.control.planar_stepmap import PlanarStepTables
@@ -48,8 +48,6 @@ from idmbench.model.planar_sensor import LaserGeometry, counts_to_pose
 COARSE_ENTRY_CYCLES = 5.0  # coarse trains while the plan asks at least this many cycles of one kind
 COARSE_FRACTION = 0.8  # ... a train of this fraction of them (a train's ends move it a little more)
 MAX_TRAIN_CYCLES = 25  # ... at most (a reading every 1,000 ticks or so at 500 Hz)
-MIN_PREDICTED_COUNTS = 10.0  # predicted moves smaller than this (counts) do not count as dead
-MIN_ADAPT_COUNTS = 1.0  # ... nor, below this, adapt the gain
 MAX_TARGET_THETA_RAD = 0.1
 """Largest target angle the host and the device accept, rad (the mirrors must stay in the beams)."""
 
@@ -98,13 +96,7 @@ class PlanarMoveConfig:
         if not (math.isfinite(self.tol_rad) and self.tol_rad >= one_rad):
             raise ValueError(f"theta tolerance {self.tol_rad * 1e6:.4g} urad is below one theta count "
                              f"({one_rad * 1e6:.4g} urad)")
-        for name in ("dwell_ticks", "timeout_ticks", "hold_ticks", "settle_ticks", "average_ticks", "period_ticks"):
-            if int(getattr(self, name)) < 0:
-                raise ValueError(f"{name} must be >= 0")
-        if self.timeout_ticks < 1 or self.average_ticks < 1 or self.period_ticks < 8:
-            raise ValueError("timeout and average_ticks must be >= 1 tick, period_ticks >= 8")
-        if not 1 <= int(self.max_code) <= 255:
-            raise ValueError(f"max_code {self.max_code} outside 1..255")
+        check_ticks_and_code(self)
         return self
 
 
@@ -126,7 +118,6 @@ class PlanarMoveController(SegmentedMove):
         self.coarse_gain = np.ones(len(STEP_KINDS))
         self.coarse_allowed = tables.coarse_code <= cfg.max_code
         self._count_m = count_m(cfg.optics_n)
-        self._dead = 0
         self._step: tuple | None = None  # (pose before, predicted move (SI), move the table predicts, kind, mode)
         self._measure(settle=False)
 
@@ -166,7 +157,7 @@ class PlanarMoveController(SegmentedMove):
                 n = int(min(MAX_TRAIN_CYCLES, max(1, math.floor(COARSE_FRACTION * plan[k]))))
                 codes = planar_coarse_train(STEP_KINDS[k], t.coarse_code, c.period_ticks, n, c.settle_ticks)
                 self._step = (p, t.coarse[k] * n * self.coarse_gain[k], t.coarse[k] * n, k, "train")
-                self._go("train", codes)
+                self._step_then_read("train", codes)
                 return
         full = t.single[:, c.max_code, :] * self.gain[:, None] * w  # (kinds, 3), weighted m
         plan = nnls(full.T, ew)
@@ -186,12 +177,7 @@ class PlanarMoveController(SegmentedMove):
         code = int(usable[np.argmin(np.abs(s[usable] - distance / n))])
         codes = planar_single_step(STEP_KINDS[k], code, c.period_ticks, c.settle_ticks)
         self._step = (p, t.single[k, code] * self.gain[k], t.single[k, code], k, "single")
-        self._go("step", codes)
-
-    def _go(self, kind: str, codes: np.ndarray) -> None:
-        self._recent = []  # readings from before a step say nothing about after it
-        self.steps += 1
-        self._begin(kind, np.concatenate([codes, self._rest(self.cfg.average_ticks)]), len(codes))
+        self._step_then_read("step", codes)
 
     def _judge(self, p: np.ndarray) -> None:
         """After a step or train: adapt its kind's gain; DEAD_STEPS that moved the plate by almost
@@ -204,18 +190,10 @@ class PlanarMoveController(SegmentedMove):
         if raw_size < MIN_ADAPT_COUNTS * self._count_m:
             return
         moved = float(((p - before) * w) @ (raw_w / raw_size))  # along the predicted direction
-        if raw_size >= MIN_PREDICTED_COUNTS * self._count_m:
-            # judged against the table, not the adapted gain: a plate that does not move ends in
-            # NO_MOTION, not in a timeout
-            self._dead = self._dead + 1 if moved < NO_MOTION_FRACTION * raw_size else 0
-            if self._dead >= DEAD_STEPS:
-                self.fail(FailReason.NO_MOTION)
-                return
+        if raw_size >= MIN_PREDICTED_COUNTS * self._count_m and self._count_dead(moved, raw_size):
+            return
         gains = self.coarse_gain if mode == "train" else self.gain
-        g = gains[k]
-        ratio = moved / (raw_size * g)
-        lo, hi = GAIN_LIMITS
-        gains[k] = max(lo, 0.5 * g) if ratio < SHORT_STEP_FRACTION else min(hi, max(lo, 0.5 * g + 0.5 * g * ratio))
+        gains[k] = adapted_gain(gains[k], moved / (raw_size * gains[k]))
 
     # -- what the device reports -------------------------------------------------------------------
     def status(self) -> dict:
