@@ -103,8 +103,6 @@ class GotoRequest:
 
     def check(self, optics_n: int, travel_m: float | None, max_amp_v: float) -> None:
         """Refuse (ConfigError) what the bench could not do; called again with the device's HELLO."""
-        from idmbench.control.steps import period_ticks
-
         if not self.targets_m:
             raise ConfigError("no target given")
         for t in self.targets_m:
@@ -113,21 +111,8 @@ class GotoRequest:
             if travel_m is not None and abs(t) > travel_m:
                 raise ConfigError(f"target {fmt_m(t)} beyond the travel +-{fmt_m(travel_m)} of the device profile; "
                                   f"nothing moved")
-        one = count_m(optics_n)
-        if not (math.isfinite(self.tol_m) and self.tol_m >= one):
-            raise ConfigError(f"--tol {fmt_m(self.tol_m)} is below one laser count ({fmt_m(one)} at N = {optics_n}); "
-                              f"nothing moved")
-        for name, v, lo in (("--dwell", self.dwell_s, 0.0), ("--hold", self.hold_s, 0.0)):
-            if not (math.isfinite(v) and v >= lo):
-                raise ConfigError(f"{name} {v:g} s must be >= 0")
-        if not (math.isfinite(self.timeout_s) and 0 < self.timeout_s <= 3600):
-            raise ConfigError(f"--timeout {self.timeout_s:g} s must be in (0, 3600] s")
-        if not (math.isfinite(self.max_amp_v) and 0 < self.max_amp_v <= max_amp_v):
-            raise ConfigError(f"--max-amp {self.max_amp_v:g} V outside (0, {max_amp_v:g}] V")
-        try:
-            period_ticks(self.freq_hz)
-        except ValueError as exc:
-            raise ConfigError(f"--freq: {exc}") from None
+        check_tol_m(self.tol_m, optics_n)
+        check_times_and_limits(self, max_amp_v)
 
     def request(self, target_m: float, optics_n: int, fs_hz: float = FS_HZ) -> ConfigureMove:
         """The ConfigureMove message of one target."""
@@ -148,6 +133,33 @@ class GotoRequest:
         if len(self.targets_m) == 1:
             return self.out
         return self.out.with_name(f"{self.out.stem}-{index + 1:03d}{self.out.suffix or '.csv'}")
+
+
+def check_tol_m(tol_m: float, optics_n: int) -> None:
+    """Refuse (ConfigError, one line) a window ``tol_m`` (m) below one laser count at N = ``optics_n``."""
+    one = count_m(optics_n)
+    if not (math.isfinite(tol_m) and tol_m >= one):
+        raise ConfigError(f"--tol {fmt_m(tol_m)} is below one laser count ({fmt_m(one)} at N = {optics_n}); "
+                          f"nothing moved")
+
+
+def check_times_and_limits(req, max_amp_v: float) -> None:
+    """Refuse (ConfigError, one line) the times (s), the amplitude (V, up to the device's
+    ``max_amp_v``) and the step frequency (Hz) of a move request (1-D or planar) the bench could
+    not run: ``req.dwell_s``, ``hold_s``, ``timeout_s``, ``max_amp_v``, ``freq_hz``."""
+    from idmbench.control.steps import period_ticks
+
+    for name, v in (("--dwell", req.dwell_s), ("--hold", req.hold_s)):
+        if not (math.isfinite(v) and v >= 0):
+            raise ConfigError(f"{name} {v:g} s must be >= 0")
+    if not (math.isfinite(req.timeout_s) and 0 < req.timeout_s <= 3600):
+        raise ConfigError(f"--timeout {req.timeout_s:g} s must be in (0, 3600] s")
+    if not (math.isfinite(req.max_amp_v) and 0 < req.max_amp_v <= max_amp_v):
+        raise ConfigError(f"--max-amp {req.max_amp_v:g} V outside (0, {max_amp_v:g}] V")
+    try:
+        period_ticks(req.freq_hz)
+    except ValueError as exc:
+        raise ConfigError(f"--freq: {exc}") from None
 
 
 def fmt_m(x: float) -> str:
@@ -341,18 +353,20 @@ def calibrate_on_model(profile: DeviceProfile, plan: CalibrationPlan, bench=None
                         shaped)
 
 
-def _table_run(client, info, table: np.ndarray, meta: dict, out_csv: Path | None) -> np.ndarray:
-    """One DA-table run on the bench (recorded to ``out_csv``); the counts."""
-    from idmbench.experiment.runner import make_ready, start_and_stream
-
+def check_table_capacity(table: np.ndarray, info) -> None:
+    """Refuse (ConfigError) a calibration table longer than the device's DA table (HelloReply ``info``)."""
     if len(table) > info.table_capacity:
         raise ConfigError(f"the calibration table ({len(table)} codes) exceeds the device's {info.table_capacity}")
-    spec = WaveSpec(wave="table", cycles=1, table=table.tobytes())
-    writer = RecordingWriter(out_csv, meta, ("da_code", "word"), fs_hz=info.fs_hz) if out_csv else None
-    make_ready(client)
-    client.configure(spec, "idm", info.fs_hz)
+
+
+def stream_table_run(client, n_ticks: int, writer: RecordingWriter | None, **stream) -> np.ndarray:
+    """Start the configured DA-table run (a calibration, 1-D or planar: ``stream`` goes to
+    start_and_stream) and stream its ``n_ticks`` samples into ``writer`` (None: not recorded),
+    finalised when complete, abandoned (kept, marked) on any failure; the counts."""
+    from idmbench.experiment.runner import start_and_stream
+
     try:
-        outcome = start_and_stream(client, len(table), writer)
+        outcome = start_and_stream(client, n_ticks, writer, **stream)
     except KeyboardInterrupt:
         if writer:
             writer.abandon("interrupted")
@@ -365,6 +379,18 @@ def _table_run(client, info, table: np.ndarray, meta: dict, out_csv: Path | None
         writer.finalize(samples=len(outcome.words))
     counts, _ = decode_words(outcome.words)
     return counts
+
+
+def _table_run(client, info, table: np.ndarray, meta: dict, out_csv: Path | None) -> np.ndarray:
+    """One DA-table run on the bench (recorded to ``out_csv``); the counts."""
+    from idmbench.experiment.runner import make_ready
+
+    check_table_capacity(table, info)
+    spec = WaveSpec(wave="table", cycles=1, table=table.tobytes())
+    writer = RecordingWriter(out_csv, meta, ("da_code", "word"), fs_hz=info.fs_hz) if out_csv else None
+    make_ready(client)
+    client.configure(spec, "idm", info.fs_hz)
+    return stream_table_run(client, len(table), writer)
 
 
 def part_path(out_csv: Path, part: str) -> Path:
@@ -399,10 +425,38 @@ def calibrate_on_bench(bench, plan: CalibrationPlan, out_csv: Path | None = None
 # ------------------------------------------------------------------------------------ running
 
 
+def stream_move_run(client, n_ticks: int, writer: RecordingWriter | None, progress, fault_results, **stream):
+    """Start the configured move (1-D or planar: ``stream`` goes to start_and_stream) and stream up
+    to ``n_ticks`` samples into ``writer`` (None: not recorded); the run's outcome, ``writer`` left
+    open for the caller to finalise with the move's figures.
+
+    Nothing received is lost: on a BenchFault the recording is abandoned (kept, marked) and the
+    fault gets ``.results = fault_results(words, kept_path)`` before it is raised again; Ctrl-C
+    becomes Interrupted, any other IdmbenchError the same error, both naming where the samples are."""
+    from idmbench.experiment.runner import start_and_stream
+
+    try:
+        return start_and_stream(client, n_ticks, writer, progress, **stream)
+    except BenchFault as fault:
+        kept = writer.abandon(fault.args[0]) if writer else None
+        fault.results = fault_results(fault.outcome.words, kept)
+        raise
+    except KeyboardInterrupt:
+        kept = writer.abandon("interrupted") if writer else None
+        where = f"; the {writer.rows} samples received are kept in {kept}" if writer else ""
+        raise Interrupted(f"interrupted: drive set to 0 V{where}") from None
+    except BaseException as exc:
+        if writer:
+            kept = writer.abandon(str(exc) or type(exc).__name__)
+            if isinstance(exc, IdmbenchError):
+                raise type(exc)(f"{exc}; the {writer.rows} samples received are kept in {kept}") from None
+        raise
+
+
 def goto_on_bench(bench, req: GotoRequest, progress: Callable[[int, int], None] | None = None) -> list[MoveResult]:
     """The moves on the connected bench, one recording each; MoveFailed / BenchFault after the
     results (``.results``) of all moves run so far, recordings kept."""
-    from idmbench.experiment.runner import make_ready, start_and_stream
+    from idmbench.experiment.runner import make_ready
 
     client = bench.client
     info = client.info or client.hello()
@@ -418,23 +472,9 @@ def goto_on_bench(bench, req: GotoRequest, progress: Callable[[int, int], None] 
         meta = {**req.meta(target, i + 1), "optics_n": info.optics_n,
                 "source": f"idmbench goto ({info.device_name} {info.firmware_version})"}
         writer = RecordingWriter(path, meta, ("da_code", "word"), fs_hz=info.fs_hz) if path else None
-        try:
-            outcome = start_and_stream(client, msg.timeout_ticks + msg.hold_ticks, writer, progress)
-        except BenchFault as fault:
-            kept = writer.abandon(fault.args[0]) if writer else None
-            res = _bench_result(client, fault.outcome.words, target, info, step_map, kept, complete=False)
-            fault.results = results + [res]
-            raise
-        except KeyboardInterrupt:
-            kept = writer.abandon("interrupted") if writer else None
-            where = f"; the {writer.rows} samples received are kept in {kept}" if writer else ""
-            raise Interrupted(f"interrupted: drive set to 0 V{where}") from None
-        except BaseException as exc:
-            if writer:
-                kept = writer.abandon(str(exc) or type(exc).__name__)
-                if isinstance(exc, IdmbenchError):
-                    raise type(exc)(f"{exc}; the {writer.rows} samples received are kept in {kept}") from None
-            raise
+        outcome = stream_move_run(
+            client, msg.timeout_ticks + msg.hold_ticks, writer, progress,
+            lambda words, kept, t=target: results + [_bench_result(client, words, t, info, step_map, kept, complete=False)])
         res = _bench_result(client, outcome.words, target, info, step_map, None, complete=True)
         if writer:
             res.out = writer.finalize(samples=len(outcome.words), status=res.status, reason=res.reason or "none",

@@ -22,18 +22,24 @@ from typing import Callable
 
 import numpy as np
 
-from idmbench.errors import BenchFault, ConfigError, IdmbenchError, Interrupted
+from idmbench.errors import ConfigError
 from idmbench.experiment.goto import (
     DEFAULT_DWELL_S,
     DEFAULT_FREQ_HZ,
     DEFAULT_TIMEOUT_S,
     HOLD_AVERAGE_TICKS,
     MoveFailed,
+    check_table_capacity,
+    check_times_and_limits,
+    check_tol_m,
     fmt_m,
     read_step_map_file,
     sliding_mean,
+    status_dict,
+    stream_move_run,
+    stream_table_run,
 )
-from idmbench.model.constants import FS_HZ, V_MAX, count_m
+from idmbench.model.constants import FS_HZ, V_MAX
 from idmbench.model.drive import codes_to_volts
 from idmbench.model.profile import DeviceProfile, ProfileError, load_profile
 from idmbench.model.sensor import decode_words
@@ -102,7 +108,6 @@ class PlanarGotoRequest:
     def check(self, optics_n: int, travel_m: float | None, max_amp_v: float) -> None:
         """Refuse (ConfigError, one line) what the bench could not do."""
         from idmbench.control.planar_controller import MAX_TARGET_THETA_RAD, theta_count_rad
-        from idmbench.control.steps import period_ticks
 
         if len(self.target) != 3 or not all(math.isfinite(v) for v in self.target):
             raise ConfigError("the planar target is three finite numbers: X Y THETA")
@@ -112,25 +117,12 @@ class PlanarGotoRequest:
                               f"profile; nothing moved")
         if abs(th) > MAX_TARGET_THETA_RAD:
             raise ConfigError(f"target theta {fmt_rad(th)} beyond +-{fmt_rad(MAX_TARGET_THETA_RAD)}; nothing moved")
-        one = count_m(optics_n)
-        if not (math.isfinite(self.tol_m) and self.tol_m >= one):
-            raise ConfigError(f"--tol {fmt_m(self.tol_m)} is below one laser count ({fmt_m(one)} at N = {optics_n}); "
-                              f"nothing moved")
+        check_tol_m(self.tol_m, optics_n)
         one_rad = theta_count_rad(optics_n, self.profile.planar_laser)
         if not (math.isfinite(self.tol_rad) and self.tol_rad >= one_rad):
             raise ConfigError(f"--tol-theta {fmt_rad(self.tol_rad)} is below one theta count ({fmt_rad(one_rad)}: "
                               f"a count over the {fmt_m(self.profile.planar_laser.baseline_m)} baseline); nothing moved")
-        for name, v in (("--dwell", self.dwell_s), ("--hold", self.hold_s)):
-            if not (math.isfinite(v) and v >= 0):
-                raise ConfigError(f"{name} {v:g} s must be >= 0")
-        if not (math.isfinite(self.timeout_s) and 0 < self.timeout_s <= 3600):
-            raise ConfigError(f"--timeout {self.timeout_s:g} s must be in (0, 3600] s")
-        if not (math.isfinite(self.max_amp_v) and 0 < self.max_amp_v <= max_amp_v):
-            raise ConfigError(f"--max-amp {self.max_amp_v:g} V outside (0, {max_amp_v:g}] V")
-        try:
-            period_ticks(self.freq_hz)
-        except ValueError as exc:
-            raise ConfigError(f"--freq: {exc}") from None
+        check_times_and_limits(self, max_amp_v)
 
     def request(self, fs_hz: float = FS_HZ) -> ConfigurePlanarMove:
         ticks = lambda s: int(round(s * fs_hz))  # noqa: E731
@@ -243,33 +235,20 @@ def calibrate_planar_on_model(profile: DeviceProfile, plan: PlanarCalibrationPla
 
 def calibrate_planar_on_bench(bench, plan: PlanarCalibrationPlan, geometry, out_csv: Path | None = None):
     """The planar step table measured on the connected bench: one three-channel table run."""
-    from idmbench.experiment.runner import make_ready, start_and_stream
+    from idmbench.experiment.runner import make_ready
     from idmbench.model.planar_drive import ChannelSpec, PlanarDriveSpec
 
     client = bench.client
     info = client.info or client.hello()
     table, readings = plan.table()
-    if len(table) > info.table_capacity:
-        raise ConfigError(f"the calibration table ({len(table)} codes) exceeds the device's {info.table_capacity}")
+    check_table_capacity(table, info)
     spec = PlanarDriveSpec(tuple(ChannelSpec("table", table=table[:, ch].tobytes()) for ch in range(3)), cycles=1)
     meta = {"mode": "calibrate_steps", "setup": "planar", "fs_hz": int(info.fs_hz), "optics_n": info.optics_n,
             "wave": "table", "freq_hz": plan.freq_hz, "settle_ticks": plan.settle_ticks}
     writer = RecordingWriter(out_csv, meta, PLANAR_EXTRA_COLUMNS, fs_hz=info.fs_hz, stage="planar") if out_csv else None
     make_ready(client)
     client.configure_planar(spec, info.fs_hz)
-    try:
-        outcome = start_and_stream(client, len(table), writer, planar=True, geometry=geometry)
-    except KeyboardInterrupt:
-        if writer:
-            writer.abandon("interrupted")
-        raise Interrupted("interrupted: drive set to 0 V") from None
-    except BaseException as exc:
-        if writer:
-            writer.abandon(str(exc) or type(exc).__name__)
-        raise
-    if writer:
-        writer.finalize(samples=len(outcome.words))
-    counts, _ = decode_words(outcome.words)
+    counts = stream_table_run(client, len(table), writer, planar=True, geometry=geometry)
     return plan.analyse(counts, readings, int(info.optics_n), geometry,
                         f"idmbench calibrate steps --stage planar ({info.device_name} {info.firmware_version})")
 
@@ -332,7 +311,7 @@ def simulate_planar_goto(req: PlanarGotoRequest, bench=None,
 def planar_goto_on_bench(bench, req: PlanarGotoRequest, progress: Callable[[int, int], None] | None = None):
     """The move on the connected planar bench, recorded; MoveFailed / BenchFault (``.results``) if it
     failed, the recording kept."""
-    from idmbench.experiment.runner import make_ready, start_and_stream
+    from idmbench.experiment.runner import make_ready
     from idmbench.protocol import Stage
 
     client = bench.client
@@ -350,25 +329,9 @@ def planar_goto_on_bench(bench, req: PlanarGotoRequest, progress: Callable[[int,
             "source": f"idmbench goto --stage planar ({info.device_name} {info.firmware_version})"}
     writer = (RecordingWriter(req.out, meta, PLANAR_EXTRA_COLUMNS, fs_hz=info.fs_hz, stage="planar")
               if req.out else None)
-    try:
-        outcome = start_and_stream(client, msg.timeout_ticks + msg.hold_ticks, writer, progress, planar=True,
-                                   geometry=geometry)
-    except BenchFault as fault:
-        kept = writer.abandon(fault.args[0]) if writer else None
-        res = _bench_result(client, fault.outcome.words, req, info, step_map)
-        res.out, res.complete = kept, False
-        fault.results = [res]
-        raise
-    except KeyboardInterrupt:
-        kept = writer.abandon("interrupted") if writer else None
-        where = f"; the {writer.rows} samples received are kept in {kept}" if writer else ""
-        raise Interrupted(f"interrupted: drive set to 0 V{where}") from None
-    except BaseException as exc:
-        if writer:
-            kept = writer.abandon(str(exc) or type(exc).__name__)
-            if isinstance(exc, IdmbenchError):
-                raise type(exc)(f"{exc}; the {writer.rows} samples received are kept in {kept}") from None
-        raise
+    outcome = stream_move_run(client, msg.timeout_ticks + msg.hold_ticks, writer, progress,
+                              lambda words, kept: [_bench_result(client, words, req, info, step_map, kept, False)],
+                              planar=True, geometry=geometry)
     res = _bench_result(client, outcome.words, req, info, step_map)
     if writer:
         res.out = writer.finalize(**_final_meta(res))
@@ -380,13 +343,13 @@ def planar_goto_on_bench(bench, req: PlanarGotoRequest, progress: Callable[[int,
     return res
 
 
-def _bench_result(client, words, req, info, step_map) -> PlanarMoveResult:
+def _bench_result(client, words, req, info, step_map, kept: Path | None = None,
+                  complete: bool = True) -> PlanarMoveResult:
     counts, _ = decode_words(words)
-    st = client.planar_move_status()
-    status = {"state": st.state, "reason": st.reason, "steps": st.steps, "settled": st.settled,
-              "settled_tick": st.settled_tick}
-    return planar_move_result(counts, req.target, int(info.optics_n), req.profile.planar_laser,
-                              step_map.average_ticks, status, info.fs_hz)
+    res = planar_move_result(counts, req.target, int(info.optics_n), req.profile.planar_laser,
+                             step_map.average_ticks, status_dict(client.planar_move_status()), info.fs_hz)
+    res.out, res.complete = kept, complete
+    return res
 
 
 __all__ = ["PlanarGotoRequest", "PlanarMoveResult", "PlanarCalibrationPlan", "calibrate_planar_on_model",
