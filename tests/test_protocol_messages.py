@@ -401,6 +401,33 @@ def test_numpy_arrays_are_accepted() -> None:
     assert decode_message(*encode_message(c)) == c
 
 
+def test_every_array_field_of_every_message_is_coerced() -> None:
+    """Each ``tuple[...]`` field keeps a tuple and each ``bytes`` field bytes, whatever they were built from."""
+    np = pytest.importorskip("numpy")
+    from idmbench.protocol import UploadChannelTable, UploadPlanarStepMap, UploadStepMap, SetStepShape, DataPlanar
+
+    amps = np.array([10.0, 50.0, 100.0])
+    msgs = [
+        UploadStepMap(500.0, 40, 32, amps, [1e-9, 5e-9, 1e-8], np.array([-1e-9, -5e-9, -1e-8])),
+        SetStepShape(10, [1e-9, 5e-9, 1e-8], np.array([-1e-9, -5e-9, -1e-8])),
+        UploadPlanarStepMap(500.0, 40, 32, 10, 100.0, amps, np.zeros(24), list(np.zeros(72))),
+        UploadChannelTable(2, 0, bytearray(b"\x01\x02")),
+        DataPlanar(0, np.arange(6, dtype=np.uint32), np.arange(6, dtype=np.uint8)),
+    ]
+    checked = 0
+    for msg in msgs:
+        for f in dataclasses.fields(msg):
+            v = getattr(msg, f.name)
+            if f.type.startswith("tuple["):
+                assert type(v) is tuple, (msg, f.name)
+                checked += 1
+            elif f.type == "bytes":
+                assert type(v) is bytes, (msg, f.name)
+                checked += 1
+        assert decode_message(*encode_message(msg)) == msg and hash(msg) == hash(decode_message(*encode_message(msg)))
+    assert checked == 11
+
+
 # ---------------------------------------------------------------------------------------------
 # malformed payloads -> RemoteProtocolError
 

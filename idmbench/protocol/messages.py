@@ -16,6 +16,7 @@ wire (negative or too large integers, NaN/inf floats, strings longer than 255 UT
 
 from __future__ import annotations
 
+import functools
 import math
 import numbers
 import operator
@@ -230,7 +231,15 @@ class MoveFail(IntEnum):
 
 @dataclass(frozen=True)
 class Message:
-    """Base of every message."""
+    """Base of every message.
+
+    Its array fields take any sequence and keep a tuple (``tuple[...]`` fields: lists, numpy
+    arrays, ...), its ``bytes`` fields any bytes-like value or sequence of ints, so messages
+    compare and hash by value whatever they were built from."""
+
+    def __post_init__(self) -> None:
+        for name, coerce in _coercions(type(self)):
+            object.__setattr__(self, name, coerce(getattr(self, name)))
 
 
 @dataclass(frozen=True)
@@ -267,6 +276,15 @@ def _as_bytes(value: Any) -> Any:
         return value
 
 
+_COERCE_BY_TYPE = {"tuple[int, ...]": _as_tuple, "tuple[float, ...]": _as_tuple, "bytes": _as_bytes}
+
+
+@functools.cache
+def _coercions(cls: type) -> tuple:
+    """(field name, coercion) of each array field of a message class (its annotation says which)."""
+    return tuple((f.name, _COERCE_BY_TYPE[f.type]) for f in fields(cls) if f.type in _COERCE_BY_TYPE)
+
+
 @dataclass(frozen=True)
 class Hello(RequestMessage):
     """Ask for the device identity and limits. Reply: HelloReply. Idempotent; start every host
@@ -292,9 +310,6 @@ class UploadTable(RequestMessage):
 
     offset: int
     codes: bytes
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "codes", _as_bytes(self.codes))
 
 
 @dataclass(frozen=True)
@@ -377,10 +392,6 @@ class Data(ReplyMessage):
     words: tuple[int, ...]
     codes: bytes
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "words", _as_tuple(self.words))
-        object.__setattr__(self, "codes", _as_bytes(self.codes))
-
 
 @dataclass(frozen=True)
 class ConfigurePlanar(RequestMessage):
@@ -420,9 +431,6 @@ class UploadChannelTable(RequestMessage):
     offset: int
     codes: bytes
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "codes", _as_bytes(self.codes))
-
 
 @dataclass(frozen=True)
 class ReadPlanar(RequestMessage):
@@ -455,10 +463,6 @@ class DataPlanar(ReplyMessage):
     words: tuple[int, ...]
     codes: bytes
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "words", _as_tuple(self.words))
-        object.__setattr__(self, "codes", _as_bytes(self.codes))
-
 
 @dataclass(frozen=True)
 class UploadStepMap(RequestMessage):
@@ -475,10 +479,6 @@ class UploadStepMap(RequestMessage):
     forward_m: tuple[float, ...]
     backward_m: tuple[float, ...]
 
-    def __post_init__(self) -> None:
-        for name in ("amp_v", "forward_m", "backward_m"):
-            object.__setattr__(self, name, _as_tuple(getattr(self, name)))
-
 
 @dataclass(frozen=True)
 class SetStepShape(RequestMessage):
@@ -489,10 +489,6 @@ class SetStepShape(RequestMessage):
     shaper_half_ticks: int
     forward_m: tuple[float, ...]
     backward_m: tuple[float, ...]
-
-    def __post_init__(self) -> None:
-        for name in ("forward_m", "backward_m"):
-            object.__setattr__(self, name, _as_tuple(getattr(self, name)))
 
 
 @dataclass(frozen=True)
@@ -549,10 +545,6 @@ class UploadPlanarStepMap(RequestMessage):
     amp_v: tuple[float, ...]
     coarse: tuple[float, ...]
     single: tuple[float, ...]
-
-    def __post_init__(self) -> None:
-        for name in ("amp_v", "coarse", "single"):
-            object.__setattr__(self, name, _as_tuple(getattr(self, name)))
 
 
 @dataclass(frozen=True)
