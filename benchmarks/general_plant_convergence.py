@@ -12,22 +12,15 @@ substeps (8 in the fits, 16 in simulate_general) against the exact engine in the
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 import time
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from idmbench.model.constants import FS_HZ  # noqa: E402
-from idmbench.model.general_plant import AmplifierLaw, ForceTerm, FrictionLaw, GeneralPlant  # noqa: E402
-from idmbench.model.params import PlantParams  # noqa: E402
-from idmbench.model.plant import Plant  # noqa: E402
+from _sawtooth import convergence_args, cycle_drive, cycle_steps, step_differences  # puts the repo root on sys.path
+from idmbench.model.general_plant import AmplifierLaw, ForceTerm, FrictionLaw, GeneralPlant
+from idmbench.model.params import PlantParams
+from idmbench.model.plant import Plant
 
 SUBSTEPS = (4, 8, 16, 32, 64)
 LAWS = {
@@ -44,27 +37,11 @@ LAWS = {
 }
 
 
-def sawtooth(n: int, f_hz: int, amp_v: float, duty: float) -> tuple[np.ndarray, np.ndarray]:
-    phase = (np.arange(n, dtype=np.int64) * f_hz % FS_HZ) / FS_HZ
-    v = np.where(phase < duty, amp_v * phase / duty, amp_v * (1.0 - phase) / (1.0 - duty))
-    return np.clip(np.round(v / 100.0 * 255.0), 0, 255) * 100.0 / 255.0, phase
-
-
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cycles", type=int, default=40)
-    ap.add_argument("--amp", type=float, default=100.0)
-    ap.add_argument("--freq", type=int, default=300)
-    ap.add_argument("--duty", type=float, default=0.95)
-    args = ap.parse_args()
-
-    n = int(np.ceil((args.cycles + 4) * FS_HZ / args.freq)) + 2
-    drive, phase = sawtooth(n, args.freq, args.amp, args.duty)
-    fast = phase >= args.duty if args.duty > 0.5 else phase < args.duty
-    edges = np.flatnonzero(fast[1:] & ~fast[:-1]) + 1
+    args = convergence_args(__doc__)
+    drive, edges = cycle_drive(args)
     p = PlantParams()
-    exact = Plant(p, substeps=64).run(drive)
-    exact_steps = np.diff(exact[edges])[3:3 + args.cycles]
+    exact_steps = cycle_steps(Plant(p, substeps=64).run(drive), edges, args.cycles)
     out = {"benchmark": "general_plant_convergence", "cycles": len(exact_steps), "amp_v": args.amp,
            "freq_hz": args.freq, "duty": args.duty, "laws": {}}
     print(f"{args.amp:g} V, {args.freq} Hz, duty {args.duty:g}: {len(exact_steps)} cycles")
@@ -73,12 +50,11 @@ def main() -> None:
         steps = {}
         for k in SUBSTEPS:
             x = GeneralPlant(p, substeps=k, **kw).run(drive)
-            steps[k] = np.diff(x[edges])[3:3 + args.cycles]
+            steps[k] = cycle_steps(x, edges, args.cycles)
         ref = steps[SUBSTEPS[-1]]
         rows = []
         for k in SUBSTEPS:
-            d_mean = (steps[k].mean() - ref.mean()) * 1e9
-            d_max = float(np.max(np.abs(steps[k] - ref)) * 1e9)
+            d_mean, d_max = step_differences(steps[k], ref)
             vs = float(np.max(np.abs(steps[k] - exact_steps)) * 1e9) if name == "coulomb" else None
             rows.append({"substeps": k, "mean_step_um": steps[k].mean() * 1e6, "d_mean_nm": d_mean,
                          "max_d_nm": d_max, "max_vs_exact_nm": vs})

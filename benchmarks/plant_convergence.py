@@ -10,48 +10,23 @@ mean and the largest per-cycle difference, in nm; last line is JSON.
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-
-import numpy as np  # noqa: E402
-
-from idmbench.model.constants import FS_HZ  # noqa: E402
-from idmbench.model.params import PlantParams  # noqa: E402
-from idmbench.model.plant import Plant  # noqa: E402
+from _sawtooth import convergence_args, cycle_drive, cycle_steps, step_differences  # puts the repo root on sys.path
+from idmbench.model.params import PlantParams
+from idmbench.model.plant import Plant
 
 SUBSTEPS = (4, 8, 16, 32, 64)
 
 
-def sawtooth(n: int, f_hz: int, amp_v: float, duty: float) -> tuple[np.ndarray, np.ndarray]:
-    """8-bit DA sawtooth, exact phase frac(i f / fs): (drive V, phase)."""
-    phase = (np.arange(n, dtype=np.int64) * f_hz % FS_HZ) / FS_HZ
-    v = np.where(phase < duty, amp_v * phase / duty, amp_v * (1.0 - phase) / (1.0 - duty))
-    return np.clip(np.round(v / 100.0 * 255.0), 0, 255) * 100.0 / 255.0, phase
-
-
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cycles", type=int, default=40)
-    ap.add_argument("--amp", type=float, default=100.0)
-    ap.add_argument("--freq", type=int, default=300)
-    ap.add_argument("--duty", type=float, default=0.95)
-    args = ap.parse_args()
-
-    n = int(np.ceil((args.cycles + 4) * FS_HZ / args.freq)) + 2
-    drive, phase = sawtooth(n, args.freq, args.amp, args.duty)
-    fast = phase >= args.duty if args.duty > 0.5 else phase < args.duty
-    edges = np.flatnonzero(fast[1:] & ~fast[:-1]) + 1
+    args = convergence_args(__doc__)
+    drive, edges = cycle_drive(args)
     steps, switches = {}, {}
     for k in SUBSTEPS:
         plant = Plant(PlantParams(), substeps=k)
         x = plant.run(drive)
-        steps[k] = np.diff(x[edges])[3:3 + args.cycles]
+        steps[k] = cycle_steps(x, edges, args.cycles)
         switches[k] = plant.switch_count
     ref = steps[SUBSTEPS[-1]]
     rows = []
@@ -59,8 +34,7 @@ def main() -> None:
     print(f"{'substeps':>8} {'mean step um':>13} {'d mean nm':>10} {'max d nm':>10} "
           f"{'switches':>9}")
     for k in SUBSTEPS:
-        d_mean = (steps[k].mean() - ref.mean()) * 1e9
-        d_max = np.max(np.abs(steps[k] - ref)) * 1e9
+        d_mean, d_max = step_differences(steps[k], ref)
         rows.append({"substeps": k, "mean_step_um": steps[k].mean() * 1e6,
                      "d_mean_nm": d_mean, "max_d_nm": d_max, "switches": switches[k]})
         print(f"{k:8d} {steps[k].mean() * 1e6:13.6f} {d_mean:10.2e} {d_max:10.2e} "

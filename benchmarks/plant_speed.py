@@ -38,7 +38,8 @@ from idmbench.model.constants import FS_HZ  # noqa: E402
 from idmbench.model.params import PlantParams  # noqa: E402
 from idmbench.model.plant import Plant  # noqa: E402
 
-from rk4_reference import pack, run_rk4  # noqa: E402  (benchmarks/ is on sys.path)
+from _sawtooth import fast_edges, sawtooth  # noqa: E402  (benchmarks/ is on sys.path)
+from rk4_reference import pack, run_rk4  # noqa: E402
 
 RK4_NSUB, RK4_BISECT = 8, 30
 
@@ -54,13 +55,6 @@ t1 = time.perf_counter()
 p.run(np.zeros(4))
 print(t1 - t0, time.perf_counter() - t1)
 """
-
-
-def sawtooth(n: int, f_hz: int = 300, amp_v: float = 100.0, duty: float = 0.95) -> np.ndarray:
-    """8-bit DA sawtooth, exact phase frac(i f / fs)."""
-    phase = (np.arange(n, dtype=np.int64) * f_hz % FS_HZ) / FS_HZ
-    v = np.where(phase < duty, amp_v * phase / duty, amp_v * (1.0 - phase) / (1.0 - duty))
-    return np.clip(np.round(v / 100.0 * 255.0), 0, 255) * 100.0 / 255.0
 
 
 def first_call_s(cache_dir: str | None) -> tuple[float, float]:
@@ -116,12 +110,10 @@ def main() -> None:
         _, cold = first_call_s(cold_dir)
     _, warm = first_call_s(None)
 
-    drive = sawtooth(args.ticks)
+    drive, phase = sawtooth(args.ticks, 300, 100.0, 0.95)
     x = Plant(PlantParams()).run(drive)
     x_ref = run_rk4(drive, float(FS_HZ), RK4_NSUB, RK4_BISECT, pack(PlantParams()))
-    phase = (np.arange(args.ticks, dtype=np.int64) * 300 % FS_HZ) / FS_HZ
-    fast = phase >= 0.95
-    edges = np.flatnonzero(fast[1:] & ~fast[:-1]) + 1
+    edges = fast_edges(phase, 0.95)
     rk4_step_diff_nm = float(np.max(np.abs(np.diff(x[edges]) - np.diff(x_ref[edges])))) * 1e9
     t_rk4 = statistics.median(_time_rk4(drive) for _ in range(args.repeats))
     rows = [bench("idm", 8, drive, args.repeats), bench("idm", 16, drive, args.repeats),
