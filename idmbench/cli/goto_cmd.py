@@ -89,37 +89,46 @@ def goto(use_model, port, as_json, link, **kw):
     _report(results, as_json, "goto")
 
 
-def goto_request(kw: dict):
-    """The GotoRequest of the command's parameters (also used by ``session run --dry-run``)."""
-    from idmbench.experiment.goto import GotoRequest, read_targets
-    from idmbench.units import parse_duration, parse_length
-
+def _target_words(kw: dict) -> list[str]:
+    """The TARGET words given (arguments, then --target options); an unknown option among them refused."""
     targets = list(kw.get("targets") or ()) + list(kw.get("target_opts") or ())
     bad = [t for t in targets if t.startswith("--")]
     if bad:
         raise ConfigError(f"no such option: {bad[0]}")
-    values = [parse_length(t, "target") for t in targets]
+    return targets
+
+
+def _move_options(kw: dict) -> dict:
+    """The options a 1-D and a planar move share, parsed (s, V, Hz, files), for ``from_options``."""
+    from idmbench.units import parse_duration
+
+    return {"dwell_s": parse_duration(kw["dwell"], "--dwell"), "timeout_s": parse_duration(kw["timeout"], "--timeout"),
+            "hold_s": parse_duration(kw["hold"], "--hold"), "max_amp_v": kw["max_amp_v"], "freq_hz": kw["freq_hz"],
+            "step_map_file": kw["map_file"], "device_file": kw["device_file"],
+            "out": kw["out_file"] or os.path.join("runs", f"{_stamp()}-goto.csv")}
+
+
+def goto_request(kw: dict):
+    """The GotoRequest of the command's parameters (also used by ``session run --dry-run``)."""
+    from idmbench.experiment.goto import GotoRequest, read_targets
+    from idmbench.units import parse_length
+
+    values = [parse_length(t, "target") for t in _target_words(kw)]
     if kw.get("targets_file"):
         values += read_targets(kw["targets_file"])
     if not values:
         raise ConfigError("give a TARGET (e.g. idmbench goto 12.5um) or --targets FILE")
-    return GotoRequest.from_options(
-        targets_m=values, tol_m=parse_length(kw.get("tol") or "5nm", "--tol"), dwell_s=parse_duration(kw["dwell"], "--dwell"),
-        timeout_s=parse_duration(kw["timeout"], "--timeout"), hold_s=parse_duration(kw["hold"], "--hold"),
-        max_amp_v=kw["max_amp_v"], freq_hz=kw["freq_hz"], step_map_file=kw["map_file"], device_file=kw["device_file"],
-        out=kw["out_file"] or os.path.join("runs", f"{_stamp()}-goto.csv"))
+    return GotoRequest.from_options(targets_m=values, tol_m=parse_length(kw.get("tol") or "5nm", "--tol"),
+                                    **_move_options(kw))
 
 
 def planar_goto_request(kw: dict):
     """The PlanarGotoRequest of the command's parameters: exactly three targets, X Y THETA."""
     from idmbench.experiment.bench import planar_profile
     from idmbench.experiment.planar_goto import PlanarGotoRequest
-    from idmbench.units import parse_angle, parse_duration, parse_length
+    from idmbench.units import parse_angle, parse_length
 
-    targets = list(kw.get("targets") or ()) + list(kw.get("target_opts") or ())
-    bad = [t for t in targets if t.startswith("--")]
-    if bad:
-        raise ConfigError(f"no such option: {bad[0]}")
+    targets = _target_words(kw)
     if kw.get("targets_file"):
         raise ConfigError("--targets FILE is for the linear stage; give X Y THETA with --stage planar")
     if len(targets) != 3:
@@ -127,11 +136,8 @@ def planar_goto_request(kw: dict):
     target = (parse_length(targets[0], "X"), parse_length(targets[1], "Y"), parse_angle(targets[2], "THETA"))
     return PlanarGotoRequest.from_options(
         target=target, tol_m=parse_length(kw.get("tol") or "10nm", "--tol"),
-        tol_rad=parse_angle(kw.get("tol_theta") or "2urad", "--tol-theta"),
-        dwell_s=parse_duration(kw["dwell"], "--dwell"), timeout_s=parse_duration(kw["timeout"], "--timeout"),
-        hold_s=parse_duration(kw["hold"], "--hold"), max_amp_v=kw["max_amp_v"], freq_hz=kw["freq_hz"],
-        step_map_file=kw["map_file"], device_file=kw["device_file"], profile=planar_profile(kw["device_file"]),
-        out=kw["out_file"] or os.path.join("runs", f"{_stamp()}-goto.csv"))
+        tol_rad=parse_angle(kw.get("tol_theta") or "2urad", "--tol-theta"), **_move_options(kw),
+        profile=planar_profile(kw["device_file"]))
 
 
 def _goto_planar(use_model, port, as_json, link, kw) -> None:
