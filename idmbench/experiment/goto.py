@@ -496,6 +496,21 @@ def _bench_result(client, words, target, info, step_map, kept, complete) -> Move
     return res
 
 
+def run_move_on_model(ctl, step: Callable[[np.ndarray], np.ndarray], faults, axis: int | None = None):
+    """Controller ``ctl`` run to its end on the model ``step`` (codes -> counts) as the device runs
+    it, the profile's beam block (``faults``: from ``beam_block_at_s``, on ``axis`` of a planar
+    stage) included: (words, codes, the controller's status with the wire's ``settled`` flag)."""
+    from idmbench.control.loop import MoveLoop
+
+    block = faults.beam_block_at_s
+    block_tick = None if block is None else int(round(block * FS_HZ))
+    cfg = ctl.cfg
+    words, codes = MoveLoop(ctl, step, block_tick, axis).advance(cfg.timeout_ticks + cfg.hold_ticks + 10**6)
+    st = ctl.status()
+    st["settled"] = int(st["settled_tick"] >= 0)
+    return words, codes, st
+
+
 def simulate_goto(req: GotoRequest, substeps: int = 8, bench=None,
                   record: Callable[[int, np.ndarray, np.ndarray], None] | None = None,
                   stop_on_failure: bool = True) -> tuple[StepMap, list[MoveResult]]:
@@ -505,7 +520,6 @@ def simulate_goto(req: GotoRequest, substeps: int = 8, bench=None,
     Like the bench, the moves stop at the first failed one unless ``stop_on_failure`` is False.
     """
     from idmbench.control import MoveController
-    from idmbench.control.loop import MoveLoop
     from idmbench.control.request import move_config
     from idmbench.model.bench import BenchModel
 
@@ -514,18 +528,14 @@ def simulate_goto(req: GotoRequest, substeps: int = 8, bench=None,
     bench = bench or BenchModel(profile, "idm", substeps)
     step_map = req.step_map or calibrate_on_model(profile, CalibrationPlan(req.freq_hz), bench)
     tables = step_map.tables(n)
-    block = profile.faults.beam_block_at_s
-    block_tick = None if block is None else int(round(block * FS_HZ))
     results = []
     for i, target in enumerate(req.targets_m):
         cfg = move_config(req.request(target, n), step_map)
         ctl = MoveController(cfg, tables)
-        words, codes = MoveLoop(ctl, bench.step, block_tick).advance(cfg.timeout_ticks + cfg.hold_ticks + 10**6)
+        words, codes, st = run_move_on_model(ctl, bench.step, profile.faults)
         if record:
             record(i, words, codes)
         counts, _ = decode_words(words)
-        st = ctl.status()
-        st["settled"] = int(st["settled_tick"] >= 0)
         res = move_result(counts, target, n, cfg.average_ticks, st)
         res.transitions = list(ctl.transitions)
         res.complete = st["reason"] != MoveFail.LASER_FAULT

@@ -34,6 +34,7 @@ from idmbench.experiment.goto import (
     check_tol_m,
     fmt_m,
     read_step_map_file,
+    run_move_on_model,
     sliding_mean,
     status_dict,
     stream_move_run,
@@ -279,7 +280,6 @@ def simulate_planar_goto(req: PlanarGotoRequest, bench=None,
                          record: Callable[[np.ndarray, np.ndarray], None] | None = None):
     """The move on the host model: exactly what the emulator records for ``req``.
     Returns ``(step_map, result)``; ``record(words, codes)`` receives the samples."""
-    from idmbench.control.loop import MoveLoop
     from idmbench.control.planar_controller import PlanarMoveController
     from idmbench.control.request import planar_move_config
     from idmbench.model.planar_bench import PlanarBenchModel
@@ -291,15 +291,10 @@ def simulate_planar_goto(req: PlanarGotoRequest, bench=None,
     step_map = req.step_map or calibrate_planar_on_model(profile, PlanarCalibrationPlan(req.freq_hz), bench)
     cfg = planar_move_config(req.request(), step_map, n, profile.planar_laser)
     ctl = PlanarMoveController(cfg, step_map.tables())
-    block = profile.faults.beam_block_at_s
-    block_tick = None if block is None else int(round(block * FS_HZ))
-    loop = MoveLoop(ctl, bench.step, block_tick, AXES.index(profile.faults.beam_block_axis))
-    words, codes = loop.advance(cfg.timeout_ticks + cfg.hold_ticks + 10**6)
+    words, codes, st = run_move_on_model(ctl, bench.step, profile.faults, AXES.index(profile.faults.beam_block_axis))
     if record:
         record(words, codes)
     counts, _ = decode_words(words)
-    st = ctl.status()
-    st["settled"] = int(st["settled_tick"] >= 0)
     res = planar_move_result(counts, req.target, n, profile.planar_laser, cfg.average_ticks, st)
     res.transitions = list(ctl.transitions)
     res.complete = st["reason"] != MoveFail.LASER_FAULT
