@@ -1,6 +1,7 @@
 """``idmbench goto --stage planar X Y THETA`` and ``idmbench calibrate steps --stage planar``.
 
-The planar twin of :mod:`idmbench.experiment.goto`: nothing moves before a
+The planar twin of :mod:`idmbench.experiment.goto` (what both share is
+:mod:`idmbench.experiment.closed_loop`): nothing moves before a
 :class:`PlanarGotoRequest` exists (a planar profile, a target inside the travel, windows of at
 least one laser count in x, y and one theta count, sane times). On the bench the planar step
 table is sent to the device (UploadPlanarStepMap), then the move is one device run
@@ -23,7 +24,7 @@ from typing import Callable
 import numpy as np
 
 from idmbench.errors import ConfigError
-from idmbench.experiment.goto import (
+from idmbench.experiment.closed_loop import (
     DEFAULT_DWELL_S,
     DEFAULT_FREQ_HZ,
     DEFAULT_TIMEOUT_S,
