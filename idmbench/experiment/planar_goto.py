@@ -25,21 +25,9 @@ import numpy as np
 
 from idmbench.errors import ConfigError
 from idmbench.experiment.closed_loop import (
-    DEFAULT_DWELL_S,
-    DEFAULT_FREQ_HZ,
-    DEFAULT_TIMEOUT_S,
-    HOLD_AVERAGE_TICKS,
-    MoveFailed,
-    check_table_capacity,
-    check_times_and_limits,
-    check_tol_m,
-    fmt_m,
-    read_step_map_file,
-    run_move_on_model,
-    sliding_mean,
-    status_dict,
-    stream_move_run,
-    stream_table_run,
+    DEFAULT_DWELL_S, DEFAULT_FREQ_HZ, DEFAULT_TIMEOUT_S, HOLD_AVERAGE_TICKS, MoveFailed, check_table_capacity,
+    check_times_and_limits, check_tol_m, fmt_m, read_step_map_file, run_move_on_model, sliding_mean, status_dict,
+    stream_move_run, stream_table_run,
 )
 from idmbench.model.constants import FS_HZ, V_MAX
 from idmbench.model.drive import codes_to_volts
