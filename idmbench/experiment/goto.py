@@ -8,7 +8,8 @@ gives the emulator's recording bit for bit (tests/test_closed_loop.py).
 
 Figures of a move come from its recording (the laser words), not from the controller's word:
 readings are sliding means over the controller's ``average_ticks`` (over HOLD_AVERAGE_TICKS for
-the error while holding), so 2 nm of sensor noise does not count as error.
+the error while holding), so 2 nm of sensor noise does not count as error. What the planar goto
+shares with this one (checks, recorded runs, the model run) is :mod:`idmbench.experiment.closed_loop`.
 """
 
 from __future__ import annotations
@@ -21,7 +22,12 @@ from typing import Callable
 import numpy as np
 
 from idmbench.control.stepmap import StepMap, StepMapError
-from idmbench.errors import BenchFault, ConfigError, IdmbenchError, Interrupted
+from idmbench.errors import ConfigError
+from idmbench.experiment.closed_loop import (
+    DEFAULT_DWELL_S, DEFAULT_FREQ_HZ, DEFAULT_TIMEOUT_S, HOLD_AVERAGE_TICKS, MoveFailed, check_table_capacity,
+    check_times_and_limits, check_tol_m, fmt_m, read_step_map_file, run_move_on_model, sliding_mean, status_dict,
+    stream_move_run, stream_table_run,
+)
 from idmbench.model.constants import FS_HZ, V_MAX, count_m
 from idmbench.model.drive import WaveSpec, codes_to_volts
 from idmbench.model.profile import DeviceProfile, ProfileError, load_profile
@@ -29,37 +35,12 @@ from idmbench.model.sensor import counts_to_m, decode_words
 from idmbench.protocol import ConfigureMove, MoveFail, MoveState
 from idmbench.recording import RecordingWriter
 
-DEFAULT_FREQ_HZ = 500.0
 DEFAULT_TOL_M = 5e-9
-DEFAULT_DWELL_S = 0.05
-DEFAULT_TIMEOUT_S = 5.0
-HOLD_AVERAGE_TICKS = 256
-"""The hold is judged on 12.8 ms sliding means of the laser words: drift is slow, and the 32-tick
-readings of the controller still carry about 0.4 nm of the 2 nm sensor noise."""
-
-
-class MoveFailed(IdmbenchError):
-    """A closed-loop move ended FAILED (timeout, no motion); its recording is kept."""
 
 
 # ------------------------------------------------------------------------------------ the request
 
 
-
-def read_step_map_file(kind, path: str | None, freq_hz: float | None):
-    """(the map read from ``path`` with ``kind.read``, or None; the step frequency, Hz).
-
-    A map fixes the frequency, and a ``freq_hz`` given beside it must agree; without a map the
-    frequency is ``freq_hz`` or DEFAULT_FREQ_HZ. ConfigError (one line) for a bad file."""
-    if not path:
-        return None, DEFAULT_FREQ_HZ if freq_hz is None else float(freq_hz)
-    try:
-        step_map = kind.read(path)
-    except StepMapError as exc:
-        raise ConfigError(str(exc)) from None
-    if freq_hz is not None and not math.isclose(freq_hz, step_map.freq_hz):
-        raise ConfigError(f"--freq {freq_hz:g} Hz: the step map {path} was measured at {step_map.freq_hz:g} Hz")
-    return step_map, float(step_map.freq_hz)
 
 @dataclass(frozen=True)
 class GotoRequest:
@@ -103,8 +84,6 @@ class GotoRequest:
 
     def check(self, optics_n: int, travel_m: float | None, max_amp_v: float) -> None:
         """Refuse (ConfigError) what the bench could not do; called again with the device's HELLO."""
-        from idmbench.control.steps import period_ticks
-
         if not self.targets_m:
             raise ConfigError("no target given")
         for t in self.targets_m:
@@ -113,21 +92,8 @@ class GotoRequest:
             if travel_m is not None and abs(t) > travel_m:
                 raise ConfigError(f"target {fmt_m(t)} beyond the travel +-{fmt_m(travel_m)} of the device profile; "
                                   f"nothing moved")
-        one = count_m(optics_n)
-        if not (math.isfinite(self.tol_m) and self.tol_m >= one):
-            raise ConfigError(f"--tol {fmt_m(self.tol_m)} is below one laser count ({fmt_m(one)} at N = {optics_n}); "
-                              f"nothing moved")
-        for name, v, lo in (("--dwell", self.dwell_s, 0.0), ("--hold", self.hold_s, 0.0)):
-            if not (math.isfinite(v) and v >= lo):
-                raise ConfigError(f"{name} {v:g} s must be >= 0")
-        if not (math.isfinite(self.timeout_s) and 0 < self.timeout_s <= 3600):
-            raise ConfigError(f"--timeout {self.timeout_s:g} s must be in (0, 3600] s")
-        if not (math.isfinite(self.max_amp_v) and 0 < self.max_amp_v <= max_amp_v):
-            raise ConfigError(f"--max-amp {self.max_amp_v:g} V outside (0, {max_amp_v:g}] V")
-        try:
-            period_ticks(self.freq_hz)
-        except ValueError as exc:
-            raise ConfigError(f"--freq: {exc}") from None
+        check_tol_m(self.tol_m, optics_n)
+        check_times_and_limits(self, max_amp_v)
 
     def request(self, target_m: float, optics_n: int, fs_hz: float = FS_HZ) -> ConfigureMove:
         """The ConfigureMove message of one target."""
@@ -148,15 +114,6 @@ class GotoRequest:
         if len(self.targets_m) == 1:
             return self.out
         return self.out.with_name(f"{self.out.stem}-{index + 1:03d}{self.out.suffix or '.csv'}")
-
-
-def fmt_m(x: float) -> str:
-    a = abs(x)
-    if a >= 1e-3:
-        return f"{x * 1e3:.4g} mm"
-    if a >= 1e-6:
-        return f"{x * 1e6:.4g} um"
-    return f"{x * 1e9:.4g} nm"
 
 
 def read_targets(path: str) -> list[float]:
@@ -206,15 +163,6 @@ class MoveResult:
         return d
 
 
-def sliding_mean(counts: np.ndarray, n: int) -> np.ndarray:
-    """Means of every ``n`` consecutive samples (len - n + 1 of them; empty if shorter)."""
-    c = np.asarray(counts, dtype=np.float64)
-    if len(c) < n:
-        return np.zeros(0)
-    s = np.concatenate([[0.0], np.cumsum(c)])
-    return (s[n:] - s[:-n]) / n
-
-
 def move_result(counts: np.ndarray, target_m: float, optics_n: int, average_ticks: int, status: dict,
                 fs_hz: float = FS_HZ) -> MoveResult:
     """Figures of one move from its recorded counts and the device's MoveStatus (as a dict)."""
@@ -236,11 +184,6 @@ def move_result(counts: np.ndarray, target_m: float, optics_n: int, average_tick
     return MoveResult(target_m, state.name.lower(), "" if reason == MoveFail.NONE else reason.name.lower(), final,
                       None if settled is None else settled / fs_hz, int(status["steps"]), overshoot, hold_err,
                       len(counts))
-
-
-def status_dict(st) -> dict:
-    return {"state": st.state, "reason": st.reason, "steps": st.steps, "settled": st.settled,
-            "settled_tick": st.settled_tick, "tick": st.tick}
 
 
 # ------------------------------------------------------------------------------------ calibration
@@ -343,28 +286,14 @@ def calibrate_on_model(profile: DeviceProfile, plan: CalibrationPlan, bench=None
 
 def _table_run(client, info, table: np.ndarray, meta: dict, out_csv: Path | None) -> np.ndarray:
     """One DA-table run on the bench (recorded to ``out_csv``); the counts."""
-    from idmbench.experiment.runner import make_ready, start_and_stream
+    from idmbench.experiment.runner import make_ready
 
-    if len(table) > info.table_capacity:
-        raise ConfigError(f"the calibration table ({len(table)} codes) exceeds the device's {info.table_capacity}")
+    check_table_capacity(table, info)
     spec = WaveSpec(wave="table", cycles=1, table=table.tobytes())
     writer = RecordingWriter(out_csv, meta, ("da_code", "word"), fs_hz=info.fs_hz) if out_csv else None
     make_ready(client)
     client.configure(spec, "idm", info.fs_hz)
-    try:
-        outcome = start_and_stream(client, len(table), writer)
-    except KeyboardInterrupt:
-        if writer:
-            writer.abandon("interrupted")
-        raise Interrupted("interrupted: drive set to 0 V") from None
-    except BaseException as exc:
-        if writer:
-            writer.abandon(str(exc) or type(exc).__name__)
-        raise
-    if writer:
-        writer.finalize(samples=len(outcome.words))
-    counts, _ = decode_words(outcome.words)
-    return counts
+    return stream_table_run(client, len(table), writer)
 
 
 def part_path(out_csv: Path, part: str) -> Path:
@@ -402,7 +331,7 @@ def calibrate_on_bench(bench, plan: CalibrationPlan, out_csv: Path | None = None
 def goto_on_bench(bench, req: GotoRequest, progress: Callable[[int, int], None] | None = None) -> list[MoveResult]:
     """The moves on the connected bench, one recording each; MoveFailed / BenchFault after the
     results (``.results``) of all moves run so far, recordings kept."""
-    from idmbench.experiment.runner import make_ready, start_and_stream
+    from idmbench.experiment.runner import make_ready
 
     client = bench.client
     info = client.info or client.hello()
@@ -418,23 +347,9 @@ def goto_on_bench(bench, req: GotoRequest, progress: Callable[[int, int], None] 
         meta = {**req.meta(target, i + 1), "optics_n": info.optics_n,
                 "source": f"idmbench goto ({info.device_name} {info.firmware_version})"}
         writer = RecordingWriter(path, meta, ("da_code", "word"), fs_hz=info.fs_hz) if path else None
-        try:
-            outcome = start_and_stream(client, msg.timeout_ticks + msg.hold_ticks, writer, progress)
-        except BenchFault as fault:
-            kept = writer.abandon(fault.args[0]) if writer else None
-            res = _bench_result(client, fault.outcome.words, target, info, step_map, kept, complete=False)
-            fault.results = results + [res]
-            raise
-        except KeyboardInterrupt:
-            kept = writer.abandon("interrupted") if writer else None
-            where = f"; the {writer.rows} samples received are kept in {kept}" if writer else ""
-            raise Interrupted(f"interrupted: drive set to 0 V{where}") from None
-        except BaseException as exc:
-            if writer:
-                kept = writer.abandon(str(exc) or type(exc).__name__)
-                if isinstance(exc, IdmbenchError):
-                    raise type(exc)(f"{exc}; the {writer.rows} samples received are kept in {kept}") from None
-            raise
+        outcome = stream_move_run(
+            client, msg.timeout_ticks + msg.hold_ticks, writer, progress,
+            lambda words, kept, t=target: results + [_bench_result(client, words, t, info, step_map, kept, complete=False)])
         res = _bench_result(client, outcome.words, target, info, step_map, None, complete=True)
         if writer:
             res.out = writer.finalize(samples=len(outcome.words), status=res.status, reason=res.reason or "none",
@@ -465,7 +380,6 @@ def simulate_goto(req: GotoRequest, substeps: int = 8, bench=None,
     Like the bench, the moves stop at the first failed one unless ``stop_on_failure`` is False.
     """
     from idmbench.control import MoveController
-    from idmbench.control.loop import MoveLoop
     from idmbench.control.request import move_config
     from idmbench.model.bench import BenchModel
 
@@ -474,18 +388,14 @@ def simulate_goto(req: GotoRequest, substeps: int = 8, bench=None,
     bench = bench or BenchModel(profile, "idm", substeps)
     step_map = req.step_map or calibrate_on_model(profile, CalibrationPlan(req.freq_hz), bench)
     tables = step_map.tables(n)
-    block = profile.faults.beam_block_at_s
-    block_tick = None if block is None else int(round(block * FS_HZ))
     results = []
     for i, target in enumerate(req.targets_m):
         cfg = move_config(req.request(target, n), step_map)
         ctl = MoveController(cfg, tables)
-        words, codes = MoveLoop(ctl, bench.step, block_tick).advance(cfg.timeout_ticks + cfg.hold_ticks + 10**6)
+        words, codes, st = run_move_on_model(ctl, bench.step, profile.faults)
         if record:
             record(i, words, codes)
         counts, _ = decode_words(words)
-        st = ctl.status()
-        st["settled"] = int(st["settled_tick"] >= 0)
         res = move_result(counts, target, n, cfg.average_ticks, st)
         res.transitions = list(ctl.transitions)
         res.complete = st["reason"] != MoveFail.LASER_FAULT
