@@ -282,6 +282,49 @@ def _link_unnamed(fh, path: Path) -> bool:
     return True
 
 
+class _Syncer:
+    """``fdatasync`` of one file on a worker thread, asked for after each chunk: the file reaches
+    the disk as rows arrive (so the final ``fsync`` has little left to wait for) without the
+    writer waiting on the disk. Requests made while a sync runs are merged into the next one.
+    An error of a sync is raised by the next :meth:`request` or by :meth:`stop`."""
+
+    def __init__(self, fileno: int):
+        import threading
+
+        self._fd = fileno
+        self._wanted = threading.Event()
+        self._stopping = False
+        self.error: OSError | None = None
+        self._thread = threading.Thread(target=self._work, name="recording-sync", daemon=True)
+        self._thread.start()
+
+    def _work(self) -> None:
+        while True:
+            self._wanted.wait()
+            self._wanted.clear()
+            if self._stopping:
+                return
+            try:
+                os.fdatasync(self._fd)
+            except OSError as exc:
+                self.error = exc
+                return
+
+    def request(self) -> None:
+        if self.error is not None:
+            raise self.error
+        self._wanted.set()
+
+    def stop(self) -> None:
+        """Wait for the sync under way (none is started after it); raise its error, if any."""
+        if self._thread.is_alive():
+            self._stopping = True
+            self._wanted.set()
+            self._thread.join()
+        if self.error is not None:
+            raise self.error
+
+
 class _CsvSink:
     """The CSV file behind a RecordingWriter (the default, documented interchange format).
 
@@ -302,11 +345,13 @@ class _CsvSink:
         self._fmt = None  # made for the columns' dtypes at the first block
         self._dtypes: list = []
         self._final = None
+        self._syncer = None
         if final_meta is not None:
             self._final = _open_unnamed(partial.parent)
             self._final_header = _header(final_meta, names)
             if self._final is not None:
                 self._final.write(self._final_header)
+                self._syncer = _Syncer(self._final.fileno())
 
     def write(self, cols: Mapping[str, np.ndarray]) -> None:
         arrays = [np.asarray(cols[k]) for k in self._names]
@@ -326,15 +371,24 @@ class _CsvSink:
         self._fh.flush()
         if self._final is not None:
             self._final.flush()
-            os.fdatasync(self._final.fileno())  # on the disk as we go, not all at finalize
+            self._syncer.request()  # on the disk as we go, not all at finalize
 
     def close(self) -> None:
         if not self._fh.closed:
             self._fh.close()
 
+    def _stop_syncing(self) -> None:
+        syncer, self._syncer = self._syncer, None
+        if syncer is not None:
+            syncer.stop()
+
     def discard(self) -> None:
         """Close the unnamed finished file, if any (it vanishes)."""
         if self._final is not None:
+            try:
+                self._stop_syncing()
+            except OSError:
+                pass  # the file is dropped: its sync does not matter
             self._final.close()
             self._final = None
 
@@ -342,6 +396,7 @@ class _CsvSink:
         final, self._final = self._final, None
         if final is not None:
             try:
+                self._stop_syncing()
                 if _header(meta, self._names) == self._final_header:
                     final.flush()
                     os.fsync(final.fileno())
@@ -477,25 +532,44 @@ class RecordingWriter:
         if n == 0:
             return
         t = (self.rows + np.arange(n)) / self.fs_hz
-        self._sink.write({"t_s": t, **{c: cols[c] for c in names}})
+        try:
+            self._sink.write({"t_s": t, **{c: cols[c] for c in names}})
+        except OSError as exc:  # disk full, I/O error (also of a sync under way): one line
+            raise RecordingError(f"cannot write {self.path}: {exc.strerror or exc}") from None
         self.rows += n
 
     def finalize(self, **more_meta: object) -> Path:
         """Rewrite the header as complete and atomically move the file into place."""
-        self._sink.close()
         meta = {**self.meta, **more_meta, "complete": "true"}
         tmp = self.path.with_name(self.path.name + ".tmp")
-        self._sink.complete(self.partial_path, tmp, meta)
-        os.replace(tmp, self.path)
+        try:
+            self._sink.close()
+            self._sink.complete(self.partial_path, tmp, meta)
+            os.replace(tmp, self.path)
+        except OSError as exc:
+            self._sink.discard()
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+            raise RecordingError(f"cannot write {self.path}: {exc.strerror or exc}; "
+                                 f"the {self.rows} rows are kept in {self.partial_path}") from None
         if self.partial_path.exists():
             os.unlink(self.partial_path)
         return self.path
 
     def abandon(self, reason: str) -> Path:
-        """Close after a fault: keep the partial file (``complete: false``) with the reason appended."""
-        self._sink.close()
+        """Close after a fault: keep the partial file (``complete: false``) with the reason appended
+        (when the disk still takes the line: the rows are kept either way)."""
+        try:
+            self._sink.close()
+        except OSError:
+            pass  # what reached the file stays; the header already says complete: false
         self._sink.discard()
-        self._sink.mark_incomplete(self.partial_path, reason)
+        try:
+            self._sink.mark_incomplete(self.partial_path, reason)
+        except OSError:
+            pass
         return self.partial_path
 
     def close(self) -> None:

@@ -580,7 +580,10 @@ def _stream_simulation(req: RunRequest, chunks, positions: Callable[[np.ndarray]
     """A simulation's chunks (DA codes, volts, counts) into the request's recording, as a run
     streams: the CSV formatted and written on a worker thread while the model makes the next
     chunk (both release the GIL); memory bounded by the chunk. Returns what the summary reads
-    of the positions (m; planar poses) and the recording's path (None without ``req.out``)."""
+    of the positions (m; planar poses) and the recording's path (None without ``req.out``).
+
+    On an error (the writer's included) or Ctrl-C every chunk already made is written before
+    the partial recording is kept (``complete: false``), as a run keeps what it received."""
     meta = {**req.meta(), "source": "idmbench sim (host model)"}
     stage = "planar" if req.planar else "linear"
     writer = (RecordingWriter(req.out, meta, PLANAR_EXTRA_COLUMNS if req.planar else LINEAR_EXTRA_COLUMNS,
@@ -597,12 +600,19 @@ def _stream_simulation(req: RunRequest, chunks, positions: Callable[[np.ndarray]
         if sink:
             sink.close()
     except BaseException as exc:
-        if writer:
-            try:
-                sink.close()
-            except BaseException:
-                pass
-            writer.abandon(str(exc) or type(exc).__name__)
+        if writer is None:
+            raise
+        try:
+            sink.close()
+        except BaseException:
+            pass  # the first error is the one to report
+        interrupted = isinstance(exc, KeyboardInterrupt)
+        kept = writer.abandon("interrupted" if interrupted else (str(exc) or type(exc).__name__))
+        where = f"; the {writer.rows} rows made are kept in {kept}"
+        if interrupted:
+            raise Interrupted(f"interrupted{where}") from None
+        if isinstance(exc, IdmbenchError):
+            raise type(exc)(f"{exc}{where}") from None
         raise
     return sampler.samples(), (writer.finalize() if writer else None)
 
