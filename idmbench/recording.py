@@ -577,56 +577,6 @@ class RecordingWriter:
         self._sink.discard()
 
 
-class BackgroundAppender:
-    """A RecordingWriter's appends done in order on one worker thread, so formatting and disk
-    writes overlap the producer (the compiled formatter and the plant release the GIL).
-
-    At most ``depth`` chunks wait in the queue (memory stays bounded by the chunk). ``close``
-    waits for every queued chunk and re-raises an error the worker met; the writer is then
-    finalised or abandoned by the caller as usual.
-    """
-
-    def __init__(self, writer: RecordingWriter, depth: int = 4):
-        import queue
-        import threading
-
-        self.writer = writer
-        self._q: "queue.Queue" = queue.Queue(maxsize=depth)
-        self._error: BaseException | None = None
-        self._thread = threading.Thread(target=self._work, name="recording-writer", daemon=True)
-        self._thread.start()
-
-    def _work(self) -> None:
-        while True:
-            item = self._q.get()
-            if item is None:
-                return
-            if self._error is None:
-                try:
-                    self.writer.append_columns(**item)
-                except BaseException as exc:  # handed to the producer by append/close
-                    self._error = exc
-
-    def append(self, drive_v: np.ndarray, x_m: np.ndarray, **extra: np.ndarray) -> None:
-        self.append_columns(drive_v=drive_v, x_m=x_m, **extra)
-
-    def append_planar(self, drive_v: np.ndarray, pose: np.ndarray, **extra: np.ndarray) -> None:
-        self.append_columns(**planar_columns(drive_v, pose), **extra)
-
-    def append_columns(self, **cols: np.ndarray) -> None:
-        if self._error is not None:
-            raise self._error
-        self._q.put(cols)
-
-    def close(self) -> None:
-        """Wait until every queued chunk is written; raise the worker's error, if any."""
-        if self._thread.is_alive():
-            self._q.put(None)
-            self._thread.join()
-        if self._error is not None:
-            raise self._error
-
-
 def write_recording(path: str | os.PathLike, rec: "Recording | PlanarRecording") -> Path:
     """Write a whole recording (linear or planar) at once (atomically)."""
     extra_names = list(rec.extra)

@@ -24,7 +24,7 @@ PIPELINE_THREADS = ("recording-writer", "recording-sync", "prefetch")
 @pytest.fixture
 def small_chunks(monkeypatch):
     """sim in chunks of CHUNK ticks (several chunks from a short run)."""
-    monkeypatch.setattr(simulate, "simulate_run_chunks", functools.partial(simulate.simulate_run_chunks, chunk=CHUNK))
+    monkeypatch.setattr(simulate, "run_in_stages", functools.partial(simulate.run_in_stages, chunk=CHUNK))
 
 
 def run_cli(argv: list[str]) -> tuple[int, str]:
@@ -94,15 +94,15 @@ def test_a_failed_sync_is_one_line_and_keeps_the_partial_file(tmp_path, monkeypa
 def test_ctrl_c_keeps_every_chunk_made_before_it(tmp_path, monkeypatch, good):
     from idmbench.model.bench import BenchModel
 
-    step, made = BenchModel.step_volts, []
+    move, made = BenchModel.move, []
 
     def interrupted_at_the_fourth(self, v):
         if len(made) == 3:
             raise KeyboardInterrupt
         made.append(len(v))
-        return step(self, v)
+        return move(self, v)
 
-    monkeypatch.setattr(BenchModel, "step_volts", interrupted_at_the_fourth)
+    monkeypatch.setattr(BenchModel, "move", interrupted_at_the_fourth)
     code, err = sim(tmp_path / "sim.csv")
     assert code == 130 and "Traceback" not in err and f"the {3 * CHUNK} rows made are kept in" in err, err
     assert_kept(tmp_path, 3 * CHUNK, "interrupted")

@@ -27,7 +27,7 @@ from idmbench.model.planar_drive import PlanarDriveSpec
 from idmbench.model.profile import DeviceProfile, ProfileError, StageConfig, load_profile
 from idmbench.model.sensor import counts_to_m, encode_words
 from idmbench.plotting import check_plot_path, plot_recordings
-from idmbench.recording import (LINEAR_EXTRA_COLUMNS, BackgroundAppender, PLANAR_EXTRA_COLUMNS, PlanarRecording, Recording, RecordingWriter,
+from idmbench.recording import (LINEAR_EXTRA_COLUMNS, PLANAR_EXTRA_COLUMNS, PlanarRecording, Recording, RecordingWriter,
                                 raw_columns, read_recording, write_recording)
 from idmbench.transport.serial_link import SerialTransport
 from idmbench.transport.spawn import EmulatorProcess
@@ -535,7 +535,7 @@ def simulate_request(req: RunRequest, drive_file: str | None = None, setup_overr
     if req.planar:
         return simulate_planar_request(req, drive_file)
     # imported here: the model pulls in numba, which `run` on a real port does not need
-    from idmbench.experiment.simulate import simulate_drive, simulate_run_chunks
+    from idmbench.experiment.simulate import run_in_stages, simulate_drive
 
     if drive_file:
         src = read_recording(drive_file)
@@ -546,7 +546,7 @@ def simulate_request(req: RunRequest, drive_file: str | None = None, setup_overr
         summary = summarize(rec.x_m, _replay_spec(src, len(rec)), FS_HZ)
     else:
         n = req.profile.sensor.optics_n
-        samples, path = _stream_simulation(req, simulate_run_chunks(req.profile, req.spec, req.setup),
+        samples, path = _stream_simulation(req, *run_in_stages(req.profile, req.spec, req.setup),
                                            lambda counts: counts_to_m(counts, n))
         summary = summarize_samples(req, samples)
     plot = plot_recordings([read_recording(path)], req.plot) if (req.plot and path) else None
@@ -556,7 +556,7 @@ def simulate_request(req: RunRequest, drive_file: str | None = None, setup_overr
 def simulate_planar_request(req: RunRequest, drive_file: str | None = None) -> RunResult:
     """``idmbench sim --stage planar``: the host's planar model, the emulator's recording bit for bit;
     ``drive_file``: replay the three drive columns of a planar recording (any source)."""
-    from idmbench.experiment.simulate import simulate_planar_drive, simulate_planar_run_chunks
+    from idmbench.experiment.simulate import planar_run_in_stages, simulate_planar_drive
     from idmbench.model.planar_sensor import counts_to_pose
 
     if drive_file:
@@ -569,43 +569,53 @@ def simulate_planar_request(req: RunRequest, drive_file: str | None = None) -> R
         summary = summarize_planar(rec.pose, spec, FS_HZ)
     else:
         g, n = req.profile.planar_laser, req.profile.sensor.optics_n
-        samples, path = _stream_simulation(req, simulate_planar_run_chunks(req.profile, req.spec),
+        samples, path = _stream_simulation(req, *planar_run_in_stages(req.profile, req.spec),
                                            lambda counts: counts_to_pose(counts, g, n))
         summary = summarize_samples(req, samples)
     plot = plot_run(path, req.plot) if (req.plot and path) else None
     return RunResult(summary, [], path, plot, {"name": "host model", "stage": "planar"}, {})
 
 
-def _stream_simulation(req: RunRequest, chunks, positions: Callable[[np.ndarray], np.ndarray]) -> tuple[RestSamples, Path | None]:
-    """A simulation's chunks (DA codes, volts, counts) into the request's recording, as a run
-    streams: the CSV formatted and written on a worker thread while the model makes the next
-    chunk (both release the GIL); memory bounded by the chunk. Returns what the summary reads
-    of the positions (m; planar poses) and the recording's path (None without ``req.out``).
+def _stream_simulation(req: RunRequest, moves, sense: Callable[[np.ndarray], np.ndarray],
+                       positions: Callable[[np.ndarray], np.ndarray]) -> tuple[RestSamples, Path | None]:
+    """A simulation's chunks into the request's recording, as a run streams. ``moves``: chunks of
+    (DA codes, volts, the plant's output), made on the main thread (drive chain and plant, the
+    sequential part); each chunk's laser counts (``sense``, in order), positions (``positions``
+    of the counts), summary samples, laser words and CSV rows are made and written on a worker
+    thread meanwhile (the plant and the formatter release the GIL); memory bounded by the
+    chunk. Returns what the summary reads of the positions (m; planar poses) and the
+    recording's path (None without ``req.out``).
 
     On an error (the writer's included) or Ctrl-C every chunk already made is written before
     the partial recording is kept (``complete: false``), as a run keeps what it received."""
+    from idmbench.experiment.pipeline import InOrder
+
     meta = {**req.meta(), "source": "idmbench sim (host model)"}
     stage = "planar" if req.planar else "linear"
     writer = (RecordingWriter(req.out, meta, PLANAR_EXTRA_COLUMNS if req.planar else LINEAR_EXTRA_COLUMNS,
                               fs_hz=float(meta["fs_hz"]), stage=stage, final_meta_known=True) if req.out else None)
-    sink = BackgroundAppender(writer) if writer else None
     sampler = rest_sampler(req)
+    append = None if writer is None else (writer.append_planar if req.planar else writer.append)
+
+    def record(codes: np.ndarray, volts: np.ndarray, moved: np.ndarray) -> None:
+        counts = sense(moved)
+        pos = positions(counts)
+        sampler.add(pos)
+        if append is not None:
+            append(volts, pos, **raw_columns(encode_words(counts), codes))
+
+    worker = InOrder(record, name="recording-writer")
     try:
-        for codes, volts, counts in chunks:
-            pos = positions(counts)
-            sampler.add(pos)
-            if sink:
-                append = sink.append_planar if req.planar else sink.append
-                append(volts, pos, **raw_columns(encode_words(counts), codes))
-        if sink:
-            sink.close()
+        for chunk in moves:
+            worker.put(*chunk)
+        worker.close()
     except BaseException as exc:
-        if writer is None:
-            raise
         try:
-            sink.close()
+            worker.close()
         except BaseException:
             pass  # the first error is the one to report
+        if writer is None:
+            raise
         interrupted = isinstance(exc, KeyboardInterrupt)
         kept = writer.abandon("interrupted" if interrupted else (str(exc) or type(exc).__name__))
         where = f"; the {writer.rows} rows made are kept in {kept}"

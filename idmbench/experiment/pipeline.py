@@ -2,6 +2,8 @@
 
 * :func:`prefetched`: an iterator's items made ahead on a worker thread (the drive codes of the
   next chunks while the plant runs the current one);
+* :class:`InOrder`: calls of one function done in order on a worker thread (the recording of
+  each chunk while the plant runs the next);
 * :func:`single_threaded_blas`: small dense algebra (the plant's 7x7 matrix exponentials) with
   one BLAS thread: OpenBLAS's thread hand-off on matrices this small costs 100-500x the
   arithmetic on a busy machine (scipy/scipy#9040, #17919); measured here 15 ms against 0.03 ms
@@ -13,7 +15,7 @@ from __future__ import annotations
 import queue
 import threading
 from contextlib import contextmanager
-from typing import Iterable, Iterator, TypeVar
+from typing import Callable, Iterable, Iterator, TypeVar
 
 T = TypeVar("T")
 
@@ -61,6 +63,46 @@ def prefetched(items: Iterable[T], depth: int = 2) -> Iterator[T]:
             except queue.Empty:
                 pass
             thread.join(timeout=0.05)
+
+
+class InOrder:
+    """``fn(*args)`` for each :meth:`put`, in order, on one worker thread; at most ``depth``
+    calls wait (memory bounded by what they hold).
+
+    The first error ``fn`` raises is raised again by the next :meth:`put` or by :meth:`close`;
+    the calls put after it are dropped. :meth:`close` waits until every call put before it is
+    done, so on any error or Ctrl-C of the caller what was handed over is not lost."""
+
+    def __init__(self, fn: Callable[..., object], depth: int = 4, name: str = "in-order"):
+        self._fn = fn
+        self._q: "queue.Queue" = queue.Queue(maxsize=depth)
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._work, name=name, daemon=True)
+        self._thread.start()
+
+    def _work(self) -> None:
+        while True:
+            args = self._q.get()
+            if args is None:
+                return
+            if self._error is None:
+                try:
+                    self._fn(*args)
+                except BaseException as exc:  # handed to the caller by put/close
+                    self._error = exc
+
+    def put(self, *args: object) -> None:
+        if self._error is not None:
+            raise self._error
+        self._q.put(args)
+
+    def close(self) -> None:
+        """Wait until every call put is done; raise the first error of one, if any."""
+        if self._thread.is_alive():
+            self._q.put(None)
+            self._thread.join()
+        if self._error is not None:
+            raise self._error
 
 
 _controller = None

@@ -31,13 +31,30 @@ def simulate_run_chunks(profile: DeviceProfile, spec: WaveSpec, setup: str, subs
                         chunk: int = SIM_CHUNK_TICKS) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """:func:`simulate_run` a chunk at a time: (DA codes, their volts, counts) of consecutive
     ticks, the same values bit for bit (the model is chunk invariant), memory bounded by the
-    chunk. The codes of the next chunks are made on a worker thread while the plant runs."""
-    total = spec.total_ticks(FS_HZ)
+    chunk. The codes (and volts) of the next chunks are made on a worker thread while the plant runs."""
+    moves, sense = run_in_stages(profile, spec, setup, substeps, chunk)
+    for codes, volts, x in moves:
+        yield codes, volts, sense(x)
+
+
+def run_in_stages(profile: DeviceProfile, spec: WaveSpec, setup: str, substeps: int = 8, chunk: int = SIM_CHUNK_TICKS):
+    """:func:`simulate_run_chunks` as two stages: (chunks of (DA codes, volts, the plant's measured
+    coordinate in m), ``sense``) where ``sense(x)`` gives a chunk's counts (the laser). Sensing
+    each chunk once, in order, gives the counts of :func:`simulate_run_chunks`, on whichever
+    thread: the plant, the only sequential part, need not wait for the laser's noise stream."""
     bench = bench_model(profile, setup, substeps)
-    starts = range(0, total, chunk)
-    for codes in prefetched(da_codes(spec, start, min(chunk, total - start), FS_HZ) for start in starts):
-        volts = codes_to_volts(codes)
-        yield codes, volts, bench.step_volts(volts)
+    total = spec.total_ticks(FS_HZ)
+    drives = (_with_volts(da_codes(spec, start, min(chunk, total - start), FS_HZ)) for start in range(0, total, chunk))
+    return _moves(bench, drives), bench.sense
+
+
+def _moves(bench, drives) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    for codes, volts in prefetched(drives):  # made ahead on a worker thread
+        yield codes, volts, bench.move(volts)
+
+
+def _with_volts(codes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return codes, codes_to_volts(codes)
 
 
 def simulate_run(profile: DeviceProfile, spec: WaveSpec, setup: str, substeps: int = 8) -> tuple[np.ndarray, np.ndarray]:
@@ -89,14 +106,20 @@ def simulate_planar_run_chunks(profile: DeviceProfile, spec, substeps: int | Non
     """:func:`simulate_planar_run` a chunk at a time: DA codes (n, 3), their volts (n, 3) and
     laser counts (n, 3) of consecutive ticks, bit for bit those of the whole run (the planar
     model is chunk invariant, as the emulator's streaming relies on), memory bounded by the chunk."""
+    moves, sense = planar_run_in_stages(profile, spec, substeps, chunk)
+    for codes, volts, poses in moves:
+        yield codes, volts, sense(poses)
+
+
+def planar_run_in_stages(profile: DeviceProfile, spec, substeps: int | None = None, chunk: int = SIM_CHUNK_TICKS):
+    """:func:`run_in_stages` of the planar stage: chunks of (DA codes, volts, true poses (n, 3)) and
+    ``sense(poses)``, the chunk's laser counts (n, 3) (each chunk once, in order)."""
     from idmbench.model.planar_drive import planar_da_codes
 
-    total = spec.total_ticks(FS_HZ)
     bench = planar_bench_model(profile, substeps)
-    starts = range(0, total, chunk)
-    for codes in prefetched(planar_da_codes(spec, start, min(chunk, total - start), FS_HZ) for start in starts):
-        volts = codes_to_volts(codes)
-        yield codes, volts, bench.step_volts(volts)
+    total = spec.total_ticks(FS_HZ)
+    drives = (_with_volts(planar_da_codes(spec, start, min(chunk, total - start), FS_HZ)) for start in range(0, total, chunk))
+    return _moves(bench, drives), bench.sense
 
 
 def simulate_planar_run(profile: DeviceProfile, spec, substeps: int | None = None):

@@ -49,9 +49,17 @@ class BenchModel:
 
     def step_volts(self, drive_v: np.ndarray) -> np.ndarray:
         """As :meth:`step`, for a drive given in volts at the piezo (any resolution)."""
+        return self.sense(self.move(drive_v))
+
+    def move(self, drive_v: np.ndarray) -> np.ndarray:
+        """:meth:`step_volts` up to the laser: the measured coordinate (m) at each tick's start."""
         v = np.asarray(drive_v, dtype=np.float64)
         # drive effects, then the plant (creep as the piezo's continuous extension)
-        x = EffectSet.drive_and_run(self.plant, self.drive, v)
-        if self.measure is not None:
-            x = self.measure(x)
+        return EffectSet.drive_and_run(self.plant, self.drive, v)
+
+    def sense(self, x_m: np.ndarray) -> np.ndarray:
+        """The rest of :meth:`step_volts`: what the laser makes of :meth:`move`'s coordinates
+        (counts). Its noise stream runs in tick order: sense each move once, in order (on
+        another thread than the moves if wished: the plant does not depend on it)."""
+        x = x_m if self.measure is None else self.measure(x_m)
         return self.sensor.counts(x)

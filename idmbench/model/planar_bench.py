@@ -49,9 +49,18 @@ class PlanarBenchModel:
 
     def step_volts(self, drive_v: np.ndarray) -> np.ndarray:
         """As :meth:`step`, for drives given in volts at the piezos (n, 3), any resolution."""
+        return self.sense(self.move(drive_v))
+
+    def move(self, drive_v: np.ndarray) -> np.ndarray:
+        """:meth:`step_volts` up to the lasers: the true plate poses (n, 3) at each tick's start."""
         v = np.array(drive_v, dtype=np.float64).reshape(-1, 3)
         for ch, op in enumerate(self.drives):
             if op is not None:
                 v[:, ch] = op(v[:, ch])
         self.last_poses = self.plant.run(v)
-        return self.laser.counts(self.last_poses)
+        return self.last_poses
+
+    def sense(self, poses: np.ndarray) -> np.ndarray:
+        """The rest of :meth:`step_volts`: the three axes' counts (n, 3) of :meth:`move`'s poses;
+        the noise stream runs in tick order (sense each move once, in order)."""
+        return self.laser.counts(poses)
