@@ -16,7 +16,8 @@ Times, s, from this interpreter's first line (``perf_counter``) unless said othe
 * ``cache_loads``: each compiled function loaded from numba's cache on the way (name, s, without
   the one-off set-up);
 * ``plant_build``: building the plant (its transition tables: scipy.linalg.expm);
-* ``first_tick``: from the first line to the first kernel call's return.
+* ``first_tick``: from the first line to the first kernel call's return;
+* ``cpu_first_tick``: the process's CPU time (all threads, from its start) at that moment.
 """
 
 from __future__ import annotations
@@ -89,6 +90,7 @@ def _hook() -> None:
             out = kernel(*a)
             if "first_tick" not in REPORT:
                 REPORT["first_tick"], REPORT["unix_first_tick"] = _since(), time.time()
+                REPORT["cpu_first_tick"] = time.process_time()
             return out
 
     plant.Plant.__init__ = timed_build

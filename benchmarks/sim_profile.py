@@ -4,7 +4,8 @@
 
 Runs simulate_request (the 300 Hz run of benchmarks/sim_speed.py, to a new CSV each time) with
 its stages timed in place: building the model, the drive codes (prefetch thread), the plant
-kernel (main thread), formatting and writing the CSV (recording thread), finalize, the summary.
+kernel (main thread), the laser's counts and formatting and writing the CSV (recording
+thread), finalize, the summary.
 Per stage: calls, wall time and CPU time of the thread that ran it, totals of the last repeat;
 then the pipeline's wall time against the sum of the main thread's plant calls (the critical
 path). CPU times show the work; wall times also the waits (other processes, the disk).
@@ -62,10 +63,13 @@ def main() -> None:
         from idmbench.model import planar_drive
 
         timed(planar_drive, "planar_da_codes", "drive codes")
+        from idmbench.model.planar_bench import PlanarBenchModel as bench_cls
         from idmbench.model.planar_plant import PlanarPlant as plant_cls
     else:
+        from idmbench.model.bench import BenchModel as bench_cls
         from idmbench.model.plant import Plant as plant_cls
     timed(plant_cls, "run", "plant kernel")
+    timed(bench_cls, "sense", "laser (counts)")
     timed(csvfmt.RowFormatter, "format", "CSV format")
     timed(recording._CsvSink, "write", "CSV format + write")
     timed(recording.RecordingWriter, "__init__", "writer start")

@@ -40,3 +40,27 @@ def test_help_does_not_import_heavy_libraries():
     loaded = _loaded_after("import idmbench.cli.main as m\n"
                            "try:\n    m.main(['--help'])\nexcept SystemExit:\n    pass")
     assert not loaded & set(HEAVY), sorted(loaded & set(HEAVY))
+
+
+def test_sim_loads_neither_the_link_stack_nor_the_other_commands(tmp_path):
+    # sim needs the model and the recording only: no serial/CAN link, no emulator, no other command
+    out = tmp_path / "s.csv"
+    probe = ("import sys, json\nfrom idmbench.cli.main import main\n"
+             f"try:\n    main(['sim', '--cycles', '1', '--out', {str(out)!r}, '--json'])\nexcept SystemExit:\n    pass\n"
+             "print(json.dumps(sorted(sys.modules)), file=sys.stderr)")
+    err = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, check=True, capture_output=True, text=True).stderr
+    loaded = set(json.loads(err.splitlines()[-1]))
+    link = {"serial", "can", "idmbench.client", "idmbench.experiment.runner", "idmbench.transport.serial_link",
+            "idmbench.transport.spawn", "firmware_sim"}
+    others = {f"idmbench.cli.{m}" for m in ("diagnose_cmd", "goto_cmd", "ident_cmd", "planar_cmds", "session_cmd",
+                                             "track_cmd", "plot_cmd")}
+    assert out.exists() and not loaded & (link | others), sorted(loaded & (link | others))
+
+
+def test_every_command_is_listed_and_loads(tmp_path):
+    from idmbench.cli.main import commands
+
+    names = sorted(commands())
+    assert names == ["balance", "calibrate", "characterize", "diagnose", "goto", "identify", "info", "plot", "run",
+                     "session", "sim", "thesis", "track"]
+    assert all(c is not None and c.name == n for n, c in commands().items())

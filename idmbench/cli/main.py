@@ -6,6 +6,7 @@ line on stderr and the exit code is 1 (click's own usage errors exit 2). No trac
 
 from __future__ import annotations
 
+import importlib
 import os
 import sys
 
@@ -20,23 +21,38 @@ from idmbench.cli import output
 from idmbench.errors import IdmbenchError
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+_COMMANDS = {
+    "run": "bench_cmds", "sim": "bench_cmds", "info": "bench_cmds", "plot": "plot_cmd", "identify": "ident_cmd",
+    "characterize": "diagnose_cmd", "diagnose": "diagnose_cmd", "session": "session_cmd",
+    "balance": "planar_cmds", "thesis": "planar_cmds", "track": "track_cmd",
+    "goto": "goto_cmd", "calibrate": "goto_cmd",  # closed loop (docs/closed-loop.md)
+}
+"""Each command's module in idmbench.cli (the command is its attribute of the same name)."""
+
+
+class _LazyGroup(click.Group):
+    """Imports a command's module when the command is used or listed (``--help``), so that
+    ``idmbench sim`` does not load the other commands (click's lazy-subcommand pattern)."""
+
+    def list_commands(self, ctx: click.Context | None) -> list[str]:
+        return sorted(set(_COMMANDS) | set(self.commands))
+
+    def get_command(self, ctx: click.Context | None, cmd_name: str) -> click.Command | None:
+        if cmd_name not in self.commands and cmd_name in _COMMANDS:
+            module = importlib.import_module(f"idmbench.cli.{_COMMANDS[cmd_name]}")
+            self.add_command(getattr(module, cmd_name), cmd_name)
+        return self.commands.get(cmd_name)
+
+
+@click.group(cls=_LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="idmbench")
 def cli() -> None:
     """Bench controller for piezoelectric stick-slip positioners (impact drive mechanisms)."""
 
 
-def _register() -> None:
-    from idmbench.cli import bench_cmds, diagnose_cmd, goto_cmd, ident_cmd, planar_cmds, plot_cmd, session_cmd, track_cmd
-
-    for command in (bench_cmds.run, bench_cmds.sim, plot_cmd.plot, bench_cmds.info, ident_cmd.identify,
-                    diagnose_cmd.characterize, diagnose_cmd.diagnose, session_cmd.session, planar_cmds.balance,
-                    planar_cmds.thesis, track_cmd.track):
-        cli.add_command(command)
-    cli.add_command(goto_cmd.goto), cli.add_command(goto_cmd.calibrate)  # closed loop (docs/closed-loop.md)
-
-
-_register()
+def commands() -> dict[str, click.Command]:
+    """Every command by name (each module imported)."""
+    return {name: cli.get_command(None, name) for name in cli.list_commands(None)}
 
 
 def main(argv: list[str] | None = None) -> None:

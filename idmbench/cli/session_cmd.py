@@ -19,9 +19,9 @@ def session() -> None:
 
 
 def _commands() -> dict:
-    from idmbench.cli.main import cli
+    from idmbench.cli.main import commands
 
-    return cli.commands
+    return commands()
 
 
 def _options(do: str) -> set[str] | None:

@@ -11,15 +11,13 @@ import os
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import TYPE_CHECKING, Callable, Iterator
 
 import numpy as np
 
-from idmbench.client import BenchClient
 from idmbench.errors import BenchFault, ConfigError, IdmbenchError, Interrupted, LinkError
 from idmbench.experiment.planar_summary import PlanarSummary, reference_channel, summarize_planar, summarize_planar_rest
 from idmbench.experiment.planar_summary import rest_indices as planar_rest_indices
-from idmbench.experiment.runner import RunOutcome, device_dict, run_on_bench
 from idmbench.experiment.summary import RestSampler, RestSamples, RunSummary, rest_indices, summarize, summarize_rest
 from idmbench.model.constants import FS_HZ, V_MAX
 from idmbench.model.drive import MAX_FREQ_HZ, WaveSpec
@@ -29,8 +27,11 @@ from idmbench.model.sensor import counts_to_m, encode_words
 from idmbench.plotting import check_plot_path, plot_recordings
 from idmbench.recording import (LINEAR_EXTRA_COLUMNS, PLANAR_EXTRA_COLUMNS, PlanarRecording, Recording, RecordingWriter,
                                 raw_columns, read_recording, write_recording)
-from idmbench.transport.serial_link import SerialTransport
-from idmbench.transport.spawn import EmulatorProcess
+
+if TYPE_CHECKING:  # the link stack is imported where a bench is opened: sim does not need it
+    from idmbench.client import BenchClient
+    from idmbench.experiment.runner import RunOutcome
+    from idmbench.transport.spawn import EmulatorProcess
 
 
 @dataclass(frozen=True)
@@ -324,6 +325,8 @@ class Bench:
         self.emulator = emulator
 
     def device_info(self) -> dict:
+        from idmbench.experiment.runner import device_dict
+
         return device_dict(self.client.info or self.client.hello())
 
     def run(self, req: RunRequest, progress: Callable[[int, int], None] | None = None) -> RunResult:
@@ -332,6 +335,8 @@ class Bench:
         On a fault the partial recording is kept (``NAME.csv.partial``, ``complete: false``) and
         :class:`BenchFault` is raised with ``.result`` describing what was kept.
         """
+        from idmbench.experiment.runner import run_on_bench
+
         info = self.client.info or self.client.hello()
         check_stage(req, info)
         meta = {**req.meta(), "optics_n": info.optics_n, "source": f"idmbench run ({info.device_name} {info.firmware_version})"}
@@ -478,6 +483,10 @@ def open_bench(port: str | None = None, device_file: str | None = None, realtime
     see :func:`idmbench.transport.can_link.resolve_settings`). Without a channel the emulator is
     started as an SLCAN adapter (``--can slcan-pty``) and python-can's ``slcan`` talks to it.
     """
+    from idmbench.client import BenchClient
+    from idmbench.transport.serial_link import SerialTransport
+    from idmbench.transport.spawn import EmulatorProcess
+
     emulator = None
     emu_args = (["--device", str(device_file)] if device_file else (["--stage", stage] if stage else []))
     emu_args += ["--realtime"] if realtime else []
