@@ -8,7 +8,7 @@ import threading
 import numpy as np
 import pytest
 
-from idmbench.experiment.pipeline import prefetched
+from idmbench.experiment.pipeline import InOrder, prefetched
 from idmbench.experiment.simulate import simulate_run, simulate_run_chunks
 from idmbench.model.drive import WaveSpec, codes_to_volts
 from idmbench.model.profile import load_profile
@@ -43,6 +43,31 @@ def test_prefetched_stops_its_thread_when_the_loop_is_left():
     it.close()
     assert threading.active_count() == before
     assert len(made) <= 5  # at most the queue's depth (and the one in hand) ahead
+
+
+def test_in_order_calls_every_item_in_order_and_raises_the_first_error():
+    done = []
+    worker = InOrder(lambda i: done.append(i), depth=2)
+    for i in range(100):
+        worker.put(i)
+    worker.close()
+    assert done == list(range(100))
+
+    def fails_at_3(i):
+        if i == 3:
+            raise ValueError("bad chunk")
+        done.append(i)
+
+    done.clear()
+    worker = InOrder(fails_at_3, depth=2)
+    with pytest.raises(ValueError, match="bad chunk"):
+        for i in range(1000):  # raised by a put soon after the failing call, or by close
+            worker.put(i)
+        worker.close()
+    with pytest.raises(ValueError, match="bad chunk"):
+        worker.close()
+    assert done == [0, 1, 2]  # nothing after the error
+    assert not [t for t in threading.enumerate() if t.name == "in-order"]
 
 
 @pytest.mark.parametrize("spec", [WaveSpec("sawtooth", 100.0, 300.0, 0.95, cycles=30, hold_s=0.01),
