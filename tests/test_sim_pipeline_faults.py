@@ -121,3 +121,22 @@ def test_the_finished_file_is_synced_beside_the_writer_not_by_it(tmp_path, monke
     assert code == 0, err
     assert threads and set(threads) == {"recording-sync"}
     assert (tmp_path / "sim.csv").read_bytes() == (tmp_path / "good.csv").read_bytes()
+
+
+def test_run_with_the_disk_full_is_one_line_and_keeps_what_was_received(tmp_path, monkeypatch):
+    # run shares the writer: a failed write stops it with one line, the partial file kept
+    write, calls = recording._CsvSink.write, []
+
+    def full_at_the_second(self, cols):
+        calls.append(len(cols["t_s"]))
+        if len(calls) == 2:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        write(self, cols)
+
+    monkeypatch.setattr(recording._CsvSink, "write", full_at_the_second)
+    code, err = run_cli(["run", "--cycles", "100", "--out", str(tmp_path / "run.csv"), "--json"])
+    lines = err.strip().splitlines()
+    assert code == 1 and len(lines) == 1 and "No space left on device" in lines[0] and "kept in" in lines[0], err
+    kept = read_recording(tmp_path / "run.csv.partial")
+    assert kept.meta["complete"] == "false" and len(kept) == calls[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.csv.partial"]
