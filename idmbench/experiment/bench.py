@@ -623,6 +623,9 @@ def _stream_simulation(req: RunRequest, moves, sense: Callable[[np.ndarray], np.
             worker.close()
         except BaseException:
             pass  # the first error is the one to report
+        finally:
+            if hasattr(moves, "close"):
+                moves.close()  # stops the thread making the drives ahead now, not when collected
         if writer is None:
             raise
         interrupted = isinstance(exc, KeyboardInterrupt)
