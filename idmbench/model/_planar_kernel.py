@@ -58,18 +58,24 @@ N_ISTATE = 3
 # fstate slots: world pose, friction direction (unit, generalised), external force in body
 # axes.
 F_X, F_Y, F_TH, F_U0, F_U1, F_U2, F_EXB, F_EYB = 0, 1, 2, 3, 4, 5, 6, 7
-N_FSTATE = 8
+# the last predictor-corrector step's turn^2 (|u_end - u_start|^2), and the span the next
+# fine-level slide step tries (cells)
+F_TURN2, F_SPAN = 8, 9
+N_FSTATE = 10
 
 # counters
 C_TSTICK, C_TBREAK, C_TREV, C_RSTICK, C_RBREAK, C_RREV, C_TURN, C_CAPPED = 0, 1, 2, 3, 4, 5, 6, 7
 # work counters (where the time goes): fine intervals, in-cell solutions, sliding steps
 C_FINE, C_CELL, C_SLIDE = 8, 9, 10
-N_COUNTERS = 11
+# slide steps tried (predictor-corrector or backward Euler; each one product), rejected ones too
+C_STEP = 11
+N_COUNTERS = 12
 
 # fpar slots
 (P_FS, P_MS, P_REFF, P_H, P_TOL, P_FEXTX, P_FEXTY, P_MEXT, P_VSTOP, P_LAW, P_ISO,
- P_Q00, P_Q01, P_Q10, P_Q11, P_E0, P_E1, P_E2, P_TURN, P_TURN_SPAN, P_MMIN) = range(21)
-N_FPAR = 21
+ P_Q00, P_Q01, P_Q10, P_Q11, P_E0, P_E1, P_E2, P_TURN, P_TURN_SPAN, P_MMIN,
+ P_TURN_FINE) = range(22)
+N_FPAR = 22
 
 LAW_DECOUPLED, LAW_LIMIT = 0, 1
 MAX_SWITCHES_PER_TICK = 64
@@ -577,7 +583,7 @@ def _reslot(ph, c, jj, z, zp, istate, fstate, fpar, evo, nevo):
 
 @_jit
 def _pc_step(ph, jj, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn_max, nsw,
-             implicit_ok=True):
+             implicit_ok, counters):
     """One step of a sliding translation over the interval of ``ph[:, jj]`` (length hstep).
 
     Non-stiff (Fs hstep / (m |v|) < 1): the friction direction held at the midpoint
@@ -593,8 +599,10 @@ def _pc_step(ph, jj, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn_m
     sp0 = _slide_dir_from_velocity(z, fstate, fpar)
     c = _mode_class(istate)
     check = nsw < MAX_SWITCHES_PER_TICK
+    fstate[F_TURN2] = 0.0
     if not implicit_ok and sp0 * fpar[P_MMIN] * SPAN_RHO < fpar[P_FS] * hstep:
         return 2  # a multi-step span only where friction changes the speed little
+    counters[C_STEP] += 1
     if sp0 * fpar[P_MMIN] < fpar[P_FS] * hstep:
         u0, u1, u2 = fstate[F_U0], fstate[F_U1], fstate[F_U2]
         fstate[F_U0] = fstate[F_U1] = fstate[F_U2] = 0.0
@@ -627,6 +635,7 @@ def _pc_step(ph, jj, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn_m
         u0, u1, u2 = fstate[F_U0], fstate[F_U1], fstate[F_U2]
         e0, e1, e2 = n0 / sp - u0, n1 / sp - u1, n2 / sp - u2
         turn2 = e0 * e0 + e1 * e1 + e2 * e2
+        fstate[F_TURN2] = turn2
         if turn2 > turn_max * turn_max:
             return 2
         if turn2 > 0.0:
@@ -642,13 +651,16 @@ def _pc_step(ph, jj, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn_m
 
 
 @_jit
-def _slide_advance(ph, rows, nmax, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn1, nsw,
-                   stiff_span=False):
+def _slide_advance(ph, rows, nmax, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn1,
+                   turn_span, nsw, stiff_span, counters):
     """Advance a sliding translation by as many steps of ``ph`` (at most nmax) as possible in
     one product: up to the step before the first point where an event shows (scanned on the
-    precomputed rows, the direction held), provided the direction turns by at most P_TURN_SPAN
-    over it; else a single step if it turns by at most turn1. Returns the steps advanced (0: an
-    event, or a fast turn, within the next step)."""
+    precomputed rows, the direction held), provided the direction turns by at most turn_span
+    over it; if it turns more, once more over the shorter span that the measured turn says fits
+    (the turn grows about linearly with the span); else a single step if it turns by at most
+    turn1. Returns the steps advanced (0: an event, or a fast turn, within the next step) and
+    leaves in fstate[F_SPAN] the span to try next (twice a span that fitted, or the shorter one).
+    """
     sp0 = _slide_dir_from_velocity(z, fstate, fpar)
     _set_slots(z, istate, fstate, fpar)
     c = _mode_class(istate)
@@ -659,7 +671,8 @@ def _slide_advance(ph, rows, nmax, hstep, z, zp, base, istate, fstate, fpar, evo
     if nscan <= 1 and stiff_span and nmax > 1:
         nscan, implicit_span = nmax, True  # a slow slide: backward Euler over the span
     if nscan <= 1:
-        if _pc_step(ph, 1, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn1, nsw) == 0:
+        if _pc_step(ph, 1, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn1, nsw, True,
+                    counters) == 0:
             return 1
         return 0
     found = 0
@@ -671,11 +684,21 @@ def _slide_advance(ph, rows, nmax, hstep, z, zp, base, istate, fstate, fpar, evo
     nmax = nscan
     span = found - 1 if found > 0 else nmax
     if span > 1:
-        if _pc_step(ph, span, span * hstep, z, zp, base, istate, fstate, fpar, evo, nevo,
-                    fpar[P_TURN_SPAN], nsw, implicit_span) == 0:
+        r = _pc_step(ph, span, span * hstep, z, zp, base, istate, fstate, fpar, evo, nevo,
+                     turn_span, nsw, implicit_span, counters)
+        if r == 0:
+            fstate[F_SPAN] = 2.0 * span
             return span
+        if r == 2 and not implicit_span and fstate[F_TURN2] > 0.0:
+            l2 = int(0.8 * span * turn_span / math.sqrt(fstate[F_TURN2]))
+            fstate[F_SPAN] = max(l2, 1)
+            if 2 <= l2 < span:
+                if _pc_step(ph, l2, l2 * hstep, z, zp, base, istate, fstate, fpar, evo, nevo,
+                            turn_span, nsw, False, counters) == 0:
+                    return l2
     if span >= 1:
-        if _pc_step(ph, 1, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn1, nsw) == 0:
+        if _pc_step(ph, 1, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn1, nsw, True,
+                    counters) == 0:
             return 1
     return 0
 
@@ -690,10 +713,12 @@ def _fine_interval(z, fphis, frows, amat, base, istate, fstate, fpar, nterms, te
     hf = fpar[P_H] / n_fine
     m = 0
     counters[C_FINE] += 1
+    fstate[F_SPAN] = n_fine
     while m < n_fine:
         if istate[S_TMODE] == 1:
-            n = _slide_advance(fphis, frows, n_fine - m, hf, z, zp, base, istate, fstate, fpar,
-                               evo, nevo, 1e300, nsw, True)
+            n = _slide_advance(fphis, frows, min(n_fine - m, int(fstate[F_SPAN])), hf, z, zp,
+                               base, istate, fstate, fpar, evo, nevo, 1e300, fpar[P_TURN_FINE],
+                               nsw, True, counters)
             if n == 0:
                 nsw = _resolve_cell(z, hf, amat, base, istate, fstate, fpar, nterms, terms, coefs,
                                     kinds, evo, nevo, counters, nsw)
@@ -769,7 +794,8 @@ def run_ticks(drive, out, z, istate, fstate, counters, phis, rows, fphis, frows,
             if istate[S_TMODE] == 1:
                 counters[C_SLIDE] += 1
                 n = _slide_advance(phis, rows, k_sub - j, fpar[P_H], z, zp, base, istate, fstate,
-                                   fpar, evo, nevo, fpar[P_TURN], nsw)
+                                   fpar, evo, nevo, fpar[P_TURN], fpar[P_TURN_SPAN], nsw, False,
+                                   counters)
                 if n == 0:
                     nsw = _fine_interval(z, fphis, frows, amat, base, istate, fstate, fpar, nterms,
                                          terms, coefs, kinds, evo, nevo, tmp, zp, counters, nsw)

@@ -88,6 +88,12 @@ resolved at the fine points (it only happens close to a stop)."""
 _TURN_SPAN = 1e-3
 """Straight slides are advanced over several sub-steps at once while their direction turns by
 less than this (the midpoint direction is held: error ~ turn^2)."""
+_TURN_FINE_SPAN = 0.03
+"""Inside a coarse interval resolved at the fine points, a slide is advanced over several fine
+cells at once while its direction turns by less than this (a single fine cell takes any turn).
+Per unit time the midpoint rule's error (~ turn^2 / 24 of the friction impulse) stays below
+that of a coarse sub-step accepted at _TURN_STEP; 1e-3 (the coarse span's value) moved the
+per-cycle motion by < 0.003 % against this and took 1.5-2x the time in the turning cases."""
 
 
 
@@ -261,6 +267,7 @@ class PlanarPlant:
         fpar[_k.P_E2] = p.I / reff ** 2
         fpar[_k.P_TURN] = _TURN_STEP
         fpar[_k.P_TURN_SPAN] = _TURN_SPAN
+        fpar[_k.P_TURN_FINE] = _TURN_FINE_SPAN
         fpar[_k.P_MMIN] = min(float(e2.min()), p.I / reff ** 2 if p.friction == "limit_surface"
                               else math.inf)
 
@@ -356,10 +363,11 @@ class PlanarPlant:
     @property
     def work_counts(self) -> dict:
         """Where the time goes: coarse intervals resolved at the fine points, in-cell (Taylor)
-        solutions, and sliding advances at the coarse level."""
+        solutions, sliding advances at the coarse level, and slide steps tried (one product
+        each, at either level; rejected ones included)."""
         c = self._counters
         return {"fine_intervals": int(c[_k.C_FINE]), "cells": int(c[_k.C_CELL]),
-                "slide_advances": int(c[_k.C_SLIDE])}
+                "slide_advances": int(c[_k.C_SLIDE]), "slide_steps": int(c[_k.C_STEP])}
 
     @property
     def switch_count(self) -> int:
