@@ -707,13 +707,13 @@ def _slide_advance(ph, rows, nmax, hstep, z, zp, base, istate, fstate, fpar, evo
 def _fine_interval(z, fphis, frows, amat, base, istate, fstate, fpar, nterms, terms, coefs,
                    kinds, evo, nevo, tmp, zp, counters, nsw):
     """Advance z over one coarse interval at the fine resolution (an event was detected in it,
-    or a sliding direction turns fast in it). Sliding translation goes fine cell by fine cell
-    (predictor-corrector); stuck translation scans the fine points (exact LTI)."""
+    or a sliding direction turns fast in it). Sliding translation goes over spans of fine cells
+    (predictor-corrector; the first span tried is fstate[F_SPAN] cells); stuck translation scans
+    the fine points (exact LTI)."""
     n_fine = fphis.shape[1] - 1
     hf = fpar[P_H] / n_fine
     m = 0
     counters[C_FINE] += 1
-    fstate[F_SPAN] = n_fine
     while m < n_fine:
         if istate[S_TMODE] == 1:
             n = _slide_advance(fphis, frows, min(n_fine - m, int(fstate[F_SPAN])), hf, z, zp,
@@ -797,6 +797,13 @@ def run_ticks(drive, out, z, istate, fstate, counters, phis, rows, fphis, frows,
                                    fpar, evo, nevo, fpar[P_TURN], fpar[P_TURN_SPAN], nsw, False,
                                    counters)
                 if n == 0:
+                    # a sub-step turning by T > P_TURN: start from the span that T says fits
+                    n_fine = fphis.shape[1] - 1
+                    t2 = fstate[F_TURN2]
+                    fstate[F_SPAN] = n_fine
+                    if t2 > fpar[P_TURN] * fpar[P_TURN]:
+                        fstate[F_SPAN] = max(1, int(0.8 * n_fine * fpar[P_TURN_FINE]
+                                                    / math.sqrt(t2)))
                     nsw = _fine_interval(z, fphis, frows, amat, base, istate, fstate, fpar, nterms,
                                          terms, coefs, kinds, evo, nevo, tmp, zp, counters, nsw)
                     n = 1
@@ -815,6 +822,7 @@ def run_ticks(drive, out, z, istate, fstate, counters, phis, rows, fphis, frows,
             if found > 1:
                 _prop(phis, c, found - 1, z, tmp, evo, nevo)
             j += found
+            fstate[F_SPAN] = fphis.shape[1] - 1
             nsw = _fine_interval(z, fphis, frows, amat, base, istate, fstate, fpar, nterms, terms,
                                  coefs, kinds, evo, nevo, tmp, zp, counters, nsw)
         if nsw >= MAX_SWITCHES_PER_TICK:
