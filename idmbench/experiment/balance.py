@@ -10,7 +10,8 @@ motion has no component across the direction and no rotation, the largest kept a
 measured motion is a rough function of the amplitudes (the DA quantises them to 0.39 V and
 friction has a dead zone below the breakaway voltage), on which a trust-region solver's step
 control (SciPy's ``least_squares``) stalls at its first rejected step; central differences over
-2 V and halving steps until the residual drops do not.
+2 V and halving steps until the residual drops do not. The answer is the best point measured
+(the iterates and the Jacobian's difference points) with the largest amplitude at the limit.
 """
 
 from __future__ import annotations
@@ -106,10 +107,13 @@ def balance(evaluate: Evaluate, params: PlanarParams, direction_deg: float, *, m
     radius = params.R if plate_radius_m is None else plate_radius_m
     a = math.radians(direction_deg)
     calls = {"n": 0}
+    seen: list[tuple[np.ndarray, np.ndarray]] = []
 
     def measure(amps: np.ndarray) -> np.ndarray:
         calls["n"] += 1
-        return np.asarray(evaluate(signed_spec(amps, freq_hz=freq_hz, duty=duty, cycles=cycles)), dtype=float)
+        m = np.asarray(evaluate(signed_spec(amps, freq_hz=freq_hz, duty=duty, cycles=cycles)), dtype=float)
+        seen.append((amps.copy(), m))
+        return m
 
     def residual(m: np.ndarray) -> np.ndarray:
         # across-direction motion and rotation x radius per cycle, in nm
@@ -147,6 +151,12 @@ def balance(evaluate: Evaluate, params: PlanarParams, direction_deg: float, *, m
             step /= 2
         else:
             break  # no descent along the Gauss-Newton direction: as good as the roughness allows
+    # The motion is rough in the amplitudes: a difference point of the Jacobian can beat the
+    # iterate. The answer is the best point measured whose largest amplitude is at the limit.
+    for amps, m in seen:
+        if (abs(np.max(np.abs(amps)) - max_amp_v) <= 1e-9 * max_amp_v
+                and np.linalg.norm(residual(m)) < np.linalg.norm(r)):
+            x, motion, r = amps, m, residual(m)
     best = x.copy()
     best[np.abs(best) < MIN_AMP_V] = 0.0
     if not np.array_equal(best, x):
