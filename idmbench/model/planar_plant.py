@@ -57,6 +57,11 @@ rotation slides are exact. A sliding translation is advanced sub-step by sub-ste
   No positive solution means friction stops the slide inside the step, and an end direction
   against the start means a reversal inside the step: both are events.
 
+A sub-step whose direction turns by more than 0.1 is redone at the 16 fine points: there the
+slide goes over spans of fine cells while it turns by less than 0.03 over the span (tried
+first at the span the last measured turn says fits: the turn grows about linearly with the
+span), else cell by cell.
+
 Events (breakaway, stop, reversal) are checked at the sub-step points, bisected over 16 fine
 points of the flagged sub-step, and located inside the fine cell on the Taylor series of the
 exact solution (as the 1-D plant). A stop in 2-D is where the velocity component along the held
