@@ -12,6 +12,7 @@ names another effect; anything else is *missed*. Seeded: the same command gives 
 
     nice -n 10 python benchmarks/diagnose_random.py [--cases 30] [--seed 12] [--json]
     python benchmarks/diagnose_random.py --range 15:30 > b.md      # a share of the cases (two machines)
+    python benchmarks/diagnose_random.py --only 12 25               # chosen cases (of the same sequence)
     python benchmarks/diagnose_random.py --summarize a.md b.md      # one summary of the printed tables
 """
 
@@ -140,6 +141,7 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=12)
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--range", help="A:B runs cases A..B-1 only (of the same seeded sequence)")
+    ap.add_argument("--only", type=int, nargs="+", help="run these case numbers only (of the same seeded sequence)")
     ap.add_argument("--summarize", nargs="+", help="summarise tables printed by earlier runs instead")
     a = ap.parse_args()
     if a.summarize:
@@ -151,7 +153,7 @@ def main() -> int:
     rows = []
     print("| # | hidden | truth | verdict | named | rms nominal (nm) | rms final (nm) | floor (nm) | result | wall (s) | CPU (s) |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
-    for i in range(first, last):
+    for i in (a.only if a.only else range(first, last)):
         rng = np.random.default_rng([a.seed, i])
         nuis = {f: base * (1 + rng.uniform(-0.08, 0.08)) for f, base in (("k", 1e7), ("c", 200.0), ("mu", 0.3), ("d", 1e-7))}
         expected, effects, bench, what = draw(rng, nuis["mu"], KINDS[i % len(KINDS)])

@@ -223,6 +223,7 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
             general = []
         else:  # a refinement of the physics the exact members point at (or of one they lack)
             general = _refinements(general, fits, weights)
+        job.seeds = {n: [f] + ([polished[id(f)]] if id(f) in polished else []) for n, f in fits}
     for i, (name, f) in enumerate(_map_candidates(job, general)):
         tick(f"candidate {name}", 1 + len(exact) + i)
         fits.append((name, f))
@@ -400,6 +401,8 @@ class _CandidateJob:
     weights: list[float]
     has_rig: bool
     has_idm: bool
+    seeds: dict[str, list[Fit]] = field(default_factory=dict)
+    """The exact members' fits (and polish), by name: the starts of the forms they seed."""
 
     def __call__(self, name: str) -> tuple[str, Fit]:
         """Fit one candidate with the nominal parameters free alongside, from the best of its
@@ -408,7 +411,11 @@ class _CandidateJob:
         with single_threaded_blas():
             pr, w = self.problem, self.weights
             rig, idm = _rig_and_idm(pr)
-            if name in SLIDER_EFFECTS:
+            seeds = self.seeds.get(LIBRARY[name].SEEDED_BY, [])
+            if seeds:  # a form refining an exact member: from that member's fits (Effect.SEEDED_BY)
+                starts = [(search.cost(pr, s.params, EffectSet((e,)), w), s.params, e)
+                          for s in seeds for e in [LIBRARY[name].seeded(s.effects.effects[0])]]
+            elif name in SLIDER_EFFECTS:
                 # the rig's share of the cost does not depend on a slider effect: add it per k, c, d set
                 rig_cost = {_kcd(q): search.cost(pr, q, EffectSet(), w, rig) for q in (self.rig_params, self.refit)}
                 starts = [(c + rig_cost[_kcd(p)], p, e) for c, p, e in

@@ -59,6 +59,7 @@ GRID: dict[str, dict[str, tuple[float, ...]]] = {
                          "a_fall": (0.005, 0.02, 0.06), "tau_fall_s": (0.005, 0.05, 0.5)},
     "hysteresis_bouc_wen": {"alpha": (0.1, 0.25, 0.5), "beta": (0.002, 0.008, 0.03), "gamma": (-0.004, 0.0, 0.004)},
     "piezo_nonlinearity": {"bow": (-0.08, -0.04, -0.015, 0.0, 0.015, 0.04, 0.08)},
+    "piezo_polynomial": {"bow": (-0.08, -0.04, -0.015, 0.0, 0.015, 0.04, 0.08)},  # seeded instead when it can be
     "stribeck_exponential": {"static_excess": (0.05, 0.15, 0.3, 0.5, 0.8), "v_s_m_s": (1e-4, 3e-4, 1e-3, 3e-3, 1e-2)},
     "stribeck_gaussian": {"static_excess": (0.05, 0.15, 0.3, 0.5, 0.8), "v_s_m_s": (1e-4, 3e-4, 1e-3, 3e-3, 1e-2)},
     "friction_dahl": {"sigma0_n_per_m": (3e4, 1e5, 3e5, 1e6, 3e6, 1e7)},

@@ -36,8 +36,9 @@ STUCK, SLIDE_POS, SLIDE_NEG, FREE = 0, 1, -1, 2
 
 # fpar slots.
 (P_K, P_C, P_D, P_M, P_MC, P_TAU, P_AMP_ORDER, P_W, P_ZETA, P_SLEW, P_FK_POS, P_FK_NEG,
- P_FS_POS, P_FS_NEG, P_VS, P_DELTA, P_SIG0, P_SIG1, P_SIG2, P_DT, P_TOL, P_E0, P_ES) = range(23)
-N_FPAR = 23
+ P_FS_POS, P_FS_NEG, P_VS, P_DELTA, P_SIG0, P_SIG1, P_SIG2, P_DT, P_TOL, P_E0, P_ES, P_BOW, P_SKEW,
+ P_VREF) = range(26)
+N_FPAR = 26
 
 MAX_EVENTS_PER_TICK = 64
 C_STICK, C_BREAKAWAY, C_REVERSAL, C_CAPPED = 0, 1, 2, 3
@@ -168,14 +169,32 @@ def _decay(v, fpar):
 
 
 @_jit
+def _piezo(va, dva, fpar):
+    """Free extension of the piezo over d, and its rate, V and V/s: the amplifier output Va
+    bent by the single-valued nonlinearity 4 s (1 - s) (bow + skew (2 s - 1)) Vref, s = Va / Vref
+    (zero at 0 V and Vref: d stays the chord's slope), plus the smooth drive part (creep)."""
+    bow, skew = fpar[P_BOW], fpar[P_SKEW]
+    if bow == 0.0 and skew == 0.0:
+        return va, dva
+    vref = fpar[P_VREF]
+    s = va / vref
+    g = bow + skew * (2.0 * s - 1.0)
+    dev = 4.0 * s * (1.0 - s) * g
+    slope = 4.0 * ((1.0 - 2.0 * s) * g + 2.0 * skew * s * (1.0 - s))
+    return va + vref * dev, dva * (1.0 + slope)
+
+
+@_jit
 def _rhs(y, mode, t_abs, t_loc, vc, amp, fpar, tk, tc, ts, tx, ab, dy):
     _amp(amp, vc, t_loc, fpar, ab)
     va, dva = ab[0], ab[1]
     d = fpar[P_D]
     v1, r, v2 = y[V1], y[R], y[V2]
-    # extension l = d (Va + e), e the smooth drive part (creep) interpolated over the tick
-    le = va + fpar[P_E0] + fpar[P_ES] * t_loc
-    fp = fpar[P_K] * (r - d * le) + fpar[P_C] * (v2 - v1 - d * (dva + fpar[P_ES]))
+    # extension l = d (g(Va) + e), g the piezo's nonlinearity, e the smooth drive part (creep)
+    # interpolated over the tick
+    lv, dlv = _piezo(va, dva, fpar)
+    le = lv + fpar[P_E0] + fpar[P_ES] * t_loc
+    fp = fpar[P_K] * (r - d * le) + fpar[P_C] * (v2 - v1 - d * (dlv + fpar[P_ES]))
     dy[R] = v2 - v1
     dy[V2] = -fp / fpar[P_MC]
     if mode == STUCK:
@@ -234,8 +253,9 @@ def _fnet(y, t_abs, t_loc, vc, amp, fpar, tk, tc, ts, tx, ab):
     _amp(amp, vc, t_loc, fpar, ab)
     va, dva = ab[0], ab[1]
     d = fpar[P_D]
-    le = va + fpar[P_E0] + fpar[P_ES] * t_loc
-    fp = fpar[P_K] * (y[R] - d * le) + fpar[P_C] * (y[V2] - d * (dva + fpar[P_ES]))
+    lv, dlv = _piezo(va, dva, fpar)
+    le = lv + fpar[P_E0] + fpar[P_ES] * t_loc
+    fp = fpar[P_K] * (y[R] - d * le) + fpar[P_C] * (y[V2] - d * (dlv + fpar[P_ES]))
     fa, mod = _terms(y, t_abs, va, dva, tk, tc, ts, tx)
     return fp + fa, mod
 

@@ -97,6 +97,15 @@ class Effect:
     (:mod:`idmbench.model.general_plant`)."""
     CONFLICTS: ClassVar[tuple[str, ...]] = ()
     """Members that cannot act together with this one (both set the same part of the model)."""
+    SEEDED_BY: ClassVar[str] = ""
+    """An exact member this (general) form refines, whose fit is the form's start in a
+    diagnosis (:meth:`seeded`) instead of a grid: the two agree where the exact one holds."""
+
+    @classmethod
+    def seeded(cls, sibling: "Effect") -> "Effect":
+        """This form started from a fitted ``SEEDED_BY`` member: the parameters they share."""
+        own = set(cls.param_names())
+        return cls(**{k: min(max(v, cls.BOUNDS[k][0]), cls.BOUNDS[k][1]) for k, v in sibling.params.items() if k in own})
 
     def apply_general(self, params: PlantParams, spec: dict) -> None:
         """Add to the general plant's spec: ``friction`` (FrictionLaw keywords), ``terms``
@@ -628,6 +637,37 @@ class AmpSlewContinuous(Effect):
         spec["amplifier"] = {**spec.get("amplifier", {}), "order": 1, "slew_v_per_s": self.slew_v_per_s}
 
 
+@dataclass(frozen=True)
+class PiezoPolynomial(Effect):
+    """Single-valued curved piezo response on the amplifier OUTPUT Va (where the piezo is):
+    extension d (Va + 4 s (1 - s) (bow + skew (2 s - 1)) 100 V), s = Va / 100 V, i.e. the
+    chord from 0 to 100 V bent by ``bow`` of the stroke at 50 V and ``skew`` (a cubic part,
+    antisymmetric about 50 V). Every cubic through 0 V is this form (its gain is d's). Unlike
+    ``piezo_nonlinearity`` (the bow on the commanded voltage, before the amplifier), it holds
+    through the amplifier's transient after a large step, where a stick-slip edge is."""
+
+    name: ClassVar[str] = "piezo_polynomial"
+    what: ClassVar[str] = "piezo nonlinearity on the amplifier output (a cubic: bow and skew)"
+    BOUNDS: ClassVar = {"bow": (-0.15, 0.15), "skew": (-0.09, 0.09)}  # |bow| + |skew| < 0.25: monotonic
+    SCALE: ClassVar = {"bow": 0.04, "skew": 0.02}
+    GENERAL: ClassVar[bool] = True
+    CONFLICTS: ClassVar[tuple[str, ...]] = ("piezo_nonlinearity",)
+    SEEDED_BY: ClassVar[str] = "piezo_nonlinearity"  # the same static bow, held per tick on the command
+    bow: float = 0.0
+    skew: float = 0.0
+
+    def apply_general(self, params, spec):
+        spec["piezo"] = {"bow": self.bow, "skew": self.skew, "v_ref": V_MAX}
+
+    @staticmethod
+    def from_quadratic(a2: float, v_ref: float = V_MAX) -> "PiezoPolynomial":
+        """The form of an extension proportional to Va + a2 Va^2 / v_ref (any gain, any v_ref):
+        over 0..100 V its chord deviation is 4 s (1 - s) bow with bow = -a2 (100 V / v_ref) /
+        (4 (1 + a2 100 V / v_ref)) (a quadratic has no skew)."""
+        q = a2 * V_MAX / v_ref
+        return PiezoPolynomial(bow=-q / (4.0 * (1.0 + q)))
+
+
 FORMS: dict[str, str] = {
     "hysteresis": "hysteresis", "hysteresis_bouc_wen": "hysteresis",
     "creep": "creep", "creep_exponential": "creep", "creep_asymmetric": "creep",
@@ -636,6 +676,7 @@ FORMS: dict[str, str] = {
     "cable_saturating": "cable_spring",
     "amp_second_order": "amp_bandwidth",
     "amp_slew_continuous": "amp_slew_rate",
+    "piezo_polynomial": "piezo_nonlinearity",
 }
 """The physics each library member is a form of (members not listed are their own)."""
 
@@ -655,7 +696,7 @@ LIBRARY: dict[str, type[Effect]] = {
     for cls in (Tilt, AsymmetricFriction, Stribeck, ViscousFriction, CableSpring, AmpBandwidth, AmpSlewRate,
                 Hysteresis, BoucWenHysteresis, Creep, CreepExponential, CreepAsymmetric, PiezoNonlinearity,
                 StribeckExponential, StribeckGaussian, FrictionDahl, FrictionLuGre, CableSaturating, AmpSecondOrder,
-                AmpSlewContinuous)
+                AmpSlewContinuous, PiezoPolynomial)
 }
 """Every effect of the diagnosis library by its name (the names the diagnosis reports)."""
 
@@ -774,7 +815,7 @@ class EffectSet:
         params, forces = self.plant(params)
         if not self.needs_general_plant:
             return Plant(params, setup, forces=SliderForces(**forces), fs_hz=fs_hz, substeps=substeps)
-        from idmbench.model.general_plant import AmplifierLaw, FrictionLaw, GeneralPlant
+        from idmbench.model.general_plant import AmplifierLaw, FrictionLaw, GeneralPlant, PiezoLaw
 
         spec: dict = {}
         for e in sorted(self.effects, key=lambda e: e.ORDER):
@@ -786,6 +827,7 @@ class EffectSet:
         return GeneralPlant(params, setup, friction=FrictionLaw(**spec.get("friction", {})),
                             terms=spec.get("terms", ()), forces=SliderForces(**forces),
                             amplifier=None if amp is None else AmplifierLaw(**amp),
+                            piezo=PiezoLaw(**spec["piezo"]) if "piezo" in spec else None,
                             fs_hz=fs_hz, substeps=general_substeps)
 
     def drive_operator(self) -> DriveOperator | None:

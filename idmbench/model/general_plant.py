@@ -22,6 +22,9 @@ normal force N = (M + m) g. On the slider besides Fp: the friction law, ``Slider
   with g = mu_k N (no Stribeck decay) and sigma1 as given. The first three have true sticking;
   LuGre and Dahl have no stuck mode (pre-sliding is the bristle deflection z). ``sigma2`` is a
   viscous term in every kind.
+* Piezo (:class:`PiezoLaw`): the free extension is d g(Va), g the amplifier output bent by a
+  single-valued cubic through 0 V and ``v_ref`` (a bow and a skew of the chord), evaluated on
+  the amplifier output itself (with its rate, g'(Va) Va', in the piezo damper).
 * Amplifier (:class:`AmplifierLaw`): first order with corner params.amp_cutoff_hz, optionally
   with its output rate limited to +-slew_v_per_s (continuous: dVa/dt = clip((Vc - Va) / tau));
   or second order (f_hz, zeta). Solved in closed form within each tick (Vc is held).
@@ -46,7 +49,7 @@ from idmbench.model.constants import FS_HZ
 from idmbench.model.params import SETUPS, PlantParams
 from idmbench.model.plant import SliderForces
 
-__all__ = ["FrictionLaw", "ForceTerm", "AmplifierLaw", "GeneralPlant", "simulate_general",
+__all__ = ["FrictionLaw", "ForceTerm", "AmplifierLaw", "PiezoLaw", "GeneralPlant", "simulate_general",
            "terms_from_forces", "FRICTION_KINDS", "TERM_KINDS"]
 
 FRICTION_KINDS = ("coulomb", "stribeck_exp", "stribeck_gauss", "dahl", "lugre")
@@ -157,6 +160,28 @@ class AmplifierLaw:
             raise ValueError("amplifier: a slew limit is modelled on the first-order amplifier only")
 
 
+@dataclass(frozen=True)
+class PiezoLaw:
+    """Single-valued piezo nonlinearity on the amplifier output Va: the free extension is
+    d (Va + 4 s (1 - s) (bow + skew (2 s - 1)) v_ref), s = Va / v_ref (V). Zero at 0 V and at
+    v_ref, so d stays the slope of the chord; ``bow`` is the deviation at v_ref / 2 as a
+    fraction of the stroke d v_ref, ``skew`` its antisymmetric (cubic) part. Every cubic
+    through 0 V is this form times a gain, which d absorbs (a constant offset is the laser zero)."""
+
+    bow: float = 0.0
+    skew: float = 0.0
+    v_ref: float = 100.0
+
+    def __post_init__(self) -> None:
+        _number("piezo.bow", self.bow)
+        _number("piezo.skew", self.skew)
+        _number("piezo.v_ref", self.v_ref, positive=True)
+        # then the slope g'(Va) = 1 + 4 u bow + 2 skew - 6 skew u^2 (u = 1 - 2 s) stays > 0 on 0..v_ref
+        if abs(self.bow) + abs(self.skew) >= 0.25:
+            raise ValueError(f"piezo: |bow| + |skew| must stay below 0.25 (a monotonic extension), "
+                             f"got {self.bow:g}, {self.skew:g}")
+
+
 def terms_from_forces(forces: SliderForces) -> list[ForceTerm]:
     """The force terms of a SliderForces (constant, viscous, linear cable spring)."""
     out = []
@@ -175,13 +200,13 @@ class GeneralPlant:
     Parameters: ``params``, ``setup`` ("idm" | "piezo"), ``friction`` (None: Coulomb),
     ``terms`` (extra forces), ``forces`` (the friction split per direction and the forces of
     a SliderForces), ``amplifier`` (None: first order at params.amp_cutoff_hz), ``fs_hz``
-    (tick rate), ``substeps`` (RK4 steps per tick, >= 1).
+    (tick rate), ``substeps`` (RK4 steps per tick, >= 1), ``piezo`` (None: linear, l = d Va).
     """
 
     def __init__(self, params: PlantParams, setup: str = "idm", *, friction: FrictionLaw | None = None,
                  terms: Sequence[ForceTerm] = (), forces: SliderForces | None = None,
                  amplifier: AmplifierLaw | None = None, fs_hz: float = float(FS_HZ),
-                 substeps: int = 16) -> None:
+                 substeps: int = 16, piezo: PiezoLaw | None = None) -> None:
         from idmbench.model import _general_kernel as _g
 
         if not isinstance(params, PlantParams):
@@ -197,6 +222,9 @@ class GeneralPlant:
         amplifier = AmplifierLaw(f_hz=params.amp_cutoff_hz) if amplifier is None else amplifier
         if not isinstance(amplifier, AmplifierLaw):
             raise ValueError(f"amplifier must be an AmplifierLaw or None, got {type(amplifier).__name__}")
+        piezo = PiezoLaw() if piezo is None else piezo
+        if not isinstance(piezo, PiezoLaw):
+            raise ValueError(f"piezo must be a PiezoLaw or None, got {type(piezo).__name__}")
         terms = tuple(terms)
         for t in terms:
             if not isinstance(t, ForceTerm):
@@ -207,6 +235,7 @@ class GeneralPlant:
             raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
         _number("fs_hz", fs_hz, positive=True)
         self.params, self.setup, self.friction, self.amplifier = params, setup, friction, amplifier
+        self.piezo = piezo
         self.terms = terms + tuple(terms_from_forces(forces))
         self.forces = forces
         self.fs_hz = float(fs_hz)
@@ -237,6 +266,7 @@ class GeneralPlant:
         f[_g.P_SIG2] = friction.sigma2_n_s_per_m
         f[_g.P_DT] = 1.0 / self.fs_hz
         f[_g.P_TOL] = 1e-13
+        f[_g.P_BOW], f[_g.P_SKEW], f[_g.P_VREF] = piezo.bow, piezo.skew, piezo.v_ref
         if friction.kind == "dahl":
             f[_g.P_FS_POS], f[_g.P_FS_NEG] = f[_g.P_FK_POS], f[_g.P_FK_NEG]
         self._fpar = f
