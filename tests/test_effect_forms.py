@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from idmbench.model.constants import DT_S
-from idmbench.model.effects import (LIBRARY, BoucWenHysteresis, CreepAsymmetric, CreepExponential,
+from idmbench.model.effects import (LIBRARY, BoucWenHysteresis, CreepAsymmetric, CreepExponential, EffectSet,
                                     effects_from_dict, physics_of)
+from idmbench.model.params import PlantParams
 
 V = np.concatenate([np.linspace(0, 100, 500), np.linspace(100, 20, 400), np.linspace(20, 80, 300),
                     np.zeros(10), np.full(10, 100.0), np.linspace(100, 0, 77)])
@@ -62,3 +63,69 @@ def test_forms_are_library_members_of_one_physics_and_profiles_take_them():
         assert name in LIBRARY and physics_of(name) == family
     es = effects_from_dict({"hysteresis_bouc_wen": {"alpha": 0.3, "beta": 0.01}, "creep_asymmetric": {"a_fall": 0.07}})
     assert [e.name for e in es] == ["hysteresis_bouc_wen", "creep_asymmetric"]
+
+
+def test_piezo_polynomial_is_anchored_and_holds_every_cubic_through_zero():
+    from idmbench.model import _general_kernel as g
+    from idmbench.model.effects import PiezoPolynomial
+    from idmbench.model.general_plant import PiezoLaw
+
+    def ext(bow, skew, va, dva=1.0):
+        f = np.zeros(g.N_FPAR)
+        f[g.P_BOW], f[g.P_SKEW], f[g.P_VREF] = bow, skew, 100.0
+        return g._piezo(va, dva, f)
+
+    for va in (0.0, 100.0):  # the chord's ends: d keeps its meaning
+        assert ext(0.05, -0.03, va)[0] == pytest.approx(va, abs=1e-12)
+    assert ext(0.05, 0.0, 50.0)[0] == pytest.approx(50.0 + 0.05 * 100.0)  # bow: of the stroke at 50 V
+    # the rate is the slope of the extension (the piezo damper sees it)
+    for va in (3.0, 37.0, 81.0):
+        num = (ext(0.04, 0.02, va + 1e-5)[0] - ext(0.04, 0.02, va - 1e-5)[0]) / 2e-5
+        assert ext(0.04, 0.02, va, 7.0)[1] == pytest.approx(7.0 * num, rel=1e-7)
+    # a quadratic defined over another range (Va + a2 Va^2 / 60 V), any gain: the same curve up to d
+    a2, vref = 0.12, 60.0
+    e = PiezoPolynomial.from_quadratic(a2, vref)
+    va = np.linspace(0.0, 100.0, 11)
+    want = (va + a2 * va ** 2 / vref) / (1 + a2 * 100.0 / vref)
+    assert np.allclose([ext(e.bow, e.skew, x)[0] for x in va], want, atol=1e-12)
+    # any cubic through 0 V: c1 Va + c2 Va^2 + c3 Va^3, normalised by its 100 V value, has one bow and skew
+    c = (1.0, -2e-3, 1.5e-5)
+    poly = c[0] * va + c[1] * va ** 2 + c[2] * va ** 3
+    poly = poly / poly[-1] * 100.0
+    s = va / 100.0
+    dev = (poly[1:-1] - va[1:-1]) / 100.0 / (4 * s[1:-1] * (1 - s[1:-1]))  # = bow + skew (2 s - 1) exactly
+    skew, bow = np.polyfit(2 * s[1:-1] - 1, dev, 1)
+    assert np.allclose(dev, bow + skew * (2 * s[1:-1] - 1), atol=1e-12)
+    assert np.allclose([ext(bow, skew, x)[0] for x in va], poly, atol=1e-9)
+    with pytest.raises(ValueError, match="monotonic"):
+        PiezoLaw(bow=0.2, skew=0.06)
+    assert physics_of("piezo_polynomial") == "piezo_nonlinearity" and LIBRARY["piezo_polynomial"].GENERAL
+
+
+def test_the_bow_on_the_command_misses_the_amplifier_transient_of_a_one_tick_step():
+    """Why ``piezo_nonlinearity`` (the bow on the commanded voltage, held per tick) left 28-55
+    noise floors on the foreign quadratic piezo: where the command steps by tens of volts in a
+    tick (a rig step, the fall of a 1 kHz sawtooth), the bow of the amplifier output's transient
+    is not the transient of the bowed command. On slow drives the two agree."""
+    import foreign_sim as fs
+    from idmbench.model.effects import PiezoNonlinearity, PiezoPolynomial
+
+    a2 = 0.16
+    bench = fs.ForeignBench(effects={"poly_nonlinearity": {"a2": a2}})
+    out, cmd = PiezoPolynomial.from_quadratic(a2), PiezoNonlinearity(bow=PiezoPolynomial.from_quadratic(a2).bow)
+    gaps = {}
+    for run, (setup, wave, f, duty, cycles) in {"slow": ("piezo", "triangle", 20, 0.5, 1),
+                                                "1kHz": ("idm", "sawtooth", 1000, 0.95, 12)}.items():
+        codes = fs.drive_codes(wave, 100, f, duty, cycles)
+        xf = fs.simulate(bench, setup, codes)["x"]
+        v = codes * 100.0 / 255.0
+        gap = {}
+        for e in (out, cmd):
+            es = EffectSet((e,))
+            op = es.drive_operator()
+            x = es.make_plant(PlantParams(), setup, fs_hz=20000).run(op(v) if op else v)
+            gap[e.name] = float(np.max(np.abs(x - xf)))
+        gaps[run] = gap
+    assert gaps["1kHz"]["piezo_polynomial"] < 0.05e-9 and gaps["slow"]["piezo_polynomial"] < 0.05e-9
+    assert gaps["slow"]["piezo_nonlinearity"] < 0.05e-9  # slow: the same static bow
+    assert gaps["1kHz"]["piezo_nonlinearity"] > 50e-9  # a one-tick 100 V fall: tens of nm per step

@@ -9,7 +9,8 @@ import pytest
 import foreign_sim as fs
 from idmbench.model.effects import (AmpSecondOrder, AmpSlewContinuous, CableSaturating, EffectSet, FrictionDahl,
                                     StribeckGaussian, Tilt)
-from idmbench.model.general_plant import (AmplifierLaw, ForceTerm, FrictionLaw, GeneralPlant, simulate_general)
+from idmbench.model.general_plant import (AmplifierLaw, ForceTerm, FrictionLaw, GeneralPlant, PiezoLaw,
+                                          simulate_general)
 from idmbench.model.params import PlantParams
 from idmbench.model.plant import Plant, SliderForces, simulate
 
@@ -47,7 +48,9 @@ def test_coulomb_agrees_with_the_exact_engine():
     ("cable", {"hyst_N": 0.02}, {"terms": [ForceTerm("tanh_x", -0.1, 30e-6), ForceTerm("dahl", 0.02, 2e4)]}),
     ("amp_2nd_order", {}, {"amplifier": AmplifierLaw(2, 3000.0, 0.7)}),
     ("slew", {}, {"amplifier": AmplifierLaw(slew_v_per_s=5e5)}),
-], ids=["stribeck_gauss", "cable_tanh_dahl", "amp_2nd_order", "slew"])
+    # the foreign d (Va + a2 Va^2 / 100 V) / (1 + a2) is the chord bent by -a2 / (4 (1 + a2)) at 50 V
+    ("poly_nonlinearity", {"a2": 0.19}, {"piezo": PiezoLaw(bow=-0.19 / (4 * 1.19))}),
+], ids=["stribeck_gauss", "cable_tanh_dahl", "amp_2nd_order", "slew", "piezo_quadratic"])
 def test_forms_agree_with_the_independent_foreign_simulator(effect, over, kw):
     bench = fs.ForeignBench(effects={effect: over})
     shows = 0.0

@@ -348,9 +348,9 @@ class GeneralPlant:
 def simulate_general(params: PlantParams, drive_v: np.ndarray, *, setup: str = "idm",
                      friction: FrictionLaw | None = None, terms: Sequence[ForceTerm] = (),
                      fs_hz: int = FS_HZ, substeps: int = 16, forces: SliderForces | None = None,
-                     amplifier: AmplifierLaw | None = None) -> np.ndarray:
+                     amplifier: AmplifierLaw | None = None, piezo: PiezoLaw | None = None) -> np.ndarray:
     """Fresh general plant at rest, run(drive_v): measured position per tick (m), the value at
     the START of tick i (the convention of Plant.run). ``drive_v``: commanded piezo voltage per
     tick, V."""
     return GeneralPlant(params, setup, friction=friction, terms=terms, forces=forces, amplifier=amplifier,
-                        fs_hz=fs_hz, substeps=substeps).run(drive_v)
+                        fs_hz=fs_hz, substeps=substeps, piezo=piezo).run(drive_v)
