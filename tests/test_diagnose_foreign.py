@@ -25,8 +25,9 @@ def run(effects):
                         else e["params"]["angle_deg"]) == pytest.approx(0.5, rel=0.3)),
         pytest.param("log_creep", {"gamma": 0.02}, {"creep"},
                      lambda e, mu: e["params"]["rate"] == pytest.approx(0.02, rel=0.3), marks=pytest.mark.long),
-        # l = d (V + a2 V^2 / 100 V) is our bow b with a2 = -4 b / (1 + 4 b)
-        pytest.param("poly_nonlinearity", {"a2": 0.19}, {"piezo_nonlinearity"},
+        # l = d (V + a2 V^2 / 100 V) is our bow b with a2 = -4 b / (1 + 4 b); on the amplifier output
+        # (piezo_polynomial) it is explained to the noise (the bow on the command leaves 28-55 floors)
+        pytest.param("poly_nonlinearity", {"a2": 0.19}, {"piezo_polynomial"},
                      lambda e, mu: -4 * e["params"]["bow"] / (1 + 4 * e["params"]["bow"]) == pytest.approx(0.19, rel=0.3),
                      marks=pytest.mark.long),
         # a general-plant form (54 s): benchmarks/diagnose_forms.py covers it
@@ -42,6 +43,8 @@ def test_foreign_effect_named_and_sized(effect, params, named, check):
     assert top["name"] in named
     assert check(top, j["final_fit"]["mu"])
     assert j["rms_final_m"] <= 0.5 * j["rms_nominal_m"]
+    if effect == "poly_nonlinearity":  # a form we have: down to the noise (issue 12, item 2)
+        assert j["rms_final_m"] <= 3 * j["noise_floor_m"]
 
 
 def test_foreign_clean_bench_is_no_discrepancy():

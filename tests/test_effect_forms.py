@@ -100,6 +100,9 @@ def test_piezo_polynomial_is_anchored_and_holds_every_cubic_through_zero():
     with pytest.raises(ValueError, match="monotonic"):
         PiezoLaw(bow=0.2, skew=0.06)
     assert physics_of("piezo_polynomial") == "piezo_nonlinearity" and LIBRARY["piezo_polynomial"].GENERAL
+    # a diagnosis starts it from the exact member's fit: the same bow (within its bounds), no skew
+    assert PiezoPolynomial.seeded(LIBRARY["piezo_nonlinearity"](bow=-0.034)) == PiezoPolynomial(bow=-0.034)
+    assert PiezoPolynomial.seeded(LIBRARY["piezo_nonlinearity"](bow=0.19)).bow == PiezoPolynomial.BOUNDS["bow"][1]
 
 
 def test_the_bow_on_the_command_misses_the_amplifier_transient_of_a_one_tick_step():
