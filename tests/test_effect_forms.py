@@ -88,6 +88,7 @@ def test_piezo_polynomial_is_anchored_and_holds_every_cubic_through_zero():
     va = np.linspace(0.0, 100.0, 11)
     want = (va + a2 * va ** 2 / vref) / (1 + a2 * 100.0 / vref)
     assert np.allclose([ext(e.bow, e.skew, x)[0] for x in va], want, atol=1e-12)
+    assert "a2 = 0.2, a3 = 0," in e.other_forms()  # reported back over 100 V: 0.12 x 100 / 60
     # any cubic through 0 V: c1 Va + c2 Va^2 + c3 Va^3, normalised by its 100 V value, has one bow and skew
     c = (1.0, -2e-3, 1.5e-5)
     poly = c[0] * va + c[1] * va ** 2 + c[2] * va ** 3
@@ -97,6 +98,7 @@ def test_piezo_polynomial_is_anchored_and_holds_every_cubic_through_zero():
     skew, bow = np.polyfit(2 * s[1:-1] - 1, dev, 1)
     assert np.allclose(dev, bow + skew * (2 * s[1:-1] - 1), atol=1e-12)
     assert np.allclose([ext(bow, skew, x)[0] for x in va], poly, atol=1e-9)
+    assert "a2 = -0.2, a3 = 0.15," in PiezoPolynomial(bow=bow, skew=skew).other_forms()  # c2 100 V, c3 (100 V)^2
     with pytest.raises(ValueError, match="monotonic"):
         PiezoLaw(bow=0.2, skew=0.06)
     assert physics_of("piezo_polynomial") == "piezo_nonlinearity" and LIBRARY["piezo_polynomial"].GENERAL

@@ -499,6 +499,8 @@ def _drive_effect_start(problem: Problem, params: PlantParams, name: str, weight
 
 def _evidence(c: Candidate, nominal: Fit, floor: float) -> str:
     params = ", ".join(f"{k} = {v:.4g}" for k, v in c.fit.effects.as_dict()[c.name].items())
+    forms = next(e for e in c.fit.effects.effects if e.name == c.name).other_forms()
+    params += f"; {forms}" if forms else ""
     worst = sorted(range(len(nominal.resid)), key=lambda j: -nominal.rms_of(j))[:3]
     gains = ", ".join(f"{nominal.rms_of(j) * 1e9:.3g} -> {c.fit.rms_of(j) * 1e9:.3g} nm" for j in worst)
     return (f"{LIBRARY[c.name].what} ({params}) cuts the rms {nominal.rms * 1e9:.3g} -> {c.fit.rms * 1e9:.3g} nm "

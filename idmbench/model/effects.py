@@ -101,6 +101,10 @@ class Effect:
     """An exact member this (general) form refines, whose fit is the form's start in a
     diagnosis (:meth:`seeded`) instead of a grid: the two agree where the exact one holds."""
 
+    def other_forms(self) -> str:
+        """The same effect in other parametrisations a user may know ("" when none)."""
+        return ""
+
     @classmethod
     def seeded(cls, sibling: "Effect") -> "Effect":
         """This form started from a fitted ``SEEDED_BY`` member: the parameters they share."""
@@ -658,6 +662,12 @@ class PiezoPolynomial(Effect):
 
     def apply_general(self, params, spec):
         spec["piezo"] = {"bow": self.bow, "skew": self.skew, "v_ref": V_MAX}
+
+    def other_forms(self) -> str:
+        a, b = self.bow - self.skew, 2.0 * self.skew  # dev = 4 s (1 - s) (a + b s)
+        g1 = 1.0 + 4.0 * a
+        return (f"l = d' (Va + a2 Va^2 / 100 V + a3 Va^3 / (100 V)^2) with a2 = {4.0 * (b - a) / g1:.4g}, "
+                f"a3 = {-4.0 * b / g1 + 0.0:.4g}, d' = {g1:.4g} d")
 
     @staticmethod
     def from_quadratic(a2: float, v_ref: float = V_MAX) -> "PiezoPolynomial":
