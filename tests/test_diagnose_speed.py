@@ -124,3 +124,54 @@ def test_smooth_creep_is_the_general_plant_with_the_continuous_extension(problem
         held = _fresh_simulation(pr, j, params, effects)
         assert not np.array_equal(ref, held)  # the two creep paths really differ
 
+
+
+def test_fit_without_stderr_is_the_same_fit(problem):
+    effect = (LIBRARY["tilt"](angle_deg=0.2),)
+    weights = [1.0] * len(problem.preps)
+    full = fit(Problem(problem.preps), P0, effect, ["k", "mu"], weights=weights, max_nfev=6)
+    bare = fit(Problem(problem.preps), P0, effect, ["k", "mu"], weights=weights, max_nfev=6, stderr=False)
+    assert full.stderr and bare.stderr == {}
+    assert bare.params == full.params and bare.effects == full.effects and bare.nfev == full.nfev
+    assert all(a.tobytes() == b.tobytes() for a, b in zip(full.resid, bare.resid))
+
+
+def test_drive_effect_rig_starts_stop_when_two_reach_the_same_minimum(problem, monkeypatch):
+    """The rig fits of a drive effect's grid stop once a second start ends at the best cost:
+    fewer fits, the same minimum as fitting every start."""
+    from idmbench.diagnose import engine, search
+
+    pr = Problem(problem.preps)
+    pr.smooth_creep = False
+    rig = [j for j, p in enumerate(pr.preps) if p.setup == "piezo"]
+    weights = [1.0 / float(np.sqrt(np.mean(r * r))) / np.sqrt(len(r))
+               for r in (pr.residual(j, P0, EffectSet()) for j in range(len(pr.preps)))]
+    calls = []
+    real_fit = engine.fit
+
+    def counted(*a, **k):
+        calls.append(a[2])
+        return real_fit(*a, **k)
+
+    monkeypatch.setattr(engine, "fit", counted)
+    cost, _, effect = engine._drive_effect_start(pr, P0, "creep", weights, rig, [])
+    n_adaptive = len(calls)
+    calls.clear()
+    monkeypatch.setattr(search, "RIG_AGREE", -1.0)  # never agree: every start fitted
+    cost_all, _, _ = engine._drive_effect_start(pr, P0, "creep", weights, rig, [])
+    assert len(calls) == len(search.grid_effects("creep")) > n_adaptive
+    assert cost == pytest.approx(cost_all, rel=2 * search.RIG_AGREE)
+    assert effect.params["rate"] > 0
+
+
+def test_candidates_come_back_in_the_order_asked_whatever_the_dispatch(monkeypatch):
+    from idmbench.diagnose import engine
+
+    monkeypatch.setenv("IDMBENCH_WORKERS", "2")
+    names = ["tilt", "creep", "creep_exponential", "hysteresis_bouc_wen", "stribeck"]
+    assert sorted(names, key=engine._expected_cost)[:2] == ["creep_exponential", "hysteresis_bouc_wen"]
+    assert [n for n, _ in engine._map_candidates(_echo, names)] == names
+
+
+def _echo(name: str) -> tuple[str, int]:
+    return name, len(name)

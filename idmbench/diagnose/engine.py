@@ -469,9 +469,18 @@ def _map_candidates(job: Callable[[str], tuple[str, Fit]], names: list[str]):
     _JOB = job
     try:
         with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("fork")) as pool:
-            yield from pool.map(_run_inherited, names)
+            # the longest first (the most effect parameters: the largest grids), so that no worker
+            # is left alone with a long fit at the end; yielded in the order asked
+            futures = {name: pool.submit(_run_inherited, name) for name in sorted(names, key=_expected_cost)}
+            for name in names:
+                yield futures[name].result()
     finally:
         _JOB = None
+
+
+def _expected_cost(name: str) -> int:
+    """Sort key, longest fits first: the candidate's number of effect parameters (descending)."""
+    return -len(LIBRARY[name]().params) if name in LIBRARY else 0
 
 
 def _drive_effect_start(problem: Problem, params: PlantParams, name: str, weights, rig: list[int],
@@ -481,14 +490,16 @@ def _drive_effect_start(problem: Problem, params: PlantParams, name: str, weight
     profile mu on the IDM recordings for the winner. Returns (cost on all, params, effect)."""
     best = None
     grid = search.grid_effects(name)
-    if len(grid) > search.RIG_FITS:  # large grids (several parameters): prescreen at the rig's k, c, d
-        grid.sort(key=lambda e: search.cost(problem, params, EffectSet((e,)), weights, rig))
-        grid = grid[:search.RIG_FITS]
-    for effect in grid:
-        f = fit(problem, params, (effect,), ["k", "c", "d"], recs=rig, weights=weights, max_nfev=30)
+    # prescreened at the rig's k, c, d (one simulation each), fitted best first
+    grid.sort(key=lambda e: search.cost(problem, params, EffectSet((e,)), weights, rig))
+    for effect in grid[:search.RIG_FITS]:
+        f = fit(problem, params, (effect,), ["k", "c", "d"], recs=rig, weights=weights, max_nfev=30, stderr=False)
         c = sum(float(np.sum((weights[j] * r) ** 2)) for j, r in zip(rig, f.resid))
+        again = best is not None and abs(c - best[0]) <= search.RIG_AGREE * min(c, best[0])
         if best is None or c < best[0]:
             best = (c, f)
+        if again:  # a second start ended at the best minimum: the others would too
+            break
     rig_cost, f = best
     p0, effect = f.params, f.effects.effects[0]
     if not idm:

@@ -323,10 +323,11 @@ def _apply(frees: list[Free], u: np.ndarray, params: PlantParams, effects: tuple
 
 def fit(problem: Problem, params: PlantParams, effects: tuple[Effect, ...], nominal_free: list[str],
         recs: list[int] | None = None, weights: list[float] | None = None, max_nfev: int | None = None,
-        effects_free: bool = True) -> Fit:
+        effects_free: bool = True, stderr: bool = True) -> Fit:
     """Least-squares fit of ``nominal_free`` and every parameter of ``effects`` on recordings ``recs``.
 
-    ``effects`` hold the starting values. ``weights`` (one per recording of the problem) scale
+    ``effects`` hold the starting values. ``stderr=False``: no standard errors (a global stage's
+    fits, only ever compared by cost: the HAC covariance is ~20 ms a fit). ``weights`` (one per recording of the problem) scale
     each recording's residual in the cost, so that a recording the model misses by microns does
     not drown the ones it misses by nanometres. Recordings not in ``recs`` are not simulated
     and are left out of the returned Fit (the caller combines).
@@ -366,6 +367,8 @@ def fit(problem: Problem, params: PlantParams, effects: tuple[Effect, ...], nomi
                         workers=columns)
     p, es = _apply(frees, res.x, params, effects)
     resid = [problem.residual(j, p, es) for j in recs]
+    if not stderr:
+        return Fit(p, es, [f.name for f in frees], resid, {}, nfev[0] + 1, bool(res.success))
     # stderr of the unweighted model: d(resid)/d(value) = jac_w / w_row / (d value / d u)
     wrow = np.concatenate([np.full(len(r), w[j]) for j, r in zip(recs, resid)])
     jac = res.jac / wrow[:, None] / np.array([f.dvalue_du(float(ui)) for f, ui in zip(frees, res.x)])[None, :]
@@ -373,10 +376,10 @@ def fit(problem: Problem, params: PlantParams, effects: tuple[Effect, ...], nomi
     for r in resid:
         segs.append((a, a + len(r)))
         a += len(r)
-    stderr = {}
+    errors = {}
     try:
         _, hac = covariance(jac, np.concatenate(resid), segs, HAC_LAG)
-        stderr = {f.name: float(math.sqrt(max(hac[i, i], 0.0))) for i, f in enumerate(frees)}
+        errors = {f.name: float(math.sqrt(max(hac[i, i], 0.0))) for i, f in enumerate(frees)}
     except (np.linalg.LinAlgError, ValueError):
         pass
-    return Fit(p, es, [f.name for f in frees], resid, stderr, nfev[0] + 1, bool(res.success))
+    return Fit(p, es, [f.name for f in frees], resid, errors, nfev[0] + 1, bool(res.success))

@@ -37,8 +37,13 @@ PROFILE_NFEV = 8
 KEEP_STARTS = 1
 """Local fits per candidate (from the best starts): the grids are fine enough that one does."""
 RIG_FITS = 8
-"""A drive effect's grid is scored on the rig at the rig's k, c, d; the best this many are
-then fitted with k, c, d on the rig (all of them when the grid is this small)."""
+"""A drive effect's grid is scored on the rig at the rig's k, c, d; at most the best this many
+are then fitted with k, c, d on the rig, best first ..."""
+RIG_AGREE = 1e-3
+"""... until a fit ends at the best cost so far (to this relative difference) from another
+start: the rig's landscape is smooth there, and the remaining starts would end at the same
+minimum (measured on the project's cases: of 8 starts, all but the one or two stuck in a
+shallower minimum did; docs/speed.md)."""
 
 # Starting grids of each candidate: parameter -> values, crossed (a tuple of parameters -> tuples
 # of their values, gridded together). A cable's anchor anywhere
@@ -134,7 +139,7 @@ def slider_starts(problem: Problem, name: str, rig_params: PlantParams, refit: P
         for value in values:
             effect = base.with_params(**_values((key,), (value,)))
             f = fit(problem, rig_params.with_(mu=refit.mu), (effect,), ["mu"], recs=idm, weights=weights,
-                    max_nfev=PROFILE_NFEV, effects_free=False)
+                    max_nfev=PROFILE_NFEV, effects_free=False, stderr=False)
             s = (sum(float(np.sum((weights[j] * r) ** 2)) for j, r in zip(idm, f.resid)), f.params, effect)
             out.append(s)
             if best is None or s[0] < best[0]:
