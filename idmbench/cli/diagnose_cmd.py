@@ -64,12 +64,9 @@ def _diagnose_planar(paths, model_file, report_dir, as_json):
         d = diagnose_planar(recs, params, progress=lambda what, i, n: prog.update(task, description=what, completed=i, total=n))
     j = d.as_json()
     if report_dir:
-        import json
+        from idmbench.diagnose.planar_report import write_planar_report
 
-        out = Path(report_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "diagnosis.json").write_text(json.dumps(j, indent=2, default=float), encoding="utf-8")
-        j["report"] = str(out / "diagnosis.json")
+        j["report"] = str(write_planar_report(d, report_dir))
     if as_json:
         output.print_json(j)
         return

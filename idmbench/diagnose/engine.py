@@ -14,11 +14,13 @@ from __future__ import annotations
 import math
 import multiprocessing as mp
 import os
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
+
 from idmbench.diagnose import locate, search
 from idmbench.diagnose.fitting import Fit, Problem, fit
 from idmbench.ident._blas import single_threaded_blas
@@ -84,7 +86,7 @@ class Diagnosis:
     patterns: list[str]
     n_eff: float
     warnings: list[str]
-    discovered: "Discovery | None" = None
+    discovered: Discovery | None = None
     """A term outside the library, looked for when the verdict is ``unexplained`` (discover.py)."""
 
     def as_json(self) -> dict:
@@ -130,8 +132,9 @@ def _floor(preps: list[Prepared]) -> float:
     return max(floor, q) or 1e-9
 
 
-def _wsse(f: Fit, weights) -> float:
-    return sum(float(np.einsum("i,i->", r, r)) * w * w for r, w in zip(f.resid, weights))
+def _wsse(f, weights) -> float:
+    """Weighted sum of squares of a fit's residuals (1-D: one array per recording; planar: (n, 3))."""
+    return sum(float(np.einsum("i,i->", r.ravel(), r.ravel())) * w * w for r, w in zip(f.resid, weights))
 
 
 def _n_effective(f: Fit) -> float:
@@ -143,7 +146,7 @@ def _n_effective(f: Fit) -> float:
     return max(10.0, f.n / autocorr_time(np.concatenate(f.resid), segs, ACF_LAG))
 
 
-def _bic(f: Fit, n_eff: float, p: int, weights) -> float:
+def _bic(f, n_eff: float, p: int, weights) -> float:
     sse = _wsse(f, weights)
     n = f.n
     return n_eff * math.log(max(sse, 1e-300) / n) + p * math.log(n_eff)
@@ -241,36 +244,16 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
     tick("selection", steps - 1)
     # ranked by the criterion the fits minimise (the weighted cost, through BIC)
     ranked = sorted(candidates, key=lambda c: c.delta_bic)
-    best = ranked[0] if ranked else None
+    best = first_selection(ranked, nominal, weights)
     selected: list[Candidate] = []
-    if best is not None and best.delta_bic < MIN_DELTA_BIC and best.fit.rms < 0.9 * nominal.rms:
-        wsse = {c.name: _wsse(c.fit, weights) for c in ranked}
-        # equivalent: as good a fit (weighted and plain rms), no strong evidence (delta BIC) against it
-        best.equivalent_to = [c.name for c in ranked[1:] if wsse[c.name] <= wsse[best.name] * (1 + EQUIVALENT_RMS) ** 2
-                              and c.delta_bic - best.delta_bic < -MIN_DELTA_BIC
-                              and c.fit.rms <= best.fit.rms * (1 + EQUIVALENT_RMS)]
+    if best is not None:
         best.fit = polished.get(id(best.fit)) or _polish(problem, best.fit, nominal_free, floor)
         best.evidence = _evidence(best, nominal, floor)
         selected = [best]
     final = best.fit if selected else nominal
-    # 7. forward selection: while what is left is above the noise, add the effect that helps
-    # most, all effects and the nominal parameters refitted jointly; stop when BIC says no
-    while selected and final.rms > EXPLAINED_RATIO * floor and len(selected) < MAX_EFFECTS:
-        step = _add_one(problem, selected, final, ranked, nominal_free, weights, n_eff)
-        if step is None:
-            break
-        joint, added, dbic = step
-        if dbic >= MIN_DELTA_BIC or joint.rms >= 0.9 * final.rms:
-            break
-        added.delta_bic = dbic
-        joint = _polish(problem, joint, nominal_free, floor)
-        for c in selected:
-            c.fit = joint
-        added.fit = joint
-        added.evidence = (f"added to {', '.join(c.name for c in selected)} (all refitted jointly): "
-                          f"{_evidence(added, final, floor)}")
-        selected.append(added)
-        final = joint
+    # 7. forward selection of a second and third effect (shared with the planar stage)
+    final = forward_selection(selected, final, ranked, floor,
+                              _Selection1D(problem, nominal_free, weights, n_eff, floor))
     if selected and any(e.SMOOTH_DRIVE for e in final.effects.effects):
         # the selected creep refitted as the continuous piezo extension it is (general plant)
         problem.smooth_creep = True
@@ -331,25 +314,106 @@ def _family(name: str) -> str:
     return "constant force" if name in SAME_FORCE else physics_of(name)
 
 
-def _add_one(problem: Problem, selected: list[Candidate], current: Fit, ranked: list[Candidate],
-             nominal_free: list[str], weights, n_eff: float) -> tuple[Fit, Candidate, float] | None:
-    """The best next effect of a forward selection: (joint fit, its candidate, delta BIC against
-    the current selection). Each try starts from the current joint fit plus the candidate's
-    own single fit, and refits everything."""
-    taken = {_family(c.name) for c in selected} | {n for c in selected for n in c.equivalent_to}
-    names = {c.name for c in selected}
-    tries = [c for c in ranked if c.delta_bic < MIN_DELTA_BIC and _family(c.name) not in taken
-             and c.name not in taken and not any(conflict(c.name, n) for n in names)][:ADD_TRIES]
-    if not tries:
+def first_selection(ranked: list[Candidate], nominal, weights) -> Candidate | None:
+    """The best candidate (``ranked`` by delta BIC) if it is strong evidence (delta BIC below
+    MIN_DELTA_BIC) and cuts the nominal rms by 10 %, its equivalent explanations named (as good a
+    fit, weighted and plain rms, and no strong evidence against them); else None. Shared by the
+    1-D and the planar diagnosis."""
+    best = ranked[0] if ranked else None
+    if best is None or best.delta_bic >= MIN_DELTA_BIC or best.fit.rms >= 0.9 * nominal.rms:
         return None
-    base = tuple(current.effects.effects)
-    job = _AddJob(problem, current.params, base, nominal_free, weights, {c.name: c.fit.effects.effects[0] for c in tries})
-    fits = dict(_map_candidates(job, [c.name for c in tries]))
-    bic_now = _bic(current, n_eff, len(current.free), weights)
-    best = min(tries, key=lambda c: _bic(fits[c.name], n_eff, len(fits[c.name].free), weights))
-    joint = fits[best.name]
-    added = Candidate(best.name, joint, 0.0, best.n_params)
-    return joint, added, _bic(joint, n_eff, len(joint.free), weights) - bic_now
+    wsse = {c.name: _wsse(c.fit, weights) for c in ranked}
+    best.equivalent_to = [c.name for c in ranked[1:] if wsse[c.name] <= wsse[best.name] * (1 + EQUIVALENT_RMS) ** 2
+                          and c.delta_bic - best.delta_bic < -MIN_DELTA_BIC
+                          and c.fit.rms <= best.fit.rms * (1 + EQUIVALENT_RMS)]
+    return best
+
+
+class SelectionSpace(Protocol):
+    """What the forward selection needs of a stage's fits (1-D: :class:`_Selection1D`; planar:
+    ``planar._PlanarSelection``). A fit has ``rms``, ``resid`` and ``free``."""
+
+    def joint_fits(self, current, tries: list[Candidate]) -> dict:
+        """name -> the current selection plus that candidate, everything refitted jointly."""
+
+    def bic(self, f) -> float:
+        """The fit's BIC (the same effective number of residuals for every model compared)."""
+
+    def polish(self, f):
+        """The accepted joint fit refined (or returned as it is)."""
+
+    def family(self, name: str) -> str:
+        """Candidates of one family are never selected together."""
+
+    def conflict(self, a: str, b: str) -> bool:
+        """True when two effects cannot be combined."""
+
+    def evidence(self, c: Candidate, before) -> str:
+        """One line: what adding ``c`` did to the fit ``before``."""
+
+
+def forward_selection(selected: list[Candidate], final, ranked: list[Candidate], floor: float,
+                      space: SelectionSpace):
+    """Forward selection after the first effect: while what is left is above the noise (EXPLAINED_RATIO
+    floors), try the ADD_TRIES best remaining candidates of other families, each jointly with the
+    selected ones and the nominal parameters refitted (starting from the current joint fit plus
+    the candidate's own single fit), and add the best if it is strong evidence (delta BIC below
+    MIN_DELTA_BIC against the current selection) and cuts the rms by 10 %; at most MAX_EFFECTS.
+    ``selected`` is extended in place (every member's fit set to the joint one); returns the final fit."""
+    while selected and final.rms > EXPLAINED_RATIO * floor and len(selected) < MAX_EFFECTS:
+        taken = {space.family(c.name) for c in selected} | {n for c in selected for n in c.equivalent_to}
+        names = {c.name for c in selected}
+        tries = [c for c in ranked if c.delta_bic < MIN_DELTA_BIC and space.family(c.name) not in taken
+                 and c.name not in taken and not any(space.conflict(c.name, n) for n in names)][:ADD_TRIES]
+        if not tries:
+            break
+        fits = space.joint_fits(final, tries)
+        bic_now = space.bic(final)
+        best = min(tries, key=lambda c: space.bic(fits[c.name]))
+        joint = fits[best.name]
+        dbic = space.bic(joint) - bic_now
+        if dbic >= MIN_DELTA_BIC or joint.rms >= 0.9 * final.rms:
+            break
+        joint = space.polish(joint)
+        added = Candidate(best.name, joint, dbic, best.n_params)
+        for c in selected:
+            c.fit = joint
+        added.evidence = (f"added to {', '.join(c.name for c in selected)} (all refitted jointly): "
+                          f"{space.evidence(added, final)}")
+        selected.append(added)
+        final = joint
+    return final
+
+
+@dataclass
+class _Selection1D:
+    """The 1-D stage's fits for :func:`forward_selection`."""
+
+    problem: Problem
+    nominal_free: list[str]
+    weights: list[float]
+    n_eff: float
+    floor: float
+
+    def joint_fits(self, current: Fit, tries: list[Candidate]) -> dict[str, Fit]:
+        job = _AddJob(self.problem, current.params, tuple(current.effects.effects), self.nominal_free, self.weights,
+                      {c.name: c.fit.effects.effects[0] for c in tries})
+        return dict(_map_candidates(job, [c.name for c in tries]))
+
+    def bic(self, f: Fit) -> float:
+        return _bic(f, self.n_eff, len(f.free), self.weights)
+
+    def polish(self, f: Fit) -> Fit:
+        return _polish(self.problem, f, self.nominal_free, self.floor)
+
+    def family(self, name: str) -> str:
+        return _family(name)
+
+    def conflict(self, a: str, b: str) -> bool:
+        return conflict(a, b)
+
+    def evidence(self, c: Candidate, before: Fit) -> str:
+        return _evidence(c, before, self.floor)
 
 
 @dataclass

@@ -30,6 +30,15 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from idmbench.diagnose.engine import (
+    Candidate,
+    _bic,
+    _floor,
+    _map_candidates,
+    _wsse,
+    first_selection,
+    forward_selection,
+)
 from idmbench.ident.prepare import hold_floor
 from idmbench.ident.stats import autocorr_time
 from idmbench.model.constants import FS_HZ, count_m
@@ -47,6 +56,9 @@ ringing, ~2 kHz with the counter-masses, decays within ~0.5 ms)."""
 CABLE_CHUNK = 10
 """Ticks over which a cable's force is held (0.5 ms: the plate moves nanometres)."""
 CANDIDATE_NFEV = 25
+KEEP_STARTS = 3
+"""At most this many of a candidate's starts (the cheapest) are fitted, each only if it starts
+within 2x of the cheapest's cost."""
 """Function evaluations (each: every recording simulated) per candidate's local fit."""
 K_GRID = (0.6, 0.75, 0.9, 1.0, 1.1, 1.25, 1.5)
 """Stiffness factors scanned (the step is not monotonic in k: the counter-mass rings at ~2 kHz
@@ -63,8 +75,10 @@ class PlanarModel:
     """What is simulated: parameters plus the diagnosis' forms of the planar effects.
 
     tilt_n : constant force on the plate (x, y), N (``planar_tilt``)
-    cable : (K N/m, anchor x m, anchor y m): force -K (p - anchor) on the plate centre, the
-        anchor relative to where each run starts (``planar_cable``)
+    cable : (T0 N, K N/m, azimuth rad): a string pulling the plate centre toward an anchor along
+        the azimuth, tension max(0, T0 - K u.(p - p0)) along u = (cos, sin) azimuth, p0 where each
+        run starts (``planar_cable``; the anchor far beyond the travel: its transverse stiffness
+        T0 / L is left out)
     aniso : (ax, ay): friction mu (1 + ax cos psi + ay sin psi) for a run travelling along psi
         (``direction_friction``)
     """
@@ -72,6 +86,13 @@ class PlanarModel:
     params: PlanarParams
     tilt_n: tuple[float, float] = (0.0, 0.0)
     cable: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def cable_force(self, x: float, y: float) -> tuple[float, float]:
+        """The string's force (N, world x, y) with the plate centre at (x, y) m from where the run started."""
+        t0, kc, az = self.cable
+        ux, uy = math.cos(az), math.sin(az)
+        t = max(0.0, t0 - kc * (ux * x + uy * y))
+        return t * ux, t * uy
     aniso: tuple[float, float] = (0.0, 0.0)
 
 
@@ -112,7 +133,7 @@ class PlanarPrepared:
     pose: np.ndarray
     floor_m: float | None
     hold_samples: int
-    quantisation_m: float
+    quantisation_rms_m: float
     direction: float | None
     """Direction of net travel, rad (None: the run mostly turns)."""
     rest: np.ndarray
@@ -164,7 +185,7 @@ def simulate(model: PlanarModel, preps: list[PlanarPrepared], plate_r_m: float) 
     p = model.params
     plant = _build(p, (1e-300, 0.0))
     ax, ay = model.aniso
-    kc, cx, cy = model.cable
+    cabled = model.cable[0] != 0.0 or model.cable[1] != 0.0
     out = []
     for prep in preps:
         plant.reset()
@@ -172,11 +193,12 @@ def simulate(model: PlanarModel, preps: list[PlanarPrepared], plate_r_m: float) 
         if (ax or ay) and prep.direction is not None:
             mu = p.mu * max(0.05, 1.0 + ax * math.cos(prep.direction) + ay * math.sin(prep.direction))
         retune(plant, mu=mu)
-        if kc:
+        if cabled:
             pose = np.empty((prep.n, 3))
             pos = np.zeros(2)
             for a in range(0, prep.n, CABLE_CHUNK):
-                f = (model.tilt_n[0] - kc * (pos[0] - cx), model.tilt_n[1] - kc * (pos[1] - cy))
+                cf = model.cable_force(pos[0], pos[1])
+                f = (model.tilt_n[0] + cf[0], model.tilt_n[1] + cf[1])
                 retune(plant, ext_force_n=f)
                 chunk = plant.run(prep.drive_v[a:a + CABLE_CHUNK])
                 pose[a:a + len(chunk)] = chunk
@@ -233,9 +255,9 @@ def _set(model: PlanarModel, name: str, value: float) -> PlanarModel:
         t = list(model.tilt_n)
         t[name == "fy"] = value
         return replace(model, tilt_n=tuple(t))
-    if name in ("cable_k", "anchor_x", "anchor_y"):
+    if name in CABLE:
         c = list(model.cable)
-        c[("cable_k", "anchor_x", "anchor_y").index(name)] = value
+        c[CABLE.index(name)] = value
         return replace(model, cable=tuple(c))
     if name in ("aniso_x", "aniso_y"):
         a = list(model.aniso)
@@ -253,11 +275,12 @@ def _get(model: PlanarModel, name: str) -> float:
     if name in ("mu", "moment_factor"):
         return float(getattr(p, name))
     return float(dict(zip(("fx", "fy"), model.tilt_n)).get(name) if name in ("fx", "fy") else
-                 dict(zip(("cable_k", "anchor_x", "anchor_y"), model.cable)).get(name) if name.startswith(("cable", "anchor")) else
+                 dict(zip(CABLE, model.cable)).get(name) if name in CABLE else
                  dict(zip(("aniso_x", "aniso_y"), model.aniso))[name])
 
 
 NOMINAL = ("d", "k", "c", "mu")
+CABLE = ("cable_t0", "cable_k", "cable_az")
 
 
 def _frees(model: PlanarModel, names) -> list[Free]:
@@ -273,8 +296,10 @@ def _frees(model: PlanarModel, names) -> list[Free]:
             out.append(Free(n, v, False, 0.05, -5.0, 5.0))
         elif n == "cable_k":
             out.append(Free(n, max(v, 1.0), True, 1.0, 1.0, 1e6))
-        elif n.startswith("anchor"):
-            out.append(Free(n, v, False, 20e-6, -5e-3, 5e-3))
+        elif n == "cable_t0":
+            out.append(Free(n, v, False, 0.02, 0.0, 5.0))
+        elif n == "cable_az":
+            out.append(Free(n, v, False, 0.3, -10.0, 10.0))
         else:
             out.append(Free(n, v, False, 0.05, -0.6, 0.6))
     return out
@@ -288,6 +313,8 @@ class PlanarFit:
     resid: list[np.ndarray]
     sim: list[np.ndarray]
     stderr: dict[str, float] = field(default_factory=dict)
+    effects: tuple[str, ...] = ()
+    """The candidates switched on in ``model`` (names of CANDIDATES)."""
 
     @property
     def n(self) -> int:
@@ -332,7 +359,7 @@ class PlanarProblem:
             total += self.weights[j] ** 2 * float(np.sum(r * r))
         return total
 
-    def fit(self, model: PlanarModel, names, max_nfev: int = 40) -> PlanarFit:
+    def fit(self, model: PlanarModel, names, max_nfev: int = 40, effects: tuple[str, ...] = ()) -> PlanarFit:
         from scipy.optimize import least_squares
 
         frees = _frees(model, names)
@@ -371,7 +398,7 @@ class PlanarProblem:
                     stderr[f.name] = sd_u * abs(f.value(ui)) if f.log else sd_u * f.scale
             except np.linalg.LinAlgError:
                 pass
-        return PlanarFit(best, list(names), res, sims, stderr)
+        return PlanarFit(best, list(names), res, sims, stderr, tuple(effects))
 
 
 def _n_eff(res: list[np.ndarray]) -> float:
@@ -397,6 +424,13 @@ class PlanarCandidate:
     """Starting models (the effect switched on, its grid of starts) from the nominal refit's
     model, the nominal fit and the problem (recordings, weights)."""
     report: Callable[[PlanarModel], dict[str, float]]
+    transfer: Callable[[PlanarModel, PlanarModel], PlanarModel]
+    """``transfer(to, frm)``: ``to`` with this effect as ``frm`` has it (joint fits of a selection)."""
+
+    @property
+    def replaces(self) -> tuple[str, ...]:
+        """Nominal parameters this effect's own replace (the mismatch's per-actuator d_i, k_i)."""
+        return ("d", "k") if "d1" in self.params else ()
 
 
 def _single_runs(preps) -> list[list[int]]:
@@ -437,6 +471,31 @@ def _mismatch_starts(m, nominal, problem):
     return [replace(equal, params=equal.params.with_(d=tuple(d), k=tuple(k))), equal]
 
 
+def _cable_starts(m, nominal, problem):
+    """A string toward each of 8 directions, weak and strong pretension and stiffness: its
+    constant part is a force of unknown direction, which a local fit from one start can miss."""
+    return [replace(m, cable=(t0, kc, math.radians(az))) for az in range(0, 360, 45)
+            for t0 in (0.02, 0.1) for kc in (300.0, 3000.0)]
+
+
+def _cable_report(m):
+    t0, kc, az = m.cable
+    return {"tension_n": t0, "k_n_per_m": kc, "toward_azimuth_deg": math.degrees(az) % 360.0}
+
+
+def _with(**fields):
+    """A transfer of the PlanarModel fields / PlanarParams fields named (``params.x``)."""
+    def transfer(to: PlanarModel, frm: PlanarModel) -> PlanarModel:
+        for f in fields:
+            if f.startswith("params."):
+                name = f.split(".", 1)[1]
+                to = replace(to, params=to.params.with_(**{name: getattr(frm.params, name)}))
+            else:
+                to = replace(to, **{f: getattr(frm, f)})
+        return to
+    return transfer
+
+
 def _tilt_report(m):
     fx, fy = m.tilt_n
     w = (m.params.M + sum(m.params.m)) * m.params.g
@@ -453,33 +512,23 @@ CANDIDATES: dict[str, PlanarCandidate] = {c.name: c for c in (
     PlanarCandidate("actuator_mismatch", "actuators", "per-actuator stroke d_i and stiffness k_i differ",
                     ("d1", "d2", "d3", "k1", "k2", "k3"), _mismatch_starts,
                     lambda m: {**{f"d{i + 1}_m_per_v": v for i, v in enumerate(m.params.d)},
-                               **{f"k{i + 1}_n_per_m": v for i, v in enumerate(m.params.k)}}),
+                               **{f"k{i + 1}_n_per_m": v for i, v in enumerate(m.params.k)}},
+                    _with(**{"params.d": 1, "params.k": 1})),
     PlanarCandidate("limit_surface", "friction law", "coupled friction: force and moment share one budget "
                     "(ellipsoidal limit surface)", (), lambda m, f, pr: [replace(m, params=m.params.with_(friction="limit_surface"))],
-                    lambda m: {}),
+                    lambda m: {}, _with(**{"params.friction": 1})),
     PlanarCandidate("contact_pressure", "friction law", "contact pressure toward the rim: friction moment factor "
                     "above 2/3", ("moment_factor",),
                     lambda m, f, pr: [replace(m, params=m.params.with_(moment_factor=x)) for x in (0.75, 0.9)],
-                    lambda m: {"moment_factor": m.params.moment_factor}),
+                    lambda m: {"moment_factor": m.params.moment_factor}, _with(**{"params.moment_factor": 1})),
     PlanarCandidate("planar_tilt", "constant force", "guide tilt in 2-D: a constant force on the plate", ("fx", "fy"),
-                    lambda m, f, pr: [m], _tilt_report),
-    PlanarCandidate("planar_cable", "position force", "a cable: a linear spring -K (p - anchor) on the plate",
-                    ("cable_k", "anchor_x", "anchor_y"),
-                    lambda m, f, pr: [replace(m, cable=(k, 0.0, 0.0)) for k in (300.0, 3000.0)],
-                    lambda m: {"k_n_per_m": m.cable[0], "anchor_x_m": m.cable[1], "anchor_y_m": m.cable[2]}),
+                    lambda m, f, pr: [m], _tilt_report, _with(tilt_n=1)),
+    PlanarCandidate("planar_cable", "position force", "a cable: a string pulling the plate toward an anchor, "
+                    "its tension rising as it is stretched", CABLE, _cable_starts, _cable_report, _with(cable=1)),
     PlanarCandidate("direction_friction", "friction law", "friction depends on the direction of travel "
                     "(forward against backward): mu (1 + a cos(psi - psi0))", ("aniso_x", "aniso_y"),
-                    lambda m, f, pr: [m], _aniso_report),
+                    lambda m, f, pr: [m], _aniso_report, _with(aniso=1)),
 )}
-
-
-@dataclass
-class PlanarCandidateFit:
-    name: str
-    fit: PlanarFit
-    delta_bic: float
-    equivalent_to: list[str] = field(default_factory=list)
-    evidence: str = ""
 
 
 @dataclass
@@ -489,8 +538,8 @@ class PlanarDiagnosis:
     nominal: PlanarFit
     final: PlanarFit
     preps: list[PlanarPrepared]
-    candidates: list[PlanarCandidateFit]
-    selected: list[PlanarCandidateFit]
+    candidates: list[Candidate]
+    selected: list[Candidate]
     locations: list[dict]
     patterns: list[str]
     warnings: list[str]
@@ -524,7 +573,7 @@ class PlanarDiagnosis:
         return out
 
     @staticmethod
-    def _effect(c: PlanarCandidateFit) -> dict:
+    def _effect(c: Candidate) -> dict:
         cand = CANDIDATES[c.name]
         return {"name": c.name, "physics": cand.physics, "params": _floats(cand.report(c.fit.model)),
                 "stderr": {k: v for k, v in c.fit.stderr.items() if k in cand.params},
@@ -533,18 +582,6 @@ class PlanarDiagnosis:
 
 def _floats(d: dict) -> dict:
     return {k: float(v) for k, v in d.items()}
-
-
-def _bic(f: PlanarFit, n_eff: float, p: int, weights) -> float:
-    sse = sum(w * w * float(np.sum(r * r)) for w, r in zip(weights, f.resid))
-    return n_eff * math.log(max(sse, 1e-300) / f.n) + p * math.log(n_eff)
-
-
-def _floor(preps: list[PlanarPrepared]) -> float:
-    num = sum((p.floor_m or 0.0) ** 2 * p.hold_samples for p in preps if p.floor_m is not None)
-    den = sum(p.hold_samples for p in preps if p.floor_m is not None)
-    q = max(p.quantisation_m for p in preps)
-    return max(math.sqrt(num / den) if den else 0.0, q) or 1e-9
 
 
 def _steps(pose: np.ndarray, rest: np.ndarray) -> np.ndarray | None:
@@ -630,8 +667,6 @@ def _diagnose(recordings, params, progress, library) -> PlanarDiagnosis:
                                problem.evaluations)
 
     # 5. candidates from the nominal refit, nominal parameters free alongside
-    from idmbench.diagnose.engine import _map_candidates
-
     job = _CandidateJob(problem, nominal)
     fits = []
     for i, (name, f) in enumerate(_map_candidates(job, list(library))):
@@ -640,28 +675,82 @@ def _diagnose(recordings, params, progress, library) -> PlanarDiagnosis:
     n_eff = max(_n_eff(nominal.resid), _n_eff(min((f for _, f in fits), key=lambda f: _wsse(f, problem.weights)).resid)) \
         if fits else _n_eff(nominal.resid)
     bic0 = _bic(nominal, n_eff, len(NOMINAL), problem.weights)
-    cands = [PlanarCandidateFit(n, f, _bic(f, n_eff, len(f.free), problem.weights) - bic0) for n, f in fits]
+    cands = [Candidate(n, f, _bic(f, n_eff, len(f.free), problem.weights) - bic0, len(f.free) - len(NOMINAL))
+             for n, f in fits]
 
-    # 6. selection
+    # 6. selection: the best, then forward selection of a second and third (engine's rules)
     tick("selection", steps - 1)
     ranked = sorted(cands, key=lambda c: c.delta_bic)
+    space = _PlanarSelection(problem, n_eff, floor)
     selected = []
-    if ranked and ranked[0].delta_bic < MIN_DELTA_BIC and ranked[0].fit.rms < 0.9 * nominal.rms:
-        best = ranked[0]
-        w = {c.name: _wsse(c.fit, problem.weights) for c in ranked}
-        best.equivalent_to = [c.name for c in ranked[1:] if w[c.name] <= w[best.name] * (1 + EQUIVALENT_RMS) ** 2]
-        ps = ", ".join(f"{k} = {v:.4g}" for k, v in CANDIDATES[best.name].report(best.fit.model).items())
-        best.evidence = (f"{CANDIDATES[best.name].what} ({ps}) cuts the rms {nominal.rms * 1e9:.3g} -> "
-                         f"{best.fit.rms * 1e9:.3g} nm (noise floor {floor * 1e9:.3g} nm); delta BIC {best.delta_bic:.1f}")
+    best = first_selection(ranked, nominal, problem.weights)
+    if best is not None:
+        best.evidence = space.evidence(best, nominal)
         selected = [best]
-    final = selected[0].fit if selected else nominal
+    final = best.fit if selected else nominal
+    final = forward_selection(selected, final, ranked, floor, space)
     explained = bool(selected) and (final.rms <= EXPLAINED_RATIO * floor or final.rms <= EXPLAINED_CUT * nominal.rms)
     if not explained and selected:
-        warnings.append(f"best partial explanation: {selected[0].name} cuts the rms {nominal.rms * 1e9:.3g} -> "
-                        f"{final.rms * 1e9:.3g} nm, not enough to call it explained")
+        warnings.append(f"best partial explanation: {' + '.join(c.name for c in selected)} cuts the rms "
+                        f"{nominal.rms * 1e9:.3g} -> {final.rms * 1e9:.3g} nm, not enough to call it explained")
         selected, final = [], nominal
     return PlanarDiagnosis("explained" if explained else "unexplained", floor, nominal, final, preps, cands, selected,
                            locations, patterns, warnings, problem.evaluations)
+
+
+def _frees_of(effects) -> tuple[str, ...]:
+    """The fitted parameters of a model with ``effects``: d, k, c, mu (less what the effects
+    replace) and every effect's own."""
+    cands = [CANDIDATES[n] for n in effects]
+    gone = {r for c in cands for r in c.replaces}
+    return tuple(n for n in NOMINAL if n not in gone) + tuple(p for c in cands for p in c.params)
+
+
+@dataclass
+class _PlanarSelection:
+    """The planar stage's fits for engine.forward_selection."""
+
+    problem: PlanarProblem
+    n_eff: float
+    floor: float
+
+    def joint_fits(self, current: PlanarFit, tries: list[Candidate]) -> dict[str, PlanarFit]:
+        job = _AddJob(self.problem, current, {c.name: c.fit.model for c in tries})
+        return dict(_map_candidates(job, [c.name for c in tries]))
+
+    def bic(self, f: PlanarFit) -> float:
+        return _bic(f, self.n_eff, len(f.free), self.problem.weights)
+
+    def polish(self, f: PlanarFit) -> PlanarFit:
+        return f  # the planar fits keep the nominal model's weights (a refit costs minutes)
+
+    def family(self, name: str) -> str:
+        return name  # each planar candidate is its own physics
+
+    def conflict(self, a: str, b: str) -> bool:
+        return False
+
+    def evidence(self, c: Candidate, before: PlanarFit) -> str:
+        ps = ", ".join(f"{k} = {v:.4g}" for k, v in CANDIDATES[c.name].report(c.fit.model).items())
+        return (f"{CANDIDATES[c.name].what} ({ps}) cuts the rms {before.rms * 1e9:.3g} -> "
+                f"{c.fit.rms * 1e9:.3g} nm (noise floor {self.floor * 1e9:.3g} nm); delta BIC {c.delta_bic:.1f}")
+
+
+@dataclass
+class _AddJob:
+    """The current joint fit plus one candidate's effect (from its own fit), all refitted."""
+
+    problem: PlanarProblem
+    current: PlanarFit
+    starts: dict[str, PlanarModel]
+
+    def __call__(self, name: str) -> tuple[str, PlanarFit]:
+        from idmbench.ident._blas import single_threaded_blas
+
+        effects = (*self.current.effects, name)
+        m0 = CANDIDATES[name].transfer(self.current.model, self.starts[name])
+        with single_threaded_blas():
+            return name, self.problem.fit(m0, _frees_of(effects), max_nfev=CANDIDATE_NFEV, effects=effects)
 
 
 @dataclass
@@ -676,20 +765,19 @@ class _CandidateJob:
         from idmbench.ident._blas import single_threaded_blas
 
         cand = CANDIDATES[name]
-        frees = tuple(n for n in NOMINAL if not (name == "actuator_mismatch" and n in ("d", "k"))) + cand.params
+        frees = _frees_of((name,))
         best = None
         with single_threaded_blas():
             starts = cand.setup(self.nominal.model, self.nominal, self.problem)
             # the cheapest start is fitted in full, the others only if they start within 2x of it
             costs = [self.problem.cost(m0) for m0 in starts]
-            for c0, m0 in sorted(zip(costs, starts), key=lambda t: t[0]):
+            for c0, m0 in sorted(zip(costs, starts), key=lambda t: t[0])[:KEEP_STARTS]:
                 if best is not None and c0 > 2.0 * min(costs):
                     break
-                f = self.problem.fit(m0, frees, max_nfev=CANDIDATE_NFEV)
+                f = self.problem.fit(m0, frees, max_nfev=CANDIDATE_NFEV, effects=(name,))
                 if best is None or _wsse(f, self.problem.weights) < _wsse(best, self.problem.weights):
                     best = f
         return name, best
 
 
-def _wsse(f: PlanarFit, weights) -> float:
-    return sum(w * w * float(np.sum(r * r)) for w, r in zip(weights, f.resid))
+

@@ -17,8 +17,9 @@ def _safe(name: str) -> str:
     return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name) or "recording"
 
 
-def write_report(d: Diagnosis, out_dir: str | Path) -> Path:
-    """Write ``report.md``, ``diagnosis.json`` and one PNG per recording into ``out_dir``."""
+def report_folder(d, out_dir: str | Path):
+    """Create ``out_dir``, write ``diagnosis.json`` there; (the folder, pyplot on the Agg backend).
+    Shared by the 1-D and the planar reports (planar_report.py)."""
     out = Path(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -29,8 +30,13 @@ def write_report(d: Diagnosis, out_dir: str | Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    j = d.as_json()
-    (out / "diagnosis.json").write_text(json.dumps(j, indent=2, default=float))
+    (out / "diagnosis.json").write_text(json.dumps(d.as_json(), indent=2, default=float))
+    return out, plt
+
+
+def write_report(d: Diagnosis, out_dir: str | Path) -> Path:
+    """Write ``report.md``, ``diagnosis.json`` and one PNG per recording into ``out_dir``."""
+    out, plt = report_folder(d, out_dir)
     images = []
     for i, p in enumerate(d.preps):
         t = np.arange(len(p.x)) / p.fs_hz * 1e3
@@ -83,12 +89,16 @@ def discovered_markdown(disc: dict) -> list[str]:
     return lines
 
 
-def markdown(d: Diagnosis, images: list[tuple[str, str]]) -> str:
+def markdown(d: Diagnosis, images: list[tuple[str, str]], what=lambda name: LIBRARY[name].what) -> str:
+    """The report page; ``what(name)``: one line on a candidate (the planar stage has its own)."""
     j = d.as_json()
     lines = ["# Diagnosis", "", f"**Verdict: {j['verdict']}**", "",
              f"- noise floor: {j['noise_floor_m'] * 1e9:.3g} nm",
              f"- rms after refitting the nominal parameters: {j['rms_nominal_m'] * 1e9:.4g} nm",
-             f"- rms with the selected effects: {j['rms_final_m'] * 1e9:.4g} nm", ""]
+             f"- rms with the selected effects: {j['rms_final_m'] * 1e9:.4g} nm"]
+    if j.get("stage") == "planar":
+        lines.append(f"- planar stage; residual: {j['residual']}")
+    lines.append("")
     nf = j["nominal_fit"]
     lines += ["## Nominal refit", "", "| k (N/m) | c (N s/m) | d (m/V) | mu |", "|---|---|---|---|",
               f"| {nf['k']:.5g} | {nf['c']:.5g} | {nf['d']:.5g} | {nf['mu']:.5g} |", ""]
@@ -103,7 +113,7 @@ def markdown(d: Diagnosis, images: list[tuple[str, str]]) -> str:
     lines += ["## Candidates", "", "| effect | what | rms (nm) | delta BIC | parameters |", "|---|---|---|---|---|"]
     for c in j["candidates"]:
         ps = ", ".join(f"{k} = {v:.4g}" for k, v in c["params"].items())
-        lines.append(f"| {c['name']} | {LIBRARY[c['name']].what} | {c['rms_m'] * 1e9:.4g} | {c['delta_ic']:.1f} | {ps} |")
+        lines.append(f"| {c['name']} | {what(c['name'])} | {c['rms_m'] * 1e9:.4g} | {c['delta_ic']:.1f} | {ps} |")
     lines += ["", "## Where", ""]
     lines += [f"- {p}" for p in j["patterns"]]
     lines += [f"- **{loc['recording']}** ({loc['t_start_s']:.4f}-{loc['t_end_s']:.4f} s): {loc['what']}" for loc in j["locations"]]
