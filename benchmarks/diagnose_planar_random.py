@@ -21,7 +21,6 @@ Seeded: the same command gives the same cases.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -38,6 +37,7 @@ import numpy as np  # noqa: E402
 
 import foreign_planar_sim as F  # noqa: E402
 from diagnose_planar import PHYSICS, _cpu  # noqa: E402
+from diagnose_random import random_cases_parser  # noqa: E402
 from idmbench.diagnose.planar import diagnose_planar  # noqa: E402
 from idmbench.diagnose.planar_plan import PLANAR_PLAN  # noqa: E402
 
@@ -113,7 +113,9 @@ def judge(hidden: tuple[str, ...], j: dict) -> str:
 
 def _read_table(path: str) -> list[dict]:
     out = []
-    for line in open(path):
+    with open(path) as fh:
+        lines = fh.readlines()
+    for line in lines:
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
         if len(cells) == 11 and cells[0].isdigit():
             out.append({"case": int(cells[0]), "result": cells[8], "final_floors": float(cells[6]) / float(cells[7]),
@@ -136,12 +138,8 @@ def _summary(rows: list[dict]) -> dict:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cases", type=int, default=20)
-    ap.add_argument("--seed", type=int, default=12)
-    ap.add_argument("--range", help="A:B runs cases A..B-1 only (of the same seeded sequence)")
+    ap = random_cases_parser(__doc__, 20)
     ap.add_argument("--json", help="also write the rows to this file")
-    ap.add_argument("--summarize", nargs="+", help="summarise tables printed by earlier runs instead")
     a = ap.parse_args()
     if a.summarize:
         rows = list({r["case"]: r for path in a.summarize for r in _read_table(path)}.values())

@@ -135,14 +135,20 @@ def judge(expected: str, j: dict) -> str:
     return "wrong"
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cases", type=int, default=30)
+def random_cases_parser(doc: str, cases: int) -> argparse.ArgumentParser:
+    """The options of a seeded random-case benchmark (this one and diagnose_planar_random.py)."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("--cases", type=int, default=cases)
     ap.add_argument("--seed", type=int, default=12)
-    ap.add_argument("--json", action="store_true")
     ap.add_argument("--range", help="A:B runs cases A..B-1 only (of the same seeded sequence)")
     ap.add_argument("--only", type=int, nargs="+", help="run these case numbers only (of the same seeded sequence)")
     ap.add_argument("--summarize", nargs="+", help="summarise tables printed by earlier runs instead")
+    return ap
+
+
+def main() -> int:
+    ap = random_cases_parser(__doc__, 30)
+    ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
     if a.summarize:
         rows = [r for path in a.summarize for r in _read_table(path)]

@@ -6,6 +6,7 @@ candidate are benchmarks/diagnose_planar.py's job.
 
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 
@@ -132,3 +133,72 @@ def test_every_candidate_sets_up_and_reports():
         assert starts and all(isinstance(m, P.PlanarModel) for m in starts), name
         assert all(isinstance(v, float) for v in P._floats(cand.report(starts[0])).values()), name
         assert np.isfinite(prob.cost(starts[0])), name
+
+
+PAIR_PLAN = SUBSET + ("rot-cw-100V-300Hz",)
+
+
+@pytest.fixture(scope="module")
+def pair_diagnosis():
+    """Two effects at once, in the simulator's own forms: a coupled friction law and a tilt."""
+    plan = tuple(e for e in planar_plan(cycles=6) if e.name in PAIR_PLAN)
+    recs = F.plan_recordings(F.ForeignPlanar(law="limit", tilt_deg=0.3, tilt_azimuth_deg=90.0, seed=8), plan)
+    return P.diagnose_planar(recs, library=("planar_tilt", "limit_surface", "contact_pressure"))
+
+
+def test_two_concealed_effects_are_selected_forward_with_a_joint_refit(pair_diagnosis):
+    """engine.forward_selection on planar fits: the second effect added, both refitted jointly, to the noise."""
+    j = pair_diagnosis.as_json()
+    assert j["verdict"] == "explained", j["warnings"]
+    assert [e["name"] for e in j["effects"]] == ["limit_surface", "planar_tilt"]
+    tilt = j["effects"][1]["params"]
+    assert tilt["angle_deg"] == pytest.approx(0.3, rel=0.1)
+    assert tilt["uphill_azimuth_deg"] == pytest.approx(90.0, abs=5.0)
+    assert "all refitted jointly" in j["effects"][1]["evidence"]
+    assert j["rms_final_m"] <= 2 * j["noise_floor_m"] < 0.1 * j["rms_nominal_m"]
+    # one joint model: the final fit has both effects switched on, and the first alone did not get there
+    assert pair_diagnosis.final.effects == ("limit_surface", "planar_tilt")
+    assert pair_diagnosis.final.model.params.friction == "limit_surface"
+    first_alone = float(j["effects"][0]["evidence"].split(" -> ")[1].split(" nm")[0]) * 1e-9
+    assert first_alone > 5 * j["noise_floor_m"]
+
+
+def test_planar_report_plots_each_axis_before_and_after(pair_diagnosis, tmp_path):
+    from idmbench.diagnose.planar_report import write_planar_report
+
+    page = write_planar_report(pair_diagnosis, tmp_path)
+    text = page.read_text()
+    pngs = sorted(tmp_path.glob("*.png"))
+    assert len(pngs) == len(pair_diagnosis.preps) and all(p.stat().st_size > 10_000 for p in pngs)
+    assert all(f"]({p.name})" in text for p in pngs)
+    assert "planar_tilt" in text and "R theta" in text and (tmp_path / "diagnosis.json").exists()
+
+
+def test_string_cable_form_matches_a_distant_anchor():
+    """The diagnosis' cable (tension along a fixed direction, axial stiffness) is the foreign
+    simulator's string to an anchor 20 mm away, within its transverse stiffness T0 / L, over the
+    plan's micrometres of travel; slack when pushed past its pretension."""
+    t0, kc, anchor = 0.05, 3000.0, np.array([0.02, 0.008])
+    m = P.PlanarModel(PlanarParams(), cable=(t0, kc, math.atan2(anchor[1], anchor[0])))
+    L = np.hypot(*anchor)
+    for p in ([0.0, 0.0], [5e-6, -3e-6], [-20e-6, 10e-6], [0.0, 30e-6]):
+        d = anchor - np.asarray(p)
+        ln = np.hypot(*d)
+        want = max(0.0, t0 + kc * (ln - L)) * d / ln
+        assert np.allclose(m.cable_force(*p), want, rtol=0, atol=t0 / L * 40e-6 + 1e-9)
+    ux, uy = anchor / L
+    assert m.cable_force(ux * 1e-4, uy * 1e-4) == (0.0, 0.0)  # 100 um toward the anchor: 0.3 N of slack
+
+
+@pytest.mark.long  # the full plan with the whole library (about 100 s of CPU); benchmarks/diagnose_planar.py case 5
+def test_string_cable_is_explained_to_the_noise():
+    stage = F.ForeignPlanar(mu=0.312, k=(0.97e7,) * 3, c=(210.0,) * 3, d=(0.98e-7,) * 3, cable_anchor=(0.02, 0.008),
+                            cable_t0_n=0.05, cable_k=3000.0, seed=105)
+    j = P.diagnose_planar(F.plan_recordings(stage, PLANAR_PLAN)).as_json()
+    assert j["verdict"] == "explained", j["warnings"]
+    e = j["effects"][0]
+    assert e["name"] == "planar_cable"
+    assert e["params"]["tension_n"] == pytest.approx(0.05, rel=0.1)
+    assert e["params"]["k_n_per_m"] == pytest.approx(3000.0, rel=0.2)
+    assert e["params"]["toward_azimuth_deg"] == pytest.approx(math.degrees(math.atan2(8, 20)), abs=3.0)
+    assert j["rms_final_m"] <= 2 * j["noise_floor_m"]

@@ -31,6 +31,10 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from idmbench.diagnose.engine import (
+    ACF_LAG,
+    EXPLAINED_CUT,
+    EXPLAINED_RATIO,
+    SIGNIFICANT_RATIO,
     Candidate,
     _bic,
     _floor,
@@ -44,12 +48,6 @@ from idmbench.ident.stats import autocorr_time
 from idmbench.model.constants import FS_HZ, count_m
 from idmbench.model.planar_params import PlanarParams
 
-SIGNIFICANT_RATIO = 1.5
-EXPLAINED_RATIO = 2.0
-EXPLAINED_CUT = 0.3
-MIN_DELTA_BIC = -10.0
-EQUIVALENT_RMS = 0.03
-ACF_LAG = 400
 SETTLE_TICKS = 40
 """2 ms at 20 kHz: a hold counts as settled this long after the last drive change (the piezos'
 ringing, ~2 kHz with the counter-masses, decays within ~0.5 ms)."""
