@@ -1,7 +1,8 @@
 """Planar diagnosis (idmbench/diagnose/planar.py) on recordings of the foreign planar simulator.
 
-Short: a four-run subset of the planar plan and a two-member library; the full plan and every
-candidate are benchmarks/diagnose_planar.py's job.
+Short: four- and five-run subsets of the planar plan and libraries of two or three members; the
+full plan and every candidate are benchmarks/diagnose_planar.py's and
+benchmarks/diagnose_planar_random.py's job (and the long string-cable case here).
 """
 
 from __future__ import annotations
