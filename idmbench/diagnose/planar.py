@@ -476,6 +476,23 @@ def _cable_starts(m, nominal, problem):
             for t0 in (0.02, 0.1) for kc in (300.0, 3000.0)]
 
 
+def _directions(size: float) -> list[tuple[float, float]]:
+    """(x, y) of ``size`` and 4 x ``size`` toward each of 8 directions."""
+    return [(f * size * math.cos(math.radians(az)), f * size * math.sin(math.radians(az)))
+            for az in range(0, 360, 45) for f in (1.0, 4.0)]
+
+
+def _tilt_starts(m, nominal, problem):
+    """No force and 0.01 / 0.04 N toward each of 8 directions: from no force alone a local fit,
+    d, k, c, mu free alongside, can stay at the nominal model (a 0.9 deg tilt was missed so)."""
+    return [m] + [replace(m, tilt_n=f) for f in _directions(0.01)]
+
+
+def _aniso_starts(m, nominal, problem):
+    """Isotropic friction and an asymmetry of 0.02 / 0.08 toward each of 8 directions (as the tilt)."""
+    return [m] + [replace(m, aniso=a) for a in _directions(0.02)]
+
+
 def _cable_report(m):
     t0, kc, az = m.cable
     return {"tension_n": t0, "k_n_per_m": kc, "toward_azimuth_deg": math.degrees(az) % 360.0}
@@ -520,12 +537,12 @@ CANDIDATES: dict[str, PlanarCandidate] = {c.name: c for c in (
                     lambda m, f, pr: [replace(m, params=m.params.with_(moment_factor=x)) for x in (0.75, 0.9)],
                     lambda m: {"moment_factor": m.params.moment_factor}, _with(**{"params.moment_factor": 1})),
     PlanarCandidate("planar_tilt", "constant force", "guide tilt in 2-D: a constant force on the plate", ("fx", "fy"),
-                    lambda m, f, pr: [m], _tilt_report, _with(tilt_n=1)),
+                    _tilt_starts, _tilt_report, _with(tilt_n=1)),
     PlanarCandidate("planar_cable", "position force", "a cable: a string pulling the plate toward an anchor, "
                     "its tension rising as it is stretched", CABLE, _cable_starts, _cable_report, _with(cable=1)),
     PlanarCandidate("direction_friction", "friction law", "friction depends on the direction of travel "
                     "(forward against backward): mu (1 + a cos(psi - psi0))", ("aniso_x", "aniso_y"),
-                    lambda m, f, pr: [m], _aniso_report, _with(aniso=1)),
+                    _aniso_starts, _aniso_report, _with(aniso=1)),
 )}
 
 
