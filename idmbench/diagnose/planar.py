@@ -740,7 +740,9 @@ class _PlanarSelection:
         return f  # the planar fits keep the nominal model's weights (a refit costs minutes)
 
     def family(self, name: str) -> str:
-        return name  # each planar candidate is its own physics
+        # as in 1-D, never two forms of one physics together: a coupled limit surface of another
+        # shape than ours was otherwise "completed" by a moment factor 5 % off (0.70 for 2/3)
+        return CANDIDATES[name].physics
 
     def conflict(self, a: str, b: str) -> bool:
         return False
