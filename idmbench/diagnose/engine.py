@@ -14,13 +14,11 @@ from __future__ import annotations
 import math
 import multiprocessing as mp
 import os
-from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Callable, Protocol
 
 import numpy as np
-
 from idmbench.diagnose import locate, search
 from idmbench.diagnose.fitting import Fit, Problem, fit
 from idmbench.ident._blas import single_threaded_blas
@@ -86,7 +84,7 @@ class Diagnosis:
     patterns: list[str]
     n_eff: float
     warnings: list[str]
-    discovered: Discovery | None = None
+    discovered: "Discovery | None" = None
     """A term outside the library, looked for when the verdict is ``unexplained`` (discover.py)."""
 
     def as_json(self) -> dict:
