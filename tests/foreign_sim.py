@@ -19,8 +19,8 @@ Plant (SI units)
 Numerics
 --------
 Classical RK4 at a fixed step (default 0.5 us, an integer fraction of the tick) on the state
-``[x1, v1, x2, v2, Va, dVa/dt, h, Fh]``, with an explicit stick/slip mode (stuck, sliding +,
-sliding -). Mode switches are located *inside* the step: breakaway where the excess of the
+``[x1, v1, x2, v2, Va, dVa/dt, h, Fh, Ff]``, with an explicit stick/slip mode (stuck, sliding +,
+sliding -; with pre-sliding friction one free mode, friction the state Ff, no events). Mode switches are located *inside* the step: breakaway where the excess of the
 applied force over static friction crosses zero, stop where the slider velocity crosses zero,
 both by Illinois regula falsi on the RK4 step length from the step's start. At a stop the
 velocity is set to zero and the net force decides at once: stick, or reverse (no lingering).
@@ -56,6 +56,13 @@ Effects (``ForeignBench.effects = {name: {param: value}}``; all optional, see EF
                       random_phase 1: each recording starts at its own phase (seeded by its drive)
 ``detent``            F_N, lambda_m, phase_rad: a force periodic along the guide on the slider,
                       -F sin(2 pi x / lambda + phase) (a magnetic detent or cogging)
+``dahl_presliding``   sigma0 [N/m], n: pre-sliding friction, Dahl's generalised model (Dahl 1976) in
+                      place of Coulomb's: the friction force F on the slider is a state,
+                      dF/dx = sigma0 |1 - F/Fc sgn v|^n sgn(1 - F/Fc sgn v), Fc = mu N (the kinetic mu of
+                      the sliding direction, with asym_friction / guide_waviness); no stuck mode (the
+                      slider always moves, by ~Fc / sigma0 elastically below breakaway); n = 1 is the
+                      classic Dahl model, n > 1 approaches Fc algebraically (slower) once it slides.
+                      Ignores stribeck_exp's static excess (Dahl has no static peak)
 
 Nuisances are the bench's own fields (k, c, mu, d, M, m, amp_hz). Effects compose (gains multiply).
 The default magnitudes in EFFECTS are the recommended "concealed" ones.
@@ -96,6 +103,7 @@ EFFECTS: dict[str, dict[str, float]] = {
     "mass_change": {"extra_kg": 0.05},
     "floor_vibration": {"accel_m_s2": 0.3, "freq_hz": 120.0, "phase_rad": 0.0, "random_phase": 1.0},
     "detent": {"F_N": 0.01, "lambda_m": 8e-6, "phase_rad": 0.0},
+    "dahl_presliding": {"sigma0": 2e6, "n": 2.0},
 }
 
 # the characterize plan: (name, setup, wave, amp_v, freq_hz, duty, cycles, hold_s)
@@ -198,7 +206,7 @@ def minor_loop_codes(fs_hz: int = FS_HZ) -> np.ndarray:
 
 (P_K, P_C, P_D, P_M, P_MC, P_TAU, P_AMP2, P_W, P_ZETA, P_SLEW, P_BW, P_BWA, P_BWB, P_BWG, P_A2,
  P_MSF, P_MSB, P_MKF, P_MKB, P_VS, P_B, P_FGS, P_FGC, P_N, P_CF0, P_CL, P_CX0, P_CHF, P_CHK,
- P_WA, P_WL, P_WP, P_VA, P_VW, P_VP, P_DA, P_DL, P_DP, P_NP) = range(39)
+ P_WA, P_WL, P_WP, P_VA, P_VW, P_VP, P_DA, P_DL, P_DP, P_PS0, P_PSN, P_NP) = range(41)
 
 
 def effect_params(bench: ForeignBench) -> dict[str, dict[str, float]]:
@@ -274,6 +282,11 @@ def _param_vector(bench: ForeignBench, setup: str) -> np.ndarray:
     if "detent" in e:
         dt_ = e["detent"]
         p[P_DA], p[P_DL], p[P_DP] = dt_["F_N"], dt_["lambda_m"], dt_["phase_rad"]
+    if "dahl_presliding" in e:
+        ps = e["dahl_presliding"]
+        if ps["sigma0"] <= 0.0 or ps["n"] < 1.0:
+            raise ValueError("dahl_presliding: sigma0 must be > 0 and n >= 1")
+        p[P_PS0], p[P_PSN] = ps["sigma0"], ps["n"]
     return p
 
 
@@ -371,6 +384,19 @@ def _rhs(y, mode, u, crl, crr, p, dy):
     dy[4] = dva
     dy[5] = dvad
     dy[6] = dh
+    if mode == 2:
+        # pre-sliding (Dahl): friction is the state y[8], no stuck mode
+        v = y[1]
+        sg = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
+        fc = (p[P_MKF] if v >= 0.0 else p[P_MKB]) * _waviness(y[0], p) * p[P_N]
+        r = 1.0 - y[8] / fc * sg
+        phi = abs(r) ** p[P_PSN] * (1.0 if r >= 0.0 else -1.0)
+        dy[8] = p[P_PS0] * v * phi
+        dy[0] = v
+        dy[1] = (fp - y[8] - p[P_B] * v + _other_force(y, p)) / p[P_M]
+        dy[7] = p[P_CHK] * v * (1.0 - y[7] / p[P_CHF] * sg) if p[P_CHF] > 0.0 else 0.0
+        return
+    dy[8] = 0.0
     if mode == 0:
         dy[0] = 0.0
         dy[1] = 0.0
@@ -454,6 +480,9 @@ def _advance(y, mode, dt, t, u, c0, cs, p, clamped, ynew, ytry, w):
     while remaining > 1e-15:
         it += 1
         _rk4(y, mode, remaining, t, u, c0, cs, p, ynew, w)
+        if mode == 2:  # pre-sliding friction: one smooth mode, nothing to locate
+            y[:] = ynew
+            break
         if clamped or it > 24:
             if mode != 0 and mode * ynew[1] < 0.0:
                 ynew[1] = 0.0
@@ -550,7 +579,7 @@ def _simulate(volts, creep, p, nsub, tick, y0, clamped):
     ytry = np.empty_like(y)
     w = np.empty((5, y.shape[0]))
     h = tick / nsub
-    mode = 0
+    mode = 2 if p[P_PS0] > 0.0 and not clamped else 0
     events = 0
     fgs, fgc = p[P_FGS], p[P_FGC]
     for i in range(n):
@@ -593,7 +622,7 @@ def simulate(bench: ForeignBench, setup: str, codes: np.ndarray, dt: float | Non
     if p[P_VA] != 0.0 and effect_params(bench)["floor_vibration"]["random_phase"]:
         p[P_VP] += 2 * math.pi * (zlib.crc32(b"vib" + setup.encode() + codes.tobytes()) % 10007) / 10007
     creep = _creep_table(bench, codes)
-    y0 = np.zeros(8)
+    y0 = np.zeros(9)
     y0[2] = -p[P_FGC] / p[P_K]  # counter-mass at rest on its spring (tilt)
     volts = codes.astype(np.float64) * 100.0 / 255.0
     x1, x2, events = _simulate(volts, creep, p, nsub, tick, y0, setup == "piezo")

@@ -239,3 +239,25 @@ def test_standard_set_matches_the_plan_and_hides_the_effects(tmp_path):
         assert "tilt" not in text and "effect" not in text
     fwd = [r for r in recs if r.name == "idm-fwd-100V-300Hz"][0]
     assert 0.8e-6 * 40 < fwd.x_m[-1] < 1.2e-6 * 40
+
+
+def test_dahl_presliding_yields_elastically_below_breakaway_and_converges():
+    # a 10 V triangle on the IDM: the push on the slider stays below mu N, Coulomb never moves it
+    codes = drive_codes("triangle", 10, 100, 0.5, 3, 0.0)
+    assert np.all(simulate(ForeignBench(), "idm", codes)["x"] == 0.0)
+    ptp = {}
+    for s0 in (2e6, 8e6):
+        b = ForeignBench(effects={"dahl_presliding": {"sigma0": s0, "n": 2.0}})
+        x = simulate(b, "idm", codes)["x"]
+        ptp[s0] = np.ptp(x[200:])
+        assert np.max(np.abs(simulate(b, "idm", codes, dt=0.25e-6)["x"] - x)) < 1e-3 * ptp[s0]
+    assert ptp[2e6] > 1.1 * ptp[8e6] and ptp[8e6] > 5e-9  # softer bristles yield further
+    # sliding: the force nears mu N only algebraically for n > 1, so a slip goes further than
+    # with n = 1, and stiff bristles approach Coulomb's steps
+    steps = {n: steps_nm(ForeignBench(effects={"dahl_presliding": {"sigma0": 2e6, "n": n}}), cycles=9).mean()
+             for n in (1.0, 2.0)}
+    coulomb = steps_nm(ForeignBench(), cycles=9).mean()
+    stiff = steps_nm(ForeignBench(effects={"dahl_presliding": {"sigma0": 1e8, "n": 1.0}}), cycles=9).mean()
+    assert steps[2.0] > steps[1.0] > coulomb and abs(stiff - coulomb) < 0.2 * (steps[1.0] - coulomb)
+    with pytest.raises(ValueError, match="n >= 1"):
+        simulate(ForeignBench(effects={"dahl_presliding": {"n": 0.5}}), "idm", codes)
