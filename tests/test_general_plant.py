@@ -50,7 +50,8 @@ def test_coulomb_agrees_with_the_exact_engine():
     ("slew", {}, {"amplifier": AmplifierLaw(slew_v_per_s=5e5)}),
     # the foreign d (Va + a2 Va^2 / 100 V) / (1 + a2) is the chord bent by -a2 / (4 (1 + a2)) at 50 V
     ("poly_nonlinearity", {"a2": 0.19}, {"piezo": PiezoLaw(bow=-0.19 / (4 * 1.19))}),
-], ids=["stribeck_gauss", "cable_tanh_dahl", "amp_2nd_order", "slew", "piezo_quadratic"])
+    ("dahl_presliding", {"sigma0": 2e6, "n": 2.0}, {"friction": FrictionLaw("dahl", sigma0_n_per_m=2e6, dahl_exponent=2.0)}),
+], ids=["stribeck_gauss", "cable_tanh_dahl", "amp_2nd_order", "slew", "piezo_quadratic", "dahl_exponent"])
 def test_forms_agree_with_the_independent_foreign_simulator(effect, over, kw):
     bench = fs.ForeignBench(effects={effect: over})
     shows = 0.0

@@ -37,8 +37,8 @@ STUCK, SLIDE_POS, SLIDE_NEG, FREE = 0, 1, -1, 2
 # fpar slots.
 (P_K, P_C, P_D, P_M, P_MC, P_TAU, P_AMP_ORDER, P_W, P_ZETA, P_SLEW, P_FK_POS, P_FK_NEG,
  P_FS_POS, P_FS_NEG, P_VS, P_DELTA, P_SIG0, P_SIG1, P_SIG2, P_DT, P_TOL, P_E0, P_ES, P_BOW, P_SKEW,
- P_VREF) = range(26)
-N_FPAR = 26
+ P_VREF, P_NDAHL) = range(27)
+N_FPAR = 27
 
 MAX_EVENTS_PER_TICK = 64
 C_STICK, C_BREAKAWAY, C_REVERSAL, C_CAPPED = 0, 1, 2, 3
@@ -211,7 +211,13 @@ def _rhs(y, mode, t_abs, t_loc, vc, amp, fpar, tk, tc, ts, tx, ab, dy):
             fk, fs = fpar[P_FK_NEG], fpar[P_FS_NEG]
         g = mod * (fk + (fs - fk) * _decay(v1, fpar))
         s0 = fpar[P_SIG0]
-        zd = v1 - s0 * abs(v1) * y[Z] / max(g, 1e-12)
+        nd = fpar[P_NDAHL]
+        if nd == 1.0:
+            zd = v1 - s0 * abs(v1) * y[Z] / max(g, 1e-12)
+        else:  # Dahl's exponent: z' = v |1 - sigma0 z sgn(v) / g|^n sgn(1 - sigma0 z sgn(v) / g)
+            sg = 1.0 if v1 > 0.0 else (-1.0 if v1 < 0.0 else 0.0)
+            r = 1.0 - s0 * y[Z] * sg / max(g, 1e-12)
+            zd = v1 * abs(r) ** nd * (1.0 if r >= 0.0 else -1.0)
         ff = s0 * y[Z] + fpar[P_SIG1] * zd + fpar[P_SIG2] * v1
         dy[Z] = zd
     else:

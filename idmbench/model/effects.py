@@ -547,19 +547,22 @@ class StribeckGaussian(StribeckExponential):
 
 @dataclass(frozen=True)
 class FrictionDahl(Effect):
-    """Pre-sliding friction, Dahl model: the friction force F follows
-    dF/dt = sigma0 v (1 - F / (mu N) sgn v) (no stuck mode; a micro-slip of ~mu N / sigma0 under
-    any force below breakaway), N/m."""
+    """Pre-sliding friction, Dahl's model: the friction force F follows
+    dF/dx = sigma0 |1 - F / (mu N) sgn v|^n sgn(1 - F / (mu N) sgn v) (no stuck mode; a
+    micro-slip of ~mu N / sigma0 under any force below breakaway), sigma0 N/m; ``exponent`` n
+    (1: the classic Dahl model; above 1 the force nears mu N algebraically once it slides)."""
 
     name: ClassVar[str] = "friction_dahl"
     what: ClassVar[str] = "pre-sliding friction (Dahl): the contact yields elastically before it slips"
-    BOUNDS: ClassVar = {"sigma0_n_per_m": (1e3, 1e8)}
-    SCALE: ClassVar = {"sigma0_n_per_m": 1e6}
+    BOUNDS: ClassVar = {"sigma0_n_per_m": (1e3, 1e8), "exponent": (1.0, 3.0)}
+    SCALE: ClassVar = {"sigma0_n_per_m": 1e6, "exponent": 0.5}
     GENERAL: ClassVar[bool] = True
     sigma0_n_per_m: float = 3e6
+    exponent: float = 1.0
 
     def apply_general(self, params, spec):
-        spec["friction"] = {**spec.get("friction", {}), "kind": "dahl", "sigma0_n_per_m": self.sigma0_n_per_m}
+        spec["friction"] = {**spec.get("friction", {}), "kind": "dahl", "sigma0_n_per_m": self.sigma0_n_per_m,
+                            "dahl_exponent": self.exponent}
 
 
 @dataclass(frozen=True)

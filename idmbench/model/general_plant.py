@@ -19,7 +19,8 @@ normal force N = (M + m) g. On the slider besides Fp: the friction law, ``Slider
   ``stribeck_exp`` / ``stribeck_gauss`` mu(v) = mu_k + (mu_s - mu_k) exp(-(|v| / v_s)^delta),
   delta 1 / 2, breakaway at mu_s; ``lugre`` F = sigma0 z + sigma1 z' + sigma2 v,
   z' = v - sigma0 |v| z / g(v), g(v) = mu(v) N (the Gaussian Stribeck curve); ``dahl`` the same
-  with g = mu_k N (no Stribeck decay) and sigma1 as given. The first three have true sticking;
+  with g = mu_k N (no Stribeck decay) and sigma1 as given, or with Dahl's exponent n
+  (``dahl_exponent``): z' = v |1 - sigma0 z sgn(v) / g|^n sgn(1 - sigma0 z sgn(v) / g). The first three have true sticking;
   LuGre and Dahl have no stuck mode (pre-sliding is the bristle deflection z). ``sigma2`` is a
   viscous term in every kind.
 * Piezo (:class:`PiezoLaw`): the free extension is d g(Va), g the amplifier output bent by a
@@ -59,6 +60,10 @@ TERM_KINDS = ("const", "x", "v", "v_abs_v", "sign_v", "sin_x", "cos_x", "sin_t",
 V_SLIP_MAX = 0.2
 """Slip speed up to which a LuGre / Dahl bristle state stays within RK4's stability, m/s
 (the IDM's fast edges at 100 V slip at < 0.1 m/s)."""
+FREE_SUBSTEPS = 32
+"""Least RK4 steps per tick with LuGre / Dahl friction: the bristle rate has a kink at every
+reversal of the slider (|v|), which the steps do not locate (a Dahl slider, 1 kHz sawtooth,
+largest error against 512 steps: 1.9 nm at 8 steps, 0.15 at 16, 0.09 at 32)."""
 _SCALED = {"sin_x", "cos_x", "sin_t", "cos_t", "tanh_x", "mu_sin_x", "mu_cos_x", "dahl"}
 
 
@@ -84,6 +89,7 @@ class FrictionLaw:
     sigma0_n_per_m : bristle stiffness (lugre, dahl), N/m
     sigma1_n_s_per_m : bristle damping (lugre, dahl), N s/m
     sigma2_n_s_per_m : viscous friction (every kind), N s/m
+    dahl_exponent : Dahl's exponent n (dahl only; 1 the classic model), -
     """
 
     kind: str = "coulomb"
@@ -92,6 +98,7 @@ class FrictionLaw:
     sigma0_n_per_m: float = 0.0
     sigma1_n_s_per_m: float = 0.0
     sigma2_n_s_per_m: float = 0.0
+    dahl_exponent: float = 1.0
 
     def __post_init__(self) -> None:
         if self.kind not in FRICTION_KINDS:
@@ -103,6 +110,10 @@ class FrictionLaw:
             _number(f"friction.{name}", getattr(self, name), nonneg=True)
         if self.kind in ("dahl", "lugre") and self.sigma0_n_per_m <= 0:
             raise ValueError(f"friction.sigma0_n_per_m must be > 0 for {self.kind}")
+        _number("friction.dahl_exponent", self.dahl_exponent)
+        if not 1.0 <= self.dahl_exponent <= 8.0 or (self.kind != "dahl" and self.dahl_exponent != 1.0):
+            raise ValueError(f"friction.dahl_exponent must be within 1..8 and is for kind dahl only, "
+                             f"got {self.dahl_exponent!r}")
 
 
 @dataclass(frozen=True)
@@ -267,15 +278,18 @@ class GeneralPlant:
         f[_g.P_DT] = 1.0 / self.fs_hz
         f[_g.P_TOL] = 1e-13
         f[_g.P_BOW], f[_g.P_SKEW], f[_g.P_VREF] = piezo.bow, piezo.skew, piezo.v_ref
+        f[_g.P_NDAHL] = friction.dahl_exponent
         if friction.kind == "dahl":
             f[_g.P_FS_POS], f[_g.P_FS_NEG] = f[_g.P_FK_POS], f[_g.P_FK_NEG]
         self._fpar = f
         self._free = friction.kind in ("dahl", "lugre")
         if self._free and setup == "idm":
             # the bristle state relaxes at sigma0 |v| / (mu N): keep RK4 within its stability
-            # (rate x step < 2) up to slip speeds of V_SLIP_MAX
-            rate = friction.sigma0_n_per_m * V_SLIP_MAX / max(min(kp, kn) * n, 1e-9)
-            self.substeps = max(self.substeps, math.ceil(rate / self.fs_hz / 2.0))
+            # (rate x step < 2) up to slip speeds of V_SLIP_MAX; Dahl's exponent n steepens the
+            # rate up to n 2^(n-1) times (at a reversal, F = -Fc)
+            nd = friction.dahl_exponent
+            rate = nd * 2.0 ** (nd - 1.0) * friction.sigma0_n_per_m * V_SLIP_MAX / max(min(kp, kn) * n, 1e-9)
+            self.substeps = max(self.substeps, FREE_SUBSTEPS, math.ceil(rate / self.fs_hz / 2.0))
         self._tk = np.array([TERM_KINDS.index(t.kind) for t in self.terms], dtype=np.int64)
         self._tc = np.array([t.coef for t in self.terms], dtype=np.float64)
         self._ts = np.array([t.scale for t in self.terms], dtype=np.float64)
