@@ -47,6 +47,10 @@ CASES = {
                               "second order 4.5 kHz, zeta 0.35"),
     "slew": ("amp_slew_rate", "amp_slew_continuous", {"slew": {"rate_v_per_us": 0.5}}, "0.5 V/us on the output"),
     "slew_slow": ("amp_slew_rate", "amp_slew_continuous", {"slew": {"rate_v_per_us": 0.15}}, "0.15 V/us on the output"),
+    "dahl_presliding": ("pre_sliding_friction", "friction_dahl", {"dahl_presliding": {"sigma0": 2e6, "n": 2.0}},
+                        "Dahl pre-sliding, sigma0 2e6 N/m (yield ~0.45 um), exponent 2"),
+    "dahl_stiff": ("pre_sliding_friction", "friction_dahl", {"dahl_presliding": {"sigma0": 1e7, "n": 1.5}},
+                   "Dahl pre-sliding, sigma0 1e7 N/m (yield ~90 nm), exponent 1.5"),
     "asym_creep": ("creep", "creep_asymmetric",
                    {"asym_creep": {"a_up": 0.00603, "tau_up_s": 0.0315, "a_down": 0.0221, "tau_down_s": 0.0324}},
                    "rise 0.6 % / 32 ms, fall 2.2 % / 32 ms (diagnose_random case 10)"),
@@ -59,6 +63,7 @@ FAMILY = {
     "amp_bandwidth": ("amp_bandwidth", "amp_second_order", "amp_slew_rate", "amp_slew_continuous"),
     "amp_slew_rate": ("amp_bandwidth", "amp_second_order", "amp_slew_rate", "amp_slew_continuous"),
     "creep": ("creep", "creep_exponential", "creep_asymmetric", "hysteresis", "piezo_nonlinearity"),
+    "pre_sliding_friction": ("friction_dahl", "friction_lugre", "stribeck", "stribeck_gaussian", "viscous_friction"),
 }
 
 

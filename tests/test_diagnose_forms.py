@@ -3,6 +3,8 @@ each hidden form is named (or its family with it as an equivalent), sized, and e
 to the noise floor (rms final <= 3 floors). The library is narrowed to the family of each case
 to keep the tests short; benchmarks/diagnose_forms.py runs the whole library on the user's plan."""
 
+import math
+
 import pytest
 
 from foreign_sim import ForeignBench, drive_codes, record
@@ -39,9 +41,43 @@ def check(j, name, params):
 
 def test_stribeck_curve_gaussian_is_chosen_and_sized():
     j = diagnose(recordings({"stribeck_exp": {}}, RIG[:1] + SLIP[:3]),
-                 library=("stribeck", "stribeck_exponential", "stribeck_gaussian")).as_json()
+                 library=("stribeck", "stribeck_exponential", "stribeck_gaussian", "friction_dahl")).as_json()
     top = check(j, "stribeck_gaussian", {"static_excess": (0.39 / 0.31 - 1, 0.1), "v_s_m_s": (1e-3, 0.2)})
     assert top["physics"] == "stribeck" and top["name"] == "stribeck_gaussian"
+    # the slider sticks between slips and the Stribeck curve explains: pre-sliding is never fitted
+    assert "friction_dahl" not in {c["name"] for c in j["candidates"]}
+    assert not any("pre-sliding" in p for p in j["patterns"])
+
+
+@pytest.mark.parametrize("effects, moves", [({"dahl_presliding": {"sigma0": 2e6, "n": 2.0}}, True), ({}, False),
+                                             ({"stribeck_exp": {}}, False), ({"slew": {"rate_v_per_us": 0.5}}, False),
+                                             ({"exp_creep": {}}, False)],
+                         ids=["dahl", "clean", "stribeck", "slew", "creep"])
+def test_only_a_contact_that_yields_moves_where_coulomb_holds_the_slider(effects, moves):
+    """The evidence that lets the pre-sliding forms in (locate.held_motion): against the
+    nominal Coulomb model (the bench's own k, c, d, mu; the diagnosis uses its refit), the
+    recorded slider moves where the model holds it only with a pre-sliding contact."""
+    from idmbench.diagnose.locate import held_motion
+    from idmbench.model.params import PlantParams
+    from idmbench.model.plant import simulate
+
+    model = PlantParams(k=1.04e7, c=195.0, mu=0.31)
+    sse, n = 0.0, 0
+    for rec in recordings(effects, SLIP[1:3]):
+        s, k = held_motion(rec.x_m, simulate(model, rec.drive_v))
+        sse, n = sse + s, n + k
+    rms = math.sqrt(sse / n)
+    assert n > 100 and (rms > 5 * 2e-9 if moves else rms < 1.3 * 2e-9), rms
+
+
+@pytest.mark.long  # the Dahl fits run at 44+ RK4 steps per tick (minutes): benchmarks/diagnose_forms.py
+def test_presliding_dahl_with_its_exponent_is_chosen_by_the_data():
+    # the foreign Dahl contact yields ~0.45 um before it slips; no exact member explains it
+    j = diagnose(recordings({"dahl_presliding": {"sigma0": 2e6, "n": 2.0}}, RIG[:1] + SLIP[:3]),
+                 library=("stribeck", "viscous_friction", "friction_dahl")).as_json()
+    top = check(j, "friction_dahl", {"sigma0_n_per_m": (2e6, 0.1), "exponent": (2.0, 0.1)})
+    assert top["physics"] == "pre_sliding_friction"
+    assert any("pre-sliding" in p for p in j["patterns"])  # the slider moves where Coulomb holds it
 
 
 def test_saturating_cable_is_chosen_over_the_linear_one():

@@ -1,6 +1,8 @@
 """Location lines come only from evidence: a disturbance frequency only where the residual
 spectrum has a real line above its local floor."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -41,3 +43,22 @@ def test_a_step_error_per_drive_cycle_is_a_line_at_the_drive_frequency():
     f, _, _ = spectral_peak(1e-8 * np.floor(t * 300) ** 1.5 + _noise(n), FS)
     assert f == pytest.approx(300.0, rel=0.02)
 
+
+
+def test_held_motion_scores_the_slider_only_where_the_model_holds_it():
+    from idmbench.diagnose.locate import HELD_MARGIN, held_motion
+
+    rng = np.random.default_rng(3)
+    # the model: at rest, a slip of 1 um over 10 ticks, at rest again (chattering by picometres)
+    model = np.r_[np.zeros(200), np.linspace(0.0, 1e-6, 10), np.full(200, 1e-6)] + 1e-12 * rng.standard_normal(410)
+    noise = 2e-9 * rng.standard_normal(410)
+    sse, n = held_motion(model + noise, model)
+    assert n == 409 - 9 - 2 * HELD_MARGIN  # of the 409 ticks, the 9 of the slip and its margins are left out
+    assert math.sqrt(sse / n) == pytest.approx(2e-9, rel=0.15)  # a bench that sticks: the noise
+    # the bench's slip starts 3 ticks late and ends 3 ticks late: inside the margins, still the noise
+    late = np.r_[np.zeros(203), np.linspace(0.0, 1e-6, 10), np.full(197, 1e-6)]
+    assert math.sqrt(held_motion(late + noise, model)[0] / n) < 1.2 * 2e-9
+    # a contact that yields by 30 nm with the force while the model holds the slider
+    yielding = model + noise + 30e-9 * np.sin(np.arange(410) / 15.0)
+    assert math.sqrt(held_motion(yielding, model)[0] / n) > 10e-9
+    assert held_motion(model, np.linspace(0.0, 1e-6, 410)) == (0.0, 0)  # never held: nothing scored

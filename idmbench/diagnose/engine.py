@@ -52,10 +52,13 @@ tried jointly with what is already selected."""
 SAME_FORCE = {"tilt", "asymmetric_friction"}
 """Members that are the same physics in 1-D (a constant force ~ mu N): never added together."""
 
-ON_REQUEST = ("friction_dahl", "friction_lugre")
-"""Library members fitted only when asked for (``library=``): the pre-sliding friction forms
-have no stuck mode, their bristle state is stiff (tens of RK4 steps per tick) and no recording
-of the standard plans has shown them yet."""
+PRE_SLIDING = ("friction_dahl", "friction_lugre")
+"""The pre-sliding friction forms (no stuck mode, a stiff bristle state: 32 to hundreds of RK4
+steps per tick) are fitted only when the data ask for them: along the other general-plant
+forms when the recorded slider moves where the refitted model holds it at rest
+(:func:`locate.held_motion`), else last, when the exact and the general forms all leave more
+than EXPLAINED_RATIO noise floors (a stiff contact yields by less than the noise; its imprint is
+then only in how far each slip goes)."""
 
 SLIDER_EFFECTS = {"tilt", "asymmetric_friction", "stribeck", "viscous_friction", "cable_spring",
                   "stribeck_exponential", "stribeck_gaussian", "friction_dahl", "friction_lugre", "cable_saturating"}
@@ -154,9 +157,9 @@ def diagnose(recordings: list[Recording], model: PlantParams | None = None,
              library: tuple[str, ...] | None = None, discover_terms: bool = True) -> Diagnosis:
     """Diagnose ``recordings`` against ``model`` (fixed M, m, g, amplifier; start for k, c, d, mu).
 
-    ``library``: the candidate effects (default: every library member but ON_REQUEST).
+    ``library``: the candidate effects (default: every library member).
     ``discover_terms``: when nothing in the library explains, look for a term outside it."""
-    library = tuple(n for n in LIBRARY if n not in ON_REQUEST) if library is None else tuple(library)
+    library = tuple(LIBRARY) if library is None else tuple(library)
     # tens of thousands of tiny matrix calls: OpenBLAS threads only cost here (ident/_blas.py)
     with single_threaded_blas():
         return _diagnose(recordings, model, progress, library, discover_terms)
@@ -213,20 +216,40 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
     for i, (name, f) in enumerate(_map_candidates(job, exact)):
         tick(f"candidate {name}", 1 + i)
         fits.append((name, f))
-    general = [n for n in names if LIBRARY[n].GENERAL]
+    general = [n for n in names if LIBRARY[n].GENERAL and n not in PRE_SLIDING]
+    pre_sliding = [n for n in names if n in PRE_SLIDING]
+    held = _held_ratio(problem, nominal, floor) if pre_sliding else 0.0
+    if held > SIGNIFICANT_RATIO:
+        patterns.append(f"at rest: the recorded slider moves by {held * floor * 1e9:.3g} nm rms ({held:.1f} noise "
+                        "floors) where the refitted model holds it still: the contact yields before it slips "
+                        "(pre-sliding)")
     polished: dict[int, Fit] = {}  # a candidate's fit (by identity) -> its polish, done once
-    if general and fits:
+
+    def unexplained_so_far() -> bool:
+        """Whether the best fit so far (polished) leaves more than EXPLAINED_RATIO floors."""
+        if not fits:
+            return True
+        best_f = min((f for _, f in fits), key=lambda f: _wsse(f, weights))
+        if id(best_f) not in polished:
+            polished[id(best_f)] = _polish(problem, best_f, nominal_free, floor)
+        return polished[id(best_f)].rms > EXPLAINED_RATIO * floor
+
+    if (general or pre_sliding) and fits:
         # the general forms only when the exact members leave something unexplained (their best polished)
-        best_exact = min((f for _, f in fits), key=lambda f: _wsse(f, weights))
-        polished[id(best_exact)] = _polish(problem, best_exact, nominal_free, floor)
-        if polished[id(best_exact)].rms <= EXPLAINED_RATIO * floor:
-            general = []
+        if not unexplained_so_far():
+            general, pre_sliding = [], []
         else:  # a refinement of the physics the exact members point at (or of one they lack)
             general = _refinements(general, fits, weights)
         job.seeds = {n: [f] + ([polished[id(f)]] if id(f) in polished else []) for n, f in fits}
+    if held > SIGNIFICANT_RATIO:  # the slider yields at rest: pre-sliding is tried with the rest
+        general, pre_sliding = general + pre_sliding, []
     for i, (name, f) in enumerate(_map_candidates(job, general)):
         tick(f"candidate {name}", 1 + len(exact) + i)
         fits.append((name, f))
+    if pre_sliding and unexplained_so_far():  # last: a contact too stiff to show its yield at rest
+        for i, (name, f) in enumerate(_map_candidates(job, pre_sliding)):
+            tick(f"candidate {name}", 1 + len(exact) + len(general) + i)
+            fits.append((name, f))
     # The residuals' correlation time is that of the noise plus what a model leaves: measured on
     # the nominal model's residual, a smooth misfit counts as a few dozen points and no
     # explanation can ever be significant. It is measured on the best fit's residual instead
@@ -293,6 +316,17 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
         discovered = discover(preps, nominal.params, weights, floor, prefixes=problem.prefix)
     return Diagnosis(verdict, floor, nominal, final, preps, candidates, selected, locations, patterns, n_eff, warnings,
                      discovered)
+
+
+def _held_ratio(problem: Problem, nominal: Fit, floor: float) -> float:
+    """The recorded slider's motion where the refitted nominal model holds it at rest, rms over
+    the IDM recordings' held stretches, in noise floors (locate.held_motion); 0 without any."""
+    sse, n = 0.0, 0
+    for j, p in enumerate(problem.preps):
+        if p.setup == "idm":
+            s, k = locate.held_motion(p.x, problem.simulate(j, nominal.params, EffectSet()))
+            sse, n = sse + s, n + k
+    return math.sqrt(sse / n) / floor if n else 0.0
 
 
 REFINED_FAMILIES = 3

@@ -273,3 +273,40 @@ def summarize_pattern(preps: list[Prepared], resid: list[np.ndarray]) -> list[st
     if rig and idm:
         out.append(f"setups: piezo rig {np.mean([x[1] for x in rig]) * 1e9:.3g} nm rms, IDM {np.mean([x[1] for x in idm]) * 1e9:.3g} nm rms")
     return out
+
+
+HELD_STEP_M = 0.05e-9
+"""The model's slider counts as held where it moves less than this per tick (m): the exact
+engine's slider chatters by picometres on the DA steps of a slow ramp without slipping."""
+HELD_MARGIN = 5
+"""Ticks on either side of a held stretch where the model's slider must be held too (a slip's
+timing may differ between the model and the bench by a tick or two)."""
+HELD_MIN = 10
+"""Shortest held stretch scored, ticks."""
+
+
+def held_motion(x_measured: np.ndarray, x_model: np.ndarray) -> tuple[float, int]:
+    """How much the recorded slider moves where the model holds it at rest: (sum of squares of
+    the measured position about its mean over each held stretch, m^2; ticks scored).
+
+    A held stretch is where the model's slider moves less than HELD_STEP_M per tick for
+    HELD_MARGIN ticks either side. A bench with true sticking is as still there as in a hold
+    (its rms is the noise floor, whatever else the model misses: a force, the drive, creep
+    change how far a slip goes, not that the slider rests between slips); a contact that yields
+    before it slips (pre-sliding friction) moves there with the force on it."""
+    moving = np.abs(np.diff(np.asarray(x_model, dtype=np.float64))) > HELD_STEP_M
+    if not moving.size:
+        return 0.0, 0
+    w = 2 * HELD_MARGIN + 1
+    # moving within HELD_MARGIN ticks of i: a dilation of the moving ticks
+    near = np.convolve(moving.astype(np.float64), np.ones(w), mode="same") > 0.5
+    held = ~near
+    r = np.asarray(x_measured, dtype=np.float64)[1:]
+    edges = np.flatnonzero(np.diff(np.r_[0, held.astype(np.int8), 0]))
+    sse, n = 0.0, 0
+    for a, b in zip(edges[::2], edges[1::2]):
+        if b - a >= HELD_MIN:
+            seg = r[a:b] - r[a:b].mean()
+            sse += float(seg @ seg)
+            n += b - a
+    return sse, n
