@@ -56,9 +56,10 @@ PRE_SLIDING = ("friction_dahl", "friction_lugre")
 """The pre-sliding friction forms (no stuck mode, a stiff bristle state: 32 to hundreds of RK4
 steps per tick) are fitted only when the data ask for them: along the other general-plant
 forms when the recorded slider moves where the refitted model holds it at rest
-(:func:`locate.held_motion`), else last, when the exact and the general forms all leave more
-than EXPLAINED_RATIO noise floors (a stiff contact yields by less than the noise; its imprint is
-then only in how far each slip goes)."""
+(:func:`locate.held_motion`), else last, when the exact and the general forms would all leave
+the data unexplained (more than EXPLAINED_RATIO noise floors and EXPLAINED_CUT of the nominal
+rms: a stiff contact yields by less than the noise; its imprint is then only in how far each
+slip goes)."""
 
 SLIDER_EFFECTS = {"tilt", "asymmetric_friction", "stribeck", "viscous_friction", "cable_spring",
                   "stribeck_exponential", "stribeck_gaussian", "friction_dahl", "friction_lugre", "cable_saturating"}
@@ -221,18 +222,19 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
     held = _held_ratio(problem, nominal, floor) if pre_sliding else 0.0
     if held > SIGNIFICANT_RATIO:
         patterns.append(f"at rest: the recorded slider moves by {held * floor * 1e9:.3g} nm rms ({held:.1f} noise "
-                        "floors) where the refitted model holds it still: the contact yields before it slips "
-                        "(pre-sliding)")
+                        "floors) where the refitted model holds it still: a contact that yields before it slips "
+                        "(pre-sliding), or a vibration of the slider or the sensor")
     polished: dict[int, Fit] = {}  # a candidate's fit (by identity) -> its polish, done once
 
-    def unexplained_so_far() -> bool:
-        """Whether the best fit so far (polished) leaves more than EXPLAINED_RATIO floors."""
+    def unexplained_so_far(cut: float = 1.0) -> bool:
+        """Whether the best fit so far (polished) leaves more than EXPLAINED_RATIO floors and
+        more than ``cut`` of the nominal rms."""
         if not fits:
             return True
         best_f = min((f for _, f in fits), key=lambda f: _wsse(f, weights))
         if id(best_f) not in polished:
             polished[id(best_f)] = _polish(problem, best_f, nominal_free, floor)
-        return polished[id(best_f)].rms > EXPLAINED_RATIO * floor
+        return polished[id(best_f)].rms > max(EXPLAINED_RATIO * floor, cut * nominal.rms)
 
     if (general or pre_sliding) and fits:
         # the general forms only when the exact members leave something unexplained (their best polished)
@@ -246,7 +248,9 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
     for i, (name, f) in enumerate(_map_candidates(job, general)):
         tick(f"candidate {name}", 1 + len(exact) + i)
         fits.append((name, f))
-    if pre_sliding and unexplained_so_far():  # last: a contact too stiff to show its yield at rest
+    # last, when no single effect so far would explain: a contact too stiff to show its yield at
+    # rest (a near miss, or a second effect, is left to the forward selection: no stiff fits there)
+    if pre_sliding and unexplained_so_far(EXPLAINED_CUT):
         for i, (name, f) in enumerate(_map_candidates(job, pre_sliding)):
             tick(f"candidate {name}", 1 + len(exact) + len(general) + i)
             fits.append((name, f))
