@@ -71,6 +71,7 @@ def test_only_a_contact_that_yields_moves_where_coulomb_holds_the_slider(effects
 
 
 @pytest.mark.long  # the Dahl fits run at 44+ RK4 steps per tick (minutes): benchmarks/diagnose_forms.py
+@pytest.mark.timeout(1800)
 def test_presliding_dahl_with_its_exponent_is_chosen_by_the_data():
     # the foreign Dahl contact yields ~0.45 um before it slips; no exact member explains it
     j = diagnose(recordings({"dahl_presliding": {"sigma0": 2e6, "n": 2.0}}, RIG[:1] + SLIP[:3]),

@@ -226,7 +226,7 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
                         "(pre-sliding), or a vibration of the slider or the sensor")
     polished: dict[int, Fit] = {}  # a candidate's fit (by identity) -> its polish, done once
 
-    def unexplained_so_far(cut: float = 1.0) -> bool:
+    def unexplained_so_far(cut: float = 0.0) -> bool:
         """Whether the best fit so far (polished) leaves more than EXPLAINED_RATIO floors and
         more than ``cut`` of the nominal rms."""
         if not fits:
