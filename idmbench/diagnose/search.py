@@ -67,10 +67,7 @@ GRID: dict[str, dict[str, tuple[float, ...]]] = {
     "piezo_polynomial": {"bow": (-0.08, -0.04, -0.015, 0.0, 0.015, 0.04, 0.08)},  # seeded instead when it can be
     "stribeck_exponential": {"static_excess": (0.05, 0.15, 0.3, 0.5, 0.8), "v_s_m_s": (1e-4, 3e-4, 1e-3, 3e-3, 1e-2)},
     "stribeck_gaussian": {"static_excess": (0.05, 0.15, 0.3, 0.5, 0.8), "v_s_m_s": (1e-4, 3e-4, 1e-3, 3e-3, 1e-2)},
-    # stiffness and exponent trade (a soft classic contact, or a stiffer one that nears mu N slowly):
-    # gridded together, then the exponent refined
-    "friction_dahl": {("sigma0_n_per_m", "exponent"): tuple(product((3e4, 1e5, 3e5, 1e6, 3e6, 1e7), (1.0, 2.0))),
-                      "exponent": (1.0, 1.5, 2.0, 3.0)},
+    "friction_dahl": {"sigma0_n_per_m": (3e4, 1e5, 3e5, 1e6, 3e6, 1e7), "exponent": (1.0, 1.5, 2.0, 3.0)},
     "friction_lugre": {"sigma0_n_per_m": (1e5, 1e6, 1e7), "static_excess": (0.0, 0.15, 0.4),
                        "sigma1_n_s_per_m": (0.0, 30.0, 300.0)},
     # as the linear cable (stiffness, anchor), then stiffness and saturation together (they trade:
