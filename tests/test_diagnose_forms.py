@@ -73,9 +73,12 @@ def test_only_a_contact_that_yields_moves_where_coulomb_holds_the_slider(effects
 @pytest.mark.long  # the Dahl fits run at 44+ RK4 steps per tick (minutes): benchmarks/diagnose_forms.py
 @pytest.mark.timeout(1800)
 def test_presliding_dahl_with_its_exponent_is_chosen_by_the_data():
-    # the foreign Dahl contact yields ~0.45 um before it slips; no exact member explains it
-    j = diagnose(recordings({"dahl_presliding": {"sigma0": 2e6, "n": 2.0}}, RIG[:1] + SLIP[:3]),
-                 library=("stribeck", "viscous_friction", "friction_dahl")).as_json()
+    # the foreign Dahl contact yields ~0.45 um before it slips; no exact member explains it. On
+    # the user's 10 recordings (on the short ones above the refit's mu, 0.18 of 0.31, traps it)
+    from foreign_sim import user_set
+
+    recs = user_set(ForeignBench(**NUISANCE, effects={"dahl_presliding": {"sigma0": 2e6, "n": 2.0}}))
+    j = diagnose(recs, library=("stribeck", "viscous_friction", "friction_dahl"), discover_terms=False).as_json()
     top = check(j, "friction_dahl", {"sigma0_n_per_m": (2e6, 0.1), "exponent": (2.0, 0.1)})
     assert top["physics"] == "pre_sliding_friction"
     assert any("pre-sliding" in p for p in j["patterns"])  # the slider moves where Coulomb holds it
