@@ -77,11 +77,34 @@ def test_disk_full_in_the_writer_thread_is_one_line_and_keeps_the_rows_written(t
     assert_kept(tmp_path, 2 * CHUNK, "No space left on device")
 
 
+def sync_with(monkeypatch, fdatasync) -> None:
+    """os.fdatasync replaced by ``fdatasync``, and each chunk's sync request waits until the sync
+    thread has run it: on a busy machine that thread may otherwise not run before the writer
+    stops it (the final fsync then does the work), and the test would see no sync at all."""
+    done = threading.Event()
+
+    def noted(fd):
+        try:
+            fdatasync(fd)
+        finally:
+            done.set()
+
+    request = recording._Syncer.request
+
+    def request_and_wait(self):
+        done.clear()
+        request(self)
+        assert done.wait(10.0), "the sync thread did not run the requested sync"
+
+    monkeypatch.setattr(os, "fdatasync", noted)
+    monkeypatch.setattr(recording._Syncer, "request", request_and_wait)
+
+
 def test_a_failed_sync_is_one_line_and_keeps_the_partial_file(tmp_path, monkeypatch, good):
     def broken(fd):
         raise OSError(errno.EIO, "Input/output error")
 
-    monkeypatch.setattr(os, "fdatasync", broken)
+    sync_with(monkeypatch, broken)
     code, err = sim(tmp_path / "sim.csv")
     lines = err.strip().splitlines()
     assert code == 1 and len(lines) == 1 and "Input/output error" in lines[0], err
@@ -116,7 +139,7 @@ def test_the_finished_file_is_synced_beside_the_writer_not_by_it(tmp_path, monke
         threads.append(threading.current_thread().name)
         sync(fd)
 
-    monkeypatch.setattr(os, "fdatasync", noted)
+    sync_with(monkeypatch, noted)
     code, err = sim(tmp_path / "sim.csv")
     assert code == 0, err
     assert threads and set(threads) == {"recording-sync"}
