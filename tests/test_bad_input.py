@@ -13,8 +13,6 @@ row to READERS: the mutations and the assertion come for free.
 
 from __future__ import annotations
 
-import contextlib
-import io
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,7 +23,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from idmbench.cli.main import main
+from cli_in_process import run_cli_in_process
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -159,17 +157,7 @@ def mutated(draw, valid: str) -> bytes:
     return raw
 
 
-def run_cli(argv: list[str]) -> tuple[int, str]:
-    """``idmbench ARGV`` in process: (exit code, stderr). An escaping exception fails the test."""
-    err, out = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
-        try:
-            main(argv)
-        except SystemExit as exc:
-            code = exc.code if isinstance(exc.code, int) else 1
-        else:
-            code = 0
-    return code, err.getvalue()
+run_cli = run_cli_in_process
 
 
 def assert_clear_outcome(reader: Reader, path: Path, tmp: Path) -> None:

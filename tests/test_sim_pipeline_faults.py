@@ -3,10 +3,8 @@ Ctrl-C come out as one line, and every chunk made before is kept in the partial 
 
 from __future__ import annotations
 
-import contextlib
 import errno
 import functools
-import io
 import os
 import threading
 
@@ -14,7 +12,7 @@ import pytest
 
 import idmbench.experiment.simulate as simulate
 import idmbench.recording as recording
-from idmbench.cli.main import main
+from cli_in_process import run_cli_in_process
 from idmbench.recording import read_recording
 
 CHUNK = 2000
@@ -27,14 +25,7 @@ def small_chunks(monkeypatch):
     monkeypatch.setattr(simulate, "run_in_stages", functools.partial(simulate.run_in_stages, chunk=CHUNK))
 
 
-def run_cli(argv: list[str]) -> tuple[int, str]:
-    err, out = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
-        try:
-            main(argv)
-        except SystemExit as exc:
-            return (exc.code if isinstance(exc.code, int) else 1), err.getvalue()
-    return 0, err.getvalue()
+run_cli = run_cli_in_process
 
 
 def sim(out) -> tuple[int, str]:
