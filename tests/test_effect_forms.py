@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from idmbench.model.constants import DT_S
-from idmbench.model.effects import (LIBRARY, BoucWenHysteresis, CreepAsymmetric, CreepExponential, EffectSet,
-                                    effects_from_dict, physics_of)
+from idmbench.model.effects import (LIBRARY, BoucWenHysteresis, Creep, CreepAsymmetric, CreepExponential, CreepLog,
+                                    EffectSet, effects_from_dict, physics_of)
 from idmbench.model.params import PlantParams
 
 V = np.concatenate([np.linspace(0, 100, 500), np.linspace(100, 20, 400), np.linspace(20, 80, 300),
@@ -57,9 +57,44 @@ def test_asymmetric_creep_differs_after_rising_and_falling_voltage():
     assert out[4000 + int(0.05 / DT_S)] == pytest.approx(2.0 - 8.0 * (1 - math.exp(-1)), abs=0.02)
 
 
+@pytest.mark.parametrize("t0", [1e-4, 1e-3, 0.1])
+def test_log_creep_step_response_follows_the_log_with_its_cut_off(t0):
+    rate, dv = 0.043, 10.0
+    n = int(100.0 / DT_S)  # 100 s of ticks after a step at tick 0
+    op = CreepLog(rate=rate, t0_s=t0).operator()
+    out = np.concatenate([op(np.full(n // 2, dv)), op(np.full(n - n // 2, dv))]) - dv  # chunked: the same
+    t = np.arange(n) * DT_S  # out[i]: the creep i ticks after the step
+    want = rate * dv * np.log10(1.0 + t / t0)
+    keep = t >= 1e-4
+    assert np.max(np.abs(out[keep] - want[keep]) / want[keep]) < 0.002  # the quadrature: < 0.2 % of the creep
+    assert out[0] == 0.0
+    # the fixed-tau creep has no cut-off: after t0 it lags the log by a large part of a decade's rate
+    fixed = Creep(rate=rate).operator()(np.full(int(1.0 / DT_S), dv)) - dv
+    i = int(10 * t0 / DT_S)
+    if t0 < 0.1:
+        assert abs(fixed[i] - want[i]) > 0.2 * rate * dv
+
+
+def test_log_creep_is_seeded_by_creep_over_a_grid_of_cut_offs():
+    assert CreepLog.SEEDED_BY == "creep" and not CreepLog.GENERAL and CreepLog.SMOOTH_DRIVE
+    starts = CreepLog.seeded_starts(Creep(rate=0.031))
+    assert [s.rate for s in starts] == [0.031] * len(CreepLog.SEED_T0_S)
+    assert [s.t0_s for s in starts] == list(CreepLog.SEED_T0_S)
+    assert min(CreepLog.SEED_T0_S) >= CreepLog.BOUNDS["t0_s"][0] and max(CreepLog.SEED_T0_S) <= CreepLog.BOUNDS["t0_s"][1]
+    with pytest.raises(ValueError, match="t0_s"):
+        CreepLog(rate=0.01, t0_s=1.0).validate()
+
+
+def test_creep_is_still_one_relaxation_per_decade_at_its_fixed_taus():
+    rate, n = 0.02, 30000
+    out = Creep(rate=rate).operator()(np.ones(n)) - 1.0
+    t = np.arange(n) * DT_S
+    assert np.allclose(out, rate * sum(-np.expm1(-t / tau) for tau in Creep.TAUS_S), rtol=1e-12, atol=1e-15)
+
+
 def test_forms_are_library_members_of_one_physics_and_profiles_take_them():
     for name, family in (("hysteresis_bouc_wen", "hysteresis"), ("creep_exponential", "creep"),
-                         ("creep_asymmetric", "creep"), ("tilt", "tilt")):
+                         ("creep_asymmetric", "creep"), ("creep_log", "creep"), ("tilt", "tilt")):
         assert name in LIBRARY and physics_of(name) == family
     es = effects_from_dict({"hysteresis_bouc_wen": {"alpha": 0.3, "beta": 0.01}, "creep_asymmetric": {"a_fall": 0.07}})
     assert [e.name for e in es] == ["hysteresis_bouc_wen", "creep_asymmetric"]

@@ -214,11 +214,12 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
     problem.smooth_creep = False
     job = _CandidateJob(problem, rig_params, nominal.params, nominal_free, weights, has_rig, has_idm)
     fits = []
-    exact = [n for n in names if not LIBRARY[n].GENERAL]
+    # (a form seeded by an exact member, Effect.SEEDED_BY, is fitted after it, as a refinement)
+    exact = [n for n in names if not (LIBRARY[n].GENERAL or LIBRARY[n].SEEDED_BY)]
     for i, (name, f) in enumerate(_map_candidates(job, exact)):
         tick(f"candidate {name}", 1 + i)
         fits.append((name, f))
-    general = [n for n in names if LIBRARY[n].GENERAL and n not in PRE_SLIDING]
+    general = [n for n in names if n not in exact and n not in PRE_SLIDING]
     pre_sliding = [n for n in names if n in PRE_SLIDING]
     held = _held_ratio(problem, nominal, floor) if pre_sliding else 0.0
     if held > SIGNIFICANT_RATIO:
@@ -514,7 +515,7 @@ class _CandidateJob:
             seeds = self.seeds.get(LIBRARY[name].SEEDED_BY, [])
             if seeds:  # a form refining an exact member: from that member's fits (Effect.SEEDED_BY)
                 starts = [(search.cost(pr, s.params, EffectSet((e,)), w), s.params, e)
-                          for s in seeds for e in [LIBRARY[name].seeded(s.effects.effects[0])]]
+                          for s in seeds for e in LIBRARY[name].seeded_starts(s.effects.effects[0])]
             elif name in SLIDER_EFFECTS:
                 # the rig's share of the cost does not depend on a slider effect: add it per k, c, d set
                 rig_cost = {_kcd(q): search.cost(pr, q, EffectSet(), w, rig) for q in (self.rig_params, self.refit)}

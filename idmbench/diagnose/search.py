@@ -62,6 +62,7 @@ GRID: dict[str, dict[str, tuple[float, ...]]] = {
                           "tau2_s": (0.5, 3.0)},
     "creep_asymmetric": {"a_rise": (0.005, 0.02, 0.06), "tau_rise_s": (0.005, 0.05, 0.5),
                          "a_fall": (0.005, 0.02, 0.06), "tau_fall_s": (0.005, 0.05, 0.5)},
+    "creep_log": {"rate": (0.003, 0.01, 0.02, 0.04), "t0_s": (1e-4, 1e-3, 1e-2, 0.1)},  # seeded instead when it can be
     "hysteresis_bouc_wen": {"alpha": (0.1, 0.25, 0.5), "beta": (0.002, 0.008, 0.03), "gamma": (-0.004, 0.0, 0.004)},
     "piezo_nonlinearity": {"bow": (-0.08, -0.04, -0.015, 0.0, 0.015, 0.04, 0.08)},
     "piezo_polynomial": {"bow": (-0.08, -0.04, -0.015, 0.0, 0.015, 0.04, 0.08)},  # seeded instead when it can be

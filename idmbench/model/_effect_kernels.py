@@ -37,12 +37,13 @@ def play(v, z, r, eta):
 
 @njit(cache=True)
 def creep(v, w, a, g):
+    """v plus the creep: relaxations w[j] (V) toward v at rates a[j] per tick, weighted g[j]."""
     out = np.empty(len(v))
     for i in range(len(v)):
         acc = 0.0
         for j in range(len(w)):
-            acc += w[j]
-        out[i] = v[i] + g * acc
+            acc += g[j] * w[j]
+        out[i] = v[i] + acc
         for j in range(len(w)):
             w[j] += a[j] * (v[i] - w[j])
     return out
@@ -57,12 +58,12 @@ def creep_instants(v, w, a, g):
     for i in range(len(v)):
         acc = 0.0
         for j in range(len(w)):
-            acc += w[j]
-        out[i] = g * acc
+            acc += g[j] * w[j]
+        out[i] = acc
         for j in range(len(w)):
             w[j] += a[j] * (v[i] - w[j])
     acc = 0.0
     for j in range(len(w)):
-        acc += w[j]
-    out[len(v)] = g * acc
+        acc += g[j] * w[j]
+    out[len(v)] = acc
     return out

@@ -111,6 +111,12 @@ class Effect:
         own = set(cls.param_names())
         return cls(**{k: min(max(v, cls.BOUNDS[k][0]), cls.BOUNDS[k][1]) for k, v in sibling.params.items() if k in own})
 
+    @classmethod
+    def seeded_starts(cls, sibling: "Effect") -> list["Effect"]:
+        """The starts of this form from a fitted ``SEEDED_BY`` member (the form's own
+        parameters it lacks gridded, where a form has any)."""
+        return [cls.seeded(sibling)]
+
     def apply_general(self, params: PlantParams, spec: dict) -> None:
         """Add to the general plant's spec: ``friction`` (FrictionLaw keywords), ``terms``
         (ForceTerm list), ``amplifier`` (AmplifierLaw keywords). Only GENERAL effects."""
@@ -292,45 +298,46 @@ class Hysteresis(Effect):
 
 
 class _Creep(DriveOperator):
-    """Creep as relaxations spread over decades: each adds ``rate`` of the voltage change per decade."""
+    """Creep as first-order relaxations of the voltage: relaxation j (time constant taus_s[j])
+    adds weights[j] of each voltage change, reached as 1 - exp(-t / tau)."""
 
-    TAUS_S = (3e-3, 3e-2, 3e-1, 3.0)
-
-    def __init__(self, rate: float):
-        self.rate = rate
-        self.alpha = np.array([1 - math.exp(-DT_S / t) for t in self.TAUS_S])
+    def __init__(self, taus_s, weights):
+        self.alpha = np.array([1 - math.exp(-DT_S / t) for t in taus_s])
+        self.g = np.asarray(weights, dtype=np.float64)
         self.reset()
 
     def reset(self) -> None:
-        self.w = np.zeros(len(self.TAUS_S))
+        self.w = np.zeros(len(self.alpha))
 
     def __call__(self, v):
         from idmbench.model._effect_kernels import creep
 
-        return creep(np.asarray(v, dtype=np.float64), self.w, self.alpha, self.rate)  # updates w in place
+        return creep(np.asarray(v, dtype=np.float64), self.w, self.alpha, self.g)  # updates w in place
 
     SMOOTH = True
 
     def instants(self, v):
         from idmbench.model._effect_kernels import creep_instants
 
-        return creep_instants(np.asarray(v, dtype=np.float64), self.w, self.alpha, self.rate)
+        return creep_instants(np.asarray(v, dtype=np.float64), self.w, self.alpha, self.g)
 
 
 @dataclass(frozen=True)
 class Creep(Effect):
-    """Piezo creep: slow drift after a voltage change, ``rate`` of the change per decade of time."""
+    """Piezo creep: slow drift after a voltage change, ``rate`` of the change per decade of time
+    (one relaxation per decade at TAUS_S: no short-time cut-off; :class:`CreepLog` has one)."""
 
     name: ClassVar[str] = "creep"
     what: ClassVar[str] = "piezo creep: slow drift after a voltage change"
     BOUNDS: ClassVar = {"rate": (0.0, 0.2)}
     SCALE: ClassVar = {"rate": 0.02}
+    TAUS_S: ClassVar[tuple[float, ...]] = (3e-3, 3e-2, 3e-1, 3.0)
     rate: float = 0.0
     ORDER: ClassVar[int] = 40
     SMOOTH_DRIVE: ClassVar[bool] = True
 
     def operator(self):
-        return _Creep(self.rate)
+        return _Creep(self.TAUS_S, [self.rate] * len(self.TAUS_S))
 
 
 class _Bow(DriveOperator):
@@ -515,6 +522,44 @@ class CreepAsymmetric(Effect):
         return _DirectionalCreep(self.a_rise, self.tau_rise_s, self.a_fall, self.tau_fall_s)
 
 
+@dataclass(frozen=True)
+class CreepLog(Effect):
+    """Piezo creep logarithmic in time with a short-time cut-off: after a voltage step dV the
+    piezo drifts by rate dV log10(1 + t / t0_s). Realised as PER_DECADE relaxations per decade,
+    time constants from t0_s / 10 to TAU_MAX_S, weighted exp(-t0 / tau) / PER_DECADE: the
+    quadrature of log(1 + t/t0) = int (1 - exp(-t/tau)) exp(-t0/tau) dtau/tau, within 0.1 % of
+    the log over 1e-4..100 s (tests/test_effect_forms.py)."""
+
+    name: ClassVar[str] = "creep_log"
+    what: ClassVar[str] = "piezo creep, logarithmic in time after a short-time cut-off t0"
+    BOUNDS: ClassVar = {"rate": (0.0, 0.2), "t0_s": (1e-4, 0.1)}
+    SCALE: ClassVar = {"rate": 0.02, "t0_s": 1e-3}
+    rate: float = 0.0
+    t0_s: float = 1e-3
+    ORDER: ClassVar[int] = 40
+    SMOOTH_DRIVE: ClassVar[bool] = True
+    SEEDED_BY: ClassVar[str] = "creep"  # the same rate per decade, without the cut-off
+    SEED_T0_S: ClassVar[tuple[float, ...]] = (1e-4, 1e-3, 1e-2, 0.1)
+    """The cut-offs a diagnosis starts from, each with the fitted creep's rate."""
+    PER_DECADE: ClassVar[int] = 3
+    TAU_MAX_S: ClassVar[float] = 1e4
+    """Far beyond any recording (the truncated tail drifts by t / TAU_MAX_S / ln 10 of rate)."""
+
+    def taus_and_weights(self) -> tuple[np.ndarray, np.ndarray]:
+        """The relaxations' time constants (s) and their weights (fractions of a voltage change)."""
+        k = self.PER_DECADE
+        j = np.arange(-k, math.ceil(k * math.log10(self.TAU_MAX_S / self.t0_s)) + 1)
+        taus = self.t0_s * 10.0 ** (j / k)
+        return taus, self.rate * np.exp(-self.t0_s / taus) / k
+
+    def operator(self):
+        return _Creep(*self.taus_and_weights())
+
+    @classmethod
+    def seeded_starts(cls, sibling: "Effect") -> list["Effect"]:
+        return [cls.seeded(sibling).with_params(t0_s=t0) for t0 in cls.SEED_T0_S]
+
+
 # ------------------------------------------------ forms that need the general plant (general_plant.py)
 
 
@@ -683,7 +728,7 @@ class PiezoPolynomial(Effect):
 
 FORMS: dict[str, str] = {
     "hysteresis": "hysteresis", "hysteresis_bouc_wen": "hysteresis",
-    "creep": "creep", "creep_exponential": "creep", "creep_asymmetric": "creep",
+    "creep": "creep", "creep_exponential": "creep", "creep_asymmetric": "creep", "creep_log": "creep",
     "stribeck_exponential": "stribeck", "stribeck_gaussian": "stribeck",
     "friction_dahl": "pre_sliding_friction", "friction_lugre": "pre_sliding_friction",
     "cable_saturating": "cable_spring",
@@ -707,7 +752,7 @@ def physics_of(name: str) -> str:
 LIBRARY: dict[str, type[Effect]] = {
     cls.name: cls
     for cls in (Tilt, AsymmetricFriction, Stribeck, ViscousFriction, CableSpring, AmpBandwidth, AmpSlewRate,
-                Hysteresis, BoucWenHysteresis, Creep, CreepExponential, CreepAsymmetric, PiezoNonlinearity,
+                Hysteresis, BoucWenHysteresis, Creep, CreepExponential, CreepAsymmetric, CreepLog, PiezoNonlinearity,
                 StribeckExponential, StribeckGaussian, FrictionDahl, FrictionLuGre, CableSaturating, AmpSecondOrder,
                 AmpSlewContinuous, PiezoPolynomial)
 }
