@@ -104,3 +104,12 @@ def test_continuous_slew_limit_is_chosen_and_sized():
                  library=("amp_slew_rate", "amp_slew_continuous")).as_json()
     top = check(j, "amp_slew_continuous", {"slew_v_per_s": (4e5, 0.05)})
     assert top["name"] == "amp_slew_continuous" and top["physics"] == "amp_slew_rate"
+
+
+def test_log_creep_with_its_cut_off_is_chosen_and_sized():
+    # the foreign creep gamma d dV log10(1 + t / t0); fixed-tau creep leaves ~4 floors on the rig,
+    # creep_log, seeded by its fit over a grid of cut-offs, finds both rate and t0
+    j = diagnose(recordings({"log_creep": {"gamma": 0.03, "t0_s": 2e-3}}, RIG), library=("creep", "creep_log")).as_json()
+    top = check(j, "creep_log", {"rate": (0.03, 0.02), "t0_s": (2e-3, 0.1)})
+    assert top["name"] == "creep_log" and top["physics"] == "creep"
+    assert [c["name"] for c in j["candidates"]] == ["creep_log", "creep"]
