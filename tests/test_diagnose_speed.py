@@ -157,10 +157,12 @@ def test_drive_effect_rig_starts_stop_when_two_reach_the_same_minimum(problem, m
     cost, _, effect = engine._drive_effect_start(pr, P0, "creep", weights, rig, [])
     n_adaptive = len(calls)
     calls.clear()
+    agree = search.RIG_AGREE
     monkeypatch.setattr(search, "RIG_AGREE", -1.0)  # never agree: every start fitted
     cost_all, _, _ = engine._drive_effect_start(pr, P0, "creep", weights, rig, [])
     assert len(calls) == len(search.grid_effects("creep")) > n_adaptive
-    assert cost == pytest.approx(cost_all, rel=2 * search.RIG_AGREE)
+    print("relative difference", cost / cost_all - 1)
+    assert cost == pytest.approx(cost_all, rel=2 * agree)
     assert effect.params["rate"] > 0
 
 

@@ -31,7 +31,7 @@ def step(effects, duty=0.95, amp=100.0, freq=300.0, cycles=30):
 def test_library_names_are_the_documented_ones():
     assert set(LIBRARY) == {"tilt", "asymmetric_friction", "stribeck", "viscous_friction", "cable_spring",
                             "amp_bandwidth", "amp_slew_rate", "hysteresis", "hysteresis_bouc_wen", "creep",
-                            "creep_exponential", "creep_asymmetric", "piezo_nonlinearity", "stribeck_exponential",
+                            "creep_exponential", "creep_asymmetric", "creep_log", "piezo_nonlinearity", "stribeck_exponential",
                             "stribeck_gaussian", "friction_dahl", "friction_lugre", "cable_saturating",
                             "amp_second_order", "amp_slew_continuous", "piezo_polynomial"}
 
