@@ -54,6 +54,8 @@ CASES = {
     "asym_creep": ("creep", "creep_asymmetric",
                    {"asym_creep": {"a_up": 0.00603, "tau_up_s": 0.0315, "a_down": 0.0221, "tau_down_s": 0.0324}},
                    "rise 0.6 % / 32 ms, fall 2.2 % / 32 ms (diagnose_random case 10)"),
+    "log_creep": ("creep", "creep_log", {"log_creep": {"gamma": 0.043, "t0_s": 1e-3}},
+                  "0.043 of a voltage change per decade after t0 1 ms (diagnose_random case 8)"),
 }
 
 
@@ -62,7 +64,7 @@ FAMILY = {
     "cable_spring": ("cable_spring", "cable_saturating", "tilt"),
     "amp_bandwidth": ("amp_bandwidth", "amp_second_order", "amp_slew_rate", "amp_slew_continuous"),
     "amp_slew_rate": ("amp_bandwidth", "amp_second_order", "amp_slew_rate", "amp_slew_continuous"),
-    "creep": ("creep", "creep_exponential", "creep_asymmetric", "hysteresis", "piezo_nonlinearity"),
+    "creep": ("creep", "creep_exponential", "creep_asymmetric", "creep_log", "hysteresis", "piezo_nonlinearity"),
     "pre_sliding_friction": ("friction_dahl", "friction_lugre", "stribeck", "stribeck_gaussian", "viscous_friction"),
 }
 

@@ -23,7 +23,7 @@ def run(effects):
         ("tilt", {"angle_deg": 0.5}, {"tilt", "asymmetric_friction"},
          lambda e, mu: (math.degrees(math.asin(e["params"]["asymmetry"] * mu)) if e["name"] == "asymmetric_friction"
                         else e["params"]["angle_deg"]) == pytest.approx(0.5, rel=0.3)),
-        pytest.param("log_creep", {"gamma": 0.02}, {"creep"},
+        pytest.param("log_creep", {"gamma": 0.02}, {"creep", "creep_log"},
                      lambda e, mu: e["params"]["rate"] == pytest.approx(0.02, rel=0.3), marks=pytest.mark.long),
         # l = d (V + a2 V^2 / 100 V) is our bow b with a2 = -4 b / (1 + 4 b); on the amplifier output
         # (piezo_polynomial) it is explained to the noise (the bow on the command leaves 28-55 floors)
