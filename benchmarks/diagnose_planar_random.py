@@ -37,7 +37,7 @@ import numpy as np  # noqa: E402
 
 import foreign_planar_sim as F  # noqa: E402
 from diagnose_planar import PHYSICS, _cpu  # noqa: E402
-from diagnose_random import random_cases_parser  # noqa: E402
+from diagnose_random import cases_asked, random_cases_parser  # noqa: E402
 from idmbench.diagnose.planar import diagnose_planar  # noqa: E402
 from idmbench.diagnose.planar_plan import PLANAR_PLAN  # noqa: E402
 
@@ -141,15 +141,11 @@ def main() -> int:
     ap = random_cases_parser(__doc__, 20)
     ap.add_argument("--json", help="also write the rows to this file")
     a = ap.parse_args()
-    if a.summarize:
-        rows = list({r["case"]: r for path in a.summarize for r in _read_table(path)}.values())
-        _summary(rows)
+    asked = cases_asked(a, _read_table, _summary)
+    if asked is None:
         return 0
-    first, last = (int(x) for x in a.range.split(":")) if a.range else (0, a.cases)
     rows = []
-    print("| # | hidden | truth | verdict | named | rms nominal (nm) | rms final (nm) | floor (nm) | result | wall (s) | CPU (s) |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
-    for i in range(first, last):
+    for i in asked:
         hidden, stage, what = case(a.seed, i)
         recs = F.plan_recordings(stage, PLANAR_PLAN)
         t0, c0 = time.perf_counter(), _cpu()

@@ -146,20 +146,30 @@ def random_cases_parser(doc: str, cases: int) -> argparse.ArgumentParser:
     return ap
 
 
+TABLE_HEADER = ("| # | hidden | truth | verdict | named | rms nominal (nm) | rms final (nm) | floor (nm) | result "
+                "| wall (s) | CPU (s) |\n|---|---|---|---|---|---|---|---|---|---|---|")
+
+
+def cases_asked(a, read_table, summary) -> list[int] | None:
+    """The case numbers to run (--only, else --range, else --cases), the table's header printed;
+    None when --summarize summarised the tables of earlier runs (read_table: the rows of one)."""
+    if a.summarize:
+        summary(list({r["case"]: r for path in a.summarize for r in read_table(path)}.values()))
+        return None
+    first, last = (int(x) for x in a.range.split(":")) if a.range else (0, a.cases)
+    print(TABLE_HEADER)
+    return list(a.only) if a.only else list(range(first, last))
+
+
 def main() -> int:
     ap = random_cases_parser(__doc__, 30)
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
-    if a.summarize:
-        rows = [r for path in a.summarize for r in _read_table(path)]
-        rows = list({r["case"]: r for r in rows}.values())
-        _summary(rows)
+    asked = cases_asked(a, _read_table, _summary)
+    if asked is None:
         return 0
-    first, last = (int(x) for x in a.range.split(":")) if a.range else (0, a.cases)
     rows = []
-    print("| # | hidden | truth | verdict | named | rms nominal (nm) | rms final (nm) | floor (nm) | result | wall (s) | CPU (s) |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
-    for i in (a.only if a.only else range(first, last)):
+    for i in asked:
         rng = np.random.default_rng([a.seed, i])
         nuis = {f: base * (1 + rng.uniform(-0.08, 0.08)) for f, base in (("k", 1e7), ("c", 200.0), ("mu", 0.3), ("d", 1e-7))}
         expected, effects, bench, what = draw(rng, nuis["mu"], KINDS[i % len(KINDS)])
