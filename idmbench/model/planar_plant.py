@@ -79,6 +79,7 @@ import numpy as np
 
 from idmbench.model import _planar_kernel as _k
 from idmbench.model.constants import FS_HZ
+from idmbench.model._taylor_plan import taylor_plan
 from idmbench.model.planar_params import PlanarParams
 
 __all__ = ["PlanarPlant", "simulate_planar", "DEFAULT_SUBSTEPS"]
@@ -217,14 +218,7 @@ class PlanarPlant:
             evo[c, :len(rows)] = rows
 
         rho = max(float(np.max(np.abs(np.linalg.eigvals(amat[c])))) for c in range(4))
-        k_sub = max(substeps, math.ceil(rho * self.dt_s / (_N_FINE * _MAX_RHO_H)))
-        h = self.dt_s / k_sub
-        rho_hf = rho * h / _N_FINE
-        nterms, term = 0, 1.0
-        while nterms < 4 or term > _TAYLOR_TAIL:
-            nterms += 1
-            term *= rho_hf / (nterms + 1)
-        nterms = min(nterms, _k.MAX_TERMS)
+        k_sub, h, nterms = taylor_plan(rho, self.dt_s, substeps, _N_FINE, _MAX_RHO_H, _TAYLOR_TAIL, _k.MAX_TERMS)
 
         def transitions(count: int, step: float) -> np.ndarray:
             out = np.empty((4, count + 1, nz, nz))

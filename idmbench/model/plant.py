@@ -41,6 +41,7 @@ import numpy as np
 
 from idmbench.model import _kernel as _k
 from idmbench.model.constants import FS_HZ
+from idmbench.model._taylor_plan import taylor_plan
 from idmbench.model.params import SETUPS, PlantParams
 
 __all__ = ["SliderForces", "Plant", "simulate"]
@@ -142,14 +143,7 @@ def _tables(a_stuck: np.ndarray, a_slide: np.ndarray, frow: np.ndarray, substeps
         return hit
     rho = max(float(np.max(np.abs(np.linalg.eigvals(a)))) for a in (a_stuck, a_slide))
     n_fine = _N_FINE
-    k_sub = max(substeps, math.ceil(rho * dt_s / (n_fine * _MAX_RHO_H)))
-    h = dt_s / k_sub
-    rho_hf = rho * h / n_fine
-    nterms, term = 0, 1.0
-    while nterms < 4 or term > _TAYLOR_TAIL:
-        nterms += 1
-        term *= rho_hf / (nterms + 1)
-    nterms = min(nterms, _k.MAX_TERMS)
+    k_sub, h, nterms = taylor_plan(rho, dt_s, substeps, n_fine, _MAX_RHO_H, _TAYLOR_TAIL, _k.MAX_TERMS)
 
     def transitions(count: int, step: float) -> np.ndarray:
         out = np.empty((2, count + 1, _k.NZ, _k.NZ))
