@@ -84,6 +84,10 @@ SPAN_RHO = 0.1
 speed by less than this fraction over the span (Fs span h / (m |v|))."""
 MAX_TERMS = 40
 
+# ``acols`` (int, (4, NZ, NZ + 1)): acols[c, a, 0] the count, then the ascending columns of the
+# nonzeros of evolving row a of class c's mode matrix (the Taylor recursion skips exact zeros
+# only, in the dense order: bitwise the dense recursion).
+
 _jit = njit(cache=True, _nrt=False)
 _jit_inline = njit(cache=True, _nrt=False, inline="always")
 
@@ -313,32 +317,23 @@ def _switch(kind, z, base, istate, fstate, fpar, counters):
 
 # ------------------------------------------------------------------------------ in-cell solution
 @_jit
-def _taylor(sparse, c, z, terms, nterms, evo, nevo):
+def _taylor(aval, acols, c, z, terms, nterms, evo, nevo):
     """terms[n] = n-th Taylor coefficient of z(s) about s = 0 in class c (held rows: constant).
 
-    ``sparse`` (see run_ticks) lists the nonzeros of the mode matrix: about a third of the
-    dense evolving rows."""
-    nnz = int(sparse[c, 0, 0])
+    ``aval[c, a]`` holds the nonzeros of evolving row a of the mode matrix, their columns in
+    acols[c, a] (about a third of the dense evolving rows)."""
     for k in range(NZ):
         terms[0, k] = z[k]
+    n_evo = nevo[c]
     for n in range(1, nterms + 1):
         for k in range(NZ):
             terms[n, k] = 0.0
-        # The nonzeros are listed row by row: accumulate each row in a register (a sum
-        # through terms[n, r] in memory chains every addition through a store and a load).
-        r = int(sparse[c, 1, 0]) if nnz > 0 else 0
-        acc = 0.0
-        for e in range(1, nnz + 1):
-            re = int(sparse[c, e, 0])
-            if re != r:
-                terms[n, r] = acc
-                r, acc = re, 0.0
-            acc += sparse[c, e, 2] * terms[n - 1, int(sparse[c, e, 1])]
-        if nnz > 0:
-            terms[n, r] = acc
         inv = _INV[n]
-        for a in range(nevo[c]):
-            terms[n, evo[c, a]] *= inv
+        for a in range(n_evo):
+            acc = 0.0
+            for t in range(acols[c, a, 0]):
+                acc += aval[c, a, t] * terms[n - 1, acols[c, a, t + 1]]
+            terms[n, evo[c, a]] = acc * inv
 
 
 @_jit
@@ -447,7 +442,7 @@ def _active_kinds(istate, fpar, kinds):
 
 
 @_jit
-def _resolve_cell(z, length, amat, base, istate, fstate, fpar, nterms, terms, coefs, kinds,
+def _resolve_cell(z, length, amat, acols, base, istate, fstate, fpar, nterms, terms, coefs, kinds,
                   evo, nevo, counters, nsw):
     """Advance z by `length` (at most a fine cell), locating and applying every switch in it."""
     tol = fpar[P_TOL]
@@ -455,7 +450,7 @@ def _resolve_cell(z, length, amat, base, istate, fstate, fpar, nterms, terms, co
     counters[C_CELL] += 1
     while True:
         c = _mode_class(istate)
-        _taylor(amat, c, z, terms, nterms, evo, nevo)
+        _taylor(amat, acols, c, z, terms, nterms, evo, nevo)
         if rem <= tol or nsw >= MAX_SWITCHES_PER_TICK:
             _state_at(terms, nterms, rem, z, c, evo, nevo)
             return nsw
@@ -704,7 +699,7 @@ def _slide_advance(ph, rows, nmax, hstep, z, zp, base, istate, fstate, fpar, evo
 
 
 @_jit
-def _fine_interval(z, fphis, frows, amat, base, istate, fstate, fpar, nterms, terms, coefs,
+def _fine_interval(z, fphis, frows, amat, acols, base, istate, fstate, fpar, nterms, terms, coefs,
                    kinds, evo, nevo, tmp, zp, counters, nsw):
     """Advance z over one coarse interval at the fine resolution (an event was detected in it,
     or a sliding direction turns fast in it). Sliding translation goes over spans of fine cells
@@ -720,8 +715,8 @@ def _fine_interval(z, fphis, frows, amat, base, istate, fstate, fpar, nterms, te
                                base, istate, fstate, fpar, evo, nevo, 1e300, fpar[P_TURN_FINE],
                                nsw, True, counters)
             if n == 0:
-                nsw = _resolve_cell(z, hf, amat, base, istate, fstate, fpar, nterms, terms, coefs,
-                                    kinds, evo, nevo, counters, nsw)
+                nsw = _resolve_cell(z, hf, amat, acols, base, istate, fstate, fpar, nterms, terms,
+                                    coefs, kinds, evo, nevo, counters, nsw)
                 n = 1
             m += n
             continue
@@ -740,22 +735,22 @@ def _fine_interval(z, fphis, frows, amat, base, istate, fstate, fpar, nterms, te
         if lo > 0:
             _prop(fphis, c, lo, z, tmp, evo, nevo)
             m += lo
-        nsw = _resolve_cell(z, hf, amat, base, istate, fstate, fpar, nterms, terms, coefs, kinds,
-                            evo, nevo, counters, nsw)
+        nsw = _resolve_cell(z, hf, amat, acols, base, istate, fstate, fpar, nterms, terms, coefs,
+                            kinds, evo, nevo, counters, nsw)
         m += 1
     return nsw
 
 
 @_jit
-def run_ticks(drive, out, z, istate, fstate, counters, phis, rows, fphis, frows, amat, base,
+def run_ticks(drive, out, z, istate, fstate, counters, phis, rows, fphis, frows, amat, acols, base,
               evo, nevo, fpar, nterms, tmp, zp, terms, coefs, kinds):
     """Advance the plant by drive.shape[0] ticks in place.
 
     drive : (n, 3) commanded piezo voltages, V; out : (n, 3) pose [x, y, theta] at each tick's
     start (m, m, rad). phis/rows: (4, K+1, ...) transition matrices / functional rows at the
     coarse sub-points of a tick; fphis/frows: (4, M+1, ...) at the fine points of a coarse
-    interval; amat: (4, nnz + 1, 3) the mode matrices' nonzeros ([c, 0, 0] = count, then
-    (row, col, value)); base: (3, NZ) rows of G x, G y, Q; evo/nevo: evolving rows per class.
+    interval; amat: (4, NZ, NZ) the mode matrices' nonzeros by evolving row, their columns in
+    acols (see above); base: (3, NZ) rows of G x, G y, Q; evo/nevo: evolving rows per class.
     """
     k_sub = phis.shape[1] - 1
     ext = fpar[P_FEXTX] != 0.0 or fpar[P_FEXTY] != 0.0
@@ -804,8 +799,9 @@ def run_ticks(drive, out, z, istate, fstate, counters, phis, rows, fphis, frows,
                     if t2 > fpar[P_TURN] * fpar[P_TURN]:
                         fstate[F_SPAN] = max(1, int(0.8 * n_fine * fpar[P_TURN_FINE]
                                                     / math.sqrt(t2)))
-                    nsw = _fine_interval(z, fphis, frows, amat, base, istate, fstate, fpar, nterms,
-                                         terms, coefs, kinds, evo, nevo, tmp, zp, counters, nsw)
+                    nsw = _fine_interval(z, fphis, frows, amat, acols, base, istate, fstate, fpar,
+                                         nterms, terms, coefs, kinds, evo, nevo, tmp, zp, counters,
+                                         nsw)
                     n = 1
                 j += n
                 continue
@@ -823,8 +819,8 @@ def run_ticks(drive, out, z, istate, fstate, counters, phis, rows, fphis, frows,
                 _prop(phis, c, found - 1, z, tmp, evo, nevo)
             j += found
             fstate[F_SPAN] = fphis.shape[1] - 1
-            nsw = _fine_interval(z, fphis, frows, amat, base, istate, fstate, fpar, nterms, terms,
-                                 coefs, kinds, evo, nevo, tmp, zp, counters, nsw)
+            nsw = _fine_interval(z, fphis, frows, amat, acols, base, istate, fstate, fpar, nterms,
+                                 terms, coefs, kinds, evo, nevo, tmp, zp, counters, nsw)
         if nsw >= MAX_SWITCHES_PER_TICK:
             counters[C_CAPPED] += 1
         # Fold the tick's body-frame motion into the world pose; keep the world velocity

@@ -109,6 +109,23 @@ def _expm(a: np.ndarray) -> np.ndarray:
     return expm(a)
 
 
+def _mode_rows_sparse(amat: np.ndarray, evo: np.ndarray,
+                      nevo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The kernel's ``amat``, ``acols``: for evolving row a of class c, acols[c, a] = [count,
+    the ascending nonzero columns...] and amat[c, a, :count] their values (the Taylor
+    recursion's sparse products)."""
+    nz = _k.NZ
+    vals = np.zeros((4, nz, nz))
+    cols = np.zeros((4, nz, nz + 1), dtype=np.int64)
+    for c in range(4):
+        for a in range(nevo[c]):
+            k = np.flatnonzero(amat[c, evo[c, a]])
+            cols[c, a, 0] = len(k)
+            cols[c, a, 1:len(k) + 1] = k
+            vals[c, a, :len(k)] = amat[c, evo[c, a], k]
+    return vals, cols
+
+
 class PlanarPlant:
     """Stateful planar stick-slip plant advanced tick by tick (50 us ticks at fs_hz=20000).
 
@@ -276,16 +293,9 @@ class PlanarPlant:
         self._rows = np.ascontiguousarray(event_rows(phis))
         self._fphis = np.ascontiguousarray(fphis)
         self._frows = np.ascontiguousarray(event_rows(fphis))
-        # nonzeros of the mode matrices: sparse[c, 0, 0] = count, sparse[c, e] = (row, col, value)
-        nnz = [np.count_nonzero(amat[c]) for c in range(4)]
-        sparse = np.zeros((4, max(nnz) + 1, 3))
-        for c in range(4):
-            r, k = np.nonzero(amat[c])
-            sparse[c, 0, 0] = len(r)
-            sparse[c, 1:len(r) + 1] = np.stack([r, k, amat[c][r, k]], axis=1)
-        self._amat = np.ascontiguousarray(sparse)
         self._base = np.ascontiguousarray(base)
         self._evo, self._nevo = evo, nevo
+        self._amat, self._acols = _mode_rows_sparse(amat, evo, nevo)
         self._fpar = fpar
         self._tmp = np.empty(nz)
         self._zp = np.empty(nz)
@@ -319,9 +329,10 @@ class PlanarPlant:
         out = np.empty((drive.shape[0], 3))
         if drive.shape[0]:
             _k.run_ticks(drive, out, self._z, self._istate, self._fstate, self._counters,
-                         self._phis, self._rows, self._fphis, self._frows, self._amat, self._base,
-                         self._evo, self._nevo, self._fpar, self._nterms, self._tmp, self._zp,
-                         self._terms, self._coefs, self._kinds)
+                         self._phis, self._rows, self._fphis, self._frows, self._amat,
+                         self._acols, self._base, self._evo, self._nevo, self._fpar,
+                         self._nterms, self._tmp, self._zp, self._terms, self._coefs,
+                         self._kinds)
         return out
 
     @property
