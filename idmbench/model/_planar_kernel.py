@@ -88,6 +88,13 @@ MAX_TERMS = 40
 # nonzeros of evolving row a of class c's mode matrix (the Taylor recursion skips exact zeros
 # only, in the dense order: bitwise the dense recursion).
 
+ACT0, ACT1 = ID0, IVC0 + 3
+"""The actuator states (d, d', Va, Vc): the base rows (the piezo forces) are nonzero only on
+these columns, and so are a stuck plate's (class 0) transition rows and event rows (three
+independent actuators). Dot products over them skip exact zeros only, in the same order, so they
+are bitwise the full ones; constant bounds keep them unrolled (a variable span per class was
+1.3x slower). planar_plant checks the pattern."""
+
 _jit = njit(cache=True, _nrt=False)
 _jit_inline = njit(cache=True, _nrt=False, inline="always")
 
@@ -98,6 +105,10 @@ _INV = np.array([0.0] + [1.0 / n for n in range(1, MAX_TERMS + 1)])
 @_jit_inline
 def _dot(rows, c, q, e, z):
     s = 0.0
+    if c == 0:
+        for k in range(ACT0, ACT1):
+            s += rows[c, q, e, k] * z[k]
+        return s
     for k in range(NZ):
         s += rows[c, q, e, k] * z[k]
     return s
@@ -106,7 +117,7 @@ def _dot(rows, c, q, e, z):
 @_jit_inline
 def _bdot(base, e, z):
     s = 0.0
-    for k in range(NZ):
+    for k in range(ACT0, ACT1):
         s += base[e, k] * z[k]
     return s
 
@@ -118,8 +129,12 @@ def _prop(phis, c, j, z, tmp, evo, nevo):
     for a in range(n):
         r = evo[c, a]
         s = 0.0
-        for k in range(NZ):
-            s += phis[c, j, r, k] * z[k]
+        if c == 0:
+            for k in range(ACT0, ACT1):
+                s += phis[c, j, r, k] * z[k]
+        else:
+            for k in range(NZ):
+                s += phis[c, j, r, k] * z[k]
         tmp[r] = s
     for a in range(n):
         r = evo[c, a]
@@ -135,8 +150,12 @@ def _prop_to(phis, c, j, z, out, evo, nevo):
     for a in range(n):
         r = evo[c, a]
         s = 0.0
-        for k in range(NZ):
-            s += phis[c, j, r, k] * z[k]
+        if c == 0:
+            for k in range(ACT0, ACT1):
+                s += phis[c, j, r, k] * z[k]
+        else:
+            for k in range(NZ):
+                s += phis[c, j, r, k] * z[k]
         out[r] = s
 
 
@@ -355,7 +374,7 @@ def _functional_coefs(base, terms, nterms, coefs, need_g, need_q):
             if (e < 2 and not need_g) or (e == 2 and not need_q):
                 continue
             s = 0.0
-            for k in range(NZ):
+            for k in range(ACT0, ACT1):
                 s += base[e, k] * terms[n, k]
             coefs[e, n] = s
         coefs[EVX, n] = terms[n, IVX]

@@ -126,6 +126,21 @@ def _mode_rows_sparse(amat: np.ndarray, evo: np.ndarray,
     return vals, cols
 
 
+def _check_actuator_columns(phis: np.ndarray, fphis: np.ndarray, rows: np.ndarray,
+                            frows: np.ndarray, base: np.ndarray, evo: np.ndarray,
+                            nevo: np.ndarray) -> None:
+    """The kernel sums the base rows, and a stuck plate's (class 0) evolving transition rows
+    and event rows, over the actuator columns [ACT0, ACT1) only: they must be zero elsewhere."""
+    outside = np.ones(_k.NZ, dtype=bool)
+    outside[_k.ACT0:_k.ACT1] = False
+    ev = evo[0, :nevo[0]]
+    used = [_k.EGX, _k.EGY, _k.EQ]
+    if (np.any(base[:, outside]) or np.any(phis[0][:, ev][..., outside])
+            or np.any(fphis[0][:, ev][..., outside]) or np.any(rows[0][:, used][..., outside])
+            or np.any(frows[0][:, used][..., outside])):
+        raise AssertionError("planar kernel: actuator-column pattern violated")
+
+
 class PlanarPlant:
     """Stateful planar stick-slip plant advanced tick by tick (50 us ticks at fs_hz=20000).
 
@@ -294,6 +309,7 @@ class PlanarPlant:
         self._fphis = np.ascontiguousarray(fphis)
         self._frows = np.ascontiguousarray(event_rows(fphis))
         self._base = np.ascontiguousarray(base)
+        _check_actuator_columns(phis, fphis, self._rows, self._frows, base, evo, nevo)
         self._evo, self._nevo = evo, nevo
         self._amat, self._acols = _mode_rows_sparse(amat, evo, nevo)
         self._fpar = fpar
