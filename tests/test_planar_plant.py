@@ -214,3 +214,25 @@ def test_tilt_uphill_slows_a_pair_move():
     flat = per_cycle(run(pair_move("+y", cycles=13)))[1]
     tilted = per_cycle(run(pair_move("+y", cycles=13), ext_force_n=force))[1]
     assert 0 < tilted < flat
+
+
+@pytest.mark.parametrize("params", [PlanarParams(), PlanarParams(
+    m=(0.05, 0.07, 0.03), r=(0.05, 0.04, 0.06), phi_deg=(80.0, 200.0, 340.0),
+    friction="limit_surface")], ids=["table-3.1", "unequal-limit-surface"])
+def test_factored_taylor_recursion_matches_the_mode_matrices(params):
+    """The kernel's Taylor recursion (factored through the piezo forces) gives the terms
+    A^n z / n! of each mode's matrix, unequal counter-masses and radii included."""
+    from idmbench.model import _planar_kernel as k
+
+    plant = PlanarPlant(params)
+    rng = np.random.default_rng(3)
+    scale = np.array([1e-6] * 3 + [1e-3] * 3 + [1e-6] * 3 + [1e-3] * 3 + [50.0] * 6 + [1.0] * 3)
+    for c in range(4):
+        z = rng.normal(size=k.NZ) * scale
+        terms = np.zeros((plant._nterms + 1, k.NZ))
+        k._taylor(plant._tc, c, z, terms, plant._nterms)
+        ref = np.zeros_like(terms)
+        ref[0] = z
+        for n in range(1, plant._nterms + 1):
+            ref[n] = plant._modes[c] @ ref[n - 1] / n
+        assert np.max(np.abs(terms - ref) / (np.max(np.abs(ref), axis=0) + 1e-300)) < 1e-12

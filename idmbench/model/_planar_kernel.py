@@ -84,9 +84,14 @@ SPAN_RHO = 0.1
 speed by less than this fraction over the span (Fs span h / (m |v|))."""
 MAX_TERMS = 40
 
-# ``acols`` (int, (4, NZ, NZ + 1)): acols[c, a, 0] the count, then the ascending columns of the
-# nonzeros of evolving row a of class c's mode matrix (the Taylor recursion skips exact zeros
-# only, in the dense order: bitwise the dense recursion).
+# ``tc`` slots (the Taylor recursion's coefficients, SI): piezo force P_i = TC_K k_i d_i +
+# TC_C c_i d_i' + TC_A Va_i + TC_V Vc_i (3 each); translation a_x = sum TC_AX[i] P_i + TC_MI[0] Fx
+# + TC_MI[1] Fy, a_y = sum TC_AY[i] P_i + TC_MI[2] Fx + TC_MI[3] Fy; rotation alpha =
+# sum TC_AL[i] P_i + TC_ALM Mo; d_i'' = TC_IM[i] P_i + TC_TX[i] a_x + TC_TY[i] a_y + TC_R[i] alpha;
+# Va_i' = TC_TAU (Vc_i - Va_i).
+(TC_K, TC_C, TC_A, TC_V, TC_AX, TC_AY, TC_MI, TC_AL, TC_ALM, TC_IM, TC_TX, TC_TY, TC_R,
+ TC_TAU) = (0, 3, 6, 9, 12, 15, 18, 22, 25, 26, 29, 32, 35, 38)
+N_TC = 39
 
 ACT0, ACT1 = ID0, IVC0 + 3
 """The actuator states (d, d', Va, Vc): the base rows (the piezo forces) are nonzero only on
@@ -336,23 +341,56 @@ def _switch(kind, z, base, istate, fstate, fpar, counters):
 
 # ------------------------------------------------------------------------------ in-cell solution
 @_jit
-def _taylor(aval, acols, c, z, terms, nterms, evo, nevo):
+def _taylor(tc, c, z, terms, nterms):
     """terms[n] = n-th Taylor coefficient of z(s) about s = 0 in class c (held rows: constant).
 
-    ``aval[c, a]`` holds the nonzeros of evolving row a of the mode matrix, their columns in
-    acols[c, a] (about a third of the dense evolving rows)."""
+    Factored through the piezo forces (``tc``, see TC_*): per order the three forces P_i, then
+    the plate's accelerations (translation a = sum AX_i P_i + Meff^-1 F, rotation alpha =
+    sum AL_i P_i + Mo / I), then the counter-masses d_i'' = -P_i / m_i - t_i . a + R_i alpha:
+    about half the multiplications of the mode matrix's nonzeros (the same sums, rounded in
+    another order)."""
+    ts = c >= 2
+    rs = c % 2 == 1
     for k in range(NZ):
         terms[0, k] = z[k]
-    n_evo = nevo[c]
     for n in range(1, nterms + 1):
-        for k in range(NZ):
-            terms[n, k] = 0.0
+        prev = terms[n - 1]
+        cur = terms[n]
         inv = _INV[n]
-        for a in range(n_evo):
-            acc = 0.0
-            for t in range(acols[c, a, 0]):
-                acc += aval[c, a, t] * terms[n - 1, acols[c, a, t + 1]]
-            terms[n, evo[c, a]] = acc * inv
+        for k in range(NZ):
+            cur[k] = 0.0
+        p0 = (tc[TC_K] * prev[ID0] + tc[TC_C] * prev[IDD0] + tc[TC_A] * prev[IVA0]
+              + tc[TC_V] * prev[IVC0])
+        p1 = (tc[TC_K + 1] * prev[ID0 + 1] + tc[TC_C + 1] * prev[IDD0 + 1]
+              + tc[TC_A + 1] * prev[IVA0 + 1] + tc[TC_V + 1] * prev[IVC0 + 1])
+        p2 = (tc[TC_K + 2] * prev[ID0 + 2] + tc[TC_C + 2] * prev[IDD0 + 2]
+              + tc[TC_A + 2] * prev[IVA0 + 2] + tc[TC_V + 2] * prev[IVC0 + 2])
+        ax = ay = al = 0.0
+        if ts:
+            ax = (tc[TC_AX] * p0 + tc[TC_AX + 1] * p1 + tc[TC_AX + 2] * p2
+                  + tc[TC_MI] * prev[IFX] + tc[TC_MI + 1] * prev[IFY])
+            ay = (tc[TC_AY] * p0 + tc[TC_AY + 1] * p1 + tc[TC_AY + 2] * p2
+                  + tc[TC_MI + 2] * prev[IFX] + tc[TC_MI + 3] * prev[IFY])
+            cur[IXI] = prev[IVX] * inv
+            cur[IETA] = prev[IVY] * inv
+            cur[IVX] = ax * inv
+            cur[IVY] = ay * inv
+        if rs:
+            al = tc[TC_AL] * p0 + tc[TC_AL + 1] * p1 + tc[TC_AL + 2] * p2 + tc[TC_ALM] * prev[IMO]
+            cur[ITH] = prev[IW] * inv
+            cur[IW] = al * inv
+        cur[ID0] = prev[IDD0] * inv
+        cur[ID0 + 1] = prev[IDD0 + 1] * inv
+        cur[ID0 + 2] = prev[IDD0 + 2] * inv
+        cur[IDD0] = (tc[TC_IM] * p0 + tc[TC_TX] * ax + tc[TC_TY] * ay + tc[TC_R] * al) * inv
+        cur[IDD0 + 1] = (tc[TC_IM + 1] * p1 + tc[TC_TX + 1] * ax + tc[TC_TY + 1] * ay
+                         + tc[TC_R + 1] * al) * inv
+        cur[IDD0 + 2] = (tc[TC_IM + 2] * p2 + tc[TC_TX + 2] * ax + tc[TC_TY + 2] * ay
+                         + tc[TC_R + 2] * al) * inv
+        w = tc[TC_TAU] * inv
+        cur[IVA0] = (prev[IVC0] - prev[IVA0]) * w
+        cur[IVA0 + 1] = (prev[IVC0 + 1] - prev[IVA0 + 1]) * w
+        cur[IVA0 + 2] = (prev[IVC0 + 2] - prev[IVA0 + 2]) * w
 
 
 @_jit
@@ -461,7 +499,7 @@ def _active_kinds(istate, fpar, kinds):
 
 
 @_jit
-def _resolve_cell(z, length, amat, acols, base, istate, fstate, fpar, nterms, terms, coefs, kinds,
+def _resolve_cell(z, length, tc, base, istate, fstate, fpar, nterms, terms, coefs, kinds,
                   evo, nevo, counters, nsw):
     """Advance z by `length` (at most a fine cell), locating and applying every switch in it."""
     tol = fpar[P_TOL]
@@ -469,7 +507,7 @@ def _resolve_cell(z, length, amat, acols, base, istate, fstate, fpar, nterms, te
     counters[C_CELL] += 1
     while True:
         c = _mode_class(istate)
-        _taylor(amat, acols, c, z, terms, nterms, evo, nevo)
+        _taylor(tc, c, z, terms, nterms)
         if rem <= tol or nsw >= MAX_SWITCHES_PER_TICK:
             _state_at(terms, nterms, rem, z, c, evo, nevo)
             return nsw
@@ -718,7 +756,7 @@ def _slide_advance(ph, rows, nmax, hstep, z, zp, base, istate, fstate, fpar, evo
 
 
 @_jit
-def _fine_interval(z, fphis, frows, amat, acols, base, istate, fstate, fpar, nterms, terms, coefs,
+def _fine_interval(z, fphis, frows, tc, base, istate, fstate, fpar, nterms, terms, coefs,
                    kinds, evo, nevo, tmp, zp, counters, nsw):
     """Advance z over one coarse interval at the fine resolution (an event was detected in it,
     or a sliding direction turns fast in it). Sliding translation goes over spans of fine cells
@@ -734,7 +772,7 @@ def _fine_interval(z, fphis, frows, amat, acols, base, istate, fstate, fpar, nte
                                base, istate, fstate, fpar, evo, nevo, 1e300, fpar[P_TURN_FINE],
                                nsw, True, counters)
             if n == 0:
-                nsw = _resolve_cell(z, hf, amat, acols, base, istate, fstate, fpar, nterms, terms,
+                nsw = _resolve_cell(z, hf, tc, base, istate, fstate, fpar, nterms, terms,
                                     coefs, kinds, evo, nevo, counters, nsw)
                 n = 1
             m += n
@@ -754,22 +792,22 @@ def _fine_interval(z, fphis, frows, amat, acols, base, istate, fstate, fpar, nte
         if lo > 0:
             _prop(fphis, c, lo, z, tmp, evo, nevo)
             m += lo
-        nsw = _resolve_cell(z, hf, amat, acols, base, istate, fstate, fpar, nterms, terms, coefs,
+        nsw = _resolve_cell(z, hf, tc, base, istate, fstate, fpar, nterms, terms, coefs,
                             kinds, evo, nevo, counters, nsw)
         m += 1
     return nsw
 
 
 @_jit
-def run_ticks(drive, out, z, istate, fstate, counters, phis, rows, fphis, frows, amat, acols, base,
+def run_ticks(drive, out, z, istate, fstate, counters, phis, rows, fphis, frows, tc, base,
               evo, nevo, fpar, nterms, tmp, zp, terms, coefs, kinds):
     """Advance the plant by drive.shape[0] ticks in place.
 
     drive : (n, 3) commanded piezo voltages, V; out : (n, 3) pose [x, y, theta] at each tick's
     start (m, m, rad). phis/rows: (4, K+1, ...) transition matrices / functional rows at the
     coarse sub-points of a tick; fphis/frows: (4, M+1, ...) at the fine points of a coarse
-    interval; amat: (4, NZ, NZ) the mode matrices' nonzeros by evolving row, their columns in
-    acols (see above); base: (3, NZ) rows of G x, G y, Q; evo/nevo: evolving rows per class.
+    interval; tc: the Taylor recursion's coefficients (see TC_*); base: (3, NZ) rows of G x,
+    G y, Q; evo/nevo: evolving rows per class.
     """
     k_sub = phis.shape[1] - 1
     ext = fpar[P_FEXTX] != 0.0 or fpar[P_FEXTY] != 0.0
@@ -818,7 +856,7 @@ def run_ticks(drive, out, z, istate, fstate, counters, phis, rows, fphis, frows,
                     if t2 > fpar[P_TURN] * fpar[P_TURN]:
                         fstate[F_SPAN] = max(1, int(0.8 * n_fine * fpar[P_TURN_FINE]
                                                     / math.sqrt(t2)))
-                    nsw = _fine_interval(z, fphis, frows, amat, acols, base, istate, fstate, fpar,
+                    nsw = _fine_interval(z, fphis, frows, tc, base, istate, fstate, fpar,
                                          nterms, terms, coefs, kinds, evo, nevo, tmp, zp, counters,
                                          nsw)
                     n = 1
@@ -838,7 +876,7 @@ def run_ticks(drive, out, z, istate, fstate, counters, phis, rows, fphis, frows,
                 _prop(phis, c, found - 1, z, tmp, evo, nevo)
             j += found
             fstate[F_SPAN] = fphis.shape[1] - 1
-            nsw = _fine_interval(z, fphis, frows, amat, acols, base, istate, fstate, fpar, nterms,
+            nsw = _fine_interval(z, fphis, frows, tc, base, istate, fstate, fpar, nterms,
                                  terms, coefs, kinds, evo, nevo, tmp, zp, counters, nsw)
         if nsw >= MAX_SWITCHES_PER_TICK:
             counters[C_CAPPED] += 1

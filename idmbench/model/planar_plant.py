@@ -109,21 +109,27 @@ def _expm(a: np.ndarray) -> np.ndarray:
     return expm(a)
 
 
-def _mode_rows_sparse(amat: np.ndarray, evo: np.ndarray,
-                      nevo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The kernel's ``amat``, ``acols``: for evolving row a of class c, acols[c, a] = [count,
-    the ascending nonzero columns...] and amat[c, a, :count] their values (the Taylor
-    recursion's sparse products)."""
-    nz = _k.NZ
-    vals = np.zeros((4, nz, nz))
-    cols = np.zeros((4, nz, nz + 1), dtype=np.int64)
-    for c in range(4):
-        for a in range(nevo[c]):
-            k = np.flatnonzero(amat[c, evo[c, a]])
-            cols[c, a, 0] = len(k)
-            cols[c, a, 1:len(k) + 1] = k
-            vals[c, a, :len(k)] = amat[c, evo[c, a], k]
-    return vals, cols
+def _taylor_coefficients(p: PlanarParams, t0: np.ndarray, meff_inv: np.ndarray,
+                         tau: float) -> np.ndarray:
+    """The kernel's ``tc`` (see _planar_kernel.TC_*): the mode matrices' rows factored through
+    the piezo forces (the same model as the rows built in PlanarPlant._build)."""
+    tc = np.zeros(_k.N_TC)
+    for i in range(3):
+        tc[_k.TC_K + i] = p.k[i]
+        tc[_k.TC_C + i] = p.c[i]
+        tc[_k.TC_A + i] = -p.k[i] * p.d[i] + p.c[i] * p.d[i] / tau
+        tc[_k.TC_V + i] = -p.c[i] * p.d[i] / tau
+        tc[_k.TC_AX + i] = meff_inv[0] @ t0[i]
+        tc[_k.TC_AY + i] = meff_inv[1] @ t0[i]
+        tc[_k.TC_AL + i] = -p.r[i] / p.I
+        tc[_k.TC_IM + i] = -1.0 / p.m[i]
+        tc[_k.TC_TX + i] = -t0[i, 0]
+        tc[_k.TC_TY + i] = -t0[i, 1]
+        tc[_k.TC_R + i] = p.r[i]
+    tc[_k.TC_MI:_k.TC_MI + 4] = meff_inv.ravel()
+    tc[_k.TC_ALM] = 1.0 / p.I
+    tc[_k.TC_TAU] = 1.0 / tau
+    return tc
 
 
 def _check_actuator_columns(phis: np.ndarray, fphis: np.ndarray, rows: np.ndarray,
@@ -311,7 +317,8 @@ class PlanarPlant:
         self._base = np.ascontiguousarray(base)
         _check_actuator_columns(phis, fphis, self._rows, self._frows, base, evo, nevo)
         self._evo, self._nevo = evo, nevo
-        self._amat, self._acols = _mode_rows_sparse(amat, evo, nevo)
+        self._modes = amat  # the mode matrices (the kernel's Taylor recursion is factored)
+        self._tc = _taylor_coefficients(p, t0, meff_inv, tau)
         self._fpar = fpar
         self._tmp = np.empty(nz)
         self._zp = np.empty(nz)
@@ -345,8 +352,8 @@ class PlanarPlant:
         out = np.empty((drive.shape[0], 3))
         if drive.shape[0]:
             _k.run_ticks(drive, out, self._z, self._istate, self._fstate, self._counters,
-                         self._phis, self._rows, self._fphis, self._frows, self._amat,
-                         self._acols, self._base, self._evo, self._nevo, self._fpar,
+                         self._phis, self._rows, self._fphis, self._frows, self._tc,
+                         self._base, self._evo, self._nevo, self._fpar,
                          self._nterms, self._tmp, self._zp, self._terms, self._coefs,
                          self._kinds)
         return out
