@@ -221,7 +221,8 @@ def test_tilt_uphill_slows_a_pair_move():
     friction="limit_surface")], ids=["table-3.1", "unequal-limit-surface"])
 def test_factored_taylor_recursion_matches_the_mode_matrices(params):
     """The kernel's Taylor recursion (factored through the piezo forces) gives the terms
-    A^n z / n! of each mode's matrix, unequal counter-masses and radii included."""
+    A^n z / n! of each mode's matrix and the force rows' coefficients, unequal counter-masses
+    and radii included."""
     from idmbench.model import _planar_kernel as k
 
     plant = PlanarPlant(params)
@@ -230,9 +231,13 @@ def test_factored_taylor_recursion_matches_the_mode_matrices(params):
     for c in range(4):
         z = rng.normal(size=k.NZ) * scale
         terms = np.zeros((plant._nterms + 1, k.NZ))
-        k._taylor(plant._tc, c, z, terms, plant._nterms)
+        coefs = np.zeros((k.N_EV, plant._nterms + 1))
+        k._taylor(plant._tc, c, z, terms, plant._nterms, coefs)
         ref = np.zeros_like(terms)
         ref[0] = z
         for n in range(1, plant._nterms + 1):
             ref[n] = plant._modes[c] @ ref[n - 1] / n
         assert np.max(np.abs(terms - ref) / (np.max(np.abs(ref), axis=0) + 1e-300)) < 1e-12
+        # the force and moment friction must hold, from the same recursion
+        force = plant._base @ ref.T
+        assert np.max(np.abs(coefs[:3] - force) / np.max(np.abs(force), axis=1)[:, None]) < 1e-12

@@ -340,15 +340,31 @@ def _switch(kind, z, base, istate, fstate, fpar, counters):
 
 
 # ------------------------------------------------------------------------------ in-cell solution
+@_jit_inline
+def _forces(tc, zn, coefs, n):
+    """Piezo forces P_i of the Taylor term zn (order n); writes G x, G y, Q of that order."""
+    p0 = tc[TC_K] * zn[ID0] + tc[TC_C] * zn[IDD0] + tc[TC_A] * zn[IVA0] + tc[TC_V] * zn[IVC0]
+    p1 = (tc[TC_K + 1] * zn[ID0 + 1] + tc[TC_C + 1] * zn[IDD0 + 1]
+          + tc[TC_A + 1] * zn[IVA0 + 1] + tc[TC_V + 1] * zn[IVC0 + 1])
+    p2 = (tc[TC_K + 2] * zn[ID0 + 2] + tc[TC_C + 2] * zn[IDD0 + 2]
+          + tc[TC_A + 2] * zn[IVA0 + 2] + tc[TC_V + 2] * zn[IVC0 + 2])
+    # TC_TX, TC_TY hold -t_i
+    coefs[EGX, n] = -(tc[TC_TX] * p0 + tc[TC_TX + 1] * p1 + tc[TC_TX + 2] * p2)
+    coefs[EGY, n] = -(tc[TC_TY] * p0 + tc[TC_TY + 1] * p1 + tc[TC_TY + 2] * p2)
+    coefs[EQ, n] = -(tc[TC_R] * p0 + tc[TC_R + 1] * p1 + tc[TC_R + 2] * p2)
+    return p0, p1, p2
+
+
 @_jit
-def _taylor(tc, c, z, terms, nterms):
+def _taylor(tc, c, z, terms, nterms, coefs):
     """terms[n] = n-th Taylor coefficient of z(s) about s = 0 in class c (held rows: constant).
 
     Factored through the piezo forces (``tc``, see TC_*): per order the three forces P_i, then
     the plate's accelerations (translation a = sum AX_i P_i + Meff^-1 F, rotation alpha =
     sum AL_i P_i + Mo / I), then the counter-masses d_i'' = -P_i / m_i - t_i . a + R_i alpha:
     about half the multiplications of the mode matrix's nonzeros (the same sums, rounded in
-    another order)."""
+    another order). On the way, coefs[EGX, EGY, EQ, n]: the Taylor coefficients of the forces
+    G x, G y (sum P_i t_i) and the moment Q (-sum R_i P_i) friction must hold."""
     ts = c >= 2
     rs = c % 2 == 1
     for k in range(NZ):
@@ -359,12 +375,7 @@ def _taylor(tc, c, z, terms, nterms):
         inv = _INV[n]
         for k in range(NZ):
             cur[k] = 0.0
-        p0 = (tc[TC_K] * prev[ID0] + tc[TC_C] * prev[IDD0] + tc[TC_A] * prev[IVA0]
-              + tc[TC_V] * prev[IVC0])
-        p1 = (tc[TC_K + 1] * prev[ID0 + 1] + tc[TC_C + 1] * prev[IDD0 + 1]
-              + tc[TC_A + 1] * prev[IVA0 + 1] + tc[TC_V + 1] * prev[IVC0 + 1])
-        p2 = (tc[TC_K + 2] * prev[ID0 + 2] + tc[TC_C + 2] * prev[IDD0 + 2]
-              + tc[TC_A + 2] * prev[IVA0 + 2] + tc[TC_V + 2] * prev[IVC0 + 2])
+        p0, p1, p2 = _forces(tc, prev, coefs, n - 1)
         ax = ay = al = 0.0
         if ts:
             ax = (tc[TC_AX] * p0 + tc[TC_AX + 1] * p1 + tc[TC_AX + 2] * p2
@@ -391,6 +402,7 @@ def _taylor(tc, c, z, terms, nterms):
         cur[IVA0] = (prev[IVC0] - prev[IVA0]) * w
         cur[IVA0 + 1] = (prev[IVC0 + 1] - prev[IVA0 + 1]) * w
         cur[IVA0 + 2] = (prev[IVC0 + 2] - prev[IVA0 + 2]) * w
+    _forces(tc, terms[nterms], coefs, nterms)
 
 
 @_jit
@@ -404,17 +416,10 @@ def _state_at(terms, nterms, s, z, c, evo, nevo):
 
 
 @_jit
-def _functional_coefs(base, terms, nterms, coefs, need_g, need_q):
-    """coefs[e, n]: Taylor coefficients of the functionals (G x, G y, Q, vx, vy, omega); the
-    force rows only where an active event uses them (need_g: G x, G y; need_q: Q)."""
+def _velocity_coefs(terms, nterms, coefs):
+    """coefs[EVX, EVY, EW, n]: Taylor coefficients of the velocities (the force rows come
+    from _taylor)."""
     for n in range(nterms + 1):
-        for e in range(3):
-            if (e < 2 and not need_g) or (e == 2 and not need_q):
-                continue
-            s = 0.0
-            for k in range(ACT0, ACT1):
-                s += base[e, k] * terms[n, k]
-            coefs[e, n] = s
         coefs[EVX, n] = terms[n, IVX]
         coefs[EVY, n] = terms[n, IVY]
         coefs[EW, n] = terms[n, IW]
@@ -507,14 +512,11 @@ def _resolve_cell(z, length, tc, base, istate, fstate, fpar, nterms, terms, coef
     counters[C_CELL] += 1
     while True:
         c = _mode_class(istate)
-        _taylor(tc, c, z, terms, nterms)
+        _taylor(tc, c, z, terms, nterms, coefs)
         if rem <= tol or nsw >= MAX_SWITCHES_PER_TICK:
             _state_at(terms, nterms, rem, z, c, evo, nevo)
             return nsw
-        tm0, rm0 = istate[S_TMODE], istate[S_RMODE]
-        lim0 = fpar[P_LAW] == LAW_LIMIT
-        _functional_coefs(base, terms, nterms, coefs, tm0 == 0,
-                          (lim0 and tm0 == 0) or (not lim0 and rm0 == 0))
+        _velocity_coefs(terms, nterms, coefs)
         nk = _active_kinds(istate, fpar, kinds)
         best_s = 2.0 * rem
         best_k = -1
