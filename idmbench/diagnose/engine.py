@@ -15,7 +15,8 @@ import math
 import multiprocessing as mp
 import os
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
+from contextlib import contextmanager
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Callable, Protocol
 
 import numpy as np
@@ -184,18 +185,20 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
     except IdentificationError as exc:
         warnings.append(f"identify could not start the refit ({exc}); starting from the model")
     problem = Problem(preps)
-    starts = problem.choose_starts(start)
+    problem.choose_starts(start)
     nominal_free = (["k", "c", "d"] if has_rig else []) + (["mu"] if has_idm else [])
     floor = _floor(preps)
     r0 = [problem.residual(j, start, EffectSet()) for j in range(len(preps))]
     # each recording weighs the same however badly the start misses it (see fitting.fit)
     weights = [1.0 / max(float(np.sqrt(np.mean(r * r))), floor) / math.sqrt(len(r)) for r in r0]
     rig_params, nominal = _nominal_refit(problem, start, nominal_free, weights)
+    restarted = own_starts(problem, nominal)
+    if restarted is not nominal:  # the refitted model starts other recordings otherwise: fitted again so
+        with _starts(problem, restarted.starts):
+            nominal = _stamped(problem, fit(problem, restarted.params, (), nominal_free, weights=weights))
+    problem.set_starts(nominal.starts)  # the candidates' fits begin from the nominal model's starts
     if not has_rig:
         warnings.append("no piezo-rig recordings: k, c, d stay at the model's values")
-    for p, s in zip(preps, starts):
-        if s != "rest at 0 V":
-            warnings.append(f"{p.name}: the drive starts at {p.v[0]:g} V; simulated from {s}")
 
     # 2./3. noise floor and significance
     n_eff = _n_effective(nominal)
@@ -204,6 +207,7 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
     patterns = locate.summarize_pattern(preps, nominal.resid)
     significant = nominal.rms > SIGNIFICANT_RATIO * floor
     if not significant:
+        warnings += _start_warnings(problem, nominal)
         return Diagnosis("no_discrepancy", floor, nominal, nominal, preps, [], [], [], patterns, n_eff, warnings)
 
     # 5. candidates, each with the nominal parameters refitted alongside
@@ -226,17 +230,32 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
         patterns.append(f"at rest: the recorded slider moves by {held * floor * 1e9:.3g} nm rms ({held:.1f} noise "
                         "floors) where the refitted model holds it still: a contact that yields before it slips "
                         "(pre-sliding), or a vibration of the slider or the sensor")
-    polished: dict[int, Fit] = {}  # a candidate's fit (by identity) -> its polish, done once
+    polished: dict[int, Fit] = {}  # a candidate's fit (by identity) -> its settled form, done once
+    settled_fits: set[int] = set()  # ids of fits with their creep already continuous
+
+    def settled(f: Fit) -> Fit:
+        """``f`` polished and, where it holds creep per tick (the screening's approximation),
+        refitted with the creep as the continuous piezo extension it is (the general plant):
+        the fit the diagnosis ends with if ``f`` is selected. Done once per fit."""
+        if id(f) not in polished:
+            g = _polish(problem, f, nominal_free, floor)
+            if any(e.SMOOTH_DRIVE for e in g.effects.effects):
+                problem.smooth_creep = True
+                try:
+                    g = _polish(problem, g, nominal_free, floor, always=True)
+                finally:
+                    problem.smooth_creep = False
+                settled_fits.add(id(g))
+            polished[id(f)] = g
+        return polished[id(f)]
 
     def unexplained_so_far(cut: float = 0.0) -> bool:
-        """Whether the best fit so far (polished) leaves more than EXPLAINED_RATIO floors and
-        more than ``cut`` of the nominal rms."""
+        """Whether the best fit so far (settled) leaves more than EXPLAINED_RATIO floors and
+        more than ``cut`` of the nominal rms. The screening holds creep per tick, which leaves
+        more than the continuous creep it approximates: judged by what it settles to."""
         if not fits:
             return True
-        best_f = min((f for _, f in fits), key=lambda f: _wsse(f, weights))
-        if id(best_f) not in polished:
-            polished[id(best_f)] = _polish(problem, best_f, nominal_free, floor)
-        return polished[id(best_f)].rms > max(EXPLAINED_RATIO * floor, cut * nominal.rms)
+        return settled(_best_fit(fits, weights)).rms > max(EXPLAINED_RATIO * floor, cut * nominal.rms)
 
     if (general or pre_sliding) and fits:
         # the general forms only when the exact members leave something unexplained (their best polished)
@@ -261,7 +280,7 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
     # explanation can ever be significant. It is measured on the best fit's residual instead
     # (the model closest to the data), the same n_eff for every model compared.
     if fits:
-        n_eff = max(n_eff, _n_effective(min((f for _, f in fits), key=lambda f: _wsse(f, weights))))
+        n_eff = max(n_eff, _n_effective(_best_fit(fits, weights)))
     bic0 = _bic(nominal, n_eff, len(nominal_free), weights)
     candidates = [Candidate(name, f, _bic(f, n_eff, len(f.free), weights) - bic0, len(f.free) - len(nominal_free))
                   for name, f in fits]
@@ -273,14 +292,14 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
     best = first_selection(ranked, nominal, weights)
     selected: list[Candidate] = []
     if best is not None:
-        best.fit = polished.get(id(best.fit)) or _polish(problem, best.fit, nominal_free, floor)
+        best.fit = settled(best.fit)
         best.evidence = _evidence(best, nominal, floor)
         selected = [best]
     final = best.fit if selected else nominal
     # 7. forward selection of a second and third effect (shared with the planar stage)
     final = forward_selection(selected, final, ranked, floor,
                               _Selection1D(problem, nominal_free, weights, n_eff, floor))
-    if selected and any(e.SMOOTH_DRIVE for e in final.effects.effects):
+    if selected and any(e.SMOOTH_DRIVE for e in final.effects.effects) and id(final) not in settled_fits:
         # the selected creep refitted as the continuous piezo extension it is (general plant)
         problem.smooth_creep = True
         final = _polish(problem, final, nominal_free, floor, always=True)
@@ -293,15 +312,22 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
                         f"{nominal.rms * 1e9:.3g} -> {final.rms * 1e9:.3g} nm, not enough to call it explained")
         selected = []
         final = nominal
+    warnings += _start_warnings(problem, final)
     discovered = None
     if verdict == "unexplained" and discover_terms:
         # 8. nothing in the library explains: look for the missing term itself (discover.py)
         tick("discovery", steps - 1)
         from idmbench.diagnose.discover import discover
 
-        discovered = discover(preps, nominal.params, weights, floor, prefixes=problem.prefix)
+        with _starts(problem, nominal.starts):
+            discovered = discover(preps, nominal.params, weights, floor, prefixes=list(problem.prefix))
     return Diagnosis(verdict, floor, nominal, final, preps, candidates, selected, locations, patterns, n_eff, warnings,
                      discovered)
+
+
+def _best_fit(fits: list[tuple[str, Fit]], weights) -> Fit | None:
+    """The fit of least weighted cost among (name, fit) pairs; None when there are none."""
+    return min((f for _, f in fits), key=lambda f: _wsse(f, weights)) if fits else None
 
 
 def _held_ratio(problem: Problem, nominal: Fit, floor: float) -> float:
@@ -339,12 +365,59 @@ def _polish(problem: Problem, f: Fit, nominal_free: list[str], floor: float, alw
     per recording), which makes a recording the nominal model missed by microns count little:
     the fit then stops at tens of nm on it although the effect explains it to the noise. Here
     the weights are the selected model's own (never below the noise floor), so every recording
-    counts by how far it still is from the noise. Kept only if the rms drops."""
-    if f.rms <= SIGNIFICANT_RATIO * floor and not always:
+    counts by how far it still is from the noise. Kept only if the rms drops. Each recording's
+    start is first chosen for this model (:func:`own_starts`); a fit re-scored with new starts
+    (no standard errors: never fitted with them) is always refitted, and the refit kept."""
+    f = own_starts(problem, f)
+    restarted = not f.stderr  # re-scored with other starts (own_starts): never fitted with them
+    if f.rms <= SIGNIFICANT_RATIO * floor and not (always or restarted):
         return f
     w = [1.0 / max(f.rms_of(j), floor) / math.sqrt(len(r)) for j, r in enumerate(f.resid)]
-    g = fit(problem, f.params, f.effects.effects, nominal_free, weights=w)
-    return g if g.rms < f.rms or always else f
+    with _starts(problem, f.starts):
+        g = _stamped(problem, fit(problem, f.params, f.effects.effects, nominal_free, weights=w))
+    return g if g.rms < f.rms or always or restarted else f
+
+
+@contextmanager
+def _starts(problem: Problem, starts: tuple[bool, ...]):
+    """The problem simulating from ``starts`` (Problem.starts; empty: as it is), restored after."""
+    before = problem.starts
+    if starts:
+        problem.set_starts(starts)
+    try:
+        yield problem
+    finally:
+        problem.set_starts(before)
+
+
+def _stamped(problem: Problem, f: Fit) -> Fit:
+    """``f`` marked with the problem's starts it was fitted with."""
+    f.starts = problem.starts
+    return f
+
+
+def own_starts(problem: Problem, f: Fit) -> Fit:
+    """``f`` with each recording's start (at rest at 0 V, a step at t = 0, or at rest at its
+    first voltage: Problem.choose_starts) chosen by f's own model, not by the model the fit
+    began with: through a slew limit the step from 0 V is a ramp the recording shows, which
+    the nominal model, stepping at once, fits worse than a start at rest. Where the choice
+    changes, the same parameters re-scored with the new starts (every changed recording's
+    residual smaller), without standard errors: :func:`_polish` refits such a fit (the
+    selected ones), so a candidate costs only a simulation of each recording that starts
+    above 0 V."""
+    with _starts(problem, f.starts):
+        f = _stamped(problem, f)
+        problem.choose_starts(f.params, f.effects)
+        if problem.starts == f.starts:
+            return f
+        resid = [problem.residual(j, f.params, f.effects) for j in range(len(problem.preps))]
+        return replace(f, resid=resid, stderr={}, starts=problem.starts)
+
+
+def _start_warnings(problem: Problem, f: Fit) -> list[str]:
+    """One line per recording the model ``f`` simulates from rest at a drive above 0 V."""
+    return [f"{p.name}: the drive starts at {p.v[0]:g} V; simulated from {s}"
+            for p, s in zip(problem.preps, problem.describe_starts(f.starts)) if s != "rest at 0 V"]
 
 
 def _family(name: str) -> str:
@@ -434,7 +507,7 @@ class _Selection1D:
 
     def joint_fits(self, current: Fit, tries: list[Candidate]) -> dict[str, Fit]:
         job = _AddJob(self.problem, current.params, tuple(current.effects.effects), self.nominal_free, self.weights,
-                      {c.name: c.fit.effects.effects[0] for c in tries})
+                      {c.name: c.fit.effects.effects[0] for c in tries}, current.starts)
         return dict(_map_candidates(job, [c.name for c in tries]))
 
     def bic(self, f: Fit) -> float:
@@ -461,11 +534,14 @@ class _AddJob:
     nominal_free: list[str]
     weights: list[float]
     starts: dict[str, Effect] = field(default_factory=dict)
+    base_starts: tuple[bool, ...] = ()
+    """The current joint fit's Problem.starts."""
 
     def __call__(self, name: str) -> tuple[str, Fit]:
-        with single_threaded_blas():
-            return name, fit(self.problem, self.params, self.base + (self.starts[name],), self.nominal_free,
-                             weights=self.weights)
+        with single_threaded_blas(), _starts(self.problem, self.base_starts):
+            f = _stamped(self.problem, fit(self.problem, self.params, self.base + (self.starts[name],),
+                                           self.nominal_free, weights=self.weights))
+            return name, own_starts(self.problem, f)
 
 
 def _rig_and_idm(problem: Problem) -> tuple[list[int], list[int]]:
@@ -486,7 +562,7 @@ def _nominal_refit(problem: Problem, start: PlantParams, free: list[str], weight
         p, _ = search.profile_mu(problem, p, EffectSet(), weights, idm)
     if search.cost(problem, start, EffectSet(), weights) < search.cost(problem, p, EffectSet(), weights):
         p = start
-    return rig_params, fit(problem, p, (), free, weights=weights)
+    return rig_params, _stamped(problem, fit(problem, p, (), free, weights=weights))
 
 
 def _kcd(p: PlantParams) -> tuple[float, float, float]:
@@ -535,7 +611,7 @@ class _CandidateJob:
                 f = fit(pr, p0, (effect,), self.nominal_free, weights=w)
                 if best is None or _wsse(f, w) < _wsse(best, w):
                     best = f
-            return name, best
+            return name, own_starts(pr, _stamped(pr, best))
 
 
 _JOB: Callable[[str], tuple[str, Fit]] | None = None

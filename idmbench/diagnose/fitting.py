@@ -127,22 +127,37 @@ class Problem:
         the creep held per tick on the exact engine, 5-15x cheaper, for screening candidates
         (engine.py refits the selected model with it on)."""
 
-    def choose_starts(self, params: PlantParams) -> list[str]:
+    def choose_starts(self, params: PlantParams, effects: EffectSet | None = None) -> list[str]:
         """For recordings whose drive starts above 0 V: at rest at 0 V (a step at t = 0) or at
-        rest at that voltage? Whichever the model fits better; decided once, before any fit."""
-        out = []
+        rest at that voltage? Whichever the model (``params`` with ``effects``) fits better, set
+        on the problem. The choice belongs to the model: through a slew limit or a slow
+        amplifier, the step from 0 V is a ramp the recording shows, so the diagnosis makes it
+        again for each fitted model (engine.py)."""
+        effects = EffectSet() if effects is None else effects
         for j, p in enumerate(self.preps):
             if p.v[0] == 0:
-                out.append("rest at 0 V")
                 continue
             self.prefix[j] = None
-            step = float(np.mean(self.residual(j, params, EffectSet()) ** 2))
+            step = float(np.mean(self.residual(j, params, effects) ** 2))
             self.prefix[j] = rest_prefix(float(p.v[0]), self.fs)
-            rest = float(np.mean(self.residual(j, params, EffectSet()) ** 2))
+            rest = float(np.mean(self.residual(j, params, effects) ** 2))
             if step <= rest:
                 self.prefix[j] = None
-            out.append("rest at 0 V" if self.prefix[j] is None else f"rest at {p.v[0]:g} V")
-        return out
+        return self.describe_starts()
+
+    @property
+    def starts(self) -> tuple[bool, ...]:
+        """Per recording: simulated from rest at its first voltage (True) or from rest at 0 V."""
+        return tuple(p is not None for p in self.prefix)
+
+    def set_starts(self, at_first_voltage: tuple[bool, ...]) -> None:
+        """Simulate each recording from rest at its first voltage (True) or at 0 V (False)."""
+        self.prefix = [rest_prefix(float(p.v[0]), self.fs) if s else None for p, s in zip(self.preps, at_first_voltage)]
+
+    def describe_starts(self, at_first_voltage: tuple[bool, ...] | None = None) -> list[str]:
+        """Each recording's start in words ("rest at 0 V", "rest at 100 V")."""
+        flags = self.starts if at_first_voltage is None else at_first_voltage
+        return [f"rest at {p.v[0]:g} V" if s else "rest at 0 V" for p, s in zip(self.preps, flags)]
 
     def _plant(self, setup: str, params: PlantParams, forces: dict) -> Plant:
         """The plant of a setup and parameter set (the last PLANT_MEMO kept: building one costs
@@ -264,6 +279,8 @@ class Fit:
     stderr: dict[str, float] = field(default_factory=dict)
     nfev: int = 0
     converged: bool = True
+    starts: tuple[bool, ...] = ()
+    """The Problem's starts the fit was made with (Problem.starts; set by the diagnosis)."""
 
     @property
     def sse(self) -> float:
