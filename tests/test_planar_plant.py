@@ -241,3 +241,36 @@ def test_factored_taylor_recursion_matches_the_mode_matrices(params):
         # the force and moment friction must hold, from the same recursion
         force = plant._base @ ref.T
         assert np.max(np.abs(coefs[:3] - force) / np.max(np.abs(force), axis=1)[:, None]) < 1e-12
+
+
+@pytest.mark.parametrize("params", [PlanarParams(), PlanarParams().with_(friction="limit_surface")],
+                         ids=["decoupled", "limit_surface"])
+def test_transition_products_over_each_class_columns_match_the_dense_product(params):
+    """The kernel's products run over each class's columns only (_planar_kernel.COLS, the
+    displacement rows starting from their own value): the same as the dense Phi z; the build
+    refuses matrices with a nonzero outside those columns."""
+    from idmbench.model import _planar_kernel as k
+    from idmbench.model.planar_plant import _check_actuator_columns
+
+    plant = PlanarPlant(params)
+    rng = np.random.default_rng(5)
+    scale = np.array([1e-6] * 3 + [1e-3] * 3 + [1e-6] * 3 + [1e-3] * 3 + [50.0] * 6 + [1.0] * 3)
+    classes = (0, 3) if params.friction == "limit_surface" else range(4)
+    for c in classes:
+        z = rng.normal(size=k.NZ) * scale
+        ev = plant._evo[c, :plant._nevo[c]]
+        for phis in (plant._phis, plant._fphis):
+            for j in (1, phis.shape[1] - 1):
+                out = np.empty(k.NZ)
+                k._prop_to(phis, c, j, z, out, plant._evo, plant._nevo)
+                dense = phis[c, j] @ z
+                np.testing.assert_allclose(out[ev], dense[ev], rtol=1e-13,
+                                           atol=1e-15 * np.abs(dense).max())
+    args = (plant._phis, plant._fphis, plant._rows, plant._frows, plant._base, plant._evo,
+            plant._nevo, int(plant._fpar[k.P_LAW]))
+    _check_actuator_columns(*args)
+    c = classes[-1] if params.friction == "limit_surface" else 1
+    bad = plant._phis.copy()
+    bad[c, 1, plant._evo[c, 0], k.IETA] = 1e-3  # a column the class's products skip
+    with pytest.raises(AssertionError, match="column pattern"):
+        _check_actuator_columns(bad, *args[1:])

@@ -108,15 +108,33 @@ _INV = np.array([0.0] + [1.0 / n for n in range(1, MAX_TERMS + 1)])
 
 # ------------------------------------------------------------------------------ basic algebra
 @_jit_inline
-def _dot(rows, c, q, e, z):
-    s = 0.0
+def _row_dot(a, c, i, r, z, s):
+    """s + a[c, i, r, :] . z over the columns a row of class c can depend on (COLS below)."""
     if c == 0:
         for k in range(ACT0, ACT1):
-            s += rows[c, q, e, k] * z[k]
-        return s
-    for k in range(NZ):
-        s += rows[c, q, e, k] * z[k]
+            s += a[c, i, r, k] * z[k]
+    elif c == 1:
+        for k in range(IW, NZ):
+            s += a[c, i, r, k] * z[k]
+    else:
+        for k in range(IVX, NZ):
+            s += a[c, i, r, k] * z[k]
     return s
+
+
+COLS = ((ACT0, ACT1), (IW, NZ), (IVX, NZ), (IVX, NZ))
+"""Per class, the columns its evolving transition rows and used event rows can be nonzero on:
+the body-frame displacements (xi, eta, theta) never feed back (their own rows carry them on
+with an exact 1: the sum starts from it), a stuck translation's velocity and friction force
+slots neither, a stuck plate's plate coordinates not at all. Sums over them skip exact zeros
+only, in the same order: bitwise the full ones. Constant bounds per branch
+keep each loop unrolled (a variable span per class was 1.3x slower). planar_plant checks the
+pattern."""
+
+
+@_jit_inline
+def _dot(rows, c, q, e, z):
+    return _row_dot(rows, c, q, e, z, 0.0)
 
 
 @_jit_inline
@@ -133,14 +151,7 @@ def _prop(phis, c, j, z, tmp, evo, nevo):
     n = nevo[c]
     for a in range(n):
         r = evo[c, a]
-        s = 0.0
-        if c == 0:
-            for k in range(ACT0, ACT1):
-                s += phis[c, j, r, k] * z[k]
-        else:
-            for k in range(NZ):
-                s += phis[c, j, r, k] * z[k]
-        tmp[r] = s
+        tmp[r] = _row_dot(phis, c, j, r, z, z[r] if r <= ITH else 0.0)
     for a in range(n):
         r = evo[c, a]
         z[r] = tmp[r]
@@ -154,14 +165,7 @@ def _prop_to(phis, c, j, z, out, evo, nevo):
     n = nevo[c]
     for a in range(n):
         r = evo[c, a]
-        s = 0.0
-        if c == 0:
-            for k in range(ACT0, ACT1):
-                s += phis[c, j, r, k] * z[k]
-        else:
-            for k in range(NZ):
-                s += phis[c, j, r, k] * z[k]
-        out[r] = s
+        out[r] = _row_dot(phis, c, j, r, z, z[r] if r <= ITH else 0.0)
 
 
 @_jit_inline
@@ -373,8 +377,6 @@ def _taylor(tc, c, z, terms, nterms, coefs):
         prev = terms[n - 1]
         cur = terms[n]
         inv = _INV[n]
-        for k in range(NZ):
-            cur[k] = 0.0
         p0, p1, p2 = _forces(tc, prev, coefs, n - 1)
         ax = ay = al = 0.0
         if ts:
@@ -386,10 +388,18 @@ def _taylor(tc, c, z, terms, nterms, coefs):
             cur[IETA] = prev[IVY] * inv
             cur[IVX] = ax * inv
             cur[IVY] = ay * inv
+        else:
+            cur[IXI] = cur[IETA] = cur[IVX] = cur[IVY] = 0.0
         if rs:
             al = tc[TC_AL] * p0 + tc[TC_AL + 1] * p1 + tc[TC_AL + 2] * p2 + tc[TC_ALM] * prev[IMO]
             cur[ITH] = prev[IW] * inv
             cur[IW] = al * inv
+        else:
+            cur[ITH] = cur[IW] = 0.0
+        # held rows (commanded voltages, the mode's constant force and moment): no change;
+        # each entry is written once (no zeroing pass over the 21 rows first)
+        cur[IVC0] = cur[IVC0 + 1] = cur[IVC0 + 2] = 0.0
+        cur[IFX] = cur[IFY] = cur[IMO] = 0.0
         cur[ID0] = prev[IDD0] * inv
         cur[ID0 + 1] = prev[IDD0 + 1] * inv
         cur[ID0 + 2] = prev[IDD0 + 2] * inv
@@ -427,6 +437,10 @@ def _velocity_coefs(terms, nterms, coefs):
 
 @_jit_inline
 def _horner(coefs, e, nterms, s):
+    """Series e and its derivative at s (at s = 0: the first two coefficients, as the loop
+    would give them)."""
+    if s == 0.0:
+        return coefs[e, 0], coefs[e, 1]
     p = coefs[e, nterms]
     dp = 0.0
     for n in range(nterms - 1, -1, -1):
@@ -435,13 +449,29 @@ def _horner(coefs, e, nterms, s):
     return p, dp
 
 
+@_jit_inline
+def _horner2(coefs, e, f, nterms, s):
+    """_horner of the series e and f in one loop (the same operations; the four dependency
+    chains interleave)."""
+    if s == 0.0:
+        return coefs[e, 0], coefs[e, 1], coefs[f, 0], coefs[f, 1]
+    p = coefs[e, nterms]
+    q = coefs[f, nterms]
+    dp = dq = 0.0
+    for n in range(nterms - 1, -1, -1):
+        dp = dp * s + p
+        p = p * s + coefs[e, n]
+        dq = dq * s + q
+        q = q * s + coefs[f, n]
+    return p, dp, q, dq
+
+
 @_jit
 def _kind_val(kind, coefs, nterms, s, sg, istate, fstate, fpar):
     """Event function of `kind` and its derivative at s (sg: sign for K_RBREAK)."""
     fs, ms = fpar[P_FS], fpar[P_MS]
     if kind == K_TBREAK or kind == K_LBREAK:
-        a, da = _horner(coefs, EGX, nterms, s)
-        b, db = _horner(coefs, EGY, nterms, s)
+        a, da, b, db = _horner2(coefs, EGX, EGY, nterms, s)
         a += fstate[F_EXB]
         b += fstate[F_EYB]
         if kind == K_TBREAK:
@@ -458,8 +488,7 @@ def _kind_val(kind, coefs, nterms, s, sg, istate, fstate, fpar):
         w, dw = _horner(coefs, EW, nterms, s)
         r = istate[S_RMODE]
         return -r * w, -r * dw
-    vx, dvx = _horner(coefs, EVX, nterms, s)
-    vy, dvy = _horner(coefs, EVY, nterms, s)
+    vx, dvx, vy, dvy = _horner2(coefs, EVX, EVY, nterms, s)
     val = -(vx * fstate[F_U0] + vy * fstate[F_U1])
     dval = -(dvx * fstate[F_U0] + dvy * fstate[F_U1])
     if kind == K_LSTOP:
@@ -470,10 +499,17 @@ def _kind_val(kind, coefs, nterms, s, sg, istate, fstate, fpar):
 
 
 @_jit
-def _find_root(kind, coefs, nterms, length, sg, tol, istate, fstate, fpar):
-    """s in (0, length] where the event function (<= 0 at 0, > 0 at length) becomes > 0."""
+def _find_root(kind, coefs, nterms, length, sg, tol, p_lo, p_hi, istate, fstate, fpar):
+    """s in (0, length] where the event function (p_lo <= 0 at 0, p_hi > 0 at length) becomes
+    > 0: Newton on the series, kept in the bracket, from the secant's point (a fine cell is
+    short: the function is close to linear over it, so this saves one or two evaluations
+    against the midpoint)."""
     lo, hi = 0.0, length
     x = 0.5 * length
+    if p_hi > p_lo:
+        x = length * (-p_lo / (p_hi - p_lo))
+        if not (0.0 < x < length):
+            x = 0.5 * length
     for _ in range(200):
         p, dp = _kind_val(kind, coefs, nterms, x, sg, istate, fstate, fpar)
         if p > 0.0:
@@ -516,7 +552,8 @@ def _resolve_cell(z, length, tc, base, istate, fstate, fpar, nterms, terms, coef
         if rem <= tol or nsw >= MAX_SWITCHES_PER_TICK:
             _state_at(terms, nterms, rem, z, c, evo, nevo)
             return nsw
-        _velocity_coefs(terms, nterms, coefs)
+        if istate[S_TMODE] == 1 or istate[S_RMODE] != 0:
+            _velocity_coefs(terms, nterms, coefs)  # only the stop events read the velocities
         nk = _active_kinds(istate, fpar, kinds)
         best_s = 2.0 * rem
         best_k = -1
@@ -525,13 +562,16 @@ def _resolve_cell(z, length, tc, base, istate, fstate, fpar, nterms, terms, coef
             sg = 1.0
             if kind == K_RBREAK:
                 qe, _ = _horner(coefs, EQ, nterms, rem)
-                sg = 1.0 if qe + fpar[P_MEXT] > 0.0 else -1.0
-            pe, _ = _kind_val(kind, coefs, nterms, rem, sg, istate, fstate, fpar)
+                qe += fpar[P_MEXT]
+                sg = 1.0 if qe > 0.0 else -1.0
+                pe = sg * qe - fpar[P_MS]  # = _kind_val(K_RBREAK, ..., rem, sg)
+            else:
+                pe, _ = _kind_val(kind, coefs, nterms, rem, sg, istate, fstate, fpar)
             if not (pe > 0.0):
                 continue
             p0, _ = _kind_val(kind, coefs, nterms, 0.0, sg, istate, fstate, fpar)
-            s = 0.0 if p0 > 0.0 else _find_root(kind, coefs, nterms, rem, sg, tol, istate,
-                                                fstate, fpar)
+            s = 0.0 if p0 > 0.0 else _find_root(kind, coefs, nterms, rem, sg, tol, p0, pe,
+                                                istate, fstate, fpar)
             if s < best_s:
                 best_s, best_k = s, kind
         if best_k < 0:

@@ -134,17 +134,36 @@ def _taylor_coefficients(p: PlanarParams, t0: np.ndarray, meff_inv: np.ndarray,
 
 def _check_actuator_columns(phis: np.ndarray, fphis: np.ndarray, rows: np.ndarray,
                             frows: np.ndarray, base: np.ndarray, evo: np.ndarray,
-                            nevo: np.ndarray) -> None:
-    """The kernel sums the base rows, and a stuck plate's (class 0) evolving transition rows
-    and event rows, over the actuator columns [ACT0, ACT1) only: they must be zero elsewhere."""
+                            nevo: np.ndarray, law: int) -> None:
+    """The kernel sums the base rows over the actuator columns [ACT0, ACT1) only, and the
+    evolving transition rows and used event rows of class c over _k.COLS[c] only (and the
+    displacement rows on their own column, an exact 1): they must be zero elsewhere."""
     outside = np.ones(_k.NZ, dtype=bool)
     outside[_k.ACT0:_k.ACT1] = False
-    ev = evo[0, :nevo[0]]
-    used = [_k.EGX, _k.EGY, _k.EQ]
-    if (np.any(base[:, outside]) or np.any(phis[0][:, ev][..., outside])
-            or np.any(fphis[0][:, ev][..., outside]) or np.any(rows[0][:, used][..., outside])
-            or np.any(frows[0][:, used][..., outside])):
-        raise AssertionError("planar kernel: actuator-column pattern violated")
+    bad = bool(np.any(base[:, outside]))
+    for c, (lo, hi) in enumerate(_k.COLS):
+        if law == _k.LAW_LIMIT and c in (1, 2):
+            continue  # the limit surface's modes: all stuck or all sliding
+        outside = np.ones(_k.NZ, dtype=bool)
+        outside[lo:hi] = False
+        ev = evo[c, :nevo[c]]
+        tm, rm = c // 2, c % 2
+        used = [_k.EVX, _k.EVY] if tm else [_k.EGX, _k.EGY]
+        if rm == 0 or law == _k.LAW_LIMIT:
+            used.append(_k.EQ)
+        if rm:
+            used.append(_k.EW)
+        # the displacement rows carry themselves on with an exact 1 (the kernel adds z[r])
+        disp = [r for r in ev if r <= _k.ITH]
+        ph, fph = phis[c].copy(), fphis[c].copy()
+        for t in (ph, fph):
+            bad = bad or bool(np.any(t[:, disp, disp] != 1.0))
+            t[:, disp, disp] = 0.0
+        bad = bad or bool(np.any(ph[:, ev][..., outside]) or np.any(fph[:, ev][..., outside])
+                          or np.any(rows[c][:, used][..., outside])
+                          or np.any(frows[c][:, used][..., outside]))
+    if bad:
+        raise AssertionError("planar kernel: column pattern violated")
 
 
 class PlanarPlant:
@@ -315,7 +334,8 @@ class PlanarPlant:
         self._fphis = np.ascontiguousarray(fphis)
         self._frows = np.ascontiguousarray(event_rows(fphis))
         self._base = np.ascontiguousarray(base)
-        _check_actuator_columns(phis, fphis, self._rows, self._frows, base, evo, nevo)
+        _check_actuator_columns(phis, fphis, self._rows, self._frows, base, evo, nevo,
+                                int(fpar[_k.P_LAW]))
         self._evo, self._nevo = evo, nevo
         self._modes = amat  # the mode matrices (the kernel's Taylor recursion is factored)
         self._tc = _taylor_coefficients(p, t0, meff_inv, tau)
