@@ -20,7 +20,8 @@ Numerics
 --------
 Classical RK4 at a fixed step (default 0.5 us, an integer fraction of the tick) on the state
 ``[x1, v1, x2, v2, Va, dVa/dt, h, Fh, Ff]``, with an explicit stick/slip mode (stuck, sliding +,
-sliding -; with pre-sliding friction one free mode, friction the state Ff, no events). Mode switches are located *inside* the step: breakaway where the excess of the
+sliding -; with pre-sliding friction one free mode, no events: Ff the friction force (Dahl) or
+the bristle deflection z (LuGre)). Mode switches are located *inside* the step: breakaway where the excess of the
 applied force over static friction crosses zero, stop where the slider velocity crosses zero,
 both by Illinois regula falsi on the RK4 step length from the step's start. At a stop the
 velocity is set to zero and the net force decides at once: stick, or reverse (no lingering).
@@ -63,6 +64,14 @@ Effects (``ForeignBench.effects = {name: {param: value}}``; all optional, see EF
                       slider always moves, by ~Fc / sigma0 elastically below breakaway); n = 1 is the
                       classic Dahl model, n > 1 approaches Fc algebraically (slower) once it slides.
                       Ignores stribeck_exp's static excess (Dahl has no static peak)
+``lugre_presliding``  sigma0 [N/m], sigma1 [N s/m], sigma2 [N s/m], fs_ratio [-], v_s [m/s]: pre-sliding
+                      friction, the LuGre model (Canudas de Wit et al. 1995) in place of Coulomb's: bristles
+                      of mean deflection z, dz/dt = v - sigma0 |v| z / g(v), g(v) = Fc + (Fs - Fc) exp(-(v/v_s)^2),
+                      F = sigma0 z + sigma1 dz/dt + sigma2 v on the slider; Fc = mu N (as dahl_presliding),
+                      Fs = fs_ratio Fc. No stuck mode; integrated with the rest (z a state of the same RK4,
+                      no events). Steady sliding at v: F = g(v) sgn v + sigma2 v; at rest the contact is a
+                      spring sigma0 (with the damper sigma1) for deflections well below Fc / sigma0.
+                      Not with dahl_presliding; ignores stribeck_exp (it has its own Stribeck curve)
 
 Nuisances are the bench's own fields (k, c, mu, d, M, m, amp_hz). Effects compose (gains multiply).
 The default magnitudes in EFFECTS are the recommended "concealed" ones.
@@ -104,6 +113,7 @@ EFFECTS: dict[str, dict[str, float]] = {
     "floor_vibration": {"accel_m_s2": 0.3, "freq_hz": 120.0, "phase_rad": 0.0, "random_phase": 1.0},
     "detent": {"F_N": 0.01, "lambda_m": 8e-6, "phase_rad": 0.0},
     "dahl_presliding": {"sigma0": 2e6, "n": 2.0},
+    "lugre_presliding": {"sigma0": 3e6, "sigma1": 300.0, "sigma2": 0.0, "fs_ratio": 1.25, "v_s": 1e-3},
 }
 
 # the characterize plan: (name, setup, wave, amp_v, freq_hz, duty, cycles, hold_s)
@@ -206,7 +216,8 @@ def minor_loop_codes(fs_hz: int = FS_HZ) -> np.ndarray:
 
 (P_K, P_C, P_D, P_M, P_MC, P_TAU, P_AMP2, P_W, P_ZETA, P_SLEW, P_BW, P_BWA, P_BWB, P_BWG, P_A2,
  P_MSF, P_MSB, P_MKF, P_MKB, P_VS, P_B, P_FGS, P_FGC, P_N, P_CF0, P_CL, P_CX0, P_CHF, P_CHK,
- P_WA, P_WL, P_WP, P_VA, P_VW, P_VP, P_DA, P_DL, P_DP, P_PS0, P_PSN, P_NP) = range(41)
+ P_WA, P_WL, P_WP, P_VA, P_VW, P_VP, P_DA, P_DL, P_DP, P_PS0, P_PSN, P_LS0, P_LS1, P_LS2, P_LFS, P_LVS,
+ P_NP) = range(46)
 
 
 def effect_params(bench: ForeignBench) -> dict[str, dict[str, float]]:
@@ -287,6 +298,14 @@ def _param_vector(bench: ForeignBench, setup: str) -> np.ndarray:
         if ps["sigma0"] <= 0.0 or ps["n"] < 1.0:
             raise ValueError("dahl_presliding: sigma0 must be > 0 and n >= 1")
         p[P_PS0], p[P_PSN] = ps["sigma0"], ps["n"]
+    if "lugre_presliding" in e:
+        lg = e["lugre_presliding"]
+        if "dahl_presliding" in e:
+            raise ValueError("lugre_presliding and dahl_presliding are two laws of the same contact: choose one")
+        if lg["sigma0"] <= 0.0 or lg["sigma1"] < 0.0 or lg["sigma2"] < 0.0 or lg["fs_ratio"] < 1.0 or lg["v_s"] <= 0.0:
+            raise ValueError("lugre_presliding: sigma0 and v_s must be > 0, sigma1 and sigma2 >= 0, fs_ratio >= 1")
+        p[P_LS0], p[P_LS1], p[P_LS2], p[P_LFS], p[P_LVS] = (lg["sigma0"], lg["sigma1"], lg["sigma2"], lg["fs_ratio"],
+                                                            lg["v_s"])
     return p
 
 
@@ -385,15 +404,24 @@ def _rhs(y, mode, u, crl, crr, p, dy):
     dy[5] = dvad
     dy[6] = dh
     if mode == 2:
-        # pre-sliding (Dahl): friction is the state y[8], no stuck mode
+        # pre-sliding: no stuck mode; Dahl: the friction force is the state y[8]; LuGre: the
+        # bristle deflection is (friction sigma0 z + sigma1 z' + sigma2 v)
         v = y[1]
         sg = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
         fc = (p[P_MKF] if v >= 0.0 else p[P_MKB]) * _waviness(y[0], p) * p[P_N]
-        r = 1.0 - y[8] / fc * sg
-        phi = abs(r) ** p[P_PSN] * (1.0 if r >= 0.0 else -1.0)
-        dy[8] = p[P_PS0] * v * phi
+        if p[P_LS0] > 0.0:
+            q = v / p[P_LVS]
+            gv = fc * (1.0 + (p[P_LFS] - 1.0) * math.exp(-q * q))
+            zd = v - p[P_LS0] * abs(v) * y[8] / gv
+            dy[8] = zd
+            ff = p[P_LS0] * y[8] + p[P_LS1] * zd + p[P_LS2] * v
+        else:
+            r = 1.0 - y[8] / fc * sg
+            phi = abs(r) ** p[P_PSN] * (1.0 if r >= 0.0 else -1.0)
+            dy[8] = p[P_PS0] * v * phi
+            ff = y[8]
         dy[0] = v
-        dy[1] = (fp - y[8] - p[P_B] * v + _other_force(y, p)) / p[P_M]
+        dy[1] = (fp - ff - p[P_B] * v + _other_force(y, p)) / p[P_M]
         dy[7] = p[P_CHK] * v * (1.0 - y[7] / p[P_CHF] * sg) if p[P_CHF] > 0.0 else 0.0
         return
     dy[8] = 0.0
@@ -579,7 +607,7 @@ def _simulate(volts, creep, p, nsub, tick, y0, clamped):
     ytry = np.empty_like(y)
     w = np.empty((5, y.shape[0]))
     h = tick / nsub
-    mode = 2 if p[P_PS0] > 0.0 and not clamped else 0
+    mode = 2 if (p[P_PS0] > 0.0 or p[P_LS0] > 0.0) and not clamped else 0
     events = 0
     fgs, fgc = p[P_FGS], p[P_FGC]
     for i in range(n):

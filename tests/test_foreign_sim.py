@@ -261,3 +261,53 @@ def test_dahl_presliding_yields_elastically_below_breakaway_and_converges():
     assert steps[2.0] > steps[1.0] > coulomb and abs(stiff - coulomb) < 0.2 * (steps[1.0] - coulomb)
     with pytest.raises(ValueError, match="n >= 1"):
         simulate(ForeignBench(effects={"dahl_presliding": {"n": 0.5}}), "idm", codes)
+
+
+def test_lugre_steady_sliding_force_is_its_stribeck_curve_and_the_contact_a_spring_at_rest():
+    """The LuGre law checked on the simulator's own right-hand side (no piezo force: Va = 0):
+    at the steady bristle deflection z = g(v) / sigma0 sgn v nothing changes (z' = 0) and the
+    friction is g(v) sgn v + sigma2 v, from Fs at v << v_s to Fc at v >> v_s; at z = 0 the
+    bristles deflect at the slider's speed, and at rest the contact is the spring sigma0 z."""
+    import foreign_sim as fs
+
+    s0, s1, s2, ratio, vs, mu = 4e6, 250.0, 3.0, 1.3, 1e-3, 0.3
+    b = ForeignBench(mu=mu, effects={"lugre_presliding": {"sigma0": s0, "sigma1": s1, "sigma2": s2,
+                                                          "fs_ratio": ratio, "v_s": vs}})
+    p = fs._param_vector(b, "idm")
+    fc = mu * (b.M + b.m) * 9.81
+
+    def friction(v, z):  # from the slider's acceleration: M v' = -c v (the piezo's damper) - F
+        y, dy = np.zeros(9), np.zeros(9)
+        y[1], y[8] = v, z
+        fs._rhs(y, 2, 0.0, 0.0, 0.0, p, dy)
+        return -b.c * v - b.M * dy[1], dy[8]
+
+    for v in (1e-5, -3e-4, 1e-3, -2e-2):
+        g = fc * (1 + (ratio - 1) * math.exp(-(v / vs) ** 2))
+        f, zd = friction(v, math.copysign(g / s0, v))
+        assert abs(zd) < 1e-12 * abs(v) and f == pytest.approx(math.copysign(g, v) + s2 * v, rel=1e-9)
+    assert friction(1e-5, fc * ratio / s0)[0] == pytest.approx(ratio * fc, rel=1e-3)  # Fs, slow
+    assert friction(0.05, fc / s0)[0] == pytest.approx(fc + s2 * 0.05, rel=1e-6)  # Fc, fast
+    f, zd = friction(2e-4, 0.0)
+    assert zd == 2e-4 and f == pytest.approx((s1 + s2) * 2e-4, rel=1e-12)  # bristles follow the slider
+    assert friction(0.0, 1e-8)[0] == pytest.approx(s0 * 1e-8, rel=1e-12)  # a spring at rest
+
+
+def test_lugre_presliding_yields_below_breakaway_converges_and_is_refused_with_dahl():
+    codes = drive_codes("triangle", 10, 100, 0.5, 3, 0.0)  # Coulomb holds the slider (test above)
+    ptp = {}
+    for s0 in (3e6, 1.2e7):
+        b = ForeignBench(effects={"lugre_presliding": {"sigma0": s0}})
+        x = simulate(b, "idm", codes)["x"]
+        ptp[s0] = np.ptp(x[200:])
+        assert np.max(np.abs(simulate(b, "idm", codes, dt=0.25e-6)["x"] - x)) < 1e-3 * ptp[s0]
+    assert ptp[3e6] > 1.1 * ptp[1.2e7] and ptp[1.2e7] > 5e-9  # softer bristles yield further
+    # sliding: halving the step moves no per-cycle step; stiff bristles with Fs = Fc are Coulomb's
+    lug = ForeignBench(effects={"lugre_presliding": {}})
+    assert np.max(np.abs(steps_nm(lug, cycles=9) - steps_nm(lug, cycles=9, dt=0.25e-6))) < 1e-3 * steps_nm(lug, cycles=9).mean()
+    stiff = ForeignBench(effects={"lugre_presliding": {"sigma0": 1e8, "sigma1": 0.0, "fs_ratio": 1.0}})
+    assert steps_nm(stiff, cycles=9).mean() == pytest.approx(steps_nm(ForeignBench(), cycles=9).mean(), rel=0.01)
+    with pytest.raises(ValueError, match="choose one"):
+        simulate(ForeignBench(effects={"lugre_presliding": {}, "dahl_presliding": {}}), "idm", codes)
+    with pytest.raises(ValueError, match="fs_ratio"):
+        simulate(ForeignBench(effects={"lugre_presliding": {"fs_ratio": 0.9}}), "idm", codes)
