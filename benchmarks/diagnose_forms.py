@@ -51,6 +51,17 @@ CASES = {
                         "Dahl pre-sliding, sigma0 2e6 N/m (yield ~0.45 um), exponent 2"),
     "dahl_stiff": ("pre_sliding_friction", "friction_dahl", {"dahl_presliding": {"sigma0": 1e7, "n": 1.5}},
                    "Dahl pre-sliding, sigma0 1e7 N/m (yield ~90 nm), exponent 1.5"),
+    "lugre_presliding": ("pre_sliding_friction", "friction_lugre",
+                         {"lugre_presliding": {"sigma0": 3e6, "sigma1": 300.0, "fs_ratio": 1.25, "v_s": 1e-3}},
+                         "LuGre pre-sliding (foreign form), sigma0 3e6 N/m, sigma1 300 N s/m, Fs 1.25 Fc, v_s 1 mm/s"),
+    "lugre_stiff": ("pre_sliding_friction", "friction_lugre",
+                    {"lugre_presliding": {"sigma0": 1e7, "sigma1": 100.0, "fs_ratio": 1.4, "v_s": 3e-4}},
+                    "LuGre pre-sliding (foreign form), sigma0 1e7 N/m, sigma1 100 N s/m, Fs 1.4 Fc, v_s 0.3 mm/s"),
+    "bouc_wen": ("hysteresis", "hysteresis_bouc_wen_output", {"bouc_wen": {"alpha": 0.35, "beta": 0.0075, "gamma": 0.0025}},
+                 "Bouc-Wen on the amplifier output, alpha 0.35, beta 0.0075 / V, gamma 0.0025 / V"),
+    "bouc_wen_soft": ("hysteresis", "hysteresis_bouc_wen_output",
+                      {"bouc_wen": {"alpha": 0.2, "beta": 0.02, "gamma": -0.005}},
+                      "Bouc-Wen on the amplifier output, alpha 0.2, beta 0.02 / V, gamma -0.005 / V"),
     "asym_creep": ("creep", "creep_asymmetric",
                    {"asym_creep": {"a_up": 0.00603, "tau_up_s": 0.0315, "a_down": 0.0221, "tau_down_s": 0.0324}},
                    "rise 0.6 % / 32 ms, fall 2.2 % / 32 ms (diagnose_random case 10)"),
@@ -66,6 +77,8 @@ FAMILY = {
     "amp_slew_rate": ("amp_bandwidth", "amp_second_order", "amp_slew_rate", "amp_slew_continuous"),
     "creep": ("creep", "creep_exponential", "creep_asymmetric", "creep_log", "hysteresis", "piezo_nonlinearity"),
     "pre_sliding_friction": ("friction_dahl", "friction_lugre", "stribeck", "stribeck_gaussian", "viscous_friction"),
+    "hysteresis": ("hysteresis", "hysteresis_bouc_wen", "hysteresis_bouc_wen_output", "piezo_nonlinearity",
+                   "piezo_polynomial", "creep"),
 }
 
 

@@ -169,3 +169,50 @@ def test_the_bow_on_the_command_misses_the_amplifier_transient_of_a_one_tick_ste
     assert gaps["1kHz"]["piezo_polynomial"] < 0.05e-9 and gaps["slow"]["piezo_polynomial"] < 0.05e-9
     assert gaps["slow"]["piezo_nonlinearity"] < 0.05e-9  # slow: the same static bow
     assert gaps["1kHz"]["piezo_nonlinearity"] > 50e-9  # a one-tick 100 V fall: tens of nm per step
+
+
+def test_bouc_wen_on_the_command_misses_the_amplifier_transient_the_output_form_holds_it():
+    """The foreign Bouc-Wen bends the amplifier output (l = gain d (Va - h), h driven by Va);
+    ``hysteresis_bouc_wen`` loops the commanded voltage before the amplifier. Run at the foreign
+    bench's own parameters and the same loop (no fit), the two agree on a slow rig triangle, but
+    a one-tick 100 V fall (1 kHz sawtooth) leaves tens of nm per step on the command form;
+    ``hysteresis_bouc_wen_output`` (the loop on Va, general plant) holds it."""
+    import foreign_sim as fs
+    from idmbench.model.effects import BoucWenHysteresis, BoucWenOutput
+
+    bw = {"alpha": 0.35, "beta": 0.0075, "gamma": 0.0025}
+    bench = fs.ForeignBench(effects={"bouc_wen": bw})
+    params = PlantParams(d=float(fs._param_vector(bench, "idm")[fs.P_D]))
+    gaps = {}
+    for run, (setup, wave, f, duty, cycles) in {"slow": ("piezo", "triangle", 20, 0.5, 1),
+                                                "1kHz": ("idm", "sawtooth", 1000, 0.95, 12)}.items():
+        codes = fs.drive_codes(wave, 100, f, duty, cycles)
+        xf = fs.simulate(bench, setup, codes)["x"]
+        v = codes * 100.0 / 255.0
+        for e in (BoucWenOutput(**bw), BoucWenHysteresis(**bw)):
+            es = EffectSet((e,))
+            x = EffectSet.drive_and_run(es.make_plant(params, setup, fs_hz=20000, general_substeps=16),
+                                        es.drive_operator(), v)
+            gaps[run, e.name] = float(np.max(np.abs(x - xf)))
+    assert gaps["slow", "hysteresis_bouc_wen_output"] < 0.05e-9 and gaps["1kHz", "hysteresis_bouc_wen_output"] < 0.1e-9
+    assert gaps["slow", "hysteresis_bouc_wen"] < 2e-9  # slow: the same loop (16 us late)
+    assert gaps["1kHz", "hysteresis_bouc_wen"] > 50e-9
+    # a diagnosis starts the output form from the command form's fit (the same loop)
+    assert BoucWenOutput.seeded(BoucWenHysteresis(**bw)) == BoucWenOutput(**bw)
+    assert physics_of("hysteresis_bouc_wen_output") == "hysteresis" and LIBRARY["hysteresis_bouc_wen_output"].GENERAL
+    with pytest.raises(ValueError, match="cannot act together"):
+        EffectSet((BoucWenOutput(**bw), BoucWenHysteresis(**bw)))
+
+
+def test_bouc_wen_on_the_output_locates_the_kink_where_h_crosses_zero():
+    """The gamma |h| term has a kink where h crosses 0, inside the tick of a large step; located
+    as a step boundary, 16 RK4 steps per tick are within 0.006 nm of 64 on a 1 kHz sawtooth
+    (unlocated: 0.16 nm, 1.5 nm over 80 cycles)."""
+    import foreign_sim as fs
+    from idmbench.model.general_plant import PiezoLaw, simulate_general
+
+    piezo = PiezoLaw(bw_alpha=0.35, bw_beta=0.0075, bw_gamma=0.0025)
+    v = fs.drive_codes("sawtooth", 100, 1000, 0.95, 12, 0.005) * 100.0 / 255.0
+    p = PlantParams(k=1.04e7, c=195.0, mu=0.31, d=1.1e-7)
+    x16, x64 = (simulate_general(p, v, piezo=piezo, substeps=n) for n in (16, 64))
+    assert np.max(np.abs(x16 - x64)) < 0.03e-9 and np.ptp(x64) > 5e-6

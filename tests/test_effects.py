@@ -33,7 +33,7 @@ def test_library_names_are_the_documented_ones():
                             "amp_bandwidth", "amp_slew_rate", "hysteresis", "hysteresis_bouc_wen", "creep",
                             "creep_exponential", "creep_asymmetric", "creep_log", "piezo_nonlinearity", "stribeck_exponential",
                             "stribeck_gaussian", "friction_dahl", "friction_lugre", "cable_saturating",
-                            "amp_second_order", "amp_slew_continuous", "piezo_polynomial"}
+                            "amp_second_order", "amp_slew_continuous", "piezo_polynomial", "hysteresis_bouc_wen_output"}
 
 
 def test_tilt_and_asymmetric_friction_make_forward_and_backward_differ():

@@ -51,14 +51,22 @@ def test_coulomb_agrees_with_the_exact_engine():
     # the foreign d (Va + a2 Va^2 / 100 V) / (1 + a2) is the chord bent by -a2 / (4 (1 + a2)) at 50 V
     ("poly_nonlinearity", {"a2": 0.19}, {"piezo": PiezoLaw(bow=-0.19 / (4 * 1.19))}),
     ("dahl_presliding", {"sigma0": 2e6, "n": 2.0}, {"friction": FrictionLaw("dahl", sigma0_n_per_m=2e6, dahl_exponent=2.0)}),
-], ids=["stribeck_gauss", "cable_tanh_dahl", "amp_2nd_order", "slew", "piezo_quadratic", "dahl_exponent"])
+    # the foreign LuGre's Fs = 1.25 Fc is our breakaway mu_s = 1.25 mu
+    ("lugre_presliding", {"sigma0": 3e6, "sigma1": 300.0, "fs_ratio": 1.25, "v_s": 1e-3},
+     {"friction": FrictionLaw("lugre", mu_s=1.25 * 0.3, sigma0_n_per_m=3e6, sigma1_n_s_per_m=300.0, v_s_m_s=1e-3)}),
+    # the foreign l = gain d (Va - h): the same loop on the amplifier output, d the bench's gain d
+    ("bouc_wen", {"alpha": 0.35, "beta": 0.0075, "gamma": 0.0025},
+     {"piezo": PiezoLaw(bw_alpha=0.35, bw_beta=0.0075, bw_gamma=0.0025)}),
+], ids=["stribeck_gauss", "cable_tanh_dahl", "amp_2nd_order", "slew", "piezo_quadratic", "dahl_exponent", "lugre",
+        "bouc_wen_output"])
 def test_forms_agree_with_the_independent_foreign_simulator(effect, over, kw):
     bench = fs.ForeignBench(effects={effect: over})
+    params = PlantParams(d=float(fs._param_vector(bench, "idm")[fs.P_D]))  # d x the Bouc-Wen gain
     shows = 0.0
     for setup, duty in (("idm", 0.95), ("idm", 0.05), ("piezo", 0.5)):
         codes = fs.drive_codes("sawtooth", 100, 300, duty, 15)
         xf = fs.simulate(bench, setup, codes)["x"]
-        xg = simulate_general(PlantParams(), codes * 100.0 / 255.0, setup=setup, **kw)
+        xg = simulate_general(params, codes * 100.0 / 255.0, setup=setup, **kw)
         assert np.max(np.abs(xf - xg)) < 0.05e-9, (setup, duty)
         nominal = simulate_general(PlantParams(), codes * 100.0 / 255.0, setup=setup)
         shows = max(shows, float(np.sqrt(np.mean((xg - nominal) ** 2))))
@@ -148,6 +156,10 @@ def test_bad_input_is_refused():
         AmplifierLaw(2, 3000.0, 0.7, slew_v_per_s=1e5)
     with pytest.raises(ValueError, match="mu_s"):
         GeneralPlant(p, friction=FrictionLaw(mu_s=0.1))
+    with pytest.raises(ValueError, match="bw_alpha"):
+        PiezoLaw(bw_alpha=1.2)
+    with pytest.raises(ValueError, match="first-order amplifier"):
+        GeneralPlant(p, piezo=PiezoLaw(bw_alpha=0.3, bw_beta=0.01), amplifier=AmplifierLaw(2, 3000.0, 0.7))
     with pytest.raises(ValueError, match="finite"):
         GeneralPlant(p).run(np.array([0.0, np.nan]))
 

@@ -7,7 +7,10 @@ deflection of a LuGre / Dahl friction and the state of a Dahl element in the ext
 The amplifier is not integrated: within a tick its input is constant and its output
 ``Va(t)``, ``Va'(t)`` is known in closed form (first order, first order with a slew limit of
 its output rate, second order), so only the mechanics carry RK4's truncation error. The
-amplifier state ``amp = [Va, Va']`` is advanced tick by tick by the same closed form.
+drive-chain state ``amp = [Va, Va', h]`` is advanced tick by tick by the same closed form; h is
+a Bouc-Wen hysteresis driven by Va (the piezo sees Va - h), solved exactly in Va
+(:func:`idmbench.model._form_kernels.bw_segment`): with a first-order amplifier Va is monotonic
+within a tick, so h at any instant is the tick-start h carried over Va's travel since.
 
 Modes (istate[0]): 0 stuck (x1 held, v1 = 0), +1 / -1 sliding, 2 free (LuGre / Dahl: friction
 is a state force, no stuck mode). Each RK4 step is checked at its end: sliding, the slider
@@ -25,6 +28,8 @@ import math
 
 from numba import njit
 
+from idmbench.model._form_kernels import bw_segment
+
 NY = 6
 X1, V1, R, V2, Z, FH = 0, 1, 2, 3, 4, 5
 
@@ -37,8 +42,8 @@ STUCK, SLIDE_POS, SLIDE_NEG, FREE = 0, 1, -1, 2
 # fpar slots.
 (P_K, P_C, P_D, P_M, P_MC, P_TAU, P_AMP_ORDER, P_W, P_ZETA, P_SLEW, P_FK_POS, P_FK_NEG,
  P_FS_POS, P_FS_NEG, P_VS, P_DELTA, P_SIG0, P_SIG1, P_SIG2, P_DT, P_TOL, P_E0, P_ES, P_BOW, P_SKEW,
- P_VREF, P_NDAHL) = range(27)
-N_FPAR = 27
+ P_VREF, P_NDAHL, P_BWA, P_BWB, P_BWG) = range(30)
+N_FPAR = 30
 
 MAX_EVENTS_PER_TICK = 64
 C_STICK, C_BREAKAWAY, C_REVERSAL, C_CAPPED = 0, 1, 2, 3
@@ -108,6 +113,36 @@ def slew_end(amp, vc, fpar):
 
 
 @_jit
+def bw_zero_time(amp, vc, fpar):
+    """Tick-local time at which the Bouc-Wen h crosses 0 (-1: not within the tick). Its rate
+    has a kink there (the gamma |h| term), which becomes a step boundary. First-order amplifier."""
+    a, b, g = fpar[P_BWA], fpar[P_BWB], fpar[P_BWG]
+    h, du = amp[2], vc - amp[0]
+    if g == 0.0 or h == 0.0 or du == 0.0 or h * du > 0.0:
+        return -1.0  # no kink, or Va moves the way h points (away from 0)
+    lam = b - g  # dh/du = s alpha - (beta - gamma) h while h is on the other side of 0
+    if abs(lam) < 1e-12:
+        u0 = abs(h) / a if a > 0.0 else -1.0
+    else:
+        heq = (a if du > 0.0 else -a) / lam
+        q = (h - heq) / (0.0 - heq)
+        u0 = math.log(q) / lam if q > 0.0 else -1.0
+    if not u0 > 0.0:
+        return -1.0
+    tau, s, big = fpar[P_TAU], fpar[P_SLEW], abs(du)
+    if u0 >= big:
+        return -1.0
+    if s > 0.0 and big > s * tau:  # on the rate limit until t1, then the exponential tail
+        t1 = (big - s * tau) / s
+        if u0 <= s * t1:
+            return u0 / s
+        t = t1 - tau * math.log((big - u0) / (s * tau))
+    else:
+        t = -tau * math.log(1.0 - u0 / big)
+    return t if t < fpar[P_DT] else -1.0
+
+
+@_jit
 def _terms(y, t, va, dva, tk, tc, ts, tx):
     """Sum of the external force terms on the slider, N, and the friction modulation factor."""
     f = 0.0
@@ -169,6 +204,18 @@ def _decay(v, fpar):
 
 
 @_jit
+def _bouc_wen(va, dva, amp, fpar):
+    """Bouc-Wen hysteretic voltage h driven by the amplifier output, and its rate, V and V/s:
+    dh/dt = alpha Va' - beta |Va'| h - gamma Va' |h| from h = amp[2] at the tick start (Va = amp[0])."""
+    a, b, g = fpar[P_BWA], fpar[P_BWB], fpar[P_BWG]
+    if a == 0.0 and b == 0.0 and g == 0.0:
+        return 0.0, 0.0
+    du = va - amp[0]
+    h = bw_segment(amp[2], abs(du), 1.0 if du > 0.0 else -1.0, a, b, g) if du != 0.0 else amp[2]
+    return h, a * dva - b * abs(dva) * h - g * dva * abs(h)
+
+
+@_jit
 def _piezo(va, dva, fpar):
     """Free extension of the piezo over d, and its rate, V and V/s: the amplifier output Va
     bent by the single-valued nonlinearity 4 s (1 - s) (bow + skew (2 s - 1)) Vref, s = Va / Vref
@@ -185,15 +232,24 @@ def _piezo(va, dva, fpar):
 
 
 @_jit
+def _extension(va, dva, amp, fpar):
+    """Free extension of the piezo over d (V) and its rate: the nonlinearity of Va less its
+    hysteresis h, plus the smooth drive part (creep) at the tick start (its rate added by the caller)."""
+    lv, dlv = _piezo(va, dva, fpar)
+    h, dh = _bouc_wen(va, dva, amp, fpar)
+    return lv - h + fpar[P_E0], dlv - dh
+
+
+@_jit
 def _rhs(y, mode, t_abs, t_loc, vc, amp, fpar, tk, tc, ts, tx, ab, dy):
     _amp(amp, vc, t_loc, fpar, ab)
     va, dva = ab[0], ab[1]
     d = fpar[P_D]
     v1, r, v2 = y[V1], y[R], y[V2]
-    # extension l = d (g(Va) + e), g the piezo's nonlinearity, e the smooth drive part (creep)
-    # interpolated over the tick
-    lv, dlv = _piezo(va, dva, fpar)
-    le = lv + fpar[P_E0] + fpar[P_ES] * t_loc
+    # extension l = d (g(Va) - h + e), g the piezo's nonlinearity, h its hysteresis, e the smooth
+    # drive part (creep) interpolated over the tick
+    lv, dlv = _extension(va, dva, amp, fpar)
+    le = lv + fpar[P_ES] * t_loc
     fp = fpar[P_K] * (r - d * le) + fpar[P_C] * (v2 - v1 - d * (dlv + fpar[P_ES]))
     dy[R] = v2 - v1
     dy[V2] = -fp / fpar[P_MC]
@@ -259,8 +315,8 @@ def _fnet(y, t_abs, t_loc, vc, amp, fpar, tk, tc, ts, tx, ab):
     _amp(amp, vc, t_loc, fpar, ab)
     va, dva = ab[0], ab[1]
     d = fpar[P_D]
-    lv, dlv = _piezo(va, dva, fpar)
-    le = lv + fpar[P_E0] + fpar[P_ES] * t_loc
+    lv, dlv = _extension(va, dva, amp, fpar)
+    le = lv + fpar[P_ES] * t_loc
     fp = fpar[P_K] * (y[R] - d * le) + fpar[P_C] * (y[V2] - d * (dlv + fpar[P_ES]))
     fa, mod = _terms(y, t_abs, va, dva, tk, tc, ts, tx)
     return fp + fa, mod
@@ -436,7 +492,7 @@ def run_ticks(drive, ext, out, y, amp, istate, counters, fpar, tk, tc, ts, tx, s
     ext   : (n + 1,) smooth part of the drive at the tick instants (creep), V: added to the
             amplifier output, linear over each tick; or (0,) for none
     out   : (n,) measured coordinate at the START of each tick, m (x1, or x2 on the piezo rig)
-    y     : (6,) [x1, v1, r = x2 - x1, v2, z, fh]; amp: (2,) [Va, Va'] at the tick start
+    y     : (6,) [x1, v1, r = x2 - x1, v2, z, fh]; amp: (3,) [Va, Va', h] at the tick start
     istate: (2,) int64 [mode, tick]; counters: (4,) int64 [stick, breakaway, reversal, capped]
     fpar  : float parameters (slots P_*); tk, tc, ts, tx: force terms (kind, coef, scale, x0)
     substeps: RK4 steps per tick; w: (6, 6) scratch, ynew, ytry: (6,) scratch
@@ -459,19 +515,27 @@ def run_ticks(drive, ext, out, y, amp, istate, counters, fpar, tk, tc, ts, tx, s
                 istate[0] = new
                 counters[C_BREAKAWAY] += 1
                 nev += 1
+        # kinks of the drive inside the tick become step boundaries: the slew limit's end, the
+        # hysteresis' zero crossing
         t1 = slew_end(amp, vc, fpar)
+        t2 = bw_zero_time(amp, vc, fpar) if fpar[P_AMP_ORDER] == 1.0 else -1.0
+        if t2 < t1:
+            t1, t2 = t2, t1
         for j in range(substeps):
             a, b = j * h, (j + 1) * h
             if a < t1 < b:
                 nev = _segment(y, istate, t0, a, t1, vc, amp, fpar, tk, tc, ts, tx, w, ynew, ytry,
                                counters, nev, clamped)
-                nev = _segment(y, istate, t0, t1, b, vc, amp, fpar, tk, tc, ts, tx, w, ynew, ytry,
+                a = t1
+            if a < t2 < b:
+                nev = _segment(y, istate, t0, a, t2, vc, amp, fpar, tk, tc, ts, tx, w, ynew, ytry,
                                counters, nev, clamped)
-            else:
-                nev = _segment(y, istate, t0, a, b, vc, amp, fpar, tk, tc, ts, tx, w, ynew, ytry,
-                               counters, nev, clamped)
+                a = t2
+            nev = _segment(y, istate, t0, a, b, vc, amp, fpar, tk, tc, ts, tx, w, ynew, ytry,
+                           counters, nev, clamped)
         if not clamped:
             if nev >= MAX_EVENTS_PER_TICK:
                 counters[C_CAPPED] += 1
         _amp(amp, vc, dt, fpar, w[5])
+        amp[2] = _bouc_wen(w[5][0], w[5][1], amp, fpar)[0]
         amp[0], amp[1] = w[5][0], w[5][1]

@@ -709,7 +709,7 @@ class PiezoPolynomial(Effect):
     skew: float = 0.0
 
     def apply_general(self, params, spec):
-        spec["piezo"] = {"bow": self.bow, "skew": self.skew, "v_ref": V_MAX}
+        spec["piezo"] = {**spec.get("piezo", {}), "bow": self.bow, "skew": self.skew, "v_ref": V_MAX}
 
     def other_forms(self) -> str:
         a, b = self.bow - self.skew, 2.0 * self.skew  # dev = 4 s (1 - s) (a + b s)
@@ -726,8 +726,30 @@ class PiezoPolynomial(Effect):
         return PiezoPolynomial(bow=-q / (4.0 * (1.0 + q)))
 
 
+@dataclass(frozen=True)
+class BoucWenOutput(BoucWenHysteresis):
+    """Piezo hysteresis as the Bouc-Wen loop of :class:`BoucWenHysteresis`, on the amplifier
+    OUTPUT Va (where the piezo is): the piezo sees Va - h, dh/dt = alpha dVa/dt - beta |dVa/dt| h
+    - gamma dVa/dt |h|. The two agree on slow drives; after a step of tens of volts in one tick
+    (a rig step, the fall of a sawtooth) the loop of the amplifier's transient is not the
+    amplifier's transient of the looped command, and a stick-slip edge is there."""
+
+    name: ClassVar[str] = "hysteresis_bouc_wen_output"
+    what: ClassVar[str] = "piezo hysteresis, Bouc-Wen form, on the amplifier output"
+    GENERAL: ClassVar[bool] = True
+    CONFLICTS: ClassVar[tuple[str, ...]] = ("hysteresis_bouc_wen", "amp_second_order")  # first-order amplifier only
+    SEEDED_BY: ClassVar[str] = "hysteresis_bouc_wen"  # the same loop, held per tick on the command
+
+    def operator(self):
+        return None
+
+    def apply_general(self, params, spec):
+        spec["piezo"] = {**spec.get("piezo", {}), "bw_alpha": self.alpha, "bw_beta": self.beta,
+                         "bw_gamma": self.gamma}
+
+
 FORMS: dict[str, str] = {
-    "hysteresis": "hysteresis", "hysteresis_bouc_wen": "hysteresis",
+    "hysteresis": "hysteresis", "hysteresis_bouc_wen": "hysteresis", "hysteresis_bouc_wen_output": "hysteresis",
     "creep": "creep", "creep_exponential": "creep", "creep_asymmetric": "creep", "creep_log": "creep",
     "stribeck_exponential": "stribeck", "stribeck_gaussian": "stribeck",
     "friction_dahl": "pre_sliding_friction", "friction_lugre": "pre_sliding_friction",
@@ -754,7 +776,7 @@ LIBRARY: dict[str, type[Effect]] = {
     for cls in (Tilt, AsymmetricFriction, Stribeck, ViscousFriction, CableSpring, AmpBandwidth, AmpSlewRate,
                 Hysteresis, BoucWenHysteresis, Creep, CreepExponential, CreepAsymmetric, CreepLog, PiezoNonlinearity,
                 StribeckExponential, StribeckGaussian, FrictionDahl, FrictionLuGre, CableSaturating, AmpSecondOrder,
-                AmpSlewContinuous, PiezoPolynomial)
+                AmpSlewContinuous, PiezoPolynomial, BoucWenOutput)
 }
 """Every effect of the diagnosis library by its name (the names the diagnosis reports)."""
 

@@ -23,9 +23,10 @@ normal force N = (M + m) g. On the slider besides Fp: the friction law, ``Slider
   (``dahl_exponent``): z' = v |1 - sigma0 z sgn(v) / g|^n sgn(1 - sigma0 z sgn(v) / g). The first three have true sticking;
   LuGre and Dahl have no stuck mode (pre-sliding is the bristle deflection z). ``sigma2`` is a
   viscous term in every kind.
-* Piezo (:class:`PiezoLaw`): the free extension is d g(Va), g the amplifier output bent by a
-  single-valued cubic through 0 V and ``v_ref`` (a bow and a skew of the chord), evaluated on
-  the amplifier output itself (with its rate, g'(Va) Va', in the piezo damper).
+* Piezo (:class:`PiezoLaw`): the free extension is d (g(Va) - h), g the amplifier output bent by
+  a single-valued cubic through 0 V and ``v_ref`` (a bow and a skew of the chord), h a Bouc-Wen
+  hysteresis driven by Va, both evaluated on the amplifier output itself (with their rates,
+  g'(Va) Va' - h', in the piezo damper).
 * Amplifier (:class:`AmplifierLaw`): first order with corner params.amp_cutoff_hz, optionally
   with its output rate limited to +-slew_v_per_s (continuous: dVa/dt = clip((Vc - Va) / tau));
   or second order (f_hz, zeta). Solved in closed form within each tick (Vc is held).
@@ -173,20 +174,37 @@ class AmplifierLaw:
 
 @dataclass(frozen=True)
 class PiezoLaw:
-    """Single-valued piezo nonlinearity on the amplifier output Va: the free extension is
-    d (Va + 4 s (1 - s) (bow + skew (2 s - 1)) v_ref), s = Va / v_ref (V). Zero at 0 V and at
-    v_ref, so d stays the slope of the chord; ``bow`` is the deviation at v_ref / 2 as a
-    fraction of the stroke d v_ref, ``skew`` its antisymmetric (cubic) part. Every cubic
-    through 0 V is this form times a gain, which d absorbs (a constant offset is the laser zero)."""
+    """The piezo on the amplifier output Va: the free extension is d (g(Va) - h), V.
+
+    Single-valued nonlinearity g(Va) = Va + 4 s (1 - s) (bow + skew (2 s - 1)) v_ref, s = Va / v_ref.
+    Zero at 0 V and at v_ref, so d stays the slope of the chord; ``bow`` is the deviation at
+    v_ref / 2 as a fraction of the stroke d v_ref, ``skew`` its antisymmetric (cubic) part. Every
+    cubic through 0 V is this form times a gain, which d absorbs (a constant offset is the laser zero).
+
+    Hysteresis h (V), Bouc-Wen driven by Va: dh/dt = bw_alpha Va' - bw_beta |Va'| h - bw_gamma Va' |h|
+    (bw_beta, bw_gamma in 1/V; all 0: none). First-order amplifier only (its output is monotonic
+    within a tick, where h is solved exactly in Va)."""
 
     bow: float = 0.0
     skew: float = 0.0
     v_ref: float = 100.0
+    bw_alpha: float = 0.0
+    bw_beta: float = 0.0
+    bw_gamma: float = 0.0
+
+    @property
+    def hysteretic(self) -> bool:
+        return bool(self.bw_alpha or self.bw_beta or self.bw_gamma)
 
     def __post_init__(self) -> None:
         _number("piezo.bow", self.bow)
         _number("piezo.skew", self.skew)
         _number("piezo.v_ref", self.v_ref, positive=True)
+        for name in ("bw_alpha", "bw_beta", "bw_gamma"):
+            _number(f"piezo.{name}", getattr(self, name))
+        if not 0.0 <= self.bw_alpha < 1.0 or self.bw_beta + abs(self.bw_gamma) > 1.0:
+            raise ValueError(f"piezo: bw_alpha must be within [0, 1) and bw_beta + |bw_gamma| at most 1 / V, "
+                             f"got {self.bw_alpha:g}, {self.bw_beta:g}, {self.bw_gamma:g}")
         # then the slope g'(Va) = 1 + 4 u bow + 2 skew - 6 skew u^2 (u = 1 - 2 s) stays > 0 on 0..v_ref
         if abs(self.bow) + abs(self.skew) >= 0.25:
             raise ValueError(f"piezo: |bow| + |skew| must stay below 0.25 (a monotonic extension), "
@@ -236,6 +254,9 @@ class GeneralPlant:
         piezo = PiezoLaw() if piezo is None else piezo
         if not isinstance(piezo, PiezoLaw):
             raise ValueError(f"piezo must be a PiezoLaw or None, got {type(piezo).__name__}")
+        if piezo.hysteretic and amplifier.order != 1:
+            raise ValueError("piezo: a Bouc-Wen hysteresis on the amplifier output is modelled with the "
+                             "first-order amplifier only")
         terms = tuple(terms)
         for t in terms:
             if not isinstance(t, ForceTerm):
@@ -279,6 +300,7 @@ class GeneralPlant:
         f[_g.P_TOL] = 1e-13
         f[_g.P_BOW], f[_g.P_SKEW], f[_g.P_VREF] = piezo.bow, piezo.skew, piezo.v_ref
         f[_g.P_NDAHL] = friction.dahl_exponent
+        f[_g.P_BWA], f[_g.P_BWB], f[_g.P_BWG] = piezo.bw_alpha, piezo.bw_beta, piezo.bw_gamma
         if friction.kind == "dahl":
             f[_g.P_FS_POS], f[_g.P_FS_NEG] = f[_g.P_FK_POS], f[_g.P_FK_NEG]
         self._fpar = f
@@ -295,7 +317,7 @@ class GeneralPlant:
         self._ts = np.array([t.scale for t in self.terms], dtype=np.float64)
         self._tx = np.array([t.x0_m for t in self.terms], dtype=np.float64)
         self._y = np.zeros(_g.NY)
-        self._amp = np.zeros(2)
+        self._amp = np.zeros(3)
         self._istate = np.zeros(2, dtype=np.int64)
         self._counters = np.zeros(_g.N_COUNTERS, dtype=np.int64)
         self._w = np.zeros((6, _g.NY))
@@ -341,11 +363,12 @@ class GeneralPlant:
 
     @property
     def state(self) -> dict:
-        """x1_m, v1_m_s, x2_m, v2_m_s, va_v, z_m (bristles), fh_n (Dahl term), mode, tick."""
+        """x1_m, v1_m_s, x2_m, v2_m_s, va_v, h_v (piezo hysteresis), z_m (bristles), fh_n (Dahl
+        term), mode, tick."""
         y = self._y
         names = {0: "stuck", 1: "slide+", -1: "slide-", 2: "free"}
         return {"x1_m": float(y[0]), "v1_m_s": float(y[1]), "x2_m": float(y[0] + y[2]),
-                "v2_m_s": float(y[3]), "va_v": float(self._amp[0]), "z_m": float(y[4]),
+                "v2_m_s": float(y[3]), "va_v": float(self._amp[0]), "h_v": float(self._amp[2]), "z_m": float(y[4]),
                 "fh_n": float(y[5]), "mode": names[int(self._istate[0])], "tick": int(self._istate[1])}
 
     @property
