@@ -724,9 +724,10 @@ USER_PLAN = [
 ]
 
 
-def user_set(bench: ForeignBench) -> list[Recording]:
-    """USER_PLAN simulated on ``bench`` (the long run: ``cycles`` forward, then as many backward)."""
-    recs = []
+def user_plan_codes() -> list[tuple[str, str, np.ndarray, dict]]:
+    """(name, setup, DA codes, metadata) of each USER_PLAN run (the long run: ``cycles``
+    forward, then as many backward)."""
+    out = []
     for name, setup, wave, amp, freq, duty, cycles, hold in USER_PLAN:
         if wave == "fwdbwd":
             codes = np.concatenate([drive_codes("sawtooth", amp, freq, duty, cycles, 0.0),
@@ -736,5 +737,10 @@ def user_set(bench: ForeignBench) -> list[Recording]:
             codes = drive_codes(wave, amp, freq, duty, cycles, hold)
             meta = {"wave": wave, "amp_v": float(amp), "freq_hz": float(freq), "duty": float(duty),
                     "cycles": cycles, "hold_s": float(hold)}
-        recs.append(record(bench, setup, codes, {"name": name, **meta}))
-    return recs
+        out.append((name, setup, codes, meta))
+    return out
+
+
+def user_set(bench: ForeignBench) -> list[Recording]:
+    """USER_PLAN simulated on ``bench`` (:func:`user_plan_codes`)."""
+    return [record(bench, setup, codes, {"name": name, **meta}) for name, setup, codes, meta in user_plan_codes()]

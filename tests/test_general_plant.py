@@ -61,7 +61,8 @@ def test_coulomb_agrees_with_the_exact_engine():
         "bouc_wen_output"])
 def test_forms_agree_with_the_independent_foreign_simulator(effect, over, kw):
     bench = fs.ForeignBench(effects={effect: over})
-    params = PlantParams(d=float(fs._param_vector(bench, "idm")[fs.P_D]))  # d x the Bouc-Wen gain
+    # the Bouc-Wen bench's d is d x the gain that keeps its 100 V stroke (the quadratic's chord is d)
+    params = PlantParams(d=float(fs._param_vector(bench, "idm")[fs.P_D])) if effect == "bouc_wen" else PlantParams()
     shows = 0.0
     for setup, duty in (("idm", 0.95), ("idm", 0.05), ("piezo", 0.5)):
         codes = fs.drive_codes("sawtooth", 100, 300, duty, 15)
