@@ -9,6 +9,7 @@ import pytest
 
 from foreign_sim import ForeignBench, standard_set, user_set
 from idmbench.diagnose.engine import diagnose
+from idmbench.model.effects import physics_of
 
 NUISANCE = dict(k=1.04e7, c=195.0, mu=0.31)
 
@@ -96,3 +97,25 @@ def test_two_concealed_effects_are_both_named():
     named = [{e["name"], *e["equivalent_to"]} for e in j["effects"]]
     assert len(named) == 2 and any("tilt" in n for n in named) and any("creep" in n for n in named)
     assert j["rms_final_m"] <= 0.1 * j["rms_nominal_m"]
+
+
+# --- forms we have, down to the noise floor (issue 12, item 2); benchmarks/diagnose_forms.py --------
+
+
+@pytest.mark.long  # the hysteresis family on the general plant (~40 s CPU): diagnose_forms.py --only bouc_wen
+def test_bouc_wen_on_the_amplifier_output_is_explained_down_to_the_noise():
+    lib = ("hysteresis", "hysteresis_bouc_wen", "hysteresis_bouc_wen_output", "piezo_nonlinearity",
+           "piezo_polynomial", "creep")
+    j = run_user({"bouc_wen": {"alpha": 0.35, "beta": 0.0075, "gamma": 0.0025}}, library=lib)
+    assert j["verdict"] == "explained" and j["effects"][0]["name"] == "hysteresis_bouc_wen_output"
+    assert j["effects"][0]["params"]["alpha"] == pytest.approx(0.35, rel=0.05)
+    assert j["rms_final_m"] <= 3 * j["noise_floor_m"]
+
+
+@pytest.mark.long  # pre-sliding fits at >= 32 RK4 steps per tick: diagnose_forms.py --only lugre_presliding
+def test_lugre_contact_is_named_pre_sliding_and_explained_down_to_the_noise():
+    lib = ("friction_dahl", "friction_lugre", "stribeck", "stribeck_gaussian", "viscous_friction")
+    j = run_user({"lugre_presliding": {"sigma0": 3e6, "sigma1": 300.0, "fs_ratio": 1.25, "v_s": 1e-3}}, library=lib)
+    assert j["verdict"] == "explained"
+    assert "pre_sliding_friction" in {physics_of(n) for n in (j["effects"][0]["name"], *j["effects"][0]["equivalent_to"])}
+    assert j["rms_final_m"] <= 3 * j["noise_floor_m"]
