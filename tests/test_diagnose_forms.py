@@ -51,8 +51,8 @@ def test_stribeck_curve_gaussian_is_chosen_and_sized():
 
 @pytest.mark.parametrize("effects, moves", [({"dahl_presliding": {"sigma0": 2e6, "n": 2.0}}, True), ({}, False),
                                              ({"stribeck_exp": {}}, False), ({"slew": {"rate_v_per_us": 0.5}}, False),
-                                             ({"exp_creep": {}}, False)],
-                         ids=["dahl", "clean", "stribeck", "slew", "creep"])
+                                             ({"exp_creep": {}}, False), ({"lugre_presliding": {}}, True)],
+                         ids=["dahl", "clean", "stribeck", "slew", "creep", "lugre"])
 def test_only_a_contact_that_yields_moves_where_coulomb_holds_the_slider(effects, moves):
     """The evidence that lets the pre-sliding forms in (locate.held_motion): against the
     nominal Coulomb model (the bench's own k, c, d, mu; the diagnosis uses its refit), the
@@ -82,6 +82,15 @@ def test_presliding_dahl_with_its_exponent_is_chosen_by_the_data():
     top = check(j, "friction_dahl", {"sigma0_n_per_m": (2e6, 0.1), "exponent": (2.0, 0.1)})
     assert top["physics"] == "pre_sliding_friction"
     assert any("pre-sliding" in p for p in j["patterns"])  # the slider moves where Coulomb holds it
+
+
+def test_bouc_wen_on_the_amplifier_output_is_chosen_and_sized():
+    # the loop on the commanded voltage (hysteresis_bouc_wen) misses the one-tick edges by tens
+    # of nm (tests/test_effect_forms.py); the form on the amplifier output holds them
+    j = diagnose(recordings({"bouc_wen": {}}, RIG + SLIP[:1] + SLIP[3:]),
+                 library=("hysteresis", "hysteresis_bouc_wen", "hysteresis_bouc_wen_output")).as_json()
+    top = check(j, "hysteresis_bouc_wen_output", {"alpha": (0.35, 0.05), "beta": (0.0075, 0.1), "gamma": (0.0025, 0.3)})
+    assert top["physics"] == "hysteresis"
 
 
 def test_saturating_cable_is_chosen_over_the_linear_one():
