@@ -64,6 +64,7 @@ GRID: dict[str, dict[str, tuple[float, ...]]] = {
                          "a_fall": (0.005, 0.02, 0.06), "tau_fall_s": (0.005, 0.05, 0.5)},
     "creep_log": {"rate": (0.003, 0.01, 0.02, 0.04), "t0_s": (1e-4, 1e-3, 1e-2, 0.1)},  # seeded instead when it can be
     "hysteresis_bouc_wen": {"alpha": (0.1, 0.25, 0.5), "beta": (0.002, 0.008, 0.03), "gamma": (-0.004, 0.0, 0.004)},
+    "hysteresis_bouc_wen_output": {"alpha": (0.1, 0.25, 0.5), "beta": (0.002, 0.008, 0.03), "gamma": (-0.004, 0.0, 0.004)},  # seeded instead when it can be
     "piezo_nonlinearity": {"bow": (-0.08, -0.04, -0.015, 0.0, 0.015, 0.04, 0.08)},
     "piezo_polynomial": {"bow": (-0.08, -0.04, -0.015, 0.0, 0.015, 0.04, 0.08)},  # seeded instead when it can be
     "stribeck_exponential": {"static_excess": (0.05, 0.15, 0.3, 0.5, 0.8), "v_s_m_s": (1e-4, 3e-4, 1e-3, 3e-3, 1e-2)},
