@@ -8,8 +8,8 @@ acts in the drive chain, say), before any fit could share a misfit out over k, c
 
 Rows: ``bouc_wen`` (the foreign l = gain d (Va - h), h driven by the amplifier output Va) against
 ``hysteresis_bouc_wen`` (the same loop on the commanded voltage, before the amplifier) and
-``hysteresis_bouc_wen_output`` (on Va); ``lugre`` (the foreign LuGre contact) against
-``friction_lugre``; ``poly`` (the foreign quadratic piezo) against ``piezo_nonlinearity`` and
+``hysteresis_bouc_wen_output`` (on Va); ``lugre``, ``lugre_stiff`` (the foreign LuGre contacts of
+benchmarks/diagnose_forms.py) against ``friction_lugre``; ``poly`` (the foreign quadratic piezo) against ``piezo_nonlinearity`` and
 ``piezo_polynomial``. Our general plant runs at 32 RK4 steps per tick.
 """
 
@@ -33,6 +33,7 @@ from idmbench.model.params import PlantParams  # noqa: E402
 NUISANCE = dict(k=1.04e7, c=195.0, mu=0.31)
 BW = {"alpha": 0.35, "beta": 0.0075, "gamma": 0.0025}
 LUGRE = {"sigma0": 3e6, "sigma1": 300.0, "sigma2": 0.0, "fs_ratio": 1.25, "v_s": 1e-3}
+LUGRE_STIFF = {"sigma0": 1e7, "sigma1": 100.0, "sigma2": 0.0, "fs_ratio": 1.4, "v_s": 3e-4}  # diagnose_forms' lugre_stiff
 A2 = 0.19
 CASES = {
     # name: (foreign effects, our equivalent forms, whether our d is the foreign d times its gain)
@@ -40,6 +41,9 @@ CASES = {
     "lugre": ({"lugre_presliding": LUGRE},
               (FrictionLuGre(sigma0_n_per_m=LUGRE["sigma0"], sigma1_n_s_per_m=LUGRE["sigma1"],
                              static_excess=LUGRE["fs_ratio"] - 1.0, v_s_m_s=LUGRE["v_s"]),), False),
+    "lugre_stiff": ({"lugre_presliding": LUGRE_STIFF},
+                    (FrictionLuGre(sigma0_n_per_m=LUGRE_STIFF["sigma0"], sigma1_n_s_per_m=LUGRE_STIFF["sigma1"],
+                                   static_excess=LUGRE_STIFF["fs_ratio"] - 1.0, v_s_m_s=LUGRE_STIFF["v_s"]),), False),
     "poly": ({"poly_nonlinearity": {"a2": A2}},
              (PiezoNonlinearity(bow=PiezoPolynomial.from_quadratic(A2).bow), PiezoPolynomial.from_quadratic(A2)), False),
 }
