@@ -687,6 +687,7 @@ def _diagnose(recordings, params, progress, library) -> PlanarDiagnosis:
     for i, (name, f) in enumerate(_map_candidates(job, list(library))):
         tick(f"candidate {name}", 1 + i)
         fits.append((name, f))
+    fits = _nested_refits(problem, fits)
     n_eff = max(_n_eff(nominal.resid), _n_eff(min((f for _, f in fits), key=lambda f: _wsse(f, problem.weights)).resid)) \
         if fits else _n_eff(nominal.resid)
     bic0 = _bic(nominal, n_eff, len(NOMINAL), problem.weights)
@@ -711,6 +712,39 @@ def _diagnose(recordings, params, progress, library) -> PlanarDiagnosis:
         selected, final = [], nominal
     return PlanarDiagnosis("explained" if explained else "unexplained", floor, nominal, final, preps, cands, selected,
                            locations, patterns, warnings, problem.evaluations)
+
+
+def _cable_as_tilt(m: PlanarModel) -> PlanarModel:
+    """The constant-force model a cable reduces to as its stiffness goes to zero: the tilt's force
+    plus the string's tension at the run's start along its direction, the string removed."""
+    t0, _, az = m.cable
+    fx, fy = m.tilt_n
+    return replace(m, tilt_n=(fx + t0 * math.cos(az), fy + t0 * math.sin(az)), cable=(0.0, 0.0, 0.0))
+
+
+NESTED = {"planar_cable": ("planar_tilt", _cable_as_tilt)}
+"""richer candidate -> (the candidate nested in it, the richer model's projection onto it). A
+cable with no stiffness is a constant force (the tilt's form): the nested model's best fit can
+be no worse than the richer one's projection, so when it is, its own search was trapped (a
+0.685 deg tilt: the tilt's fit from its 17 directional starts stopped at 27 nm where the cable's
+got 2.49 nm with K = 2.7 N/m) and it is refitted from that projection. With the two then as good,
+the selection's rule (BIC: fewer parameters) names the nested one, the richer as equivalent."""
+
+
+def _nested_refits(problem: PlanarProblem, fits: list[tuple[str, PlanarFit]]) -> list[tuple[str, PlanarFit]]:
+    """``fits`` with each nested candidate refitted from its richer one's projection where the
+    richer fit is the better (the better of its two fits kept)."""
+    by = dict(fits)
+    for rich, (nested, project) in NESTED.items():
+        if rich not in by or nested not in by:
+            continue
+        w = problem.weights
+        if _wsse(by[rich], w) >= _wsse(by[nested], w):
+            continue
+        f = problem.fit(project(by[rich].model), _frees_of((nested,)), max_nfev=CANDIDATE_NFEV, effects=(nested,))
+        if _wsse(f, w) < _wsse(by[nested], w):
+            by[nested] = f
+    return [(n, by[n]) for n, _ in fits]
 
 
 def _frees_of(effects) -> tuple[str, ...]:
