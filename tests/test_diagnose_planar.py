@@ -203,3 +203,41 @@ def test_string_cable_is_explained_to_the_noise():
     assert e["params"]["k_n_per_m"] == pytest.approx(3000.0, rel=0.2)
     assert e["params"]["toward_azimuth_deg"] == pytest.approx(math.degrees(math.atan2(8, 20)), abs=3.0)
     assert j["rms_final_m"] <= 2 * j["noise_floor_m"]
+
+
+def test_a_stiffless_cable_gives_way_to_the_tilt_it_reduces_to():
+    """Random case 4: a 0.685 deg tilt was named ``planar_cable`` (K 2.7 N/m: a constant force)
+    because the tilt's own fit was trapped. A cable with no stiffness is the tilt's form, so the
+    tilt is refitted from the cable's projection; as good with fewer parameters, the selection
+    then names the tilt first and the cable as its equivalent."""
+    from dataclasses import replace
+
+    from idmbench.diagnose.engine import _bic, _wsse, first_selection
+
+    p = PlanarParams()
+    recs = F.plan_recordings(F.ForeignPlanar(tilt_deg=0.7, tilt_azimuth_deg=200.0, seed=9), _small_plan())
+    prob = P.PlanarProblem([P.prepare_planar(r, p.R) for r in recs], p.R)
+    prob.weights = [1.0 / max(float(np.std(pr.pose)), 1e-9) / math.sqrt(pr.pose.size) for pr in prob.preps]
+    nominal = prob.fit(P.PlanarModel(p), P.NOMINAL, max_nfev=10)
+    # the cable's fit as in case 4: pulling downhill with a pretension and a negligible stiffness
+    w = (p.M + sum(p.m)) * p.g * math.sin(math.radians(0.7))
+    cable = prob.fit(replace(nominal.model, cable=(w, 2.7, math.radians(20.0))), P._frees_of(("planar_cable",)),
+                     max_nfev=8, effects=("planar_cable",))
+    trapped = replace(nominal, effects=("planar_tilt",), free=list(P._frees_of(("planar_tilt",))))
+    assert _wsse(cable, prob.weights) < 0.1 * _wsse(trapped, prob.weights)
+
+    fits = P._nested_refits(prob, [("planar_cable", cable), ("planar_tilt", trapped)])
+    assert [n for n, _ in fits] == ["planar_cable", "planar_tilt"] and fits[0][1] is cable  # the richer one kept
+    tilt = fits[1][1]
+    assert _wsse(tilt, prob.weights) <= _wsse(cable, prob.weights) * 1.03 ** 2
+    assert P._tilt_report(tilt.model)["angle_deg"] == pytest.approx(0.7, rel=0.1)
+    n_eff = P._n_eff(cable.resid)
+    bic0 = _bic(nominal, n_eff, len(P.NOMINAL), prob.weights)
+    cands = sorted((P.Candidate(n, f, _bic(f, n_eff, len(f.free), prob.weights) - bic0, len(f.free) - 4)
+                    for n, f in fits), key=lambda c: c.delta_bic)
+    best = first_selection(cands, nominal, prob.weights)
+    assert best.name == "planar_tilt" and best.equivalent_to == ["planar_cable"]
+
+    # a nested fit already the better one is left alone (no fit spent)
+    before = prob.evaluations
+    assert P._nested_refits(prob, fits) == fits and prob.evaluations == before

@@ -54,10 +54,10 @@ ringing, ~2 kHz with the counter-masses, decays within ~0.5 ms)."""
 CABLE_CHUNK = 10
 """Ticks over which a cable's force is held (0.5 ms: the plate moves nanometres)."""
 CANDIDATE_NFEV = 25
+"""Function evaluations (each: every recording simulated) per candidate's local fit."""
 KEEP_STARTS = 3
 """At most this many of a candidate's starts (the cheapest) are fitted, each only if it starts
-within 2x of the cheapest's cost."""
-"""Function evaluations (each: every recording simulated) per candidate's local fit."""
+within 2x of the cheapest's cost (unless the candidate fits every start)."""
 K_GRID = (0.6, 0.75, 0.9, 1.0, 1.1, 1.25, 1.5)
 """Stiffness factors scanned (the step is not monotonic in k: the counter-mass rings at ~2 kHz
 and where in its ringing a fast edge falls decides the step, so a local fit of k from the
@@ -424,6 +424,10 @@ class PlanarCandidate:
     report: Callable[[PlanarModel], dict[str, float]]
     transfer: Callable[[PlanarModel, PlanarModel], PlanarModel]
     """``transfer(to, frm)``: ``to`` with this effect as ``frm`` has it (joint fits of a selection)."""
+    every_start: bool = False
+    """Fit every start, not only those within 2x of the cheapest: starts of different kinds, not a
+    grid (the mismatch's per-actuator scan lands near the truth yet can start 7x worse than equal
+    actuators, a pair run being sensitive to the difference of two steps: random case 1)."""
 
     @property
     def replaces(self) -> tuple[str, ...]:
@@ -528,7 +532,7 @@ CANDIDATES: dict[str, PlanarCandidate] = {c.name: c for c in (
                     ("d1", "d2", "d3", "k1", "k2", "k3"), _mismatch_starts,
                     lambda m: {**{f"d{i + 1}_m_per_v": v for i, v in enumerate(m.params.d)},
                                **{f"k{i + 1}_n_per_m": v for i, v in enumerate(m.params.k)}},
-                    _with(**{"params.d": 1, "params.k": 1})),
+                    _with(**{"params.d": 1, "params.k": 1}), every_start=True),
     PlanarCandidate("limit_surface", "friction law", "coupled friction: force and moment share one budget "
                     "(ellipsoidal limit surface)", (), lambda m, f, pr: [replace(m, params=m.params.with_(friction="limit_surface"))],
                     lambda m: {}, _with(**{"params.friction": 1})),
@@ -823,7 +827,7 @@ class _CandidateJob:
             # the cheapest start is fitted in full, the others only if they start within 2x of it
             costs = [self.problem.cost(m0) for m0 in starts]
             for c0, m0 in sorted(zip(costs, starts), key=lambda t: t[0])[:KEEP_STARTS]:
-                if best is not None and c0 > 2.0 * min(costs):
+                if best is not None and c0 > 2.0 * min(costs) and not cand.every_start:
                     break
                 f = self.problem.fit(m0, frees, max_nfev=CANDIDATE_NFEV, effects=(name,))
                 if best is None or _wsse(f, self.problem.weights) < _wsse(best, self.problem.weights):
