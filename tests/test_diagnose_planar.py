@@ -241,11 +241,3 @@ def test_a_stiffless_cable_gives_way_to_the_tilt_it_reduces_to():
     # a nested fit already the better one is left alone (no fit spent)
     before = prob.evaluations
     assert P._nested_refits(prob, fits) == fits and prob.evaluations == before
-
-
-def test_direction_friction_is_the_tilts_family_not_the_friction_laws():
-    """As 1-D's engine.SAME_FORCE: forward selection may add direction-dependent friction to a
-    contact pressure (random pair case 12), never to a tilt; two friction-moment laws never together."""
-    fam = P._PlanarSelection(None, 0.0, 0.0).family
-    assert fam("direction_friction") == fam("planar_tilt") != fam("contact_pressure")
-    assert fam("limit_surface") == fam("contact_pressure") != fam("planar_cable")

@@ -759,10 +759,6 @@ def _frees_of(effects) -> tuple[str, ...]:
     return tuple(n for n in NOMINAL if n not in gone) + tuple(p for c in cands for p in c.params)
 
 
-SAME_FORCE = {"planar_tilt", "direction_friction"}
-"""One family in forward selection (the planar form of engine.SAME_FORCE)."""
-
-
 @dataclass
 class _PlanarSelection:
     """The planar stage's fits for engine.forward_selection."""
@@ -783,11 +779,8 @@ class _PlanarSelection:
 
     def family(self, name: str) -> str:
         # as in 1-D, never two forms of one physics together: a coupled limit surface of another
-        # shape than ours was otherwise "completed" by a moment factor 5 % off (0.70 for 2/3);
-        # and, as 1-D's engine.SAME_FORCE, direction-dependent friction is the tilt's family (both
-        # make a step depend on its direction), not the friction laws' (the moment's share of the
-        # friction budget), so it can come with a contact pressure but not with a tilt
-        return "constant force" if name in SAME_FORCE else CANDIDATES[name].physics
+        # shape than ours was otherwise "completed" by a moment factor 5 % off (0.70 for 2/3)
+        return CANDIDATES[name].physics
 
     def conflict(self, a: str, b: str) -> bool:
         return False
