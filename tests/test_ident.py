@@ -368,3 +368,23 @@ def test_blas_thread_limit_is_restored():
     with single_threaded_blas():
         assert all(get() == 1 for get, _ in _controls())
     assert [get() for get, _ in _controls()] == before
+
+
+def test_hac_meat_from_window_sums_equals_the_sum_over_lags():
+    """stats._bartlett_meat (one product of window sums) is the Bartlett sum lag by lag, whatever
+    the segment lengths (shorter than the bandwidth, a single row)."""
+    from idmbench.ident.stats import _bartlett_meat
+
+    rng = np.random.default_rng(1)
+    g = np.cumsum(rng.normal(size=(3000, 4)), axis=0) * np.array([1e-3, 1.0, 30.0, 1e4])
+    segments, lag = [(0, 1200), (1200, 1230), (1230, 1231), (1231, 3000)], 50
+    ref = np.zeros((4, 4))
+    for a, b in segments:
+        gs = g[a:b]
+        ref += gs.T @ gs
+        for ell in range(1, min(lag, b - a - 1) + 1):
+            cross = gs[ell:].T @ gs[:-ell]
+            ref += (1.0 - ell / (lag + 1.0)) * (cross + cross.T)
+    got = _bartlett_meat(g, segments, lag)
+    scale = np.sqrt(np.outer(np.diag(ref), np.diag(ref)))
+    assert np.max(np.abs(got - ref) / scale) < 1e-12

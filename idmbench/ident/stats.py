@@ -36,18 +36,27 @@ def covariance(jac: np.ndarray, resid: np.ndarray, segments: list[tuple[int, int
     dof = max(1, n - p)
     s2 = float(np.einsum("i,i->", resid, resid)) / dof
     white = s2 * jtj_inv
-    g = jac * resid[:, None]
-    meat = np.zeros((p, p))
-    for a, b in segments:
-        gs = g[a:b]
-        meat += np.einsum("ij,ik->jk", gs, gs)
-        for lag in range(1, min(max_lag, b - a - 1) + 1):
-            w = 1.0 - lag / (max_lag + 1.0)
-            cross = np.einsum("ij,ik->jk", gs[lag:], gs[:-lag])
-            meat += w * (cross + cross.T)
+    meat = _bartlett_meat(jac * resid[:, None], segments, max_lag)
     hac = jtj_inv @ meat @ jtj_inv * (n / dof)
     scale = np.outer(norms, norms)
     return white / scale, hac / scale
+
+
+def _bartlett_meat(g: np.ndarray, segments: list[tuple[int, int]], max_lag: int) -> np.ndarray:
+    """sum over segments and lags |l| <= L of (1 - |l| / (L + 1)) sum_t g_t g_{t-l}^T, (p, p).
+
+    The Bartlett weights are the overlap of two windows of L + 1 rows: with h_t the sum of the
+    (zero-padded) g over rows t .. t + L, sum_t h_t h_t^T counts each pair of rows l apart
+    L + 1 - l times. So one product of the window sums, (L + 1) x cheaper than a product per lag
+    (the same value up to rounding; tests/test_ident.py)."""
+    p = g.shape[1]
+    meat = np.zeros((p, p))
+    box = np.ones(max_lag + 1)
+    for a, b in segments:
+        # the full convolution is the window sums of the zero-padded segment (direct sums: no cancellation)
+        h = np.stack([np.convolve(g[a:b, j], box) for j in range(p)], axis=1)
+        meat += np.einsum("ij,ik->jk", h, h)  # einsum: no BLAS threads (see rig.py)
+    return meat / (max_lag + 1.0)
 
 
 def autocorr_time(resid: np.ndarray, segments: list[tuple[int, int]], max_lag: int) -> float:
