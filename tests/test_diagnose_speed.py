@@ -199,9 +199,9 @@ def _nominal_weights(pr: Problem) -> list[float]:
             for r in (pr.residual(j, P0, EffectSet()) for j in range(len(pr.preps)))]
 
 
-def test_a_global_stage_fit_puts_an_absent_effect_on_its_bound():
-    """global_stage (dogbox): hysteresis the data lack ends at width 0 on the rig, in fewer evaluations
-    than the trust-region-reflective fit, which only halves its distance to the bound per iteration."""
+def test_a_global_stage_fit_stops_sooner_on_the_geometric_tail_to_a_bound():
+    """global_stage (STAGE_FTOL): hysteresis the data lack goes to width 0 on the rig, a halving of its
+    distance to the bound per iteration; the stage's fit stops sooner, at nearly the same cost."""
     plan = tuple(dataclasses.replace(e, spec=dataclasses.replace(e.spec, cycles=min(e.spec.cycles, 4)))
                  for e in PLAN if e.name in ("piezo-step-hold", "piezo-triangle"))
     pr = Problem(prepare_all(record_on_model(parse_profile("[plant]\nk = 1.03e7\nc = 210\n"), plan)))
@@ -212,7 +212,7 @@ def test_a_global_stage_fit_puts_an_absent_effect_on_its_bound():
     stage = fit(pr, P0, effect, ["k", "c", "d"], global_stage=True, **kw)
     local = fit(pr, P0, effect, ["k", "c", "d"], **kw)
     print("evaluations", stage.nfev, "against", local.nfev, "width", stage.effects.effects[0].params["width"],
-          local.effects.effects[0].params["width"])
-    assert stage.effects.effects[0].params["width"] < 1e-6 * 0.05
+          local.effects.effects[0].params["width"], "cost", stage.sse / local.sse - 1)
+    assert stage.effects.effects[0].params["width"] < 0.01 * 0.05
     assert stage.nfev < local.nfev
-    assert stage.sse <= local.sse * (1 + fitting.STAGE_FTOL)
+    assert stage.sse <= local.sse * (1 + 10 * fitting.STAGE_FTOL)

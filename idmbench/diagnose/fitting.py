@@ -369,10 +369,11 @@ def fit(problem: Problem, params: PlantParams, effects: tuple[Effect, ...], nomi
     and are left out of the returned Fit (the caller combines).
 
     ``global_stage``: a fit that only chooses where a local fit starts (search.py), compared by
-    cost: SciPy's ``dogbox`` method, which puts a parameter whose optimum lies on its bound
-    (an effect not in the data, at its neutral value) onto the bound, where the
-    trust-region-reflective method only halves its distance to it per iteration (a Jacobian
-    each), and a relative cost tolerance of STAGE_FTOL.
+    cost: a relative cost tolerance of STAGE_FTOL. (The trust-region-reflective method only
+    halves a parameter's distance to a bound it converges to, a Jacobian each iteration: an
+    effect the data lack, going to its neutral value; SciPy's ``dogbox`` puts it onto the bound,
+    but measured on the project's cases it stopped some starts of multi-parameter drive effects
+    early, at a worse cost, and needed more starts to agree: not used.)
     """
     recs = list(range(len(problem.preps))) if recs is None else recs
     w = np.ones(len(problem.preps)) if weights is None else np.asarray(weights, dtype=np.float64)
@@ -420,7 +421,7 @@ def fit(problem: Problem, params: PlantParams, effects: tuple[Effect, ...], nomi
     # a thousandth of the typical magnitude in a linear one (the stick-slip output is only
     # piecewise smooth: much smaller finite-difference steps see its kinks)
     try:
-        res = least_squares(fun, u0, bounds=(lb, ub), method="dogbox" if global_stage else "trf", diff_step=1e-3,
+        res = least_squares(fun, u0, bounds=(lb, ub), method="trf", diff_step=1e-3,
                             x_scale=1.0, max_nfev=max_nfev or 25 * len(frees), xtol=1e-8,
                             ftol=STAGE_FTOL if global_stage else FTOL, workers=columns)
         x, jac_w, success = res.x, res.jac, bool(res.success)
