@@ -31,17 +31,20 @@ from idmbench.model.plant import Plant, SliderForces
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 HAC_LAG = 50
-FTOL = 1e-6
-"""Relative cost tolerance of a local fit (SciPy's ftol: a step gaining less ends it). The
-diagnosis compares fits by BIC, n_eff log(cost): what a fit stopped this early leaves (about
-ftol / 3 of the cost, the rest of a geometric tail) moves a BIC by n_eff x 3e-7."""
+FTOL = 1e-8
+"""Relative cost tolerance of a local fit (SciPy's ftol: a step gaining less ends it)."""
 STAGE_FTOL = 1e-4
-"""The same for a global stage's fits (``fit(..., global_stage=True)``): they only rank starts."""
-GAIN_TOL = 1e-7
+"""The same for a global stage's fits (``fit(..., global_stage=True)``): they only rank starts
+(a looser tolerance in the local fits, 1e-6, left two equivalent explanations' unpolished fits
+5 % apart in plain rms, on a recording their weighted cost hardly sees: no longer named
+equivalent)."""
+GAIN_TOL = 1e-9
 """A local fit stops before evaluating a trial step whose gain predicted by the local linear
 model (from the last Jacobian) is below this fraction of the cost: at an optimum, SciPy's
 trust region otherwise shrinks by 4x per rejected step down to xtol (15-20 evaluations of
-every recording, for a gain no comparison of the diagnosis can see; docs/speed.md)."""
+every recording, for a gain no comparison of the diagnosis can see; docs/speed.md). At 1e-7
+the candidates' fits stopped where two equivalent explanations (tilt, asymmetric friction)
+differed by 5 % in plain rms on a recording of little weight: 1e-9 keeps them together."""
 LOG_PARAMS = {"k", "c", "d", "mu", "cutoff_hz", "slew_v_per_s", "b_n_s_per_m", "v_s_m_s", "f_sat_n",
               "sigma0_n_per_m"}
 """Positive parameters fitted in log space (relative steps, never crossing zero)."""
