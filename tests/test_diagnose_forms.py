@@ -5,10 +5,14 @@ to keep the tests short; benchmarks/diagnose_forms.py runs the whole library on 
 
 import math
 
+import numpy as np
 import pytest
 
 from foreign_sim import ForeignBench, drive_codes, record
-from idmbench.diagnose.engine import diagnose
+from idmbench.diagnose.engine import Candidate, diagnose, settle_named
+from idmbench.diagnose.fitting import Fit
+from idmbench.model.effects import EffectSet
+from idmbench.model.params import PlantParams
 
 NUISANCE = dict(k=1.04e7, c=195.0, mu=0.31)
 
@@ -122,3 +126,36 @@ def test_log_creep_with_its_cut_off_is_chosen_and_sized():
     top = check(j, "creep_log", {"rate": (0.03, 0.02), "t0_s": (2e-3, 0.1)})
     assert top["name"] == "creep_log" and top["physics"] == "creep"
     assert [c["name"] for c in j["candidates"]] == ["creep_log", "creep"]
+
+
+def _candidate(name, rms_m, equivalent_to=()):
+    resid = [np.full(100, rms_m)]
+    return Candidate(name, Fit(PlantParams(), EffectSet(), [], resid), -100.0, 2, list(equivalent_to))
+
+
+def test_an_equivalent_that_settles_to_the_noise_is_named_over_a_best_that_does_not():
+    """The nominal weights tie a form leaving nm with one leaving tens of nm on the IDM runs
+    (lugre_stiff: friction_dahl named, 20.7 nm of a 2.4 nm floor, friction_lugre's own fit 5.3
+    nm): the equivalents closer to the data are settled too and the lowest is named."""
+    floor = 2e-9
+    after = {"friction_dahl": 20e-9, "friction_lugre": 2.4e-9, "stribeck": 30e-9}
+    calls = []
+
+    def settled(f):
+        name = next(c.name for c in ranked if c.fit is f)
+        calls.append(name)
+        return _candidate(name, after[name]).fit
+
+    ranked = [_candidate("friction_dahl", 48e-9, ["friction_lugre", "stribeck"]), _candidate("friction_lugre", 5e-9),
+              _candidate("stribeck", 60e-9)]
+    named = settle_named(ranked[0], ranked, settled, floor)
+    assert named.name == "friction_lugre" and named.fit.rms == pytest.approx(2.4e-9)
+    assert named.equivalent_to == []  # the Dahl fit settles 8 floors higher: not as good
+    assert calls == ["friction_dahl", "friction_lugre"]  # stribeck's own fit (60 nm) is no closer: not settled
+
+    # the best settling to the noise: named, nothing else refitted
+    calls.clear()
+    after["friction_dahl"] = 2.5e-9
+    ranked = [_candidate("friction_dahl", 48e-9, ["friction_lugre"]), _candidate("friction_lugre", 5e-9)]
+    named = settle_named(ranked[0], ranked, settled, floor)
+    assert named.name == "friction_dahl" and named.equivalent_to == ["friction_lugre"] and calls == ["friction_dahl"]

@@ -292,7 +292,7 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
     best = first_selection(ranked, nominal, weights)
     selected: list[Candidate] = []
     if best is not None:
-        best.fit = settled(best.fit)
+        best = settle_named(best, ranked, settled, floor)
         best.evidence = _evidence(best, nominal, floor)
         selected = [best]
     final = best.fit if selected else nominal
@@ -437,6 +437,32 @@ def first_selection(ranked: list[Candidate], nominal, weights) -> Candidate | No
                           and c.delta_bic - best.delta_bic < -MIN_DELTA_BIC
                           and c.fit.rms <= best.fit.rms * (1 + EQUIVALENT_RMS)]
     return best
+
+
+def settle_named(best: Candidate, ranked: list[Candidate], settled: Callable[[Fit], Fit],
+                 floor: float) -> Candidate:
+    """The candidate to name among ``best`` and its equivalents, its fit settled (``settled``).
+
+    The candidates are ranked at the nominal model's weights, under which a recording that
+    model missed by microns hardly counts: two forms, one leaving nanometres on those
+    recordings and one tens of nanometres, tie there, and BIC then names the one with fewer
+    parameters. So when ``best`` settles above EXPLAINED_RATIO noise floors, each equivalent
+    whose own fit is closer to the recordings (plain rms) than that is settled too, and the
+    one that settles lowest is named; the others stay its equivalents only if they settle as
+    low (EQUIVALENT_RMS). Costs nothing when ``best`` settles to the noise."""
+    best.fit = settled(best.fit)
+    if best.fit.rms <= EXPLAINED_RATIO * floor:
+        return best
+    group = [best] + [c for c in ranked if c.name in best.equivalent_to and c.fit.rms < best.fit.rms]
+    if len(group) == 1:
+        return best
+    for c in group[1:]:
+        c.fit = settled(c.fit)
+    named = min(group, key=lambda c: c.fit.rms)
+    if named is best:
+        return best
+    named.equivalent_to = [c.name for c in group if c is not named and c.fit.rms <= named.fit.rms * (1 + EQUIVALENT_RMS)]
+    return named
 
 
 class SelectionSpace(Protocol):
