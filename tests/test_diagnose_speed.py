@@ -97,7 +97,6 @@ def test_simulate_many_and_memo_equal_fresh_simulations(problem, parallel, monke
 
 
 def test_batched_jacobian_gives_the_same_fit(problem, monkeypatch):
-    monkeypatch.setattr(fitting, "GAIN_TOL", -np.inf)  # the stop before a trial step needs the batched Jacobian
     weights = [1.0] * len(problem.preps)
     effect = (LIBRARY["tilt"](angle_deg=0.2),)
     batched = fit(Problem(problem.preps), P0, effect, ["k", "mu"], weights=weights, max_nfev=6)
@@ -145,7 +144,8 @@ def test_drive_effect_rig_starts_stop_when_two_reach_the_same_minimum(problem, m
     pr = Problem(problem.preps)
     pr.smooth_creep = False
     rig = [j for j, p in enumerate(pr.preps) if p.setup == "piezo"]
-    weights = _nominal_weights(pr)
+    weights = [1.0 / float(np.sqrt(np.mean(r * r))) / np.sqrt(len(r))
+               for r in (pr.residual(j, P0, EffectSet()) for j in range(len(pr.preps)))]
     calls = []
     real_fit = engine.fit
 
@@ -177,42 +177,3 @@ def test_candidates_come_back_in_the_order_asked_whatever_the_dispatch(monkeypat
 
 def _echo(name: str) -> tuple[str, int]:
     return name, len(name)
-
-
-def test_a_fit_started_at_its_optimum_stops_without_shrinking_the_trust_region(problem, monkeypatch):
-    """GAIN_TOL: no evaluation of a trial step the local model says gains nothing; the same minimum."""
-    weights = _nominal_weights(problem)
-    first = fit(Problem(problem.preps), P0, (), ["mu"], weights=weights)
-    again = fit(Problem(problem.preps), first.params, (), ["mu"], weights=weights)
-    monkeypatch.setattr(fitting, "GAIN_TOL", -np.inf)
-    shrunk = fit(Problem(problem.preps), first.params, (), ["mu"], weights=weights)
-    print("evaluations", again.nfev, "against", shrunk.nfev)
-    assert again.nfev + 10 <= shrunk.nfev
-    assert again.sse == pytest.approx(shrunk.sse, rel=1e-6) and again.sse <= first.sse
-    # the finite-difference Jacobians of two points a trial step apart on a kinked cost: tens of % apart
-    assert again.stderr["mu"] == pytest.approx(shrunk.stderr["mu"], rel=0.5)
-
-
-def _nominal_weights(pr: Problem) -> list[float]:
-    """The diagnosis's weights: 1 / each recording's rms under the nominal model."""
-    return [1.0 / float(np.sqrt(np.mean(r * r))) / np.sqrt(len(r))
-            for r in (pr.residual(j, P0, EffectSet()) for j in range(len(pr.preps)))]
-
-
-def test_a_global_stage_fit_stops_sooner_on_the_geometric_tail_to_a_bound():
-    """global_stage (STAGE_FTOL): hysteresis the data lack goes to width 0 on the rig, a halving of its
-    distance to the bound per iteration; the stage's fit stops sooner, at nearly the same cost."""
-    plan = tuple(dataclasses.replace(e, spec=dataclasses.replace(e.spec, cycles=min(e.spec.cycles, 4)))
-                 for e in PLAN if e.name in ("piezo-step-hold", "piezo-triangle"))
-    pr = Problem(prepare_all(record_on_model(parse_profile("[plant]\nk = 1.03e7\nc = 210\n"), plan)))
-    rig = list(range(len(pr.preps)))
-    weights = _nominal_weights(pr)
-    effect = (LIBRARY["hysteresis"](width=0.05),)
-    kw = dict(recs=rig, weights=weights, max_nfev=30, stderr=False)
-    stage = fit(pr, P0, effect, ["k", "c", "d"], global_stage=True, **kw)
-    local = fit(pr, P0, effect, ["k", "c", "d"], **kw)
-    print("evaluations", stage.nfev, "against", local.nfev, "width", stage.effects.effects[0].params["width"],
-          local.effects.effects[0].params["width"], "cost", stage.sse / local.sse - 1)
-    assert stage.effects.effects[0].params["width"] < 0.01 * 0.05
-    assert stage.nfev < local.nfev
-    assert stage.sse <= local.sse * (1 + 10 * fitting.STAGE_FTOL)

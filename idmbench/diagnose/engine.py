@@ -696,8 +696,7 @@ def _drive_effect_start(problem: Problem, params: PlantParams, name: str, weight
     # prescreened at the rig's k, c, d (one simulation each), fitted best first
     grid.sort(key=lambda e: search.cost(problem, params, EffectSet((e,)), weights, rig))
     for effect in grid[:search.RIG_FITS]:
-        f = fit(problem, params, (effect,), ["k", "c", "d"], recs=rig, weights=weights, max_nfev=30, stderr=False,
-                global_stage=True)
+        f = fit(problem, params, (effect,), ["k", "c", "d"], recs=rig, weights=weights, max_nfev=30, stderr=False)
         c = sum(float(np.sum((weights[j] * r) ** 2)) for j, r in zip(rig, f.resid))
         again = best is not None and abs(c - best[0]) <= search.RIG_AGREE * min(c, best[0])
         if best is None or c < best[0]:

@@ -31,20 +31,6 @@ from idmbench.model.plant import Plant, SliderForces
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 HAC_LAG = 50
-FTOL = 1e-8
-"""Relative cost tolerance of a local fit (SciPy's ftol: a step gaining less ends it)."""
-STAGE_FTOL = 1e-4
-"""The same for a global stage's fits (``fit(..., global_stage=True)``): they only rank starts
-(a looser tolerance in the local fits, 1e-6, left two equivalent explanations' unpolished fits
-5 % apart in plain rms, on a recording their weighted cost hardly sees: no longer named
-equivalent)."""
-GAIN_TOL = 1e-9
-"""A local fit stops before evaluating a trial step whose gain predicted by the local linear
-model (from the last Jacobian) is below this fraction of the cost: at an optimum, SciPy's
-trust region otherwise shrinks by 4x per rejected step down to xtol (15-20 evaluations of
-every recording, for a gain no comparison of the diagnosis can see; docs/speed.md). At 1e-7
-the candidates' fits stopped where two equivalent explanations (tilt, asymmetric friction)
-differed by 5 % in plain rms on a recording of little weight: 1e-9 keeps them together."""
 LOG_PARAMS = {"k", "c", "d", "mu", "cutoff_hz", "slew_v_per_s", "b_n_s_per_m", "v_s_m_s", "f_sat_n",
               "sigma0_n_per_m"}
 """Positive parameters fitted in log space (relative steps, never crossing zero)."""
@@ -136,8 +122,6 @@ class Problem:
         self._drives: OrderedDict[tuple, tuple[np.ndarray | None, np.ndarray]] = OrderedDict()
         self.simulations = 0
         """Simulations run (not served from the memo): a counter for benchmarks/profiles."""
-        self.ticks = {"idm": 0, "piezo": 0}
-        """Ticks simulated per setup (the same runs): the work, for benchmarks/profiles."""
         self.smooth_creep = True
         """Creep as a continuous piezo extension (the general plant, exact within a tick); False:
         the creep held per tick on the exact engine, 5-15x cheaper, for screening candidates
@@ -235,7 +219,6 @@ class Problem:
             x = plant.run(v)
         x.setflags(write=False)
         self.simulations += 1
-        self.ticks[self.preps[j].setup] += len(x)
         return _lru_put(self._sims, key, x, SIM_MEMO)
 
     def simulate_many(self, j: int, models: list[tuple[PlantParams, EffectSet]]) -> list[np.ndarray]:
@@ -267,7 +250,6 @@ class Problem:
                 x = np.ascontiguousarray(x[n_pre:])
                 x.setflags(write=False)
                 self.simulations += 1
-                self.ticks[self.preps[j].setup] += len(x)
                 _lru_put(self._sims, key, x, SIM_MEMO)
                 for i in idx:
                     out[i] = x
@@ -356,13 +338,9 @@ def _apply(frees: list[Free], u: np.ndarray, params: PlantParams, effects: tuple
     return params.with_(**nominal), EffectSet(new_effects)
 
 
-class _Stalled(Exception):
-    """Internal to :func:`fit`: raised from the cost function to end SciPy's search (GAIN_TOL)."""
-
-
 def fit(problem: Problem, params: PlantParams, effects: tuple[Effect, ...], nominal_free: list[str],
         recs: list[int] | None = None, weights: list[float] | None = None, max_nfev: int | None = None,
-        effects_free: bool = True, stderr: bool = True, global_stage: bool = False) -> Fit:
+        effects_free: bool = True, stderr: bool = True) -> Fit:
     """Least-squares fit of ``nominal_free`` and every parameter of ``effects`` on recordings ``recs``.
 
     ``effects`` hold the starting values. ``stderr=False``: no standard errors (a global stage's
@@ -370,13 +348,6 @@ def fit(problem: Problem, params: PlantParams, effects: tuple[Effect, ...], nomi
     each recording's residual in the cost, so that a recording the model misses by microns does
     not drown the ones it misses by nanometres. Recordings not in ``recs`` are not simulated
     and are left out of the returned Fit (the caller combines).
-
-    ``global_stage``: a fit that only chooses where a local fit starts (search.py), compared by
-    cost: a relative cost tolerance of STAGE_FTOL. (The trust-region-reflective method only
-    halves a parameter's distance to a bound it converges to, a Jacobian each iteration: an
-    effect the data lack, going to its neutral value; SciPy's ``dogbox`` puts it onto the bound,
-    but measured on the project's cases it stopped some starts of multi-parameter drive effects
-    early, at a worse cost, and needed more starts to agree: not used.)
     """
     recs = list(range(len(problem.preps))) if recs is None else recs
     w = np.ones(len(problem.preps)) if weights is None else np.asarray(weights, dtype=np.float64)
@@ -388,34 +359,19 @@ def fit(problem: Problem, params: PlantParams, effects: tuple[Effect, ...], nomi
     ub = np.array([f.u_bounds()[1] for f in frees])
     u0 = np.clip(u0, lb + 1e-9, ub - 1e-9)
     nfev = [0]
-    last: dict = {}  # the last point evaluated, and the accepted point (the base of the last Jacobian)
 
     def fun(u):
-        at = last.get("at")
-        if at is not None:
-            s = u - at[0]
-            js = at[2] @ s
-            if -(at[1] @ js + 0.5 * (js @ js)) < GAIN_TOL * 0.5 * (at[1] @ at[1]):
-                raise _Stalled
         nfev[0] += 1
         p, es = _apply(frees, u, params, effects)
-        r = np.concatenate([w[j] * problem.residual(j, p, es) for j in recs])
-        last["u"], last["r"] = np.array(u), r
-        return r
+        return np.concatenate([w[j] * problem.residual(j, p, es) for j in recs])
 
     def columns(_fun, us):
         # the finite-difference Jacobian's points (scipy's own steps), every recording's
         # simulations of them in one batch: the same bits as fun's, one compiled call
-        us = [np.array(u) for u in us]
         models = [_apply(frees, u, params, effects) for u in us]
         nfev[0] += len(models)
         per_rec = [problem.residuals_many(j, models) for j in recs]
-        out = [np.concatenate([w[j] * r[i] for j, r in zip(recs, per_rec)]) for i in range(len(models))]
-        # the Jacobian scipy forms from them (_numdiff: the base is the last point evaluated, accepted)
-        u0, r0 = last["u"], last["r"]
-        jac = np.stack([(o - r0) / (ui[i] - u0[i]) for i, (o, ui) in enumerate(zip(out, us))], axis=1)
-        last["at"] = (u0, r0, jac)
-        return out
+        return [np.concatenate([w[j] * r[i] for j, r in zip(recs, per_rec)]) for i in range(len(models))]
 
     if not frees:
         p, es = params, EffectSet(effects)
@@ -423,21 +379,16 @@ def fit(problem: Problem, params: PlantParams, effects: tuple[Effect, ...], nomi
     # residuals in nm keep the cost well scaled; steps of 1e-3 in u: 0.1 % in a log parameter,
     # a thousandth of the typical magnitude in a linear one (the stick-slip output is only
     # piecewise smooth: much smaller finite-difference steps see its kinks)
-    try:
-        res = least_squares(fun, u0, bounds=(lb, ub), method="trf", diff_step=1e-3,
-                            x_scale=1.0, max_nfev=max_nfev or 25 * len(frees), xtol=1e-8,
-                            ftol=STAGE_FTOL if global_stage else FTOL, workers=columns)
-        x, jac_w, success = res.x, res.jac, bool(res.success)
-    except _Stalled:  # converged: no step the local model offers is worth an evaluation
-        x, _, jac_w = last["at"]
-        success = True
-    p, es = _apply(frees, x, params, effects)
+    res = least_squares(fun, u0, bounds=(lb, ub), method="trf", diff_step=1e-3,
+                        x_scale=1.0, max_nfev=max_nfev or 25 * len(frees), xtol=1e-8, ftol=1e-8,
+                        workers=columns)
+    p, es = _apply(frees, res.x, params, effects)
     resid = [problem.residual(j, p, es) for j in recs]
     if not stderr:
-        return Fit(p, es, [f.name for f in frees], resid, {}, nfev[0] + 1, success)
+        return Fit(p, es, [f.name for f in frees], resid, {}, nfev[0] + 1, bool(res.success))
     # stderr of the unweighted model: d(resid)/d(value) = jac_w / w_row / (d value / d u)
     wrow = np.concatenate([np.full(len(r), w[j]) for j, r in zip(recs, resid)])
-    jac = jac_w / wrow[:, None] / np.array([f.dvalue_du(float(ui)) for f, ui in zip(frees, x)])[None, :]
+    jac = res.jac / wrow[:, None] / np.array([f.dvalue_du(float(ui)) for f, ui in zip(frees, res.x)])[None, :]
     segs, a = [], 0
     for r in resid:
         segs.append((a, a + len(r)))
@@ -448,4 +399,4 @@ def fit(problem: Problem, params: PlantParams, effects: tuple[Effect, ...], nomi
         errors = {f.name: float(math.sqrt(max(hac[i, i], 0.0))) for i, f in enumerate(frees)}
     except (np.linalg.LinAlgError, ValueError):
         pass
-    return Fit(p, es, [f.name for f in frees], resid, errors, nfev[0] + 1, success)
+    return Fit(p, es, [f.name for f in frees], resid, errors, nfev[0] + 1, bool(res.success))

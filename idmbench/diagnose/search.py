@@ -141,7 +141,7 @@ def slider_starts(problem: Problem, name: str, rig_params: PlantParams, refit: P
         for value in values:
             effect = base.with_params(**_values((key,), (value,)))
             f = fit(problem, rig_params.with_(mu=refit.mu), (effect,), ["mu"], recs=idm, weights=weights,
-                    max_nfev=PROFILE_NFEV, effects_free=False, stderr=False, global_stage=True)
+                    max_nfev=PROFILE_NFEV, effects_free=False, stderr=False)
             s = (sum(float(np.sum((weights[j] * r) ** 2)) for j, r in zip(idm, f.resid)), f.params, effect)
             out.append(s)
             if best is None or s[0] < best[0]:
