@@ -153,22 +153,28 @@ def test_the_bow_on_the_command_misses_the_amplifier_transient_of_a_one_tick_ste
     a2 = 0.16
     bench = fs.ForeignBench(effects={"poly_nonlinearity": {"a2": a2}})
     out, cmd = PiezoPolynomial.from_quadratic(a2), PiezoNonlinearity(bow=PiezoPolynomial.from_quadratic(a2).bow)
+    gaps = _gaps_to_foreign(bench, PlantParams(), (out, cmd))
+    assert gaps["1kHz", "piezo_polynomial"] < 0.05e-9 and gaps["slow", "piezo_polynomial"] < 0.05e-9
+    assert gaps["slow", "piezo_nonlinearity"] < 0.05e-9  # slow: the same static bow
+    assert gaps["1kHz", "piezo_nonlinearity"] > 50e-9  # a one-tick 100 V fall: tens of nm per step
+
+
+def _gaps_to_foreign(bench, params: PlantParams, effects, **plant_kw) -> dict[tuple[str, str], float]:
+    """Largest |x - foreign x| (m) of each effect, alone, at ``params``, on a slow rig triangle
+    ("slow") and a 1 kHz sawtooth whose falls are one-tick 100 V steps ("1kHz"); no fit."""
+    import foreign_sim as fs
+
     gaps = {}
     for run, (setup, wave, f, duty, cycles) in {"slow": ("piezo", "triangle", 20, 0.5, 1),
                                                 "1kHz": ("idm", "sawtooth", 1000, 0.95, 12)}.items():
         codes = fs.drive_codes(wave, 100, f, duty, cycles)
         xf = fs.simulate(bench, setup, codes)["x"]
         v = codes * 100.0 / 255.0
-        gap = {}
-        for e in (out, cmd):
+        for e in effects:
             es = EffectSet((e,))
-            op = es.drive_operator()
-            x = es.make_plant(PlantParams(), setup, fs_hz=20000).run(op(v) if op else v)
-            gap[e.name] = float(np.max(np.abs(x - xf)))
-        gaps[run] = gap
-    assert gaps["1kHz"]["piezo_polynomial"] < 0.05e-9 and gaps["slow"]["piezo_polynomial"] < 0.05e-9
-    assert gaps["slow"]["piezo_nonlinearity"] < 0.05e-9  # slow: the same static bow
-    assert gaps["1kHz"]["piezo_nonlinearity"] > 50e-9  # a one-tick 100 V fall: tens of nm per step
+            x = EffectSet.drive_and_run(es.make_plant(params, setup, fs_hz=20000, **plant_kw), es.drive_operator(), v)
+            gaps[run, e.name] = float(np.max(np.abs(x - xf)))
+    return gaps
 
 
 def test_bouc_wen_on_the_command_misses_the_amplifier_transient_the_output_form_holds_it():
@@ -183,17 +189,7 @@ def test_bouc_wen_on_the_command_misses_the_amplifier_transient_the_output_form_
     bw = {"alpha": 0.35, "beta": 0.0075, "gamma": 0.0025}
     bench = fs.ForeignBench(effects={"bouc_wen": bw})
     params = PlantParams(d=float(fs._param_vector(bench, "idm")[fs.P_D]))
-    gaps = {}
-    for run, (setup, wave, f, duty, cycles) in {"slow": ("piezo", "triangle", 20, 0.5, 1),
-                                                "1kHz": ("idm", "sawtooth", 1000, 0.95, 12)}.items():
-        codes = fs.drive_codes(wave, 100, f, duty, cycles)
-        xf = fs.simulate(bench, setup, codes)["x"]
-        v = codes * 100.0 / 255.0
-        for e in (BoucWenOutput(**bw), BoucWenHysteresis(**bw)):
-            es = EffectSet((e,))
-            x = EffectSet.drive_and_run(es.make_plant(params, setup, fs_hz=20000, general_substeps=16),
-                                        es.drive_operator(), v)
-            gaps[run, e.name] = float(np.max(np.abs(x - xf)))
+    gaps = _gaps_to_foreign(bench, params, (BoucWenOutput(**bw), BoucWenHysteresis(**bw)), general_substeps=16)
     assert gaps["slow", "hysteresis_bouc_wen_output"] < 0.05e-9 and gaps["1kHz", "hysteresis_bouc_wen_output"] < 0.1e-9
     assert gaps["slow", "hysteresis_bouc_wen"] < 2e-9  # slow: the same loop (16 us late)
     assert gaps["1kHz", "hysteresis_bouc_wen"] > 50e-9
