@@ -16,13 +16,12 @@ import argparse
 import json
 import os
 import sys
-import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 sys.path[:0] = [ROOT, os.path.join(ROOT, "tests"), os.path.dirname(__file__)]
 
-from diagnose_random import _cpu, judge  # noqa: E402
+from diagnose_random import judge, timed  # noqa: E402
 from foreign_sim import ForeignBench, user_set  # noqa: E402
 from idmbench.diagnose.engine import diagnose  # noqa: E402
 
@@ -94,9 +93,8 @@ def main() -> int:
     for name in a.only or CASES:
         physics, form, effects, what = CASES[name]
         recs = user_set(ForeignBench(**NUISANCE, effects=effects))
-        t0, c0 = time.perf_counter(), _cpu()
-        j = diagnose(recs, library=FAMILY[physics] if a.family else None).as_json()
-        dt, cpu = time.perf_counter() - t0, _cpu() - c0
+        d, dt, cpu = timed(diagnose, recs, library=FAMILY[physics] if a.family else None)
+        j = d.as_json()
         res = judge(physics, j)
         named, params = "-", ""
         if j["effects"]:

@@ -14,9 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import sys
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -24,6 +22,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
 import foreign_planar_sim as F
+from diagnose_random import timed  # noqa: E402
 
 from idmbench.diagnose.planar import diagnose_planar
 from idmbench.diagnose.planar_plan import PLANAR_PLAN
@@ -44,18 +43,12 @@ PHYSICS = {"actuator_mismatch": {"actuator_mismatch"}, "limit_surface": {"limit_
            "planar_cable": {"planar_cable"}, "direction_friction": {"direction_friction", "planar_tilt"}}
 
 
-def _cpu() -> float:
-    a, b = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-    return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
-
-
 def run_case(i: int) -> dict:
     hidden, truth, kw = CASES[i]
     stage = F.ForeignPlanar(**{**NUISANCE, **kw}, seed=100 + i)
     recs = F.plan_recordings(stage, PLANAR_PLAN)
-    t0, c0 = time.perf_counter(), _cpu()
-    j = diagnose_planar(recs).as_json()
-    wall, cpu = time.perf_counter() - t0, _cpu() - c0
+    d, wall, cpu = timed(diagnose_planar, recs)
+    j = d.as_json()
     named = j["effects"][0]["name"] if j["effects"] else "-"
     eq = j["effects"][0]["equivalent_to"] if j["effects"] else []
     if hidden == "none":

@@ -26,7 +26,6 @@ import math
 import os
 import statistics
 import sys
-import time
 from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -36,8 +35,8 @@ sys.path[:0] = [str(ROOT), str(ROOT / "tests"), str(ROOT / "benchmarks")]
 import numpy as np  # noqa: E402
 
 import foreign_planar_sim as F  # noqa: E402
-from diagnose_planar import PHYSICS, _cpu  # noqa: E402
-from diagnose_random import cases_asked, random_cases_parser  # noqa: E402
+from diagnose_planar import PHYSICS  # noqa: E402
+from diagnose_random import cases_asked, random_cases_parser, timed  # noqa: E402
 from idmbench.diagnose.planar import diagnose_planar  # noqa: E402
 from idmbench.diagnose.planar_plan import PLANAR_PLAN  # noqa: E402
 
@@ -148,9 +147,8 @@ def main() -> int:
     for i in asked:
         hidden, stage, what = case(a.seed, i)
         recs = F.plan_recordings(stage, PLANAR_PLAN)
-        t0, c0 = time.perf_counter(), _cpu()
-        j = diagnose_planar(recs).as_json()
-        wall, cpu = time.perf_counter() - t0, _cpu() - c0
+        d, wall, cpu = timed(diagnose_planar, recs)
+        j = d.as_json()
         res = judge(hidden, j)
         named = " + ".join(e["name"] + (f" (= {', '.join(e['equivalent_to'])})" if e["equivalent_to"] else "")
                            for e in j["effects"]) or "-"

@@ -124,6 +124,13 @@ def _cpu() -> float:
     return t.user + t.system + t.children_user + t.children_system
 
 
+def timed(fn, *args, **kwargs):
+    """(fn(*args, **kwargs), wall s, CPU s of this process and its fit workers)."""
+    t0, c0 = time.perf_counter(), _cpu()
+    out = fn(*args, **kwargs)
+    return out, time.perf_counter() - t0, _cpu() - c0
+
+
 def judge(expected: str, j: dict) -> str:
     if expected == "none":
         return "right" if j["verdict"] == "no_discrepancy" else ("wrong" if j["effects"] else "missed")
@@ -174,9 +181,8 @@ def main() -> int:
         nuis = {f: base * (1 + rng.uniform(-0.08, 0.08)) for f, base in (("k", 1e7), ("c", 200.0), ("mu", 0.3), ("d", 1e-7))}
         expected, effects, bench, what = draw(rng, nuis["mu"], KINDS[i % len(KINDS)])
         recs = user_set(ForeignBench(**nuis, **bench, seed=1000 + i, effects=effects))
-        t0, c0 = time.perf_counter(), _cpu()
-        j = diagnose(recs).as_json()
-        dt, cpu = time.perf_counter() - t0, _cpu() - c0
+        d, dt, cpu = timed(diagnose, recs)
+        j = d.as_json()
         res = judge(expected, j)
         named = "-"
         if j["effects"]:
