@@ -240,11 +240,8 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
         if id(f) not in polished:
             g = _polish(problem, f, nominal_free, floor)
             if any(e.SMOOTH_DRIVE for e in g.effects.effects):
-                problem.smooth_creep = True
-                try:
+                with _continuous_creep(problem):
                     g = _polish(problem, g, nominal_free, floor, always=True)
-                finally:
-                    problem.smooth_creep = False
                 settled_fits.add(id(g))
             polished[id(f)] = g
         return polished[id(f)]
@@ -300,9 +297,8 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
     final = forward_selection(selected, final, ranked, floor,
                               _Selection1D(problem, nominal_free, weights, n_eff, floor))
     if selected and any(e.SMOOTH_DRIVE for e in final.effects.effects) and id(final) not in settled_fits:
-        # the selected creep refitted as the continuous piezo extension it is (general plant)
-        problem.smooth_creep = True
-        final = _polish(problem, final, nominal_free, floor, always=True)
+        with _continuous_creep(problem):
+            final = _polish(problem, final, nominal_free, floor, always=True)
         for c in selected:
             c.fit = final
     explained = bool(selected) and (final.rms <= EXPLAINED_RATIO * floor or final.rms <= EXPLAINED_CUT * nominal.rms)
@@ -376,6 +372,17 @@ def _polish(problem: Problem, f: Fit, nominal_free: list[str], floor: float, alw
     with _starts(problem, f.starts):
         g = _stamped(problem, fit(problem, f.params, f.effects.effects, nominal_free, weights=w))
     return g if g.rms < f.rms or always or restarted else f
+
+
+@contextmanager
+def _continuous_creep(problem: Problem):
+    """The problem simulating creep as the continuous piezo extension it is (the general plant),
+    not held per tick as the screening does; restored after."""
+    problem.smooth_creep = True
+    try:
+        yield problem
+    finally:
+        problem.smooth_creep = False
 
 
 @contextmanager

@@ -36,6 +36,7 @@ from idmbench.diagnose.engine import (
     EXPLAINED_RATIO,
     SIGNIFICANT_RATIO,
     Candidate,
+    _best_fit,
     _bic,
     _floor,
     _map_candidates,
@@ -692,8 +693,7 @@ def _diagnose(recordings, params, progress, library) -> PlanarDiagnosis:
         tick(f"candidate {name}", 1 + i)
         fits.append((name, f))
     fits = _nested_refits(problem, fits)
-    n_eff = max(_n_eff(nominal.resid), _n_eff(min((f for _, f in fits), key=lambda f: _wsse(f, problem.weights)).resid)) \
-        if fits else _n_eff(nominal.resid)
+    n_eff = max(_n_eff(nominal.resid), _n_eff(_best_fit(fits, problem.weights).resid)) if fits else _n_eff(nominal.resid)
     bic0 = _bic(nominal, n_eff, len(NOMINAL), problem.weights)
     cands = [Candidate(n, f, _bic(f, n_eff, len(f.free), problem.weights) - bic0, len(f.free) - len(NOMINAL))
              for n, f in fits]
