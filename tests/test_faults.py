@@ -108,10 +108,14 @@ def test_ctrl_c_stops_the_drive_and_keeps_data(tmp_path):
     cmd = [sys.executable, "-m", "idmbench", "run", "--freq", 400, "--cycles", 8000, "--realtime", "--out", out]
     p = subprocess.Popen([str(c) for c in cmd], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     partial = tmp_path / "int.csv.partial"
-    deadline = time.monotonic() + 60
+    # a cold numba cache on a loaded machine can take a minute before the first sample
+    deadline = time.monotonic() + 180
     while time.monotonic() < deadline and p.poll() is None and (not partial.exists() or partial.stat().st_size < 20_000):
         time.sleep(0.05)
     assert p.poll() is None, f"the run ended before the interrupt: {p.communicate()[1][-300:]}"
+    if not partial.exists() or partial.stat().st_size < 20_000:
+        p.kill()
+        pytest.fail("no samples recorded within 180 s")
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=60)  # a loaded CI machine: stop, abandon, emulator teardown
     assert p.returncode == 130 and "interrupted: drive set to 0 V" in err and "kept in" in err and "Traceback" not in err
