@@ -3,8 +3,8 @@
     python benchmarks/planar_kernel_units.py [--calls 200000] [--repeats 7]
 
 CPU time per call (best of the repeats, in a compiled loop) of the three operations a tick is
-made of: the Taylor recursion of a fine cell (idmbench.model._planar_kernel._taylor, all its
-terms), one transition product Phi z on the evolving rows (_prop) and one event check at a
+made of: the Taylor recursion of a fine cell and of a whole sub-step
+(idmbench.model._planar_kernel._taylor, all its terms), one transition product Phi z on the evolving rows (_prop) and one event check at a
 precomputed point (_event_rows). Classes: 0 all stuck, 1 rotation sliding, 2 translation
 sliding, 3 both. With planar_plant_speed.py's counts per tick (fine intervals, cells, slide
 steps, switches) this says where a tick's time goes. Markdown table, then one JSON line.
@@ -79,6 +79,9 @@ def main() -> None:
             "class": c,
             "taylor_ns": _best_ns(_loop_taylor, args.calls, args.repeats, plant._tc, c, z.copy(),
                                   plant._terms, plant._nterms, plant._coefs),
+            "taylor_substep_ns": _best_ns(_loop_taylor, args.calls, args.repeats, plant._tc, c,
+                                          z.copy(), plant._terms, plant._nterms_c,
+                                          plant._coefs),
             "product_ns": _best_ns(_loop_prop, args.calls, args.repeats, plant._phis, c,
                                    z.copy() * 1e-3, plant._tmp, plant._evo, plant._nevo),
             "event_check_ns": _best_ns(_loop_event, args.calls, args.repeats, plant._rows, c,
@@ -86,15 +89,17 @@ def main() -> None:
         })
     names = {0: "all stuck", 1: "rotation sliding", 2: "translation sliding", 3: "both sliding"}
     print(f"planar kernel unit costs, CPU ns per call (best of {args.repeats} x {args.calls}); "
-          f"Taylor terms {plant._nterms}\n")
-    print("| class | Taylor recursion | transition product | event check |")
-    print("|---|---:|---:|---:|")
+          f"Taylor terms {plant._nterms} (fine cell), {plant._nterms_c} (sub-step)\n")
+    print("| class | Taylor recursion, fine cell | Taylor recursion, sub-step | transition product "
+          "| event check |")
+    print("|---|---:|---:|---:|---:|")
     for r in rows:
         print(f"| {r['class']} {names[r['class']]} | {r['taylor_ns']:.0f} | "
-              f"{r['product_ns']:.0f} | {r['event_check_ns']:.0f} |")
+              f"{r['taylor_substep_ns']:.0f} | {r['product_ns']:.0f} | {r['event_check_ns']:.0f} |")
     load = os.getloadavg()
     print(f"\nload average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} cores")
-    print(json.dumps({"benchmark": "planar_kernel_units", "nterms": plant._nterms, "rows": rows,
+    print(json.dumps({"benchmark": "planar_kernel_units", "nterms": plant._nterms,
+                      "nterms_substep": plant._nterms_c, "rows": rows,
                       "load_average": load}))
 
 

@@ -231,7 +231,7 @@ def test_factored_taylor_recursion_matches_the_mode_matrices(params):
     for c in range(4):
         z = rng.normal(size=k.NZ) * scale
         terms = np.zeros((plant._nterms + 1, k.NZ))
-        coefs = np.zeros((k.N_EV, plant._nterms + 1))
+        coefs = np.full((k.N_EV, plant._nterms + 1 + k.COEF_PAD), 7.0)
         k._taylor(plant._tc, c, z, terms, plant._nterms, coefs)
         ref = np.zeros_like(terms)
         ref[0] = z
@@ -240,7 +240,8 @@ def test_factored_taylor_recursion_matches_the_mode_matrices(params):
         assert np.max(np.abs(terms - ref) / (np.max(np.abs(ref), axis=0) + 1e-300)) < 1e-12
         # the force and moment friction must hold, from the same recursion
         force = plant._base @ ref.T
-        assert np.max(np.abs(coefs[:3] - force) / np.max(np.abs(force), axis=1)[:, None]) < 1e-12
+        assert not coefs[:3, plant._nterms + 1:].any()  # the padding _horner reads
+        assert np.max(np.abs(coefs[:3, :plant._nterms + 1] - force) / np.max(np.abs(force), axis=1)[:, None]) < 1e-12
 
 
 @pytest.mark.parametrize("params", [PlanarParams(), PlanarParams().with_(friction="limit_surface")],

@@ -69,7 +69,9 @@ C_TSTICK, C_TBREAK, C_TREV, C_RSTICK, C_RBREAK, C_RREV, C_TURN, C_CAPPED = 0, 1,
 C_FINE, C_CELL, C_SLIDE = 8, 9, 10
 # slide steps tried (predictor-corrector or backward Euler; each one product), rejected ones too
 C_STEP = 11
-N_COUNTERS = 12
+# coarse sub-steps whose events were located on their own Taylor series (no fine cells)
+C_COARSE = 12
+N_COUNTERS = 13
 
 # fpar slots
 (P_FS, P_MS, P_REFF, P_H, P_TOL, P_FEXTX, P_FEXTY, P_MEXT, P_VSTOP, P_LAW, P_ISO,
@@ -83,6 +85,12 @@ SPAN_RHO = 0.1
 """A straight slide is advanced over several sub-steps at once only while friction changes its
 speed by less than this fraction over the span (Fs span h / (m |v|))."""
 MAX_TERMS = 40
+COEF_PAD = 4
+STRAIGHT_TOL = 1e-6
+"""A sliding translation whose velocity series leaves the held direction by less than this
+(relative) over a sub-step is solved exactly on that series (see _straight)."""
+"""Zeros written past the last Taylor coefficient of each event series (_horner reads blocks
+of four)."""
 
 # ``tc`` slots (the Taylor recursion's coefficients, SI): piezo force P_i = TC_K k_i d_i +
 # TC_C c_i d_i' + TC_A Va_i + TC_V Vc_i (3 each); translation a_x = sum TC_AX[i] P_i + TC_MI[0] Fx
@@ -344,21 +352,6 @@ def _switch(kind, z, base, istate, fstate, fpar, counters):
 
 
 # ------------------------------------------------------------------------------ in-cell solution
-@_jit_inline
-def _forces(tc, zn, coefs, n):
-    """Piezo forces P_i of the Taylor term zn (order n); writes G x, G y, Q of that order."""
-    p0 = tc[TC_K] * zn[ID0] + tc[TC_C] * zn[IDD0] + tc[TC_A] * zn[IVA0] + tc[TC_V] * zn[IVC0]
-    p1 = (tc[TC_K + 1] * zn[ID0 + 1] + tc[TC_C + 1] * zn[IDD0 + 1]
-          + tc[TC_A + 1] * zn[IVA0 + 1] + tc[TC_V + 1] * zn[IVC0 + 1])
-    p2 = (tc[TC_K + 2] * zn[ID0 + 2] + tc[TC_C + 2] * zn[IDD0 + 2]
-          + tc[TC_A + 2] * zn[IVA0 + 2] + tc[TC_V + 2] * zn[IVC0 + 2])
-    # TC_TX, TC_TY hold -t_i
-    coefs[EGX, n] = -(tc[TC_TX] * p0 + tc[TC_TX + 1] * p1 + tc[TC_TX + 2] * p2)
-    coefs[EGY, n] = -(tc[TC_TY] * p0 + tc[TC_TY + 1] * p1 + tc[TC_TY + 2] * p2)
-    coefs[EQ, n] = -(tc[TC_R] * p0 + tc[TC_R + 1] * p1 + tc[TC_R + 2] * p2)
-    return p0, p1, p2
-
-
 @_jit
 def _taylor(tc, c, z, terms, nterms, coefs):
     """terms[n] = n-th Taylor coefficient of z(s) about s = 0 in class c (held rows: constant).
@@ -368,61 +361,102 @@ def _taylor(tc, c, z, terms, nterms, coefs):
     sum AL_i P_i + Mo / I), then the counter-masses d_i'' = -P_i / m_i - t_i . a + R_i alpha:
     about half the multiplications of the mode matrix's nonzeros (the same sums, rounded in
     another order). On the way, coefs[EGX, EGY, EQ, n]: the Taylor coefficients of the forces
-    G x, G y (sum P_i t_i) and the moment Q (-sum R_i P_i) friction must hold."""
+    G x, G y (sum P_i t_i) and the moment Q (-sum R_i P_i) friction must hold.
+
+    The coefficients and the previous order are held in locals (loaded once: read through the
+    arrays, every store to ``terms`` would force them to be reloaded, as the arrays may alias),
+    ``terms`` is only written; the sums are ordered for a short dependency chain per order
+    (the previous order's rates d_i' added last, the forces' sums as trees)."""
     ts = c >= 2
     rs = c % 2 == 1
+    k0, k1, k2 = tc[TC_K], tc[TC_K + 1], tc[TC_K + 2]
+    c0, c1, c2 = tc[TC_C], tc[TC_C + 1], tc[TC_C + 2]
+    ka0, ka1, ka2 = tc[TC_A], tc[TC_A + 1], tc[TC_A + 2]
+    kv0, kv1, kv2 = tc[TC_V], tc[TC_V + 1], tc[TC_V + 2]
+    ax0, ax1, ax2 = tc[TC_AX], tc[TC_AX + 1], tc[TC_AX + 2]
+    ay0, ay1, ay2 = tc[TC_AY], tc[TC_AY + 1], tc[TC_AY + 2]
+    mi0, mi1, mi2, mi3 = tc[TC_MI], tc[TC_MI + 1], tc[TC_MI + 2], tc[TC_MI + 3]
+    al0, al1, al2, alm = tc[TC_AL], tc[TC_AL + 1], tc[TC_AL + 2], tc[TC_ALM]
+    im0, im1, im2 = tc[TC_IM], tc[TC_IM + 1], tc[TC_IM + 2]
+    tx0, tx1, tx2 = tc[TC_TX], tc[TC_TX + 1], tc[TC_TX + 2]
+    ty0, ty1, ty2 = tc[TC_TY], tc[TC_TY + 1], tc[TC_TY + 2]
+    r0, r1, r2 = tc[TC_R], tc[TC_R + 1], tc[TC_R + 2]
+    tau = tc[TC_TAU]
     for k in range(NZ):
         terms[0, k] = z[k]
+    d0, d1, d2 = z[ID0], z[ID0 + 1], z[ID0 + 2]
+    v0, v1, v2 = z[IDD0], z[IDD0 + 1], z[IDD0 + 2]
+    a0, a1, a2 = z[IVA0], z[IVA0 + 1], z[IVA0 + 2]
+    u0, u1, u2 = z[IVC0], z[IVC0 + 1], z[IVC0 + 2]
+    fx, fy, mo = z[IFX], z[IFY], z[IMO]
+    vx, vy, w = z[IVX], z[IVY], z[IW]
     for n in range(1, nterms + 1):
-        prev = terms[n - 1]
-        cur = terms[n]
         inv = _INV[n]
-        p0, p1, p2 = _forces(tc, prev, coefs, n - 1)
+        p0 = (k0 * d0 + ka0 * a0 + kv0 * u0) + c0 * v0
+        p1 = (k1 * d1 + ka1 * a1 + kv1 * u1) + c1 * v1
+        p2 = (k2 * d2 + ka2 * a2 + kv2 * u2) + c2 * v2
+        # TC_TX, TC_TY hold -t_i
+        coefs[EGX, n - 1] = -(tx0 * p0 + tx1 * p1 + tx2 * p2)
+        coefs[EGY, n - 1] = -(ty0 * p0 + ty1 * p1 + ty2 * p2)
+        coefs[EQ, n - 1] = -(r0 * p0 + r1 * p1 + r2 * p2)
+        cur = terms[n]
         ax = ay = al = 0.0
         if ts:
-            ax = (tc[TC_AX] * p0 + tc[TC_AX + 1] * p1 + tc[TC_AX + 2] * p2
-                  + tc[TC_MI] * prev[IFX] + tc[TC_MI + 1] * prev[IFY])
-            ay = (tc[TC_AY] * p0 + tc[TC_AY + 1] * p1 + tc[TC_AY + 2] * p2
-                  + tc[TC_MI + 2] * prev[IFX] + tc[TC_MI + 3] * prev[IFY])
-            cur[IXI] = prev[IVX] * inv
-            cur[IETA] = prev[IVY] * inv
-            cur[IVX] = ax * inv
-            cur[IVY] = ay * inv
+            ax = (ax0 * p0 + ax1 * p1) + (ax2 * p2 + (mi0 * fx + mi1 * fy))
+            ay = (ay0 * p0 + ay1 * p1) + (ay2 * p2 + (mi2 * fx + mi3 * fy))
+            cur[IXI] = vx * inv
+            cur[IETA] = vy * inv
+            vx = ax * inv
+            vy = ay * inv
+            cur[IVX] = vx
+            cur[IVY] = vy
         else:
             cur[IXI] = cur[IETA] = cur[IVX] = cur[IVY] = 0.0
         if rs:
-            al = tc[TC_AL] * p0 + tc[TC_AL + 1] * p1 + tc[TC_AL + 2] * p2 + tc[TC_ALM] * prev[IMO]
-            cur[ITH] = prev[IW] * inv
-            cur[IW] = al * inv
+            al = (al0 * p0 + al1 * p1) + (al2 * p2 + alm * mo)
+            cur[ITH] = w * inv
+            w = al * inv
+            cur[IW] = w
         else:
             cur[ITH] = cur[IW] = 0.0
         # held rows (commanded voltages, the mode's constant force and moment): no change;
         # each entry is written once (no zeroing pass over the 21 rows first)
         cur[IVC0] = cur[IVC0 + 1] = cur[IVC0 + 2] = 0.0
         cur[IFX] = cur[IFY] = cur[IMO] = 0.0
-        cur[ID0] = prev[IDD0] * inv
-        cur[ID0 + 1] = prev[IDD0 + 1] * inv
-        cur[ID0 + 2] = prev[IDD0 + 2] * inv
-        cur[IDD0] = (tc[TC_IM] * p0 + tc[TC_TX] * ax + tc[TC_TY] * ay + tc[TC_R] * al) * inv
-        cur[IDD0 + 1] = (tc[TC_IM + 1] * p1 + tc[TC_TX + 1] * ax + tc[TC_TY + 1] * ay
-                         + tc[TC_R + 1] * al) * inv
-        cur[IDD0 + 2] = (tc[TC_IM + 2] * p2 + tc[TC_TX + 2] * ax + tc[TC_TY + 2] * ay
-                         + tc[TC_R + 2] * al) * inv
-        w = tc[TC_TAU] * inv
-        cur[IVA0] = (prev[IVC0] - prev[IVA0]) * w
-        cur[IVA0 + 1] = (prev[IVC0 + 1] - prev[IVA0 + 1]) * w
-        cur[IVA0 + 2] = (prev[IVC0 + 2] - prev[IVA0 + 2]) * w
-    _forces(tc, terms[nterms], coefs, nterms)
+        d0, d1, d2 = v0 * inv, v1 * inv, v2 * inv
+        v0 = ((im0 * p0 + r0 * al) + (tx0 * ax + ty0 * ay)) * inv
+        v1 = ((im1 * p1 + r1 * al) + (tx1 * ax + ty1 * ay)) * inv
+        v2 = ((im2 * p2 + r2 * al) + (tx2 * ax + ty2 * ay)) * inv
+        q = tau * inv
+        a0, a1, a2 = (u0 - a0) * q, (u1 - a1) * q, (u2 - a2) * q
+        u0 = u1 = u2 = 0.0
+        fx = fy = mo = 0.0
+        cur[ID0], cur[ID0 + 1], cur[ID0 + 2] = d0, d1, d2
+        cur[IDD0], cur[IDD0 + 1], cur[IDD0 + 2] = v0, v1, v2
+        cur[IVA0], cur[IVA0 + 1], cur[IVA0 + 2] = a0, a1, a2
+    p0 = (k0 * d0 + ka0 * a0 + kv0 * u0) + c0 * v0
+    p1 = (k1 * d1 + ka1 * a1 + kv1 * u1) + c1 * v1
+    p2 = (k2 * d2 + ka2 * a2 + kv2 * u2) + c2 * v2
+    coefs[EGX, nterms] = -(tx0 * p0 + tx1 * p1 + tx2 * p2)
+    coefs[EGY, nterms] = -(ty0 * p0 + ty1 * p1 + ty2 * p2)
+    coefs[EQ, nterms] = -(r0 * p0 + r1 * p1 + r2 * p2)
+    for n in range(nterms + 1, nterms + COEF_PAD + 1):  # _horner reads in blocks of 4
+        coefs[EGX, n] = coefs[EGY, n] = coefs[EQ, n] = 0.0
 
 
 @_jit
 def _state_at(terms, nterms, s, z, c, evo, nevo):
-    for a in range(nevo[c]):
+    """z <- the series at s on the evolving rows: Horner per row, the rows advanced together
+    order by order (independent chains that overlap, instead of one row's chain after the
+    other's; the same operations per row)."""
+    ne = nevo[c]
+    for a in range(ne):
         r = evo[c, a]
-        acc = terms[nterms, r]
-        for n in range(nterms - 1, -1, -1):
-            acc = acc * s + terms[n, r]
-        z[r] = acc
+        z[r] = terms[nterms, r]
+    for n in range(nterms - 1, -1, -1):
+        for a in range(ne):
+            r = evo[c, a]
+            z[r] = z[r] * s + terms[n, r]
 
 
 @_jit
@@ -433,36 +467,43 @@ def _velocity_coefs(terms, nterms, coefs):
         coefs[EVX, n] = terms[n, IVX]
         coefs[EVY, n] = terms[n, IVY]
         coefs[EW, n] = terms[n, IW]
+    for n in range(nterms + 1, nterms + COEF_PAD + 1):
+        coefs[EVX, n] = coefs[EVY, n] = coefs[EW, n] = 0.0
 
 
 @_jit_inline
 def _horner(coefs, e, nterms, s):
     """Series e and its derivative at s (at s = 0: the first two coefficients, as the loop
-    would give them)."""
+    would give them). Split in four by the power mod 4, p(s) = sum_j s^j P_j(s^4) (and the
+    derivative alike): eight chains a quarter as long as one Horner chain (the evaluation is
+    the event root's inner loop). Reads coefs up to nterms + 4 (zeros past nterms:
+    COEF_PAD)."""
     if s == 0.0:
         return coefs[e, 0], coefs[e, 1]
-    p = coefs[e, nterms]
-    dp = 0.0
-    for n in range(nterms - 1, -1, -1):
-        dp = dp * s + p
-        p = p * s + coefs[e, n]
-    return p, dp
+    s2 = s * s
+    y = s2 * s2
+    a0 = a1 = a2 = a3 = 0.0
+    b0 = b1 = b2 = b3 = 0.0
+    for k in range(nterms >> 2, -1, -1):
+        n = 4 * k
+        c0, c1, c2, c3, c4 = (coefs[e, n], coefs[e, n + 1], coefs[e, n + 2], coefs[e, n + 3],
+                              coefs[e, n + 4])
+        a0 = a0 * y + c0
+        a1 = a1 * y + c1
+        a2 = a2 * y + c2
+        a3 = a3 * y + c3
+        b0 = b0 * y + (n + 1) * c1
+        b1 = b1 * y + (n + 2) * c2
+        b2 = b2 * y + (n + 3) * c3
+        b3 = b3 * y + (n + 4) * c4
+    return (a0 + s * a1) + s2 * (a2 + s * a3), (b0 + s * b1) + s2 * (b2 + s * b3)
 
 
 @_jit_inline
 def _horner2(coefs, e, f, nterms, s):
-    """_horner of the series e and f in one loop (the same operations; the four dependency
-    chains interleave)."""
-    if s == 0.0:
-        return coefs[e, 0], coefs[e, 1], coefs[f, 0], coefs[f, 1]
-    p = coefs[e, nterms]
-    q = coefs[f, nterms]
-    dp = dq = 0.0
-    for n in range(nterms - 1, -1, -1):
-        dp = dp * s + p
-        p = p * s + coefs[e, n]
-        dq = dq * s + q
-        q = q * s + coefs[f, n]
+    """_horner of the series e and f."""
+    p, dp = _horner(coefs, e, nterms, s)
+    q, dq = _horner(coefs, f, nterms, s)
     return p, dp, q, dq
 
 
@@ -527,6 +568,20 @@ def _find_root(kind, coefs, nterms, length, sg, tol, p_lo, p_hi, istate, fstate,
                 xn = 0.5 * (lo + hi)
         x = xn
     return hi
+
+
+@_jit
+def _first_root(kind, coefs, nterms, length, sg, tol, p_lo, p_hi, istate, fstate, fpar):
+    """_find_root, then, while the series is already > 0 halfway to that root, the root of
+    the first half again (over a coarse sub-step the function can graze: this finds the first
+    crossing where a single midpoint shows it, as the fine points' bisection did)."""
+    s = _find_root(kind, coefs, nterms, length, sg, tol, p_lo, p_hi, istate, fstate, fpar)
+    while s > 4.0 * tol:
+        pm, _ = _kind_val(kind, coefs, nterms, 0.5 * s, sg, istate, fstate, fpar)
+        if not (pm > 0.0):
+            break
+        s = _find_root(kind, coefs, nterms, 0.5 * s, sg, tol, p_lo, pm, istate, fstate, fpar)
+    return s
 
 
 @_jit
@@ -799,14 +854,14 @@ def _slide_advance(ph, rows, nmax, hstep, z, zp, base, istate, fstate, fpar, evo
 
 @_jit
 def _fine_interval(z, fphis, frows, tc, base, istate, fstate, fpar, nterms, terms, coefs,
-                   kinds, evo, nevo, tmp, zp, counters, nsw):
+                   kinds, evo, nevo, tmp, zp, counters, nsw, m0):
     """Advance z over one coarse interval at the fine resolution (an event was detected in it,
     or a sliding direction turns fast in it). Sliding translation goes over spans of fine cells
     (predictor-corrector; the first span tried is fstate[F_SPAN] cells); stuck translation scans
-    the fine points (exact LTI)."""
+    the fine points (exact LTI). Starts at fine point m0 (z is there)."""
     n_fine = fphis.shape[1] - 1
     hf = fpar[P_H] / n_fine
-    m = 0
+    m = m0
     counters[C_FINE] += 1
     while m < n_fine:
         if istate[S_TMODE] == 1:
@@ -841,15 +896,125 @@ def _fine_interval(z, fphis, frows, tc, base, istate, fstate, fpar, nterms, term
 
 
 @_jit
+def _straight(terms, nterms, length, fstate):
+    """Is the translation's velocity series along the held direction u over [0, length]?
+    The sum of |v_n . u_perp| length^n (a bound on the velocity across u) within STRAIGHT_TOL
+    of that of |v_n . u|: holding u is then the exact friction law (a turn below it changes the
+    friction impulse by less than that fraction)."""
+    u0, u1 = fstate[F_U0], fstate[F_U1]
+    par = perp = 0.0
+    hp = 1.0
+    for n in range(nterms + 1):
+        vx, vy = terms[n, IVX], terms[n, IVY]
+        par += abs(vx * u0 + vy * u1) * hp
+        perp += abs(vy * u0 - vx * u1) * hp
+        hp *= length
+    return perp <= STRAIGHT_TOL * par
+
+
+@_jit
+def _straight_start(z, base, tc, fstate, length):
+    """_straight's test on the first two terms only (velocity and acceleration, from the
+    state): a slide whose acceleration already leaves u is not straight (saves the series)."""
+    u0, u1 = fstate[F_U0], fstate[F_U1]
+    fx = _bdot(base, EGX, z) + z[IFX]
+    fy = _bdot(base, EGY, z) + z[IFY]
+    ax = tc[TC_MI] * fx + tc[TC_MI + 1] * fy
+    ay = tc[TC_MI + 2] * fx + tc[TC_MI + 3] * fy
+    par = abs(z[IVX] * u0 + z[IVY] * u1) + abs(ax * u0 + ay * u1) * length
+    perp = abs(z[IVY] * u0 - z[IVX] * u1) + abs(ay * u0 - ax * u1) * length
+    return perp <= STRAIGHT_TOL * par
+
+
+@_jit
+def _coarse_interval(z, fphis, frows, tc, base, istate, fstate, fpar, nterms, nterms_c, terms,
+                     coefs, kinds, evo, nevo, tmp, zp, counters, nsw):
+    """Advance z over one coarse sub-step in which an event showed, in the exact modes: every
+    switch located on the sub-step's own Taylor series (nterms_c terms, no fine cells), the
+    state computed only at the events. A sliding translation (decoupled law) is an exact mode
+    while it is straight (_straight: its velocity series along the held direction); one
+    whose direction turns (or the limit surface's joint slide) needs the fine cells: the rest
+    of its fine cell is solved there and the sub-step goes on at the fine points
+    (_fine_interval)."""
+    h = fpar[P_H]
+    tol = fpar[P_TOL]
+    rem = h
+    counters[C_COARSE] += 1
+    while True:
+        c = _mode_class(istate)
+        if istate[S_TMODE] == 1:
+            straight = False
+            if fpar[P_LAW] == LAW_DECOUPLED:
+                _slide_dir_from_velocity(z, fstate, fpar)  # at rest: the breakaway direction
+                _set_slots(z, istate, fstate, fpar)
+                if _straight_start(z, base, tc, fstate, rem):
+                    _taylor(tc, c, z, terms, nterms_c, coefs)
+                    straight = _straight(terms, nterms_c, rem, fstate)
+            if not straight:
+                n_fine = fphis.shape[1] - 1
+                hf = h / n_fine
+                off = h - rem
+                if off <= tol:
+                    return _fine_interval(z, fphis, frows, tc, base, istate, fstate, fpar,
+                                          nterms, terms, coefs, kinds, evo, nevo, tmp, zp,
+                                          counters, nsw, 0)
+                m = min(int(off / hf), n_fine - 1)
+                part = (m + 1) * hf - off
+                if part > 0.0:
+                    nsw = _resolve_cell(z, part, tc, base, istate, fstate, fpar, nterms, terms,
+                                        coefs, kinds, evo, nevo, counters, nsw)
+                if m + 1 < n_fine:
+                    nsw = _fine_interval(z, fphis, frows, tc, base, istate, fstate, fpar, nterms,
+                                         terms, coefs, kinds, evo, nevo, tmp, zp, counters, nsw,
+                                         m + 1)
+                return nsw
+        else:
+            _taylor(tc, c, z, terms, nterms_c, coefs)
+        if rem <= tol or nsw >= MAX_SWITCHES_PER_TICK:
+            _state_at(terms, nterms_c, rem, z, c, evo, nevo)
+            return nsw
+        if istate[S_TMODE] == 1 or istate[S_RMODE] != 0:
+            _velocity_coefs(terms, nterms_c, coefs)  # only the stop events read the velocities
+        nk = _active_kinds(istate, fpar, kinds)
+        best_s = 2.0 * rem
+        best_k = -1
+        for a in range(nk):
+            kind = kinds[a]
+            sg = 1.0
+            if kind == K_RBREAK:
+                qe, _ = _horner(coefs, EQ, nterms_c, rem)
+                qe += fpar[P_MEXT]
+                sg = 1.0 if qe > 0.0 else -1.0
+                pe = sg * qe - fpar[P_MS]
+            else:
+                pe, _ = _kind_val(kind, coefs, nterms_c, rem, sg, istate, fstate, fpar)
+            if not (pe > 0.0):
+                continue
+            p0, _ = _kind_val(kind, coefs, nterms_c, 0.0, sg, istate, fstate, fpar)
+            s = 0.0 if p0 > 0.0 else _first_root(kind, coefs, nterms_c, rem, sg, tol, p0, pe,
+                                                 istate, fstate, fpar)
+            if s < best_s:
+                best_s, best_k = s, kind
+        if best_k < 0:
+            _state_at(terms, nterms_c, rem, z, c, evo, nevo)
+            return nsw
+        if best_s > 0.0:
+            _state_at(terms, nterms_c, best_s, z, c, evo, nevo)
+        rem -= best_s
+        nsw += _switch(best_k, z, base, istate, fstate, fpar, counters)
+
+
+@_jit
 def run_ticks(drive, out, z, istate, fstate, counters, phis, rows, fphis, frows, tc, base,
-              evo, nevo, fpar, nterms, tmp, zp, terms, coefs, kinds):
+              evo, nevo, fpar, nterms, nterms_c, tmp, zp, terms, coefs, kinds):
     """Advance the plant by drive.shape[0] ticks in place.
 
     drive : (n, 3) commanded piezo voltages, V; out : (n, 3) pose [x, y, theta] at each tick's
     start (m, m, rad). phis/rows: (4, K+1, ...) transition matrices / functional rows at the
     coarse sub-points of a tick; fphis/frows: (4, M+1, ...) at the fine points of a coarse
     interval; tc: the Taylor recursion's coefficients (see TC_*); base: (3, NZ) rows of G x,
-    G y, Q; evo/nevo: evolving rows per class.
+    G y, Q; evo/nevo: evolving rows per class; nterms / nterms_c: Taylor terms of a fine cell /
+    of a coarse sub-step.
     """
     k_sub = phis.shape[1] - 1
     ext = fpar[P_FEXTX] != 0.0 or fpar[P_FEXTY] != 0.0
@@ -898,9 +1063,9 @@ def run_ticks(drive, out, z, istate, fstate, counters, phis, rows, fphis, frows,
                     if t2 > fpar[P_TURN] * fpar[P_TURN]:
                         fstate[F_SPAN] = max(1, int(0.8 * n_fine * fpar[P_TURN_FINE]
                                                     / math.sqrt(t2)))
-                    nsw = _fine_interval(z, fphis, frows, tc, base, istate, fstate, fpar,
-                                         nterms, terms, coefs, kinds, evo, nevo, tmp, zp, counters,
-                                         nsw)
+                    nsw = _coarse_interval(z, fphis, frows, tc, base, istate, fstate, fpar,
+                                           nterms, nterms_c, terms, coefs, kinds, evo, nevo, tmp,
+                                           zp, counters, nsw)
                     n = 1
                 j += n
                 continue
@@ -918,8 +1083,9 @@ def run_ticks(drive, out, z, istate, fstate, counters, phis, rows, fphis, frows,
                 _prop(phis, c, found - 1, z, tmp, evo, nevo)
             j += found
             fstate[F_SPAN] = fphis.shape[1] - 1
-            nsw = _fine_interval(z, fphis, frows, tc, base, istate, fstate, fpar, nterms,
-                                 terms, coefs, kinds, evo, nevo, tmp, zp, counters, nsw)
+            nsw = _coarse_interval(z, fphis, frows, tc, base, istate, fstate, fpar, nterms,
+                                   nterms_c, terms, coefs, kinds, evo, nevo, tmp, zp, counters,
+                                   nsw)
         if nsw >= MAX_SWITCHES_PER_TICK:
             counters[C_CAPPED] += 1
         # Fold the tick's body-frame motion into the world pose; keep the world velocity

@@ -88,6 +88,9 @@ DEFAULT_SUBSTEPS = 8
 _N_FINE = 16
 _MAX_RHO_H = 2.0
 _TAYLOR_TAIL = 1e-18
+_MAX_RHO_H_COARSE = 3.0
+"""Events in the exact modes are located on a whole sub-step's Taylor series: rho h <= 3 keeps it
+within MAX_TERMS terms (the default 8 sub-steps have rho h = 0.39, 15 terms)."""
 _TURN_STEP = 0.1
 """A sliding direction turning by more than this (|u_end - u_start|) over one sub-step is
 resolved at the fine points (it only happens close to a stop)."""
@@ -101,6 +104,16 @@ Per unit time the midpoint rule's error (~ turn^2 / 24 of the friction impulse) 
 that of a coarse sub-step accepted at _TURN_STEP; 1e-3 (the coarse span's value) moved the
 per-cycle motion by < 0.003 % against this and took 1.5-2x the time in the turning cases."""
 
+
+
+def _coarse_terms(rho_h: float) -> int:
+    """Taylor terms of a whole sub-step (rho h: spectral radius x sub-step): until the next term
+    is below _TAYLOR_TAIL, as taylor_plan does for a fine cell."""
+    nterms, term = 0, 1.0
+    while nterms < 4 or term > _TAYLOR_TAIL:
+        nterms += 1
+        term *= rho_h / (nterms + 1)
+    return min(nterms, _k.MAX_TERMS)
 
 
 def _expm(a: np.ndarray) -> np.ndarray:
@@ -275,7 +288,10 @@ class PlanarPlant:
             evo[c, :len(rows)] = rows
 
         rho = max(float(np.max(np.abs(np.linalg.eigvals(amat[c])))) for c in range(4))
+        # a coarse sub-step's own series must converge in MAX_TERMS too (rho h <= 3)
+        substeps = max(substeps, math.ceil(rho * self.dt_s / _MAX_RHO_H_COARSE))
         k_sub, h, nterms = taylor_plan(rho, self.dt_s, substeps, _N_FINE, _MAX_RHO_H, _TAYLOR_TAIL, _k.MAX_TERMS)
+        nterms_c = _coarse_terms(rho * h)
 
         def transitions(count: int, step: float) -> np.ndarray:
             out = np.empty((4, count + 1, nz, nz))
@@ -329,6 +345,7 @@ class PlanarPlant:
 
         self._substeps = k_sub
         self._nterms = nterms
+        self._nterms_c = nterms_c
         self._phis = np.ascontiguousarray(phis)
         self._rows = np.ascontiguousarray(event_rows(phis))
         self._fphis = np.ascontiguousarray(fphis)
@@ -342,8 +359,8 @@ class PlanarPlant:
         self._fpar = fpar
         self._tmp = np.empty(nz)
         self._zp = np.empty(nz)
-        self._terms = np.empty((nterms + 1, nz))
-        self._coefs = np.empty((_k.N_EV, nterms + 1))
+        self._terms = np.empty((max(nterms, nterms_c) + 1, nz))
+        self._coefs = np.zeros((_k.N_EV, max(nterms, nterms_c) + 1 + _k.COEF_PAD))
         self._kinds = np.zeros(2, dtype=np.int64)
 
     # -- public API ---------------------------------------------------------------------
@@ -374,7 +391,7 @@ class PlanarPlant:
             _k.run_ticks(drive, out, self._z, self._istate, self._fstate, self._counters,
                          self._phis, self._rows, self._fphis, self._frows, self._tc,
                          self._base, self._evo, self._nevo, self._fpar,
-                         self._nterms, self._tmp, self._zp, self._terms, self._coefs,
+                         self._nterms, self._nterms_c, self._tmp, self._zp, self._terms, self._coefs,
                          self._kinds)
         return out
 
@@ -420,6 +437,7 @@ class PlanarPlant:
         each, at either level; rejected ones included)."""
         c = self._counters
         return {"fine_intervals": int(c[_k.C_FINE]), "cells": int(c[_k.C_CELL]),
+                "coarse_cells": int(c[_k.C_COARSE]),
                 "slide_advances": int(c[_k.C_SLIDE]), "slide_steps": int(c[_k.C_STEP])}
 
     @property
