@@ -275,3 +275,74 @@ def test_transition_products_over_each_class_columns_match_the_dense_product(par
     bad[c, 1, plant._evo[c, 0], k.IETA] = 1e-3  # a column the class's products skip
     with pytest.raises(AssertionError, match="column pattern"):
         _check_actuator_columns(bad, *args[1:])
+
+
+def test_event_series_evaluation_matches_polyval():
+    """_horner (the event root's inner loop, split by the power mod 4, reading the zero
+    padding past the last term) gives the series and its derivative."""
+    from idmbench.model import _planar_kernel as k
+
+    rng = np.random.default_rng(5)
+    for nterms in (4, 8, 13, 15, 22):
+        coefs = np.zeros((k.N_EV, nterms + 1 + k.COEF_PAD))
+        coefs[:, :nterms + 1] = rng.normal(size=(k.N_EV, nterms + 1)) * 0.5 ** np.arange(nterms + 1)
+        c = coefs[k.EQ, :nterms + 1][::-1]
+        for s in (0.0, 1e-3, 0.37, 1.0, 1.9):
+            p, dp = k._horner(coefs, k.EQ, nterms, s)
+            assert p == pytest.approx(np.polyval(c, s), rel=1e-13, abs=1e-15)
+            assert dp == pytest.approx(np.polyval(np.polyder(c), s), rel=1e-13, abs=1e-15)
+
+
+def test_straight_slide_test_refuses_a_turning_velocity_series():
+    """A slide is solved exactly on its series only while its velocity stays along the held
+    direction (_straight; _straight_start on the first two terms): a planted component across
+    the direction above STRAIGHT_TOL makes it refuse."""
+    from idmbench.model import _planar_kernel as k
+
+    plant = PlanarPlant(P0)
+    n, h = plant._nterms_c, plant._fpar[k.P_H]
+    fstate = np.zeros(k.N_FSTATE)
+    u = np.array([0.6, 0.8])
+    fstate[k.F_U0], fstate[k.F_U1] = u
+    terms = np.zeros((n + 1, k.NZ))
+    along = 1e-3 * (-1.0 / (3 * h)) ** np.arange(n + 1)
+    terms[:, k.IVX], terms[:, k.IVY] = along * u[0], along * u[1]
+    assert k._straight(terms, n, h, fstate)
+    for order, rel, ok in ((0, 1e-8, True), (3, 1e-3, False), (1, 1e-5, False)):
+        t = terms.copy()
+        t[order, k.IVX] += -u[1] * rel * 1e-3 / h ** order
+        t[order, k.IVY] += u[0] * rel * 1e-3 / h ** order
+        assert k._straight(t, n, h, fstate) == ok, (order, rel)
+    # the first-two-terms test from a state: at rest under a force along u it is straight,
+    # across it it is not
+    z = np.zeros(k.NZ)
+    z[k.IVX], z[k.IVY] = 1e-4 * u
+    z[k.IFX], z[k.IFY] = -P0.friction_force_n * u
+    assert k._straight_start(z, plant._base, plant._tc, fstate, h)
+    z[k.IFX] += 0.5 * u[1] * P0.friction_force_n
+    z[k.IFY] -= 0.5 * u[0] * P0.friction_force_n
+    assert not k._straight_start(z, plant._base, plant._tc, fstate, h)
+
+
+def test_state_at_an_event_matches_the_series_row_by_row():
+    """_state_at (the rows advanced together, order by order) is Horner's rule per evolving
+    row, and leaves the held rows untouched."""
+    from idmbench.model import _planar_kernel as k
+
+    plant = PlanarPlant(P0)
+    rng = np.random.default_rng(8)
+    n = plant._nterms_c
+    for c in range(4):
+        terms = rng.normal(size=(n + 1, k.NZ))
+        z = rng.normal(size=k.NZ)
+        z0 = z.copy()
+        s = 0.7 * plant._fpar[k.P_H]
+        k._state_at(terms, n, s, z, c, plant._evo, plant._nevo)
+        ev = plant._evo[c, :plant._nevo[c]]
+        held = np.setdiff1d(np.arange(k.NZ), ev)
+        assert np.array_equal(z[held], z0[held])
+        for r in ev:
+            acc = terms[n, r]
+            for m in range(n - 1, -1, -1):
+                acc = acc * s + terms[m, r]
+            assert z[r] == acc
