@@ -9,8 +9,9 @@ figure by the bench's 20,000 ticks/s.
 The independent reference (tests/planar_reference.py, RK4 2.5 us with located events) is
 timed in the same run on the first --ref-ticks ticks of each case, for the ratio. First-call
 time: a fresh interpreter with an empty numba cache (compile) and with the cache (load).
-Where the time goes: coarse intervals resolved at the fine points, in-cell (Taylor) solutions
-and slide steps (one product each) per tick; the switches per tick by kind (translation /
+Where the time goes: coarse intervals resolved at the fine points, in-cell (Taylor) solutions,
+sub-steps whose events were located on their own series and slide steps (one product each)
+per tick; the switches per tick by kind (translation /
 rotation: stick, breakaway, reversal) and the CPU time per switch, (us per tick - us per tick
 of a plate at rest) / switches per tick; the plate at rest (0 V on all channels) is timed as
 its own row.
@@ -99,19 +100,21 @@ def main() -> None:
                      "switches_per_tick": plant.switch_count / len(drive),
                      "fine_intervals_per_tick": w["fine_intervals"] / len(drive),
                      "cells_per_tick": w["cells"] / len(drive),
+                     "coarse_cells_per_tick": w["coarse_cells"] / len(drive),
                      "slide_steps_per_tick": w["slide_steps"] / len(drive),
                      "reference_ticks_per_s_cpu": ref_tps, "ratio_to_reference": tps / ref_tps})
 
     print(f"planar plant, {args.cycles} cycles per case, median of {args.repeats}; "
           f"reference on {args.ref_ticks} ticks\n")
     print("| case | ticks/s (CPU) | ticks/s (wall) | x real time | us/tick (CPU) | switches/tick "
-          "| fine intervals/tick | cells/tick | slide steps/tick | reference ticks/s (CPU) "
-          "| x reference |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+          "| fine intervals/tick | cells/tick | coarse series/tick | slide steps/tick "
+          "| reference ticks/s (CPU) | x reference |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         print(f"| {r['case']} | {r['ticks_per_s_cpu']:,.0f} | {r['ticks_per_s_wall']:,.0f} | "
               f"{r['x_real_time']:.1f} | {r['us_per_tick']:.2f} | {r['switches_per_tick']:.2f} | "
               f"{r['fine_intervals_per_tick']:.2f} | {r['cells_per_tick']:.2f} | "
+              f"{r['coarse_cells_per_tick']:.2f} | "
               f"{r['slide_steps_per_tick']:.2f} | "
               f"{r['reference_ticks_per_s_cpu']:,.1f} | {r['ratio_to_reference']:,.0f} |")
     rest = rows[-1]["us_per_tick"]

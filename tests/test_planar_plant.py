@@ -346,3 +346,22 @@ def test_state_at_an_event_matches_the_series_row_by_row():
             for m in range(n - 1, -1, -1):
                 acc = acc * s + terms[m, r]
             assert z[r] == acc
+
+
+def test_straight_slides_are_solved_on_their_series_and_do_not_depend_on_the_grid():
+    """The aligned +y pair slides straight: its events are located on the sub-steps' own
+    series (no fine cells after the start-up), its slides go in spans up to the next event,
+    and the per-cycle motion does not depend on the sub-step grid."""
+    v = volts(pair_move("+y", cycles=12))
+    plant = PlanarPlant(P0)
+    start = plant.run(v[:200])  # the start-up cycles turn the plate: not straight
+    w0, sw0 = plant.work_counts, plant.switch_count
+    pose = np.concatenate([start, plant.run(v[200:])])
+    w = {key: val - w0[key] for key, val in plant.work_counts.items()}
+    n = len(v) - 200
+    assert w["coarse_cells"] > 0.5 * (plant.switch_count - sw0) > 0
+    assert w["fine_intervals"] <= 0.02 * n
+    assert w["slide_steps"] < 4.0 * n  # 5.3 a tick with sub-step-long slide steps
+    fine = PlanarPlant(P0, substeps=32).run(v)
+    step = pose[-1] - pose[200]
+    assert np.abs(fine[-1] - fine[200] - step).max() < 1e-9 * np.abs(step).max()

@@ -761,6 +761,13 @@ def _pc_step(ph, jj, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn_m
         # a slide that reverses inside the step (the end direction against the start) is an
         # event to locate, not a backward-Euler step
         back = sp0 > 0.0 and (fstate[F_U0] * u0 + fstate[F_U1] * u1 + fstate[F_U2] * u2) < 0.5
+        if implicit_ok == 2 and sres > 0.0 and not back:
+            # a straight span: its backward-Euler direction must stay the held one
+            e0, e1, e2 = fstate[F_U0] - u0, fstate[F_U1] - u1, fstate[F_U2] - u2
+            if e0 * e0 + e1 * e1 + e2 * e2 > turn_max * turn_max:
+                fstate[F_U0], fstate[F_U1], fstate[F_U2] = u0, u1, u2
+                _set_slots(z, istate, fstate, fpar)
+                return 2
         if not (sres > 0.0) or back:
             fstate[F_U0], fstate[F_U1], fstate[F_U2] = u0, u1, u2
             if fstate[F_U0] == 0.0 and fstate[F_U1] == 0.0 and fstate[F_U2] == 0.0:
@@ -801,7 +808,7 @@ def _pc_step(ph, jj, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn_m
 
 @_jit
 def _slide_advance(ph, rows, nmax, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn1,
-                   turn_span, nsw, stiff_span, counters):
+                   turn_span, nsw, stiff_span, straight, counters):
     """Advance a sliding translation by as many steps of ``ph`` (at most nmax) as possible in
     one product: up to the step before the first point where an event shows (scanned on the
     precomputed rows, the direction held), provided the direction turns by at most turn_span
@@ -816,11 +823,16 @@ def _slide_advance(ph, rows, nmax, hstep, z, zp, base, istate, fstate, fpar, evo
     # steps that stay non-stiff over a span (no span at all if even one step is stiff)
     lim_steps = SPAN_RHO * sp0 * fpar[P_MMIN] / (fpar[P_FS] * hstep)
     nscan = nmax if lim_steps >= nmax else int(lim_steps)
-    implicit_span = False
+    implicit_span = 0
+    turn_sp = turn_span
+    if straight and nscan < nmax and nmax > 1:
+        # a straight slide is exact with its direction held: a span of any length up to the
+        # step before an event, if its direction stays within STRAIGHT_TOL over it
+        nscan, implicit_span, turn_sp = nmax, 2, STRAIGHT_TOL
     if nscan <= 1 and stiff_span and nmax > 1:
-        nscan, implicit_span = nmax, True  # a slow slide: backward Euler over the span
+        nscan, implicit_span = nmax, 1  # a slow slide: backward Euler over the span
     if nscan <= 1:
-        if _pc_step(ph, 1, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn1, nsw, True,
+        if _pc_step(ph, 1, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn1, nsw, 1,
                     counters) == 0:
             return 1
         return 0
@@ -834,19 +846,19 @@ def _slide_advance(ph, rows, nmax, hstep, z, zp, base, istate, fstate, fpar, evo
     span = found - 1 if found > 0 else nmax
     if span > 1:
         r = _pc_step(ph, span, span * hstep, z, zp, base, istate, fstate, fpar, evo, nevo,
-                     turn_span, nsw, implicit_span, counters)
+                     turn_sp, nsw, implicit_span, counters)
         if r == 0:
             fstate[F_SPAN] = 2.0 * span
             return span
-        if r == 2 and not implicit_span and fstate[F_TURN2] > 0.0:
+        if r == 2 and implicit_span == 0 and fstate[F_TURN2] > 0.0:
             l2 = int(0.8 * span * turn_span / math.sqrt(fstate[F_TURN2]))
             fstate[F_SPAN] = max(l2, 1)
             if 2 <= l2 < span:
                 if _pc_step(ph, l2, l2 * hstep, z, zp, base, istate, fstate, fpar, evo, nevo,
-                            turn_span, nsw, False, counters) == 0:
+                            turn_span, nsw, 0, counters) == 0:
                     return l2
     if span >= 1:
-        if _pc_step(ph, 1, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn1, nsw, True,
+        if _pc_step(ph, 1, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn1, nsw, 1,
                     counters) == 0:
             return 1
     return 0
@@ -867,7 +879,7 @@ def _fine_interval(z, fphis, frows, tc, base, istate, fstate, fpar, nterms, term
         if istate[S_TMODE] == 1:
             n = _slide_advance(fphis, frows, min(n_fine - m, int(fstate[F_SPAN])), hf, z, zp,
                                base, istate, fstate, fpar, evo, nevo, 1e300, fpar[P_TURN_FINE],
-                               nsw, True, counters)
+                               nsw, True, False, counters)
             if n == 0:
                 nsw = _resolve_cell(z, hf, tc, base, istate, fstate, fpar, nterms, terms,
                                     coefs, kinds, evo, nevo, counters, nsw)
@@ -1052,9 +1064,14 @@ def run_ticks(drive, out, z, istate, fstate, counters, phis, rows, fphis, frows,
         while j < k_sub:
             if istate[S_TMODE] == 1:
                 counters[C_SLIDE] += 1
+                straight = False
+                if not lim and k_sub - j > 1:
+                    _slide_dir_from_velocity(z, fstate, fpar)
+                    _set_slots(z, istate, fstate, fpar)
+                    straight = _straight_start(z, base, tc, fstate, (k_sub - j) * fpar[P_H])
                 n = _slide_advance(phis, rows, k_sub - j, fpar[P_H], z, zp, base, istate, fstate,
                                    fpar, evo, nevo, fpar[P_TURN], fpar[P_TURN_SPAN], nsw, False,
-                                   counters)
+                                   straight, counters)
                 if n == 0:
                     # a sub-step turning by T > P_TURN: start from the span that T says fits
                     n_fine = fphis.shape[1] - 1

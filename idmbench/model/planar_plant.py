@@ -62,9 +62,14 @@ slide goes over spans of fine cells while it turns by less than 0.03 over the sp
 first at the span the last measured turn says fits: the turn grows about linearly with the
 span), else cell by cell.
 
-Events (breakaway, stop, reversal) are checked at the sub-step points, bisected over 16 fine
-points of the flagged sub-step, and located inside the fine cell on the Taylor series of the
-exact solution (as the 1-D plant). A stop in 2-D is where the velocity component along the held
+Events (breakaway, stop, reversal) are checked at the sub-step points. In the exact modes (the
+translation stuck, or sliding straight: its velocity series stays along the held direction to
+1e-6 over the sub-step, see _planar_kernel._straight) the flagged sub-step's own Taylor series
+(rho h <= 3, 15 terms at the default 8 sub-steps) locates every switch in it, the state
+computed only at the events and at the sub-step's end. Otherwise (a slide whose direction
+turns, the limit surface's joint slide) the sub-step is bisected over its 16 fine points and
+the events located inside the fine cell on the Taylor series of the exact solution (as the 1-D
+plant). A stop in 2-D is where the velocity component along the held
 direction reaches zero; if the velocity there is not (nearly) zero (friction would not take it
 away within one fine cell) the direction turned inside the step, and the slide goes on along
 the new direction (counted as ``turn``). Convergence in ``substeps`` is shown by
