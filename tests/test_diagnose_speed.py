@@ -160,7 +160,7 @@ def test_drive_effect_rig_starts_stop_when_two_reach_the_same_minimum(problem, m
     agree = search.RIG_AGREE
     monkeypatch.setattr(search, "RIG_AGREE", -1.0)  # never agree: every start fitted
     cost_all, _, _ = engine._drive_effect_start(pr, P0, "creep", weights, rig, [])
-    assert len(calls) == len(search.grid_effects("creep")) > n_adaptive
+    assert len(calls) == len(search.grid_effects("creep")) + 1 > n_adaptive  # the grid and the neutral
     print("relative difference", cost / cost_all - 1)
     assert cost == pytest.approx(cost_all, rel=2 * agree)
     assert effect.params["rate"] > 0
@@ -177,3 +177,86 @@ def test_candidates_come_back_in_the_order_asked_whatever_the_dispatch(monkeypat
 
 def _echo(name: str) -> tuple[str, int]:
     return name, len(name)
+
+
+RIG_DRIVE_EFFECTS = [LIBRARY["hysteresis"](width=0.1), LIBRARY["creep"](rate=0.02), LIBRARY["amp_bandwidth"](cutoff_hz=3000.0),
+                     LIBRARY["amp_slew_rate"](slew_v_per_s=4e5), LIBRARY["piezo_nonlinearity"](bow=0.04),
+                     LIBRARY["hysteresis_bouc_wen"](alpha=0.3, beta=0.01, gamma=0.002),
+                     LIBRARY["creep_exponential"](a1=0.02, tau1_s=0.03, a2=0.01, tau2_s=0.5)]
+
+
+@pytest.mark.parametrize("effect", RIG_DRIVE_EFFECTS, ids=lambda e: e.name)
+def test_rig_positions_are_linear_in_d(problem, effect):
+    """What lets the rig fits solve d in closed form (fitting.fit's project_d)."""
+    pr = Problem(problem.preps)
+    pr.smooth_creep = False  # the screening's exact engine
+    es = EffectSet((effect,))
+    rig = [j for j, p in enumerate(pr.preps) if p.setup == "piezo"]
+    assert fitting.rig_linear_in_d(pr, rig, es)
+    for j in rig:
+        x = pr.simulate(j, P0, es)
+        x2 = pr.simulate(j, P0.with_(d=P0.d * 1.37, mu=0.5), es)
+        assert np.max(np.abs(x2 / 1.37 - x)) <= 1e-13 * np.max(np.abs(x))
+    idm = [j for j, p in enumerate(pr.preps) if p.setup == "idm"]
+    assert not fitting.rig_linear_in_d(pr, rig + idm, es)  # the slider's stick-slip is not
+    pr.smooth_creep = True
+    assert not fitting.rig_linear_in_d(pr, rig, EffectSet((LIBRARY["creep"](rate=0.02),)))  # nor the general plant
+
+
+def test_project_gain_is_the_least_squares_gain_within_bounds():
+    rng = np.random.default_rng(5)
+    sims = [rng.normal(size=300), rng.normal(size=200)]
+    meas = [2.5 * sims[0] + 7.0, 2.5 * sims[1] - 3.0]  # a laser zero each: removed
+    assert fitting.project_gain(meas, sims, [1.0, 3.0]) == pytest.approx(2.5, rel=1e-12)
+    assert fitting.project_gain(meas, sims, [1.0, 3.0], hi=2.0) == 2.0
+    assert fitting.project_gain(meas, [np.ones(300), np.ones(200)], [1.0, 1.0]) == 1.0  # flat: no gain
+
+
+def test_projected_rig_fit_reaches_the_full_fits_minimum_with_fewer_evaluations(problem):
+    pr = Problem(problem.preps)
+    pr.smooth_creep = False
+    rig = [j for j, p in enumerate(pr.preps) if p.setup == "piezo"]
+    weights = [1.0 / float(np.sqrt(np.mean(r * r))) / np.sqrt(len(r))
+               for r in (pr.residual(j, P0, EffectSet()) for j in range(len(pr.preps)))]
+    start = P0.with_(d=P0.d * 1.3, k=P0.k * 0.9)
+    effect = (LIBRARY["creep"](rate=0.005),)
+    full = fit(pr, start, effect, ["k", "c", "d"], recs=rig, weights=weights, stderr=False)
+    proj = fit(pr, start, effect, ["k", "c", "d"], recs=rig, weights=weights, stderr=False, project_d=True)
+    wsse = [sum(float(np.sum((weights[j] * r) ** 2)) for j, r in zip(rig, f.resid)) for f in (full, proj)]
+    assert wsse[1] <= wsse[0] * (1 + 1e-4)
+    assert proj.params.d == pytest.approx(full.params.d, rel=1e-3)
+    assert proj.nfev < full.nfev
+    assert "d" in proj.free
+
+
+def test_coarse_mu_profile_finds_the_full_scans_minimum(problem):
+    from idmbench.diagnose import search
+
+    pr = Problem(problem.preps)
+    idm = [j for j, p in enumerate(pr.preps) if p.setup == "idm"]
+    weights = [1.0] * len(pr.preps)
+    es = EffectSet((LIBRARY["tilt"](angle_deg=0.4),))
+    full, c_full = search.profile_mu(pr, P0, es, weights, idm)
+    pr_coarse = Problem(problem.preps)
+    coarse, c_coarse = search.profile_mu(pr_coarse, P0, es, weights, idm, coarse=True)
+    assert coarse.mu == pytest.approx(full.mu, rel=1e-3) and c_coarse == pytest.approx(c_full, rel=1e-6)
+    assert 0.25 < full.mu < 0.35  # the bench's mu (0.3)
+    assert pr_coarse.simulations <= pr.simulations - 8 * len(idm)  # at least 8 grid values fewer
+
+
+def test_a_neutral_zero_in_log_space_starts_the_fit_at_the_neutral_cost(problem):
+    """Viscous b = 0 (neutral, in log space): the fit starts where the cost is the neutral one,
+    not at b's scale."""
+    pr = Problem(problem.preps)
+    weights = [1.0] * len(pr.preps)
+    neutral = LIBRARY["viscous_friction"]()
+    assert neutral.b_n_s_per_m == 0.0
+    (free,) = fitting.effect_frees(neutral)
+    at_start = neutral.with_params(b_n_s_per_m=free.value(0.0))
+    assert 0.0 < at_start.b_n_s_per_m <= 1e-3 * neutral.SCALE["b_n_s_per_m"]
+    from idmbench.diagnose import search
+
+    c0 = search.cost(pr, P0, EffectSet((neutral,)), weights)
+    assert search.cost(pr, P0, EffectSet((at_start,)), weights) == pytest.approx(c0, rel=1e-3)
+    f = fit(pr, P0, (neutral,), ["mu"], weights=weights, max_nfev=10, stderr=False)
+    assert sum(float(np.sum(r ** 2)) for r in f.resid) <= c0

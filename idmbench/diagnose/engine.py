@@ -696,14 +696,21 @@ def _expected_cost(name: str) -> int:
 def _drive_effect_start(problem: Problem, params: PlantParams, name: str, weights, rig: list[int],
                         idm: list[int]) -> tuple[float, PlantParams, Effect]:
     """A drive effect also bends what the rig gives for k, c, d: fit it with them on the rig
-    recordings alone from every grid start (the rig is linear and quick to simulate), then
+    recordings alone from every grid start (the rig is linear and quick to simulate; d, a gain
+    of the rig's positions, solved in closed form: fitting.fit's project_d), then
     profile mu on the IDM recordings for the winner. Returns (cost on all, params, effect)."""
     best = None
     grid = search.grid_effects(name)
-    # prescreened at the rig's k, c, d (one simulation each), fitted best first
-    grid.sort(key=lambda e: search.cost(problem, params, EffectSet((e,)), weights, rig))
+    # the neutral effect among the starts: an effect the rig lacks is then fitted from where it
+    # ends (k, c alone move; from a grid value, the neutral value on its bound is only
+    # approached by halving the distance per iteration) and agreed with by the next start
+    if (neutral := LIBRARY[name]()) not in grid:
+        grid.append(neutral)
+    # prescreened at the rig's k, c (one simulation each, d solved: search.rig_cost), fitted best first
+    grid.sort(key=lambda e: search.rig_cost(problem, params, EffectSet((e,)), weights, rig))
     for effect in grid[:search.RIG_FITS]:
-        f = fit(problem, params, (effect,), ["k", "c", "d"], recs=rig, weights=weights, max_nfev=30, stderr=False)
+        f = fit(problem, params, (effect,), ["k", "c", "d"], recs=rig, weights=weights, max_nfev=30, stderr=False,
+                project_d=True, ftol=search.RIG_FTOL)
         c = sum(float(np.sum((weights[j] * r) ** 2)) for j, r in zip(rig, f.resid))
         again = best is not None and abs(c - best[0]) <= search.RIG_AGREE * min(c, best[0])
         if best is None or c < best[0]:
@@ -714,7 +721,7 @@ def _drive_effect_start(problem: Problem, params: PlantParams, name: str, weight
     p0, effect = f.params, f.effects.effects[0]
     if not idm:
         return rig_cost, p0, effect
-    p0, idm_cost = search.profile_mu(problem, p0, EffectSet((effect,)), weights, idm)
+    p0, idm_cost = search.profile_mu(problem, p0, EffectSet((effect,)), weights, idm, coarse=True)
     return rig_cost + idm_cost, p0, effect
 
 

@@ -34,6 +34,9 @@ HAC_LAG = 50
 LOG_PARAMS = {"k", "c", "d", "mu", "cutoff_hz", "slew_v_per_s", "b_n_s_per_m", "v_s_m_s", "f_sat_n",
               "sigma0_n_per_m"}
 """Positive parameters fitted in log space (relative steps, never crossing zero)."""
+ZERO_LOG_START = 1e-4
+"""A log-space effect parameter given as 0 (its neutral value) starts a fit at this fraction of
+its scale (viscous b: 0.005 N s/m, a force below 0.1 % of the friction in the fastest slips)."""
 NOMINAL_BOUNDS = {"k": (1e5, 1e9), "c": (1.0, 1e4), "d": (1e-9, 1e-5), "mu": (0.01, 2.0)}
 FIXED_EFFECT_PARAMS: set[tuple[str, str]] = set()
 """Effect parameters held at their starting value in a fit (none at present)."""
@@ -317,7 +320,10 @@ def effect_frees(effect: Effect) -> list[Free]:
         log = name in LOG_PARAMS
         if log:
             lo = max(lo, 1e-12)
-            ref = value if value > 0 else scale
+            # a neutral 0 (viscous b) starts where it still is neutral, not at the scale: from
+            # there the fit began far worse than the start it was chosen for (hysteresis case:
+            # 418x the cost, 94 evaluations, and still above the nominal model; docs/speed.md)
+            ref = value if value > 0 else ZERO_LOG_START * scale
         else:
             ref = value
         out.append(Free(f"{effect.name}.{name}", ref, scale, lo, hi, log))
@@ -340,7 +346,7 @@ def _apply(frees: list[Free], u: np.ndarray, params: PlantParams, effects: tuple
 
 def fit(problem: Problem, params: PlantParams, effects: tuple[Effect, ...], nominal_free: list[str],
         recs: list[int] | None = None, weights: list[float] | None = None, max_nfev: int | None = None,
-        effects_free: bool = True, stderr: bool = True) -> Fit:
+        effects_free: bool = True, stderr: bool = True, project_d: bool = False, ftol: float = 1e-8) -> Fit:
     """Least-squares fit of ``nominal_free`` and every parameter of ``effects`` on recordings ``recs``.
 
     ``effects`` hold the starting values. ``stderr=False``: no standard errors (a global stage's
@@ -348,9 +354,21 @@ def fit(problem: Problem, params: PlantParams, effects: tuple[Effect, ...], nomi
     each recording's residual in the cost, so that a recording the model misses by microns does
     not drown the ones it misses by nanometres. Recordings not in ``recs`` are not simulated
     and are left out of the returned Fit (the caller combines).
+
+    ``project_d``: when ``recs`` are all piezo-rig recordings on the exact engine, whose
+    positions are linear in d (:func:`rig_linear_in_d`), d is not a coordinate of the search but
+    solved in closed form at every evaluation (variable projection: the least-squares gain of
+    the simulation at the start's d, within d's bounds); one Jacobian column less, and a change
+    of the effect's gain is followed at once instead of by trust-region steps. No standard
+    errors (a global stage's fit). ``ftol``: SciPy's relative cost change at which the fit
+    stops (tight by default: the stick-slip cost is only piecewise smooth, and a fit stopped
+    early there can end on a kink far from its minimum, docs/speed.md).
     """
     recs = list(range(len(problem.preps))) if recs is None else recs
     w = np.ones(len(problem.preps)) if weights is None else np.asarray(weights, dtype=np.float64)
+    if project_d and "d" in nominal_free and rig_linear_in_d(problem, recs, EffectSet(effects)):
+        return _fit_projected(problem, params, effects, [n for n in nominal_free if n != "d"], recs, w, max_nfev,
+                              effects_free, ftol)
     frees = nominal_frees(params, nominal_free)
     for e in effects if effects_free else ():
         frees += effect_frees(e)
@@ -380,7 +398,7 @@ def fit(problem: Problem, params: PlantParams, effects: tuple[Effect, ...], nomi
     # a thousandth of the typical magnitude in a linear one (the stick-slip output is only
     # piecewise smooth: much smaller finite-difference steps see its kinks)
     res = least_squares(fun, u0, bounds=(lb, ub), method="trf", diff_step=1e-3,
-                        x_scale=1.0, max_nfev=max_nfev or 25 * len(frees), xtol=1e-8, ftol=1e-8,
+                        x_scale=1.0, max_nfev=max_nfev or 25 * len(frees), xtol=1e-8, ftol=ftol,
                         workers=columns)
     p, es = _apply(frees, res.x, params, effects)
     resid = [problem.residual(j, p, es) for j in recs]
@@ -400,3 +418,71 @@ def fit(problem: Problem, params: PlantParams, effects: tuple[Effect, ...], nomi
     except (np.linalg.LinAlgError, ValueError):
         pass
     return Fit(p, es, [f.name for f in frees], resid, errors, nfev[0] + 1, bool(res.success))
+
+
+def rig_linear_in_d(problem: Problem, recs: list[int], effects: EffectSet) -> bool:
+    """Are recordings ``recs``' simulated positions linear in d under ``effects``? So on the
+    clamped piezo rig with the exact engine: the slider is held (x1 = v1 = 0), the drive
+    effects act on the voltage before the piezo, and d enters the plant only as the gain of
+    the amplifier's states in the piezo force (Plant._build), so the counter-mass's positions
+    are d times those at d = 1 (to rounding, ~1e-15; tests/test_diagnose_speed.py)."""
+    return bool(recs) and all(problem.preps[j].setup == "piezo" for j in recs) and not _general(
+        effects, problem.smooth_creep)
+
+
+def project_gain(meas: list[np.ndarray], sims: list[np.ndarray], w, lo: float = 0.0, hi: float = math.inf) -> float:
+    """The factor a (within [lo, hi]) minimising sum_j w_j^2 |meas_j - a sims_j|^2, each
+    recording's mean removed from both (its laser zero, solved exactly as in
+    :meth:`Problem.residual_of`); 1.0 when the simulations are flat. Positions in m."""
+    num = den = 0.0
+    for m, x, wj in zip(meas, sims, w):
+        xc = x - x.mean()
+        num += wj * wj * float(np.dot(m - m.mean(), xc))
+        den += wj * wj * float(np.dot(xc, xc))
+    return min(max(num / den, lo), hi) if den > 0 else 1.0
+
+
+def _fit_projected(problem: Problem, params: PlantParams, effects: tuple[Effect, ...], nominal_free: list[str],
+                   recs: list[int], w: np.ndarray, max_nfev: int | None, effects_free: bool, ftol: float) -> Fit:
+    """:func:`fit` with d solved in closed form (``project_d``). Every evaluation simulates at
+    the start's d (so the memo serves repeats) and scales the positions by the projected gain."""
+    d_ref = params.d
+    lo, hi = NOMINAL_BOUNDS["d"][0] / d_ref, NOMINAL_BOUNDS["d"][1] / d_ref
+    frees = nominal_frees(params, nominal_free)
+    for e in effects if effects_free else ():
+        frees += effect_frees(e)
+    meas = [problem.preps[j].x for j in recs]
+    mc = [m - m.mean() for m in meas]
+    ww = [float(w[j]) for j in recs]
+    nfev = [0]
+
+    def vector(xs: list[np.ndarray]) -> np.ndarray:
+        a = project_gain(meas, xs, ww, lo, hi)
+        return np.concatenate([wj * (m - a * (x - x.mean())) for wj, m, x in zip(ww, mc, xs)])
+
+    def fun(u):
+        nfev[0] += 1
+        p, es = _apply(frees, u, params, effects)
+        return vector([problem.simulate(j, p, es) for j in recs])
+
+    def columns(_fun, us):
+        # as fit's: the Jacobian's points, every recording's simulations of them in one batch
+        models = [_apply(frees, u, params, effects) for u in us]
+        nfev[0] += len(models)
+        per_rec = [problem.simulate_many(j, models) for j in recs]
+        return [vector([xs[i] for xs in per_rec]) for i in range(len(models))]
+
+    u_end, success = np.zeros(0), True
+    if frees:
+        u0 = np.array([f.u(f.ref) for f in frees])
+        lb = np.array([f.u_bounds()[0] for f in frees])
+        ub = np.array([f.u_bounds()[1] for f in frees])
+        u0 = np.clip(u0, lb + 1e-9, ub - 1e-9)
+        res = least_squares(fun, u0, bounds=(lb, ub), method="trf", diff_step=1e-3, x_scale=1.0,
+                            max_nfev=max_nfev or 25 * len(frees), xtol=1e-8, ftol=ftol, workers=columns)
+        u_end, success = res.x, bool(res.success)
+    p, es = _apply(frees, u_end, params, effects)
+    a = project_gain(meas, [problem.simulate(j, p, es) for j in recs], ww, lo, hi)
+    p = p.with_(d=a * d_ref)
+    resid = [problem.residual(j, p, es) for j in recs]  # simulated at the solved d
+    return Fit(p, es, ["d"] + [f.name for f in frees], resid, {}, nfev[0] + 1, success)

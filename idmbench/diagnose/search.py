@@ -26,7 +26,7 @@ from itertools import product
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from idmbench.diagnose.fitting import Problem, fit
+from idmbench.diagnose.fitting import NOMINAL_BOUNDS, Problem, fit, project_gain, rig_linear_in_d
 from idmbench.model.effects import LIBRARY, Effect, EffectSet
 from idmbench.model.params import PlantParams
 
@@ -44,6 +44,12 @@ RIG_AGREE = 1e-3
 start: the rig's landscape is smooth there, and the remaining starts would end at the same
 minimum (measured on the project's cases: of 8 starts, all but the one or two stuck in a
 shallower minimum did; docs/speed.md)."""
+RIG_FTOL = 1e-4
+"""Relative cost change at which a drive effect's rig fit stops. The clamped rig makes no
+stick/slip decision (its positions are smooth in k, c and the drive effect's parameters, linear
+in d), unlike the stick-slip cost, whose fits keep SciPy's tight default (docs/speed.md: a
+loose tolerance there trapped a friction fit at its grid start). These fits only rank starts
+and are refitted on every recording; the agreement test (RIG_AGREE) is ten times coarser."""
 
 # Starting grids of each candidate: parameter -> values, crossed (a tuple of parameters -> tuples
 # of their values, gridded together). A cable's anchor anywhere
@@ -102,19 +108,46 @@ def cost(problem: Problem, params: PlantParams, effects: EffectSet, weights, rec
     return sum(float(np.sum((weights[j] * problem.residual(j, params, effects)) ** 2)) for j in recs)
 
 
+def rig_cost(problem: Problem, params: PlantParams, effects: EffectSet, weights, rig: list[int]) -> float:
+    """:func:`cost` of the rig recordings ``rig`` with d at its least-squares value for them
+    (the gain of the rig's positions, where they are linear in it: fitting.rig_linear_in_d;
+    else at ``params.d``), m^2: where a fit with d projected starts."""
+    if not rig_linear_in_d(problem, rig, effects):
+        return cost(problem, params, effects, weights, rig)
+    xs = [problem.simulate(j, params, effects) for j in rig]
+    lo, hi = (b / params.d for b in NOMINAL_BOUNDS["d"])
+    a = project_gain([problem.preps[j].x for j in rig], xs, [weights[j] for j in rig], lo, hi)
+    return sum(float(np.sum((weights[j] * problem.residual_of(j, a * x)) ** 2)) for j, x in zip(rig, xs))
+
+
 def profile_mu(problem: Problem, params: PlantParams, effects: EffectSet, weights, recs,
-               grid: np.ndarray = MU_SCAN) -> tuple[PlantParams, float]:
+               grid: np.ndarray = MU_SCAN, coarse: bool = False) -> tuple[PlantParams, float]:
     """mu minimising the cost on ``recs`` with everything else held: a scan over ``grid``
     (the cost in mu has local minima: a slip more or less after an edge), then a bounded
-    refinement inside the best bracket. Returns (params with that mu, its cost)."""
+    refinement inside the best bracket. Returns (params with that mu, its cost).
+
+    ``coarse``: the scan over every other grid value first, then the two values either side of
+    its best (the full scan's best and bracket whenever its best lies within a grid step of the
+    coarse one's): 15 evaluations of the 25 of the full scan."""
     def c(log_mu: float) -> float:
         return cost(problem, params.with_(mu=math.exp(log_mu)), effects, weights, recs)
 
     logs = np.log(grid)
-    # the scan: every recording's grid values in one batch (the same bits as c's)
-    models = [(params.with_(mu=math.exp(g)), effects) for g in logs]
-    per_rec = [problem.residuals_many(j, models) for j in recs]
-    costs = [sum(float(np.sum((weights[j] * r[i]) ** 2)) for j, r in zip(recs, per_rec)) for i in range(len(logs))]
+
+    def scan(idx: list[int]) -> list[float]:
+        # every recording's grid values in one batch (the same bits as c's)
+        models = [(params.with_(mu=math.exp(logs[i])), effects) for i in idx]
+        per_rec = [problem.residuals_many(j, models) for j in recs]
+        return [sum(float(np.sum((weights[j] * r[n]) ** 2)) for j, r in zip(recs, per_rec)) for n in range(len(idx))]
+
+    costs = np.full(len(logs), np.inf)
+    idx = list(range(0, len(logs), 2)) if coarse else list(range(len(logs)))
+    costs[idx] = scan(idx)
+    if coarse:
+        i = int(np.argmin(costs))
+        near = [n for n in (i - 1, i + 1) if 0 <= n < len(logs) and not np.isfinite(costs[n])]
+        if near:
+            costs[near] = scan(near)
     i = int(np.argmin(costs))
     lo, hi = logs[max(0, i - 1)], logs[min(len(logs) - 1, i + 1)]
     res = minimize_scalar(c, bounds=(lo, hi), method="bounded", options={"xatol": 1e-4, "maxiter": 30})
