@@ -229,21 +229,6 @@ def test_projected_rig_fit_reaches_the_full_fits_minimum_with_fewer_evaluations(
     assert "d" in proj.free
 
 
-def test_coarse_mu_profile_finds_the_full_scans_minimum(problem):
-    from idmbench.diagnose import search
-
-    pr = Problem(problem.preps)
-    idm = [j for j, p in enumerate(pr.preps) if p.setup == "idm"]
-    weights = [1.0] * len(pr.preps)
-    es = EffectSet((LIBRARY["tilt"](angle_deg=0.4),))
-    full, c_full = search.profile_mu(pr, P0, es, weights, idm)
-    pr_coarse = Problem(problem.preps)
-    coarse, c_coarse = search.profile_mu(pr_coarse, P0, es, weights, idm, coarse=True)
-    assert coarse.mu == pytest.approx(full.mu, rel=1e-3) and c_coarse == pytest.approx(c_full, rel=1e-6)
-    assert 0.25 < full.mu < 0.35  # the bench's mu (0.3)
-    assert pr_coarse.simulations <= pr.simulations - 8 * len(idm)  # at least 8 grid values fewer
-
-
 def test_a_neutral_zero_in_log_space_starts_the_fit_at_the_neutral_cost(problem):
     """Viscous b = 0 (neutral, in log space): the fit starts where the cost is the neutral one,
     not at b's scale."""

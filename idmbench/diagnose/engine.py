@@ -721,7 +721,7 @@ def _drive_effect_start(problem: Problem, params: PlantParams, name: str, weight
     p0, effect = f.params, f.effects.effects[0]
     if not idm:
         return rig_cost, p0, effect
-    p0, idm_cost = search.profile_mu(problem, p0, EffectSet((effect,)), weights, idm, coarse=True)
+    p0, idm_cost = search.profile_mu(problem, p0, EffectSet((effect,)), weights, idm)
     return rig_cost + idm_cost, p0, effect
 
 

@@ -121,33 +121,18 @@ def rig_cost(problem: Problem, params: PlantParams, effects: EffectSet, weights,
 
 
 def profile_mu(problem: Problem, params: PlantParams, effects: EffectSet, weights, recs,
-               grid: np.ndarray = MU_SCAN, coarse: bool = False) -> tuple[PlantParams, float]:
+               grid: np.ndarray = MU_SCAN) -> tuple[PlantParams, float]:
     """mu minimising the cost on ``recs`` with everything else held: a scan over ``grid``
     (the cost in mu has local minima: a slip more or less after an edge), then a bounded
-    refinement inside the best bracket. Returns (params with that mu, its cost).
-
-    ``coarse``: the scan over every other grid value first, then the two values either side of
-    its best (the full scan's best and bracket whenever its best lies within a grid step of the
-    coarse one's): 15 evaluations of the 25 of the full scan."""
+    refinement inside the best bracket. Returns (params with that mu, its cost)."""
     def c(log_mu: float) -> float:
         return cost(problem, params.with_(mu=math.exp(log_mu)), effects, weights, recs)
 
     logs = np.log(grid)
-
-    def scan(idx: list[int]) -> list[float]:
-        # every recording's grid values in one batch (the same bits as c's)
-        models = [(params.with_(mu=math.exp(logs[i])), effects) for i in idx]
-        per_rec = [problem.residuals_many(j, models) for j in recs]
-        return [sum(float(np.sum((weights[j] * r[n]) ** 2)) for j, r in zip(recs, per_rec)) for n in range(len(idx))]
-
-    costs = np.full(len(logs), np.inf)
-    idx = list(range(0, len(logs), 2)) if coarse else list(range(len(logs)))
-    costs[idx] = scan(idx)
-    if coarse:
-        i = int(np.argmin(costs))
-        near = [n for n in (i - 1, i + 1) if 0 <= n < len(logs) and not np.isfinite(costs[n])]
-        if near:
-            costs[near] = scan(near)
+    # the scan: every recording's grid values in one batch (the same bits as c's)
+    models = [(params.with_(mu=math.exp(g)), effects) for g in logs]
+    per_rec = [problem.residuals_many(j, models) for j in recs]
+    costs = [sum(float(np.sum((weights[j] * r[i]) ** 2)) for j, r in zip(recs, per_rec)) for i in range(len(logs))]
     i = int(np.argmin(costs))
     lo, hi = logs[max(0, i - 1)], logs[min(len(logs) - 1, i + 1)]
     res = minimize_scalar(c, bounds=(lo, hi), method="bounded", options={"xatol": 1e-4, "maxiter": 30})
