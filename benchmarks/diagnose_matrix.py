@@ -17,6 +17,10 @@ medians and their ratios; each tree compiles its numba kernels once before the t
     python benchmarks/diagnose_matrix.py [--skip-speed] [--only NAME ...]
     git -C . worktree add --detach /tmp/baseline 2ae886a
     nice -n 10 python benchmarks/diagnose_matrix.py --compare /tmp/baseline [--only NAME ...] [--no-warmup]
+    nice -n 10 python benchmarks/diagnose_matrix.py --work [--compare TREE ...] [--only NAME ...]
+
+``--work`` counts instead of timing: diagnose's simulations and simulated ticks (memo hits not
+counted; one worker, so deterministic and independent of the load), per case and tree.
 """
 
 from __future__ import annotations
@@ -57,6 +61,35 @@ j = diagnose(recs).as_json()
 dt, u = time.perf_counter() - t0, os.times()
 cpu = sum(u[:4]) - sum(t[:4])  # user + system of this process and its reaped fit workers
 print(json.dumps({"seconds": dt, "cpu_s": cpu, "verdict": j["verdict"], "named": [e["name"] for e in j["effects"]]}))
+"""
+
+WORK_CHILD = r"""
+import json, os, sys
+tree, folder = sys.argv[1], sys.argv[2]
+os.environ["IDMBENCH_WORKERS"] = "1"  # every fit in this process: all simulations counted
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+sys.path.insert(0, tree)
+from idmbench.recording import read_recordings
+from idmbench.diagnose import fitting
+from idmbench.diagnose.engine import diagnose
+count = {"simulations": 0, "ticks": 0}
+one, many = fitting.Problem.simulate, fitting.Problem.simulate_many
+def simulate(self, j, params, effects):
+    n = self.simulations
+    x = one(self, j, params, effects)
+    count["simulations"] += self.simulations - n
+    count["ticks"] += (self.simulations - n) * len(x)
+    return x
+def simulate_many(self, j, models):
+    n = self.simulations
+    xs = many(self, j, models)
+    count["simulations"] += self.simulations - n
+    count["ticks"] += (self.simulations - n) * (len(xs[0]) if xs else 0)
+    return xs
+fitting.Problem.simulate, fitting.Problem.simulate_many = simulate, simulate_many
+j = diagnose(read_recordings([folder])).as_json()
+print(json.dumps({**count, "verdict": j["verdict"], "named": [e["name"] for e in j["effects"]],
+                  "rms_final_nm": j["rms_final_m"] * 1e9}))
 """
 
 EXTRA = [("(none: clean bench)", None, None, "k = 1.07e7\nc = 185\nmu = 0.27\nd = 1.03e-7"),
@@ -106,17 +139,41 @@ def _time_in(tree: str, folder: str) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def _write_cases(cases, tmp: str) -> list[str]:
+    folders = []
+    for i, c in enumerate(cases):
+        folder = os.path.join(tmp, f"case{i:02d}")
+        os.makedirs(folder)
+        for r in case_recordings(*c):
+            write_recording(os.path.join(folder, f"{r.name}.csv"), r)
+        folders.append(folder)
+    return folders
+
+
+def work(cases, trees: list[str]) -> dict:
+    """The work of diagnose on every case in each tree: simulations run and ticks simulated
+    (memo hits not counted), one worker (deterministic), with the verdict and the final rms."""
+    trees = [ROOT] + [os.path.abspath(t) for t in trees]
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for c, folder in zip(cases, _write_cases(cases, tmp)):
+            runs = {}
+            for t in trees:
+                out = subprocess.run([sys.executable, "-c", WORK_CHILD, t, folder], capture_output=True, text=True,
+                                     check=True)
+                runs[t] = json.loads(out.stdout.strip().splitlines()[-1])
+            rows.append({"effect": c[0], "runs": runs})
+            print(f"| {c[0]} | " + " | ".join(f"{runs[t]['simulations']:,} / {runs[t]['ticks'] / 1e6:.1f} M "
+                                              f"({runs[t]['verdict']}: {', '.join(runs[t]['named']) or '-'}, "
+                                              f"{runs[t]['rms_final_nm']:.5g} nm)" for t in trees) + " |", flush=True)
+    return {"trees": trees, "rows": rows}
+
+
 def compare(cases, trees: list[str], warm: bool = True) -> dict:
     """diagnose's wall and CPU seconds on every case in each tree, interleaved (see the module doc)."""
     trees = [ROOT] + [os.path.abspath(t) for t in trees]
     with tempfile.TemporaryDirectory() as tmp:
-        folders = []
-        for i, c in enumerate(cases):
-            folder = os.path.join(tmp, f"case{i:02d}")
-            os.makedirs(folder)
-            for r in case_recordings(*c):
-                write_recording(os.path.join(folder, f"{r.name}.csv"), r)
-            folders.append(folder)
+        folders = _write_cases(cases, tmp)
         for t in trees if warm else ():  # compile (or load) each tree's kernels outside the timed runs
             _time_in(t, folders[0])
         rows = []
@@ -142,8 +199,17 @@ def main() -> None:
     ap.add_argument("--only", nargs="*")
     ap.add_argument("--compare", nargs="+", metavar="TREE", help="time diagnose here and in these checkouts instead")
     ap.add_argument("--no-warmup", action="store_true", help="with --compare: the trees' numba caches are already warm")
+    ap.add_argument("--work", action="store_true",
+                    help="count diagnose's simulations and simulated ticks (one worker) here and in the --compare trees")
     a = ap.parse_args()
     cases = [getattr(c, "values", c) for c in CASES] + EXTRA  # the tests mark some cases long: their values
+    if a.work:
+        chosen = [c for c in cases if not a.only or c[0].split(" ")[0] in a.only]
+        print("| hidden effect | " + " | ".join(["this tree"] + (a.compare or [])) + " |   (simulations / ticks "
+              "(verdict: named, final rms))")
+        print("|---|" + "---|" * (1 + len(a.compare or [])))
+        print(json.dumps({"benchmark": "diagnose_matrix --work", **work(chosen, a.compare or [])}, default=float))
+        return
     if a.compare:
         chosen = [c for c in cases if not a.only or c[0].split(" ")[0] in a.only]
         print("| hidden effect | " + " | ".join(["this tree"] + a.compare) + " |   (wall / CPU s (verdict: named))")
