@@ -26,7 +26,7 @@ from itertools import product
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from idmbench.diagnose.fitting import Problem, fit
+from idmbench.diagnose.fitting import NOMINAL_BOUNDS, Problem, fit, project_gain, rig_linear_in_d
 from idmbench.model.effects import LIBRARY, Effect, EffectSet
 from idmbench.model.params import PlantParams
 
@@ -44,6 +44,12 @@ RIG_AGREE = 1e-3
 start: the rig's landscape is smooth there, and the remaining starts would end at the same
 minimum (measured on the project's cases: of 8 starts, all but the one or two stuck in a
 shallower minimum did; docs/speed.md)."""
+RIG_FTOL = 1e-4
+"""Relative cost change at which a drive effect's rig fit stops. The clamped rig makes no
+stick/slip decision (its positions are smooth in k, c and the drive effect's parameters, linear
+in d), unlike the stick-slip cost, whose fits keep SciPy's tight default (docs/speed.md: a
+loose tolerance there trapped a friction fit at its grid start). These fits only rank starts
+and are refitted on every recording; the agreement test (RIG_AGREE) is ten times coarser."""
 
 # Starting grids of each candidate: parameter -> values, crossed (a tuple of parameters -> tuples
 # of their values, gridded together). A cable's anchor anywhere
@@ -100,6 +106,18 @@ def cost(problem: Problem, params: PlantParams, effects: EffectSet, weights, rec
     """Weighted sum of squares of ``recs`` (all recordings by default), m^2."""
     recs = range(len(problem.preps)) if recs is None else recs
     return sum(float(np.sum((weights[j] * problem.residual(j, params, effects)) ** 2)) for j in recs)
+
+
+def rig_cost(problem: Problem, params: PlantParams, effects: EffectSet, weights, rig: list[int]) -> float:
+    """:func:`cost` of the rig recordings ``rig`` with d at its least-squares value for them
+    (the gain of the rig's positions, where they are linear in it: fitting.rig_linear_in_d;
+    else at ``params.d``), m^2: where a fit with d projected starts."""
+    if not rig_linear_in_d(problem, rig, effects):
+        return cost(problem, params, effects, weights, rig)
+    xs = [problem.simulate(j, params, effects) for j in rig]
+    lo, hi = (b / params.d for b in NOMINAL_BOUNDS["d"])
+    a = project_gain([problem.preps[j].x for j in rig], xs, [weights[j] for j in rig], lo, hi)
+    return sum(float(np.sum((weights[j] * problem.residual_of(j, a * x)) ** 2)) for j, x in zip(rig, xs))
 
 
 def profile_mu(problem: Problem, params: PlantParams, effects: EffectSet, weights, recs,
