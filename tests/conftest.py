@@ -70,3 +70,16 @@ def run_cli(*args, input=None):
 
     return subprocess.run([sys.executable, "-m", "idmbench", *map(str, args)], capture_output=True, text=True,
                           timeout=120, input=input, cwd=os.getcwd())
+
+
+def popen_cli(*args):
+    """Start the idmbench CLI in a subprocess that a SIGINT interrupts (the Ctrl-C tests).
+
+    A shell starts a background job (``pytest ... &``, nohup) with SIGINT ignored, and an ignored
+    signal stays ignored across exec: without the reset the child would finish its run and exit 0."""
+    import signal
+    import subprocess
+
+    return subprocess.Popen([sys.executable, "-m", "idmbench", *map(str, args)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))

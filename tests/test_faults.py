@@ -3,14 +3,12 @@
 import json
 import os
 import signal
-import subprocess
-import sys
 import time
 
 import numpy as np
 import pytest
 
-from conftest import run_cli
+from conftest import popen_cli, run_cli
 from idmbench.client import BenchClient
 from idmbench.model.drive import WaveSpec
 from idmbench.protocol import DeviceState, FaultCode
@@ -105,8 +103,7 @@ def test_stall_through_the_cli_keeps_data(tmp_path):
 def test_ctrl_c_stops_the_drive_and_keeps_data(tmp_path):
     out = tmp_path / "int.csv"
     # --realtime: 20 s of bench time takes 20 s, so the interrupt lands mid-run
-    cmd = [sys.executable, "-m", "idmbench", "run", "--freq", 400, "--cycles", 8000, "--realtime", "--out", out]
-    p = subprocess.Popen([str(c) for c in cmd], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = popen_cli("run", "--freq", 400, "--cycles", 8000, "--realtime", "--out", out)
     partial = tmp_path / "int.csv.partial"
     # a cold numba cache on a loaded machine can take a minute before the first sample
     deadline = time.monotonic() + 180

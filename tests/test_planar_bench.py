@@ -2,14 +2,12 @@
 
 import json
 import signal
-import subprocess
-import sys
 import time
 
 import numpy as np
 import pytest
 
-from conftest import DEVICES, run_cli
+from conftest import DEVICES, popen_cli, run_cli
 from idmbench.client import BenchClient
 from idmbench.errors import DeviceRefused
 from idmbench.experiment.runner import run_on_bench
@@ -109,9 +107,7 @@ def test_beam_block_on_a_y_axis_stops_a_planar_run_and_keeps_samples(tmp_path):
 
 def test_ctrl_c_during_a_planar_run_stops_and_keeps_data(tmp_path):
     out = tmp_path / "int.csv"
-    cmd = [sys.executable, "-m", "idmbench", "run", "--stage", "planar", "--move", "+y", "--cycles", "6000",
-           "--realtime", "--out", str(out)]
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = popen_cli("run", "--stage", "planar", "--move", "+y", "--cycles", "6000", "--realtime", "--out", out)
     partial = tmp_path / "int.csv.partial"
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and p.poll() is None and (not partial.exists() or partial.stat().st_size < 40_000):
