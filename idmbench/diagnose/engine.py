@@ -476,8 +476,15 @@ class SelectionSpace(Protocol):
     """What the forward selection needs of a stage's fits (1-D: :class:`_Selection1D`; planar:
     ``planar._PlanarSelection``). A fit has ``rms``, ``resid`` and ``free``."""
 
-    def joint_fits(self, current, tries: list[Candidate]) -> dict:
-        """name -> the current selection plus that candidate, everything refitted jointly."""
+    def joint_fits(self, current, tries: list[Candidate], screened: dict) -> dict:
+        """name -> the current selection plus that candidate, everything refitted jointly (from
+        its screening in ``screened`` where there is one, else from its own single fit).
+
+        Optional: ``screen(current, pool) -> {name: fit}``, each candidate's own parameters
+        fitted from ``current`` (the rest held), its BIC counting every free parameter of the
+        joint model; ``richer(name) -> [names]``, the candidates nesting ``name``, and
+        ``replaced(current, name, richer: Candidate) -> fit``, ``current`` with ``name``
+        replaced by ``richer``, refitted (forward_selection)."""
 
     def bic(self, f) -> float:
         """The fit's BIC (the same effective number of residuals for every model compared)."""
@@ -498,20 +505,43 @@ class SelectionSpace(Protocol):
 def forward_selection(selected: list[Candidate], final, ranked: list[Candidate], floor: float,
                       space: SelectionSpace):
     """Forward selection after the first effect: while what is left is above the noise (EXPLAINED_RATIO
-    floors), try the ADD_TRIES best remaining candidates of other families, each jointly with the
-    selected ones and the nominal parameters refitted (starting from the current joint fit plus
-    the candidate's own single fit), and add the best if it is strong evidence (delta BIC below
-    MIN_DELTA_BIC against the current selection) and cuts the rms by 10 %; at most MAX_EFFECTS.
-    ``selected`` is extended in place (every member's fit set to the joint one); returns the final fit."""
+    floors), try the ADD_TRIES most promising remaining candidates of other families, each jointly
+    with the selected ones and the nominal parameters refitted, and add the best if it is strong
+    evidence (delta BIC below MIN_DELTA_BIC against the current selection) and cuts the rms by
+    10 %; at most MAX_EFFECTS. ``selected`` is extended in place (every member's fit set to the
+    joint one); returns the final fit.
+
+    Which candidates are tried: a second effect under a dominant first one can be no evidence
+    from the nominal model (a cable under a per-actuator mismatch: its own fit from the nominal
+    bends into the mismatch's imprint, delta BIC +4.7) yet strong evidence once the first is in.
+    So where the stage screens (``space.screen``: each remaining candidate's own parameters
+    fitted from the current joint fit, the rest held), a candidate is tried when its single fit
+    from the nominal model or its screening from the current fit is strong evidence, the
+    screened ones ranked by the screening; the joint fits start from the screenings. Without a
+    screening (1-D), the single fits from the nominal model rank and filter as before.
+
+    After each addition, a selected effect named over a richer equivalent that nests it
+    (``space.richer``: a cable nests the tilt, its stiffness at zero) is tried replaced by that
+    richer one: alone the data could not tell the extra parameter, next to another effect they
+    may; replaced on strong evidence (delta BIC below MIN_DELTA_BIC), and what it replaced
+    (and its family) is not added back."""
+    out: set[str] = set()  # names replaced by richer ones, and their families
     while selected and final.rms > EXPLAINED_RATIO * floor and len(selected) < MAX_EFFECTS:
-        taken = {space.family(c.name) for c in selected} | {n for c in selected for n in c.equivalent_to}
+        taken = {space.family(c.name) for c in selected} | {n for c in selected for n in c.equivalent_to} | out
         names = {c.name for c in selected}
-        tries = [c for c in ranked if c.delta_bic < MIN_DELTA_BIC and space.family(c.name) not in taken
-                 and c.name not in taken and not any(space.conflict(c.name, n) for n in names)][:ADD_TRIES]
+        pool = [c for c in ranked if space.family(c.name) not in taken and c.name not in taken
+                and not any(space.conflict(c.name, n) for n in names)]
+        bic_now = space.bic(final)
+        screen = getattr(space, "screen", None)
+        screened = screen(final, pool) if screen is not None and pool else {}
+        gain = {n: space.bic(f) - bic_now for n, f in screened.items()}
+        tries = [c for c in pool if c.delta_bic < MIN_DELTA_BIC or gain.get(c.name, math.inf) < MIN_DELTA_BIC]
+        if gain:  # the screened ones first, best screening first (stable: the rest in ranked order)
+            tries.sort(key=lambda c: gain.get(c.name, math.inf))
+        tries = tries[:ADD_TRIES]
         if not tries:
             break
-        fits = space.joint_fits(final, tries)
-        bic_now = space.bic(final)
+        fits = space.joint_fits(final, tries, screened)
         best = min(tries, key=lambda c: space.bic(fits[c.name]))
         joint = fits[best.name]
         dbic = space.bic(joint) - bic_now
@@ -523,8 +553,43 @@ def forward_selection(selected: list[Candidate], final, ranked: list[Candidate],
             c.fit = joint
         added.evidence = (f"added to {', '.join(c.name for c in selected)} (all refitted jointly): "
                           f"{space.evidence(added, final)}")
+        if best.name in gain:
+            added.evidence += f" (screened from the current fit first: delta BIC {gain[best.name]:.1f})"
         selected.append(added)
-        final = joint
+        final = _richer_in_place(selected, joint, ranked, floor, space, out)
+    return final
+
+
+def _richer_in_place(selected: list[Candidate], final, ranked: list[Candidate], floor: float,
+                     space: SelectionSpace, out: set[str]):
+    """``selected`` with each member named over a richer equivalent nesting it replaced by that
+    one where, jointly refitted with the others, it is strong evidence (forward_selection);
+    ``out`` gets what was replaced and its family. Returns the final fit."""
+    richer = getattr(space, "richer", None)
+    if richer is None:
+        return final
+    by = {c.name: c for c in ranked}
+    for i, c in enumerate(list(selected)):
+        if final.rms <= EXPLAINED_RATIO * floor:
+            break
+        for r in richer(c.name):
+            if r not in c.equivalent_to or r not in by:
+                continue
+            f = space.replaced(final, c.name, by[r])
+            dbic = space.bic(f) - space.bic(final)
+            if dbic >= MIN_DELTA_BIC:
+                continue
+            f = space.polish(f)
+            new = Candidate(r, f, dbic, by[r].n_params)
+            new.evidence = (f"in place of {c.name} (nested in it, as good alone), with "
+                            f"{', '.join(s.name for s in selected if s is not c)} (all refitted jointly): "
+                            f"{space.evidence(new, final)}")
+            out |= {c.name, space.family(c.name)}
+            selected[i] = new
+            for s in selected:
+                s.fit = f
+            final = f
+            break
     return final
 
 
@@ -538,7 +603,8 @@ class _Selection1D:
     n_eff: float
     floor: float
 
-    def joint_fits(self, current: Fit, tries: list[Candidate]) -> dict[str, Fit]:
+    def joint_fits(self, current: Fit, tries: list[Candidate], screened: dict | None = None) -> dict[str, Fit]:
+        # (no screening in 1-D: ``screen`` is not provided, the single fits rank the tries)
         job = _AddJob(self.problem, current.params, tuple(current.effects.effects), self.nominal_free, self.weights,
                       {c.name: c.fit.effects.effects[0] for c in tries}, current.starts)
         return dict(_map_candidates(job, [c.name for c in tries]))

@@ -56,6 +56,9 @@ CABLE_CHUNK = 10
 """Ticks over which a cable's force is held (0.5 ms: the plate moves nanometres)."""
 CANDIDATE_NFEV = 25
 """Function evaluations (each: every recording simulated) per candidate's local fit."""
+SCREEN_NFEV = 10
+"""Function evaluations of a forward step's screening fit (the candidate's own parameters from
+the current joint fit, the rest held): a ranking, not the joint fit (engine.forward_selection)."""
 KEEP_STARTS = 3
 """At most this many of a candidate's starts (the cheapest) are fitted, each only if it starts
 within 2x of the cheapest's cost (unless the candidate fits every start)."""
@@ -545,7 +548,7 @@ CANDIDATES: dict[str, PlanarCandidate] = {c.name: c for c in (
                     _tilt_starts, _tilt_report, _with(tilt_n=1)),
     PlanarCandidate("planar_cable", "position force", "a cable: a string pulling the plate toward an anchor, "
                     "its tension rising as it is stretched", CABLE, _cable_starts, _cable_report, _with(cable=1)),
-    PlanarCandidate("direction_friction", "friction law", "friction depends on the direction of travel "
+    PlanarCandidate("direction_friction", "friction anisotropy", "friction depends on the direction of travel "
                     "(forward against backward): mu (1 + a cos(psi - psi0))", ("aniso_x", "aniso_y"),
                     _aniso_starts, _aniso_report, _with(aniso=1)),
 )}
@@ -726,6 +729,15 @@ def _cable_as_tilt(m: PlanarModel) -> PlanarModel:
     return replace(m, tilt_n=(fx + t0 * math.cos(az), fy + t0 * math.sin(az)), cable=(0.0, 0.0, 0.0))
 
 
+def _tilt_as_cable(m: PlanarModel, rich: PlanarModel) -> list[PlanarModel]:
+    """Starts of the cable in place of the tilt in ``m`` (the inverse of :func:`_cable_as_tilt`):
+    the string pulling along the tilt's force with its size as pretension, the tilt removed,
+    its stiffness that of the cable's own fit ``rich`` or 300 / 3000 N/m."""
+    fx, fy = m.tilt_n
+    t0, az = math.hypot(fx, fy), math.atan2(fy, fx)
+    return [replace(m, tilt_n=(0.0, 0.0), cable=(t0, kc, az)) for kc in (max(rich.cable[1], 1.0), 300.0, 3000.0)]
+
+
 NESTED = {"planar_cable": ("planar_tilt", _cable_as_tilt)}
 """richer candidate -> (the candidate nested in it, the richer model's projection onto it). A
 cable with no stiffness is a constant force (the tilt's form): the nested model's best fit can
@@ -759,6 +771,11 @@ def _frees_of(effects) -> tuple[str, ...]:
     return tuple(n for n in NOMINAL if n not in gone) + tuple(p for c in cands for p in c.params)
 
 
+LIFTS = {("planar_tilt", "planar_cable"): _tilt_as_cable}
+"""(nested, richer) -> starts of the richer in place of the nested in a joint model (forward
+selection's replacement, engine._richer_in_place)."""
+
+
 @dataclass
 class _PlanarSelection:
     """The planar stage's fits for engine.forward_selection."""
@@ -767,9 +784,26 @@ class _PlanarSelection:
     n_eff: float
     floor: float
 
-    def joint_fits(self, current: PlanarFit, tries: list[Candidate]) -> dict[str, PlanarFit]:
-        job = _AddJob(self.problem, current, {c.name: c.fit.model for c in tries})
+    def screen(self, current: PlanarFit, pool: list[Candidate]) -> dict[str, PlanarFit]:
+        job = _ScreenJob(self.problem, current, {c.name: c.fit.model for c in pool})
+        return dict(_map_candidates(job, [c.name for c in pool]))
+
+    def joint_fits(self, current: PlanarFit, tries: list[Candidate], screened: dict) -> dict[str, PlanarFit]:
+        job = _AddJob(self.problem, current, {c.name: (screened[c.name] if c.name in screened else c.fit).model
+                                              for c in tries})
         return dict(_map_candidates(job, [c.name for c in tries]))
+
+    def richer(self, name: str) -> list[str]:
+        return [r for r, (nested, _) in NESTED.items() if nested == name and (name, r) in LIFTS]
+
+    def replaced(self, current: PlanarFit, name: str, richer: Candidate) -> PlanarFit:
+        """``current`` with ``name`` replaced by ``richer`` (from LIFTS' starts, the cheapest
+        fitted), every parameter refitted."""
+        pr = self.problem
+        effects = tuple(richer.name if e == name else e for e in current.effects)
+        starts = LIFTS[(name, richer.name)](current.model, richer.fit.model)
+        m0 = min(starts, key=pr.cost)
+        return pr.fit(m0, _frees_of(effects), max_nfev=CANDIDATE_NFEV, effects=effects)
 
     def bic(self, f: PlanarFit) -> float:
         return _bic(f, self.n_eff, len(f.free), self.problem.weights)
@@ -779,7 +813,10 @@ class _PlanarSelection:
 
     def family(self, name: str) -> str:
         # as in 1-D, never two forms of one physics together: a coupled limit surface of another
-        # shape than ours was otherwise "completed" by a moment factor 5 % off (0.70 for 2/3)
+        # shape than ours was otherwise "completed" by a moment factor 5 % off (0.70 for 2/3).
+        # Direction-dependent friction is a physics of its own (how mu depends on the direction of
+        # travel), not a law of the friction moment (how the pressure and the coupling of force
+        # and moment share it): the pair anisotropy + pressure distribution combines
         return CANDIDATES[name].physics
 
     def conflict(self, a: str, b: str) -> bool:
@@ -806,6 +843,33 @@ class _AddJob:
         m0 = CANDIDATES[name].transfer(self.current.model, self.starts[name])
         with single_threaded_blas():
             return name, self.problem.fit(m0, _frees_of(effects), max_nfev=CANDIDATE_NFEV, effects=effects)
+
+
+@dataclass
+class _ScreenJob:
+    """A forward step's screening of one candidate: its own parameters fitted from the current
+    joint fit (d, k, c, mu and the selected effects held), from the cheapest of its own single
+    fit's values and its usual starts set up on the current model; SCREEN_NFEV evaluations. The
+    fit's ``free`` is the joint model's, so that its BIC counts what the joint fit would."""
+
+    problem: PlanarProblem
+    current: PlanarFit
+    own: dict[str, PlanarModel]
+
+    def __call__(self, name: str) -> tuple[str, PlanarFit]:
+        from idmbench.ident._blas import single_threaded_blas
+
+        cand, pr, cur = CANDIDATES[name], self.problem, self.current
+        effects = (*cur.effects, name)
+        with single_threaded_blas():
+            starts = [cand.transfer(cur.model, self.own[name])] + cand.setup(cur.model, cur, pr)
+            m0 = min(starts, key=pr.cost)
+            if cand.params:
+                f = pr.fit(m0, cand.params, max_nfev=SCREEN_NFEV, effects=effects)
+            else:
+                res, sims = pr.residuals(m0)
+                f = PlanarFit(m0, [], res, sims, {}, effects)
+        return name, replace(f, free=list(_frees_of(effects)))
 
 
 @dataclass
