@@ -241,3 +241,148 @@ def test_a_stiffless_cable_gives_way_to_the_tilt_it_reduces_to():
     # a nested fit already the better one is left alone (no fit spent)
     before = prob.evaluations
     assert P._nested_refits(prob, fits) == fits and prob.evaluations == before
+
+
+# ---------------------------------------------------------------------------- forward selection's rule
+class _FakeFit:
+    """A fit as forward_selection sees it: rms, free parameters, the effects switched on."""
+
+    def __init__(self, effects, rms, bic):
+        self.effects, self.rms, self.bic, self.free, self.resid = tuple(effects), rms, bic, [], []
+
+
+class _FakeSpace:
+    """engine.SelectionSpace over a table: effects (as a set) -> (rms nm, BIC). ``screens``: a
+    candidate's screening from the current fit (None: the stage does not screen)."""
+
+    FAMILY = {"mismatch": "actuators", "cable": "position force", "tilt": "constant force",
+              "aniso": "friction anisotropy", "pressure": "friction law", "limit": "friction law"}
+
+    def __init__(self, table, screens):
+        self.table, self.screens, self.joint_calls, self.screened_pools = table, screens, [], []
+        if screens is None:  # a stage without a screening (1-D)
+            self.screen = None
+
+    def fit(self, effects):
+        rms, bic = self.table.get(frozenset(effects), (999.0, 0.0))  # not in the table: no evidence
+        return _FakeFit(effects, rms, bic)
+
+    def screen(self, current, pool):
+        self.screened_pools.append([c.name for c in pool])
+        out = {}
+        for c in pool:
+            f = self.fit((*current.effects, c.name))
+            rms, bic = self.screens.get(c.name, (f.rms, f.bic))
+            out[c.name] = _FakeFit(f.effects, rms, bic)
+        return out
+
+    def joint_fits(self, current, tries, screened):
+        self.joint_calls.append([c.name for c in tries])
+        return {c.name: self.fit((*current.effects, c.name)) for c in tries}
+
+    def bic(self, f):
+        return f.bic
+
+    def polish(self, f):
+        return f
+
+    def family(self, name):
+        return self.FAMILY[name]
+
+    def conflict(self, a, b):
+        return False
+
+    def evidence(self, c, before):
+        return f"{before.rms:g} -> {c.fit.rms:g}"
+
+    def richer(self, name):
+        return ["cable"] if name == "tilt" else []
+
+    def replaced(self, current, name, richer):
+        return self.fit(tuple(richer.name if e == name else e for e in current.effects))
+
+
+def _cands(space, singles):
+    from idmbench.diagnose.engine import Candidate
+
+    return [Candidate(n, space.fit((n,)), dbic, 2) for n, dbic in singles]
+
+
+def test_a_second_effect_hidden_by_the_first_is_tried_from_the_first_ones_fit():
+    """Random case 21: a cable under a per-actuator mismatch is no evidence from the nominal
+    model (its own fit delta BIC +4.7) but strong evidence from the mismatch's fit. Tried from
+    the screening of the current fit (and found); the single fits alone would never try it."""
+    from idmbench.diagnose.engine import forward_selection
+
+    table = {frozenset(["mismatch"]): (75.0, -900.0), frozenset(["cable"]): (300.0, 4.7),
+             frozenset(["pressure"]): (330.0, -12.0), frozenset(["mismatch", "cable"]): (2.5, -2000.0),
+             frozenset(["mismatch", "pressure"]): (74.0, -905.0)}
+    for screens, found in ((None, False), ({}, True)):
+        space = _FakeSpace(table, screens)
+        ranked = _cands(space, [("mismatch", -900.0), ("pressure", -12.0), ("cable", 4.7)])
+        selected = [ranked[0]]
+        final = forward_selection(selected, ranked[0].fit, ranked, 2.3, space)
+        assert [c.name for c in selected] == (["mismatch", "cable"] if found else ["mismatch"])
+        assert (final.rms == 2.5) == found
+        assert all("cable" not in call for call in space.joint_calls) != found
+    # a candidate neither screening nor its single fit calls strong evidence is not fitted jointly
+    table[frozenset(["mismatch", "cable"])] = (75.0, -895.0)
+    space = _FakeSpace(table, {})
+    ranked = _cands(space, [("mismatch", -900.0), ("pressure", -12.0), ("cable", 4.7)])
+    forward_selection([ranked[0]], ranked[0].fit, ranked, 2.3, space)
+    assert space.joint_calls == [["pressure"]]
+
+
+def test_a_nested_effect_is_replaced_by_its_richer_equivalent_once_another_is_in():
+    """Random case 8: a string cable under a mismatch named ``tilt (= cable)`` (alone a stiffness
+    is no evidence), then a spurious third effect made up for the stiffness. Once the mismatch is
+    in, the cable in place of the tilt is tried; on strong evidence it replaces the tilt, and
+    neither the tilt nor its family comes back."""
+    from idmbench.diagnose.engine import forward_selection
+
+    table = {frozenset(["tilt"]): (120.0, -500.0), frozenset(["cable"]): (119.0, -495.0),
+             frozenset(["mismatch"]): (200.0, -300.0), frozenset(["aniso"]): (250.0, -100.0),
+             frozenset(["tilt", "mismatch"]): (30.0, -1500.0), frozenset(["cable", "mismatch"]): (2.4, -2500.0),
+             frozenset(["tilt", "mismatch", "aniso"]): (20.0, -1600.0),
+             frozenset(["cable", "mismatch", "aniso"]): (2.39, -2492.0)}
+    space = _FakeSpace(table, {})
+    ranked = _cands(space, [("tilt", -500.0), ("cable", -495.0), ("mismatch", -300.0), ("aniso", -100.0)])
+    ranked[0].equivalent_to = ["cable"]
+    selected = [ranked[0]]
+    final = forward_selection(selected, ranked[0].fit, ranked, 2.3, space)
+    assert [c.name for c in selected] == ["cable", "mismatch"] and final.rms == 2.4
+    assert "in place of tilt" in selected[0].evidence and all(c.fit is final for c in selected)
+    # weak evidence for the stiffness: the tilt stays (and aniso, strong, is added third)
+    table[frozenset(["cable", "mismatch"])] = (29.0, -1505.0)
+    table[frozenset(["cable", "mismatch", "aniso"])] = (19.9, -1603.0)
+    ranked = _cands(space, [("tilt", -500.0), ("cable", -495.0), ("mismatch", -300.0), ("aniso", -100.0)])
+    ranked[0].equivalent_to = ["cable"]
+    selected = [ranked[0]]
+    forward_selection(selected, ranked[0].fit, ranked, 2.3, space)
+    assert [c.name for c in selected] == ["tilt", "mismatch", "aniso"]
+
+
+def test_screening_fits_a_second_effect_from_the_current_joint_fit():
+    """planar._ScreenJob: a 0.25 deg tilt under a per-actuator mismatch, screened from a current
+    fit that has the mismatch: the tilt's own parameters alone cut what is left, the mismatch and
+    d, k, c, mu held, and its BIC counts every parameter of the joint model."""
+    from idmbench.diagnose.engine import _bic
+
+    d, k = (1.0e-7, 0.93e-7, 1.06e-7), (1.0e7, 0.85e7, 1.1e7)
+    stage = F.ForeignPlanar(d=d, k=k, tilt_deg=0.25, tilt_azimuth_deg=300.0, seed=11)
+    p = PlanarParams()
+    prob = P.PlanarProblem([P.prepare_planar(r, p.R) for r in F.plan_recordings(stage, _small_plan())], p.R)
+    prob.weights = [1.0 / max(float(np.std(pr.pose)), 1e-9) / math.sqrt(pr.pose.size) for pr in prob.preps]
+    model = P.PlanarModel(p.with_(d=d, k=k))
+    res, sims = prob.residuals(model)
+    current = P.PlanarFit(model, list(P._frees_of(("actuator_mismatch",))), res, sims, {}, ("actuator_mismatch",))
+    name, f = P._ScreenJob(prob, current, {"planar_tilt": model})("planar_tilt")
+    assert name == "planar_tilt" and f.effects == ("actuator_mismatch", "planar_tilt")
+    assert f.free == list(P._frees_of(("actuator_mismatch", "planar_tilt")))
+    assert f.model.params == model.params  # the rest held
+    assert f.rms < 0.3 * current.rms
+    tilt = P.CANDIDATES["planar_tilt"].report(f.model)
+    assert tilt["angle_deg"] == pytest.approx(0.25, rel=0.2)
+    assert abs((tilt["uphill_azimuth_deg"] - 300.0 + 180.0) % 360.0 - 180.0) < 15.0
+    n_eff = P._n_eff(res)
+    assert _bic(f, n_eff, len(f.free), prob.weights) < _bic(current, n_eff, len(current.free), prob.weights) - 10
