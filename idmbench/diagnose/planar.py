@@ -791,7 +791,24 @@ class _PlanarSelection:
     def joint_fits(self, current: PlanarFit, tries: list[Candidate], screened: dict) -> dict[str, PlanarFit]:
         job = _AddJob(self.problem, current, {c.name: (screened[c.name] if c.name in screened else c.fit).model
                                               for c in tries})
-        return dict(_map_candidates(job, [c.name for c in tries]))
+        fits = dict(_map_candidates(job, [c.name for c in tries]))
+        return self._nested_joint_refits(current, fits)
+
+    def _nested_joint_refits(self, current: PlanarFit, fits: dict[str, PlanarFit]) -> dict[str, PlanarFit]:
+        """As :func:`_nested_refits` for a forward step's joint fits: where a richer addition (the
+        cable) fits better than the one nested in it (the tilt), the nested one is refitted from
+        the richer joint fit's projection, the better of its two kept (a 0.19 deg tilt under a
+        mismatch was otherwise added as a cable of 19 N/m: random case 22)."""
+        w = self.problem.weights
+        for rich, (nested, project) in NESTED.items():
+            if rich not in fits or nested not in fits or _wsse(fits[rich], w) >= _wsse(fits[nested], w):
+                continue
+            effects = (*current.effects, nested)
+            f = self.problem.fit(project(fits[rich].model), _frees_of(effects), max_nfev=CANDIDATE_NFEV,
+                                 effects=effects)
+            if _wsse(f, w) < _wsse(fits[nested], w):
+                fits[nested] = f
+        return fits
 
     def richer(self, name: str) -> list[str]:
         return [r for r, (nested, _) in NESTED.items() if nested == name and (name, r) in LIFTS]
