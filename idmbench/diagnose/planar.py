@@ -789,8 +789,8 @@ class _PlanarSelection:
         return dict(_map_candidates(job, [c.name for c in pool]))
 
     def joint_fits(self, current: PlanarFit, tries: list[Candidate], screened: dict) -> dict[str, PlanarFit]:
-        job = _AddJob(self.problem, current, {c.name: (screened[c.name] if c.name in screened else c.fit).model
-                                              for c in tries})
+        job = _AddJob(self.problem, current, {c.name: c.fit.model for c in tries},
+                      {n: f.model for n, f in screened.items()})
         fits = dict(_map_candidates(job, [c.name for c in tries]))
         return self._nested_joint_refits(current, fits)
 
@@ -847,19 +847,30 @@ class _PlanarSelection:
 
 @dataclass
 class _AddJob:
-    """The current joint fit plus one candidate's effect (from its own fit), all refitted."""
+    """The current joint fit plus one candidate's effect, all refitted: from the candidate's own
+    fit's values and from its screening (``screened``, when there is one), the better kept. Both:
+    the screening starts closer (its cost is never higher) but a local fit from it can end in
+    a worse valley (random case 6: the tilt's joint fit from its screening ended above the
+    cable's, from its own fit's values at 26.4 nm, below)."""
 
     problem: PlanarProblem
     current: PlanarFit
     starts: dict[str, PlanarModel]
+    screened: dict[str, PlanarModel] = field(default_factory=dict)
 
     def __call__(self, name: str) -> tuple[str, PlanarFit]:
         from idmbench.ident._blas import single_threaded_blas
 
         effects = (*self.current.effects, name)
-        m0 = CANDIDATES[name].transfer(self.current.model, self.starts[name])
+        tr = CANDIDATES[name].transfer
+        starts = [tr(self.current.model, m) for m in (self.starts[name], self.screened.get(name)) if m is not None]
+        best = None
         with single_threaded_blas():
-            return name, self.problem.fit(m0, _frees_of(effects), max_nfev=CANDIDATE_NFEV, effects=effects)
+            for m0 in starts:
+                f = self.problem.fit(m0, _frees_of(effects), max_nfev=CANDIDATE_NFEV, effects=effects)
+                if best is None or _wsse(f, self.problem.weights) < _wsse(best, self.problem.weights):
+                    best = f
+        return name, best
 
 
 @dataclass
