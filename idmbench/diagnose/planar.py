@@ -850,8 +850,9 @@ class _AddJob:
     """The current joint fit plus one candidate's effect, all refitted: from the candidate's own
     fit's values and from its screening (``screened``, when there is one), the better kept. Both:
     the screening starts closer (its cost is never higher) but a local fit from it can end in
-    a worse valley (random case 6: the tilt's joint fit from its screening ended above the
-    cable's, from its own fit's values at 26.4 nm, below)."""
+    a worse valley (random case 6, direction friction alone: from the screenings alone a cable
+    of 357 N/m was added at 28.3 nm, where the tilt from its own fit's values had reached
+    26.4 nm before the screening)."""
 
     problem: PlanarProblem
     current: PlanarFit
