@@ -594,6 +594,38 @@ def _active_kinds(istate, fpar, kinds):
     return 2
 
 
+@_jit_inline
+def _earliest_event(coefs, nterms, rem, tol, istate, fstate, fpar, kinds, first):
+    """The earliest switch of the active kinds within `rem` (s) on the series in coefs: (s, kind),
+    kind -1 if none. first: the root on a coarse sub-step's series (the first one, _first_root),
+    else within a fine cell (_find_root)."""
+    nk = _active_kinds(istate, fpar, kinds)
+    best_s = 2.0 * rem
+    best_k = -1
+    for a in range(nk):
+        kind = kinds[a]
+        sg = 1.0
+        if kind == K_RBREAK:
+            qe, _ = _horner(coefs, EQ, nterms, rem)
+            qe += fpar[P_MEXT]
+            sg = 1.0 if qe > 0.0 else -1.0
+            pe = sg * qe - fpar[P_MS]  # = _kind_val(K_RBREAK, ..., rem, sg)
+        else:
+            pe, _ = _kind_val(kind, coefs, nterms, rem, sg, istate, fstate, fpar)
+        if not (pe > 0.0):
+            continue
+        p0, _ = _kind_val(kind, coefs, nterms, 0.0, sg, istate, fstate, fpar)
+        if p0 > 0.0:
+            s = 0.0
+        elif first:
+            s = _first_root(kind, coefs, nterms, rem, sg, tol, p0, pe, istate, fstate, fpar)
+        else:
+            s = _find_root(kind, coefs, nterms, rem, sg, tol, p0, pe, istate, fstate, fpar)
+        if s < best_s:
+            best_s, best_k = s, kind
+    return best_s, best_k
+
+
 @_jit
 def _resolve_cell(z, length, tc, base, istate, fstate, fpar, nterms, terms, coefs, kinds,
                   evo, nevo, counters, nsw):
@@ -609,26 +641,7 @@ def _resolve_cell(z, length, tc, base, istate, fstate, fpar, nterms, terms, coef
             return nsw
         if istate[S_TMODE] == 1 or istate[S_RMODE] != 0:
             _velocity_coefs(terms, nterms, coefs)  # only the stop events read the velocities
-        nk = _active_kinds(istate, fpar, kinds)
-        best_s = 2.0 * rem
-        best_k = -1
-        for a in range(nk):
-            kind = kinds[a]
-            sg = 1.0
-            if kind == K_RBREAK:
-                qe, _ = _horner(coefs, EQ, nterms, rem)
-                qe += fpar[P_MEXT]
-                sg = 1.0 if qe > 0.0 else -1.0
-                pe = sg * qe - fpar[P_MS]  # = _kind_val(K_RBREAK, ..., rem, sg)
-            else:
-                pe, _ = _kind_val(kind, coefs, nterms, rem, sg, istate, fstate, fpar)
-            if not (pe > 0.0):
-                continue
-            p0, _ = _kind_val(kind, coefs, nterms, 0.0, sg, istate, fstate, fpar)
-            s = 0.0 if p0 > 0.0 else _find_root(kind, coefs, nterms, rem, sg, tol, p0, pe,
-                                                istate, fstate, fpar)
-            if s < best_s:
-                best_s, best_k = s, kind
+        best_s, best_k = _earliest_event(coefs, nterms, rem, tol, istate, fstate, fpar, kinds, False)
         if best_k < 0:
             _state_at(terms, nterms, rem, z, c, evo, nevo)
             return nsw
@@ -987,26 +1000,7 @@ def _coarse_interval(z, fphis, frows, tc, base, istate, fstate, fpar, nterms, nt
             return nsw
         if istate[S_TMODE] == 1 or istate[S_RMODE] != 0:
             _velocity_coefs(terms, nterms_c, coefs)  # only the stop events read the velocities
-        nk = _active_kinds(istate, fpar, kinds)
-        best_s = 2.0 * rem
-        best_k = -1
-        for a in range(nk):
-            kind = kinds[a]
-            sg = 1.0
-            if kind == K_RBREAK:
-                qe, _ = _horner(coefs, EQ, nterms_c, rem)
-                qe += fpar[P_MEXT]
-                sg = 1.0 if qe > 0.0 else -1.0
-                pe = sg * qe - fpar[P_MS]
-            else:
-                pe, _ = _kind_val(kind, coefs, nterms_c, rem, sg, istate, fstate, fpar)
-            if not (pe > 0.0):
-                continue
-            p0, _ = _kind_val(kind, coefs, nterms_c, 0.0, sg, istate, fstate, fpar)
-            s = 0.0 if p0 > 0.0 else _first_root(kind, coefs, nterms_c, rem, sg, tol, p0, pe,
-                                                 istate, fstate, fpar)
-            if s < best_s:
-                best_s, best_k = s, kind
+        best_s, best_k = _earliest_event(coefs, nterms_c, rem, tol, istate, fstate, fpar, kinds, True)
         if best_k < 0:
             _state_at(terms, nterms_c, rem, z, c, evo, nevo)
             return nsw
