@@ -626,6 +626,25 @@ def _earliest_event(coefs, nterms, rem, tol, istate, fstate, fpar, kinds, first)
     return best_s, best_k
 
 
+@_jit_inline
+def _to_next_event(z, rem, c, terms, nterms, coefs, tol, istate, fstate, fpar, kinds, base, evo, nevo,
+                   counters, nsw, first):
+    """Advance z on the series in terms (mode class c) to its earliest switch within `rem` (s) and
+    apply it, or to `rem` if there is none (done). Returns (rem left, nsw, done)."""
+    if rem <= tol or nsw >= MAX_SWITCHES_PER_TICK:
+        _state_at(terms, nterms, rem, z, c, evo, nevo)
+        return rem, nsw, True
+    if istate[S_TMODE] == 1 or istate[S_RMODE] != 0:
+        _velocity_coefs(terms, nterms, coefs)  # only the stop events read the velocities
+    best_s, best_k = _earliest_event(coefs, nterms, rem, tol, istate, fstate, fpar, kinds, first)
+    if best_k < 0:
+        _state_at(terms, nterms, rem, z, c, evo, nevo)
+        return rem, nsw, True
+    if best_s > 0.0:
+        _state_at(terms, nterms, best_s, z, c, evo, nevo)
+    return rem - best_s, nsw + _switch(best_k, z, base, istate, fstate, fpar, counters), False
+
+
 @_jit
 def _resolve_cell(z, length, tc, base, istate, fstate, fpar, nterms, terms, coefs, kinds,
                   evo, nevo, counters, nsw):
@@ -636,19 +655,10 @@ def _resolve_cell(z, length, tc, base, istate, fstate, fpar, nterms, terms, coef
     while True:
         c = _mode_class(istate)
         _taylor(tc, c, z, terms, nterms, coefs)
-        if rem <= tol or nsw >= MAX_SWITCHES_PER_TICK:
-            _state_at(terms, nterms, rem, z, c, evo, nevo)
+        rem, nsw, done = _to_next_event(z, rem, c, terms, nterms, coefs, tol, istate, fstate, fpar, kinds,
+                                        base, evo, nevo, counters, nsw, False)
+        if done:
             return nsw
-        if istate[S_TMODE] == 1 or istate[S_RMODE] != 0:
-            _velocity_coefs(terms, nterms, coefs)  # only the stop events read the velocities
-        best_s, best_k = _earliest_event(coefs, nterms, rem, tol, istate, fstate, fpar, kinds, False)
-        if best_k < 0:
-            _state_at(terms, nterms, rem, z, c, evo, nevo)
-            return nsw
-        if best_s > 0.0:
-            _state_at(terms, nterms, best_s, z, c, evo, nevo)
-        rem -= best_s
-        nsw += _switch(best_k, z, base, istate, fstate, fpar, counters)
 
 
 @_jit
@@ -995,19 +1005,10 @@ def _coarse_interval(z, fphis, frows, tc, base, istate, fstate, fpar, nterms, nt
                 return nsw
         else:
             _taylor(tc, c, z, terms, nterms_c, coefs)
-        if rem <= tol or nsw >= MAX_SWITCHES_PER_TICK:
-            _state_at(terms, nterms_c, rem, z, c, evo, nevo)
+        rem, nsw, done = _to_next_event(z, rem, c, terms, nterms_c, coefs, tol, istate, fstate, fpar, kinds,
+                                        base, evo, nevo, counters, nsw, True)
+        if done:
             return nsw
-        if istate[S_TMODE] == 1 or istate[S_RMODE] != 0:
-            _velocity_coefs(terms, nterms_c, coefs)  # only the stop events read the velocities
-        best_s, best_k = _earliest_event(coefs, nterms_c, rem, tol, istate, fstate, fpar, kinds, True)
-        if best_k < 0:
-            _state_at(terms, nterms_c, rem, z, c, evo, nevo)
-            return nsw
-        if best_s > 0.0:
-            _state_at(terms, nterms_c, best_s, z, c, evo, nevo)
-        rem -= best_s
-        nsw += _switch(best_k, z, base, istate, fstate, fpar, counters)
 
 
 @_jit
