@@ -344,6 +344,28 @@ def _apply(frees: list[Free], u: np.ndarray, params: PlantParams, effects: tuple
     return params.with_(**nominal), EffectSet(new_effects)
 
 
+def _frees(params: PlantParams, effects: tuple[Effect, ...], nominal_free: list[str], effects_free: bool) -> list[Free]:
+    """The search coordinates of a fit: ``nominal_free``, then every effect's parameters (if free)."""
+    frees = nominal_frees(params, nominal_free)
+    for e in effects if effects_free else ():
+        frees += effect_frees(e)
+    return frees
+
+
+def _least_squares(fun, columns, frees: list[Free], max_nfev: int | None, ftol: float):
+    """SciPy's bounded trust-region search over ``frees`` from their starts (``columns``: the
+    finite-difference Jacobian's points evaluated in one batch)."""
+    u0 = np.array([f.u(f.ref) for f in frees])
+    lb = np.array([f.u_bounds()[0] for f in frees])
+    ub = np.array([f.u_bounds()[1] for f in frees])
+    u0 = np.clip(u0, lb + 1e-9, ub - 1e-9)
+    # residuals in nm keep the cost well scaled; steps of 1e-3 in u: 0.1 % in a log parameter,
+    # a thousandth of the typical magnitude in a linear one (the stick-slip output is only
+    # piecewise smooth: much smaller finite-difference steps see its kinks)
+    return least_squares(fun, u0, bounds=(lb, ub), method="trf", diff_step=1e-3, x_scale=1.0,
+                         max_nfev=max_nfev or 25 * len(frees), xtol=1e-8, ftol=ftol, workers=columns)
+
+
 def fit(problem: Problem, params: PlantParams, effects: tuple[Effect, ...], nominal_free: list[str],
         recs: list[int] | None = None, weights: list[float] | None = None, max_nfev: int | None = None,
         effects_free: bool = True, stderr: bool = True, project_d: bool = False, ftol: float = 1e-8) -> Fit:
@@ -369,13 +391,7 @@ def fit(problem: Problem, params: PlantParams, effects: tuple[Effect, ...], nomi
     if project_d and "d" in nominal_free and rig_linear_in_d(problem, recs, EffectSet(effects)):
         return _fit_projected(problem, params, effects, [n for n in nominal_free if n != "d"], recs, w, max_nfev,
                               effects_free, ftol)
-    frees = nominal_frees(params, nominal_free)
-    for e in effects if effects_free else ():
-        frees += effect_frees(e)
-    u0 = np.array([f.u(f.ref) for f in frees])
-    lb = np.array([f.u_bounds()[0] for f in frees])
-    ub = np.array([f.u_bounds()[1] for f in frees])
-    u0 = np.clip(u0, lb + 1e-9, ub - 1e-9)
+    frees = _frees(params, effects, nominal_free, effects_free)
     nfev = [0]
 
     def fun(u):
@@ -394,12 +410,7 @@ def fit(problem: Problem, params: PlantParams, effects: tuple[Effect, ...], nomi
     if not frees:
         p, es = params, EffectSet(effects)
         return Fit(p, es, [], [problem.residual(j, p, es) for j in recs])
-    # residuals in nm keep the cost well scaled; steps of 1e-3 in u: 0.1 % in a log parameter,
-    # a thousandth of the typical magnitude in a linear one (the stick-slip output is only
-    # piecewise smooth: much smaller finite-difference steps see its kinks)
-    res = least_squares(fun, u0, bounds=(lb, ub), method="trf", diff_step=1e-3,
-                        x_scale=1.0, max_nfev=max_nfev or 25 * len(frees), xtol=1e-8, ftol=ftol,
-                        workers=columns)
+    res = _least_squares(fun, columns, frees, max_nfev, ftol)
     p, es = _apply(frees, res.x, params, effects)
     resid = [problem.residual(j, p, es) for j in recs]
     if not stderr:
@@ -448,9 +459,7 @@ def _fit_projected(problem: Problem, params: PlantParams, effects: tuple[Effect,
     the start's d (so the memo serves repeats) and scales the positions by the projected gain."""
     d_ref = params.d
     lo, hi = NOMINAL_BOUNDS["d"][0] / d_ref, NOMINAL_BOUNDS["d"][1] / d_ref
-    frees = nominal_frees(params, nominal_free)
-    for e in effects if effects_free else ():
-        frees += effect_frees(e)
+    frees = _frees(params, effects, nominal_free, effects_free)
     meas = [problem.preps[j].x for j in recs]
     mc = [m - m.mean() for m in meas]
     ww = [float(w[j]) for j in recs]
@@ -474,12 +483,7 @@ def _fit_projected(problem: Problem, params: PlantParams, effects: tuple[Effect,
 
     u_end, success = np.zeros(0), True
     if frees:
-        u0 = np.array([f.u(f.ref) for f in frees])
-        lb = np.array([f.u_bounds()[0] for f in frees])
-        ub = np.array([f.u_bounds()[1] for f in frees])
-        u0 = np.clip(u0, lb + 1e-9, ub - 1e-9)
-        res = least_squares(fun, u0, bounds=(lb, ub), method="trf", diff_step=1e-3, x_scale=1.0,
-                            max_nfev=max_nfev or 25 * len(frees), xtol=1e-8, ftol=ftol, workers=columns)
+        res = _least_squares(fun, columns, frees, max_nfev, ftol)
         u_end, success = res.x, bool(res.success)
     p, es = _apply(frees, u_end, params, effects)
     a = project_gain(meas, [problem.simulate(j, p, es) for j in recs], ww, lo, hi)
