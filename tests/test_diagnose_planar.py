@@ -245,7 +245,7 @@ def test_a_stiffless_cable_gives_way_to_the_tilt_it_reduces_to():
     # the same in a forward step's joint fits (random case 22: a tilt added as a cable of 19 N/m):
     # the cable added to the current fit (here the nominal one) beats the tilt's trapped joint fit
     space = P._PlanarSelection(prob, n_eff, 2.3e-9)
-    joint = space._nested_joint_refits(nominal, {"planar_cable": cable, "planar_tilt": trapped})
+    joint = dict(P._nested_refits(prob, [("planar_cable", cable), ("planar_tilt", trapped)], tuple(nominal.effects)))
     assert joint["planar_cable"] is cable and joint["planar_tilt"].effects == ("planar_tilt",)
     assert _wsse(joint["planar_tilt"], prob.weights) <= _wsse(cable, prob.weights) * 1.03 ** 2
     assert space.bic(joint["planar_tilt"]) < space.bic(cable)  # as good, fewer parameters: the tilt is added

@@ -747,9 +747,11 @@ got 2.49 nm with K = 2.7 N/m) and it is refitted from that projection. With the 
 the selection's rule (BIC: fewer parameters) names the nested one, the richer as equivalent."""
 
 
-def _nested_refits(problem: PlanarProblem, fits: list[tuple[str, PlanarFit]]) -> list[tuple[str, PlanarFit]]:
-    """``fits`` with each nested candidate refitted from its richer one's projection where the
-    richer fit is the better (the better of its two fits kept)."""
+def _nested_refits(problem: PlanarProblem, fits: list[tuple[str, PlanarFit]],
+                   selected: tuple[str, ...] = ()) -> list[tuple[str, PlanarFit]]:
+    """``fits`` (of each candidate with the ``selected`` effects) with each nested candidate
+    refitted from its richer one's projection where the richer fit is the better (the better of
+    its two fits kept)."""
     by = dict(fits)
     for rich, (nested, project) in NESTED.items():
         if rich not in by or nested not in by:
@@ -757,7 +759,8 @@ def _nested_refits(problem: PlanarProblem, fits: list[tuple[str, PlanarFit]]) ->
         w = problem.weights
         if _wsse(by[rich], w) >= _wsse(by[nested], w):
             continue
-        f = problem.fit(project(by[rich].model), _frees_of((nested,)), max_nfev=CANDIDATE_NFEV, effects=(nested,))
+        effects = (*selected, nested)
+        f = problem.fit(project(by[rich].model), _frees_of(effects), max_nfev=CANDIDATE_NFEV, effects=effects)
         if _wsse(f, w) < _wsse(by[nested], w):
             by[nested] = f
     return [(n, by[n]) for n, _ in fits]
@@ -791,24 +794,11 @@ class _PlanarSelection:
     def joint_fits(self, current: PlanarFit, tries: list[Candidate], screened: dict) -> dict[str, PlanarFit]:
         job = _AddJob(self.problem, current, {c.name: c.fit.model for c in tries},
                       {n: f.model for n, f in screened.items()})
-        fits = dict(_map_candidates(job, [c.name for c in tries]))
-        return self._nested_joint_refits(current, fits)
-
-    def _nested_joint_refits(self, current: PlanarFit, fits: dict[str, PlanarFit]) -> dict[str, PlanarFit]:
-        """As :func:`_nested_refits` for a forward step's joint fits: where a richer addition (the
-        cable) fits better than the one nested in it (the tilt), the nested one is refitted from
-        the richer joint fit's projection, the better of its two kept (a 0.19 deg tilt under a
-        mismatch was otherwise added as a cable of 19 N/m: random case 22)."""
-        w = self.problem.weights
-        for rich, (nested, project) in NESTED.items():
-            if rich not in fits or nested not in fits or _wsse(fits[rich], w) >= _wsse(fits[nested], w):
-                continue
-            effects = (*current.effects, nested)
-            f = self.problem.fit(project(fits[rich].model), _frees_of(effects), max_nfev=CANDIDATE_NFEV,
-                                 effects=effects)
-            if _wsse(f, w) < _wsse(fits[nested], w):
-                fits[nested] = f
-        return fits
+        # as the candidates' nested refit: a richer addition (the cable) that fits better than the
+        # one nested in it (the tilt) refits the nested one from its projection (a 0.19 deg tilt
+        # under a mismatch was otherwise added as a cable of 19 N/m: random case 22)
+        fits = list(_map_candidates(job, [c.name for c in tries]))
+        return dict(_nested_refits(self.problem, fits, tuple(current.effects)))
 
     def richer(self, name: str) -> list[str]:
         return [r for r, (nested, _) in NESTED.items() if nested == name and (name, r) in LIFTS]
