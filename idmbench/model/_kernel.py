@@ -79,6 +79,18 @@ def _propagate(phis, cls, j, z, tmp, r0):
 
 
 @_jit_inline
+def _lanes(mat, cls, j, z, acc, width):
+    """acc[l] = sum_k mat[cls, j, k, l] z[k] for l < width: independent dot products in the
+    lanes of the last axis, each summed as :func:`_dot` sums (0.0, then k = 0..6 in order: the
+    same bits), written so that the compiler's loop vectorizer computes them side by side."""
+    m = mat[cls, j]
+    z0, z1, z2, z3, z4, z5, z6 = z[0], z[1], z[2], z[3], z[4], z[5], z[6]
+    for l in range(width):
+        acc[l] = ((((((0.0 + m[0, l] * z0) + m[1, l] * z1) + m[2, l] * z2) + m[3, l] * z3)
+                   + m[4, l] * z4) + m[5, l] * z5) + m[6, l] * z6
+
+
+@_jit_inline
 def _taylor(sliding, z, av, bv, g, terms, nterms):
     """terms[n, :5] = n-th Taylor coefficient of (x1, v1, r, v2, Va) about the current point.
 
@@ -334,8 +346,8 @@ def _resolve_coarse(z, istate, fphis, frows, av, bv, frow, fpar, nterms, terms, 
 
 
 @njit(cache=True, _nrt=False, nogil=True)  # nogil: a writer thread can format meanwhile
-def run_ticks(drive, out, z, istate, counters, phis, rows, fphis, frows, av, bv, frow, fpar,
-              nterms, meas, clamped, tmp, terms, coef):
+def run_ticks(drive, out, z, istate, counters, phis, cmat, fphis, frows, av, bv, frow, fpar,
+              nterms, meas, clamped, tmp, acc, terms, coef):
     """Advance the plant by len(drive) ticks in place.
 
     drive   : (n,) commanded piezo voltage per tick, V
@@ -344,7 +356,10 @@ def run_ticks(drive, out, z, istate, counters, phis, rows, fphis, frows, av, bv,
     istate  : (2,) int64: [mode, tick]
     counters: (4,) int64: [stick, breakaway, reversal, capped ticks]
     phis    : (2, K+1, 7, 7) expm(A_cls j h), j = 0..K, h = tick / K; cls 0 stuck, 1 sliding
-    rows    : (2, K+1, 7) event rows: cls 0 -> frow @ phi (Fnet), cls 1 -> row v1 of phi
+    cmat    : (2, K, 7, W) for a state at sub-point j = 0..K-1 of a tick, one dot product a
+              lane (last axis): lanes 0..4 rows x1..Va of expm(A_cls (K - j) h), lanes
+              5..4+K-j the event rows of the sub-points j+1..K (cls 0: frow @ phi, Fnet;
+              cls 1: row v1 of phi), the rest 0
     fphis   : (2, M+1, 7, 7) expm(A_cls m h / M), m = 0..M (fine points of a coarse interval)
     frows   : (2, M+1, 7) event rows of fphis
     av, bv  : (7,) rows v1' and v2' of the sliding matrix (stuck: v1' = 0, v1 = 0)
@@ -353,9 +368,10 @@ def run_ticks(drive, out, z, istate, counters, phis, rows, fphis, frows, av, bv,
     nterms  : Taylor order used inside a fine cell
     meas    : IX1 -> output x1, IR -> output x2 = x1 + r
     clamped : piezo rig, x1 held forever (stuck, no events)
-    tmp, terms, coef : scratch, shapes (7,), (nterms + 1, 5), (nterms + 1,)
+    tmp, acc, terms, coef : scratch, shapes (7,), (W,), (nterms + 1, 5), (nterms + 1,)
     """
     k_sub = phis.shape[1] - 1
+    width = cmat.shape[3]
     for i in range(drive.shape[0]):
         # meas: 0 -> x1; 2 -> x2 = x1 + r (the piezo rig, where x1 is exactly 0)
         out[i] = z[IX1] + z[IR] if meas == IR else z[IX1]
@@ -381,14 +397,18 @@ def run_ticks(drive, out, z, istate, counters, phis, rows, fphis, frows, av, bv,
             mode = istate[0]
             cls = 0 if mode == STUCK else 1
             r0 = IR if mode == STUCK else IX1
+            # the state at the tick's end and the event function at every sub-point ahead, at
+            # once (the same dot products as one _dot per sub-point and a _propagate)
+            _lanes(cmat, cls, j, z, acc, width)
             found = 0
             if nsw < MAX_SWITCHES_PER_TICK:
                 for q in range(1, k_sub - j + 1):
-                    if _event_fn(mode, _dot(rows, cls, q, z), fpar):
+                    if _event_fn(mode, acc[4 + q], fpar):
                         found = q
                         break
             if found == 0:
-                _propagate(phis, cls, k_sub - j, z, tmp, r0)
+                for r in range(r0, IVA + 1):
+                    z[r] = acc[r]
                 break
             if found > 1:
                 _propagate(phis, cls, found - 1, z, tmp, r0)

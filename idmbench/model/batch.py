@@ -31,25 +31,25 @@ __all__ = ["simulate_batch", "simulate_plants"]
 
 
 @njit(cache=True, parallel=True)
-def _run_batch(drives, shared_drive, outs, zs, istates, counters, phis, rows, fphis, frows, avs,
-               bvs, frow, fpar, nterms, meas, clamped, tmp, terms, coef):
+def _run_batch(drives, shared_drive, outs, zs, istates, counters, phis, cmats, fphis, frows, avs,
+               bvs, frow, fpar, nterms, meas, clamped, tmp, acc, terms, coef):
     for s in prange(outs.shape[0]):
         d = drives[0] if shared_drive else drives[s]
-        _k.run_ticks(d, outs[s], zs[s], istates[s], counters[s], phis[s], rows[s], fphis[s],
+        _k.run_ticks(d, outs[s], zs[s], istates[s], counters[s], phis[s], cmats[s], fphis[s],
                      frows[s], avs[s], bvs[s], frow[s], fpar[s], nterms[s], meas, clamped,
-                     tmp[s], terms[s], coef[s])
+                     tmp[s], acc[s], terms[s], coef[s])
 
 
 @njit(cache=True, nogil=True)
-def _run_batch_serial(drives, shared_drive, outs, zs, istates, counters, phis, rows, fphis, frows,
-                      avs, bvs, frow, fpar, nterms, meas, clamped, tmp, terms, coef):
+def _run_batch_serial(drives, shared_drive, outs, zs, istates, counters, phis, cmats, fphis, frows,
+                      avs, bvs, frow, fpar, nterms, meas, clamped, tmp, acc, terms, coef):
     # the same loop on one thread: for processes forked after a parallel region had run
     # (numba's OpenMP layer is not fork-safe)
     for s in range(outs.shape[0]):
         d = drives[0] if shared_drive else drives[s]
-        _k.run_ticks(d, outs[s], zs[s], istates[s], counters[s], phis[s], rows[s], fphis[s],
+        _k.run_ticks(d, outs[s], zs[s], istates[s], counters[s], phis[s], cmats[s], fphis[s],
                      frows[s], avs[s], bvs[s], frow[s], fpar[s], nterms[s], meas, clamped,
-                     tmp[s], terms[s], coef[s])
+                     tmp[s], acc[s], terms[s], coef[s])
 
 
 def _plants(params_list, setup, forces, fs_hz, substeps) -> list[Plant]:
@@ -141,9 +141,9 @@ def _run_plants(plants: list[Plant], drives: np.ndarray, shared: bool, parallel:
         sub_drives = drives if shared else np.ascontiguousarray(drives[idx])
         run = _run_batch if parallel else _run_batch_serial
         run(sub_drives, shared, sub_out, stack("_z"), stack("_istate"), stack("_counters"),
-            stack("_phis"), stack("_rows"), stack("_fphis"), stack("_frows"), stack("_av"),
+            stack("_phis"), stack("_cmat"), stack("_fphis"), stack("_frows"), stack("_av"),
             stack("_bv"), stack("_frow"), stack("_fpar"),
             np.array([p._nterms for p in ps], dtype=np.int64), ps[0]._meas,
-            ps[0]._clamped, stack("_tmp"), terms, coef)
+            ps[0]._clamped, stack("_tmp"), stack("_acc"), terms, coef)
         out[idx] = sub_out
     return out

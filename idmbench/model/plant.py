@@ -171,12 +171,28 @@ def _tables(a_stuck: np.ndarray, a_slide: np.ndarray, frow: np.ndarray, substeps
     phis = transitions(k_sub, h)
     fphis = np.zeros((2, n_fine + 1, _k.NZ, _k.NZ)) if clamped else transitions(n_fine, h / n_fine)
 
-    out = (k_sub, nterms, np.ascontiguousarray(phis), np.ascontiguousarray(event_rows(phis)),
-           np.ascontiguousarray(fphis), np.ascontiguousarray(event_rows(fphis)))
+    rows, frows = event_rows(phis), event_rows(fphis)
+    out = (k_sub, nterms, np.ascontiguousarray(phis), np.ascontiguousarray(rows),
+           np.ascontiguousarray(fphis), np.ascontiguousarray(frows), _lane_table(phis, rows))
     if len(_TABLES) >= _TABLES_MAX:
         _TABLES.pop(next(iter(_TABLES)))  # the oldest
     _TABLES[key] = out
     return out
+
+
+def _lane_table(phis: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """The coarse tables in the kernel's lane layout (``cmat`` of
+    :func:`idmbench.model._kernel.run_ticks`): the same numbers, transposed so that the kernel
+    computes the state at a tick's end and the event function at every sub-point ahead as
+    independent dot products side by side. cmat[cls, j, :, 0:5] = Phi_cls((K - j) h)[0:5].T,
+    cmat[cls, j, :, 5:5+K-j] = the event rows of the sub-points j+1..K, the rest 0."""
+    k_sub = phis.shape[1] - 1
+    cmat = np.zeros((2, k_sub, _k.NZ, -(-(k_sub + 5) // 8) * 8))
+    for j in range(k_sub):
+        left = k_sub - j
+        cmat[:, j, :, 0:5] = phis[:, left, 0:5, :].transpose(0, 2, 1)
+        cmat[:, j, :, 5:5 + left] = rows[:, 1:left + 1, :].transpose(0, 2, 1)
+    return cmat
 
 
 class Plant:
@@ -258,8 +274,8 @@ class Plant:
         a_stuck[_k.IV1] = 0.0
         a_stuck[_k.IR, _k.IV1] = 0.0  # v1 is 0 while stuck
 
-        k_sub, nterms, phis, rows, fphis, frows = _tables(a_stuck, a_slide, frow, substeps, self.dt_s,
-                                                              self.setup == "piezo")
+        k_sub, nterms, phis, rows, fphis, frows, cmat = _tables(a_stuck, a_slide, frow, substeps, self.dt_s,
+                                                                    self.setup == "piezo")
         h = self.dt_s / k_sub
 
         fpar = np.zeros(_k.N_FPAR)
@@ -276,12 +292,14 @@ class Plant:
         self._rows = rows
         self._fphis = fphis
         self._frows = frows
+        self._cmat = cmat
         self._av = np.ascontiguousarray(a_slide[_k.IV1])
         self._bv = np.ascontiguousarray(a_slide[_k.IV2])
         self._frow = frow
         self._fpar = fpar
         self._meas = _k.IX1 if self.setup == "idm" else _k.IR
         self._tmp = np.empty(_k.NZ)
+        self._acc = np.empty(cmat.shape[3])
         self._terms = np.empty((nterms + 1, 5))
         self._coef = np.empty(nterms + 1)
         self._clamped = self.setup == "piezo"
@@ -307,9 +325,9 @@ class Plant:
         out = np.empty(drive.shape[0])
         if drive.shape[0]:
             _k.run_ticks(drive, out, self._z, self._istate, self._counters, self._phis,
-                         self._rows, self._fphis, self._frows, self._av, self._bv, self._frow,
+                         self._cmat, self._fphis, self._frows, self._av, self._bv, self._frow,
                          self._fpar, self._nterms, self._meas, self._clamped, self._tmp,
-                         self._terms, self._coef)
+                         self._acc, self._terms, self._coef)
         return out
 
     @property
