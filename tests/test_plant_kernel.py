@@ -94,3 +94,40 @@ def test_lane_table_holds_the_tables_numbers():
             assert np.array_equal(lanes[:, 0:5], plant._phis[cls, left, 0:5, :].T)
             assert np.array_equal(lanes[:, 5:5 + left], plant._rows[cls, 1:left + 1, :].T)
             assert not lanes[:, 5 + left:].any()
+
+
+def test_powers_sum_as_einsum_does():
+    # the transition tables' powers (Phi(j h) = Phi((j - 1) h) Phi(h)) were np.einsum products
+    from idmbench.model._kernel import powers
+
+    rng = np.random.default_rng(5)
+    for _ in range(300):
+        e = rng.normal(size=(7, 7)) * 10.0 ** rng.integers(-6, 7, size=(7, 7))
+        e[rng.random((7, 7)) < 0.3] = 0.0  # zeros and spread magnitudes: the order shows
+        want = np.empty((9, 7, 7))
+        want[0] = rng.normal(size=(7, 7))
+        got = want.copy()
+        for j in range(1, 9):
+            want[j] = np.einsum("ij,jk->ik", want[j - 1], e)
+        powers(e, got)
+        assert got.tobytes() == want.tobytes()
+
+
+@pytest.mark.parametrize("setup", ["idm", "piezo"])
+def test_tables_are_the_einsum_tables(setup, monkeypatch):
+    from idmbench.model import _kernel, plant as plant_mod
+
+    def einsum_powers(e, out):
+        for j in range(1, out.shape[0]):
+            out[j] = np.einsum("ij,jk->ik", out[j - 1], e)
+
+    for params, forces in CASES:
+        plant_mod._TABLES.clear()
+        fast = Plant(params, setup, forces=forces)
+        plant_mod._TABLES.clear()
+        with monkeypatch.context() as m:
+            m.setattr(_kernel, "powers", einsum_powers)
+            slow = Plant(params, setup, forces=forces)
+        for name in ("_phis", "_rows", "_fphis", "_frows", "_cmat"):
+            assert getattr(fast, name).tobytes() == getattr(slow, name).tobytes(), name
+    plant_mod._TABLES.clear()

@@ -345,6 +345,21 @@ def _resolve_coarse(z, istate, fphis, frows, av, bv, frow, fpar, nterms, terms, 
     return nsw
 
 
+@_jit
+def powers(e, out):
+    """out[j] = out[j - 1] @ e for j = 1..len(out) - 1 (out[0] given), each element summed in
+    the order of its inner index from 0.0, as ``np.einsum("ij,jk->ik", ...)`` sums it (the same
+    bits, tests/test_plant_kernel.py; the transition tables' powers, without a Python call each)."""
+    n = e.shape[0]
+    for j in range(1, out.shape[0]):
+        for i in range(n):
+            for k in range(n):
+                s = 0.0
+                for m in range(n):
+                    s += out[j - 1, i, m] * e[m, k]
+                out[j, i, k] = s
+
+
 @njit(cache=True, _nrt=False, nogil=True)  # nogil: a writer thread can format meanwhile
 def run_ticks(drive, out, z, istate, counters, phis, cmat, fphis, frows, av, bv, frow, fpar,
               nterms, meas, clamped, tmp, acc, terms, coef):

@@ -153,9 +153,8 @@ def _tables(a_stuck: np.ndarray, a_slide: np.ndarray, frow: np.ndarray, substeps
             out[cls, 0] = np.eye(_k.NZ)
             # Phi(j h) = Phi(h)^j: one expm per mode (a fit builds thousands of plants);
             # the products drift from expm(a j h) by a few ulps only
-            e = _expm(a * step)
-            for j in range(1, count + 1):
-                out[cls, j] = np.einsum("ij,jk->ik", out[cls, j - 1], e)  # no BLAS threads for 8x8
+            # (summed as np.einsum("ij,jk->ik") sums: no BLAS threads for 7x7, no call per power)
+            _k.powers(_expm(a * step), out[cls])
         # Constant rows exactly identity/zero: a held x1 and the mode constants never drift.
         out[0, :, _k.IX1] = 0.0
         out[0, :, _k.IX1, _k.IX1] = 1.0
@@ -173,11 +172,18 @@ def _tables(a_stuck: np.ndarray, a_slide: np.ndarray, frow: np.ndarray, substeps
 
     rows, frows = event_rows(phis), event_rows(fphis)
     out = (k_sub, nterms, np.ascontiguousarray(phis), np.ascontiguousarray(rows),
-           np.ascontiguousarray(fphis), np.ascontiguousarray(frows), _lane_table(phis, rows))
+           np.ascontiguousarray(fphis), np.ascontiguousarray(frows),
+           # the rig's kernel only applies the stuck mode's whole tick: no lanes to fill
+           np.zeros(_lane_shape(k_sub)) if clamped else _lane_table(phis, rows))
     if len(_TABLES) >= _TABLES_MAX:
         _TABLES.pop(next(iter(_TABLES)))  # the oldest
     _TABLES[key] = out
     return out
+
+
+def _lane_shape(k_sub: int) -> tuple[int, int, int, int]:
+    """(2, K, 7, W) of the lane table: W lanes, a multiple of 8, hold 5 state rows and K events."""
+    return (2, k_sub, _k.NZ, -(-(k_sub + 5) // 8) * 8)
 
 
 def _lane_table(phis: np.ndarray, rows: np.ndarray) -> np.ndarray:
@@ -187,7 +193,7 @@ def _lane_table(phis: np.ndarray, rows: np.ndarray) -> np.ndarray:
     independent dot products side by side. cmat[cls, j, :, 0:5] = Phi_cls((K - j) h)[0:5].T,
     cmat[cls, j, :, 5:5+K-j] = the event rows of the sub-points j+1..K, the rest 0."""
     k_sub = phis.shape[1] - 1
-    cmat = np.zeros((2, k_sub, _k.NZ, -(-(k_sub + 5) // 8) * 8))
+    cmat = np.zeros(_lane_shape(k_sub))
     for j in range(k_sub):
         left = k_sub - j
         cmat[:, j, :, 0:5] = phis[:, left, 0:5, :].transpose(0, 2, 1)
