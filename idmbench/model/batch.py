@@ -130,20 +130,25 @@ def _run_plants(plants: list[Plant], drives: np.ndarray, shared: bool, parallel:
         groups.setdefault((p._phis.shape, p._fphis.shape, p.setup), []).append(i)
     for idx in groups.values():
         ps = [plants[i] for i in idx]
+        n = len(ps)
         max_terms = max(p._nterms for p in ps)
 
         def stack(name: str) -> np.ndarray:
-            return np.ascontiguousarray(np.stack([getattr(p, name) for p in ps]))
+            return np.array([getattr(p, name) for p in ps])  # one C-level copy (np.stack: ~4x the time)
 
-        terms = np.empty((len(ps), max_terms + 1, 5))
-        coef = np.empty((len(ps), max_terms + 1))
-        sub_out = np.empty((len(ps), n_ticks))
+        fpar = stack("_fpar")
+        # Every set from rest (what Plant.reset makes): the state arrays are made here, not copied.
+        zs = np.zeros((n, _k.NZ))
+        zs[:, _k.IFC] = fpar[:, _k.P_F0]
+        istates = np.zeros((n, 2), dtype=np.int64)
+        counters = np.zeros((n, _k.N_COUNTERS), dtype=np.int64)
+        sub_out = np.empty((n, n_ticks))
         sub_drives = drives if shared else np.ascontiguousarray(drives[idx])
         run = _run_batch if parallel else _run_batch_serial
-        run(sub_drives, shared, sub_out, stack("_z"), stack("_istate"), stack("_counters"),
-            stack("_phis"), stack("_cmat"), stack("_fphis"), stack("_frows"), stack("_av"),
-            stack("_bv"), stack("_frow"), stack("_fpar"),
-            np.array([p._nterms for p in ps], dtype=np.int64), ps[0]._meas,
-            ps[0]._clamped, stack("_tmp"), stack("_acc"), terms, coef)
+        run(sub_drives, shared, sub_out, zs, istates, counters, stack("_phis"), stack("_cmat"), stack("_fphis"),
+            stack("_frows"), stack("_av"), stack("_bv"), stack("_frow"), fpar,
+            np.array([p._nterms for p in ps], dtype=np.int64), ps[0]._meas, ps[0]._clamped,
+            np.empty((n,) + ps[0]._tmp.shape), np.empty((n,) + ps[0]._acc.shape), np.empty((n, max_terms + 1, 5)),
+            np.empty((n, max_terms + 1)))
         out[idx] = sub_out
     return out
