@@ -360,6 +360,26 @@ def powers(e, out):
                 out[j, i, k] = s
 
 
+@_jit_inline
+def _run_clamped(drive, out, z, istate, p):
+    """The piezo rig's ticks (x1 held, stuck for ever, no events): z <- p z on the evolving rows
+    r, v2, Va, with the state in registers. Each row is summed as :func:`_propagate` sums it
+    (from 0.0, k = 0..6 in order), so the bits are those of a _propagate per tick."""
+    x1, v1, r, v2, va, vc, fc = z[0], z[1], z[2], z[3], z[4], z[5], z[6]
+    for i in range(drive.shape[0]):
+        out[i] = x1 + r  # x2 = x1 + r; x1 is exactly 0 on the rig
+        vc = drive[i]
+        nr = ((((((0.0 + p[IR, 0] * x1) + p[IR, 1] * v1) + p[IR, 2] * r) + p[IR, 3] * v2) + p[IR, 4] * va)
+              + p[IR, 5] * vc) + p[IR, 6] * fc
+        nv2 = ((((((0.0 + p[IV2, 0] * x1) + p[IV2, 1] * v1) + p[IV2, 2] * r) + p[IV2, 3] * v2)
+                + p[IV2, 4] * va) + p[IV2, 5] * vc) + p[IV2, 6] * fc
+        nva = ((((((0.0 + p[IVA, 0] * x1) + p[IVA, 1] * v1) + p[IVA, 2] * r) + p[IVA, 3] * v2)
+                + p[IVA, 4] * va) + p[IVA, 5] * vc) + p[IVA, 6] * fc
+        r, v2, va = nr, nv2, nva
+    z[IR], z[IV2], z[IVA], z[IVC] = r, v2, va, vc
+    istate[1] += drive.shape[0]
+
+
 @njit(cache=True, _nrt=False, nogil=True)  # nogil: a writer thread can format meanwhile
 def run_ticks(drive, out, z, istate, counters, phis, cmat, fphis, frows, av, bv, frow, fpar,
               nterms, meas, clamped, tmp, acc, terms, coef):
@@ -382,19 +402,19 @@ def run_ticks(drive, out, z, istate, counters, phis, cmat, fphis, frows, av, bv,
     fpar    : Fs_pos, Fs_neg, Fk_pos, Fk_neg, F0 (N), h (s), tol (s), 1/tau (1/s)
     nterms  : Taylor order used inside a fine cell
     meas    : IX1 -> output x1, IR -> output x2 = x1 + r
-    clamped : piezo rig, x1 held forever (stuck, no events)
+    clamped : piezo rig, x1 held forever (stuck, no events; measures x2 whatever meas)
     tmp, acc, terms, coef : scratch, shapes (7,), (W,), (nterms + 1, 5), (nterms + 1,)
     """
     k_sub = phis.shape[1] - 1
     width = cmat.shape[3]
+    if clamped:
+        _run_clamped(drive, out, z, istate, phis[0, k_sub])
+        return
     for i in range(drive.shape[0]):
         # meas: 0 -> x1; 2 -> x2 = x1 + r (the piezo rig, where x1 is exactly 0)
         out[i] = z[IX1] + z[IR] if meas == IR else z[IX1]
         z[IVC] = drive[i]
         istate[1] += 1
-        if clamped:
-            _propagate(phis, 0, k_sub, z, tmp, IR)
-            continue
         nsw = 0
         if istate[0] == STUCK:
             # Vc jumps at the tick start and with it ldot, so Fnet can leave the band at s = 0.
