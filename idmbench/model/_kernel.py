@@ -11,13 +11,16 @@ the current mode) have zero derivative, so every mode is homogeneous linear, ``z
 only in ``Fc``), so there are two mode classes: 0 = stuck, 1 = sliding.
 
 Event handling is hierarchical: the event function (v1 while sliding, Fnet while stuck) is
-checked at the K coarse sub-points of a tick (one dot product each, precomputed rows); in a
+checked at the K coarse sub-points of a tick (one dot product each, precomputed rows, computed
+side by side with the propagation to the tick's end from one lane table); in a
 flagged coarse interval a bisection over M fine points (again one dot product each) finds the
 fine cell with the sign change; inside that cell (h/M, ~0.2 us at the defaults) a short Taylor
 series of the exact solution gives the event function as a polynomial, whose root is found by
 safeguarded Newton. Fine cells are short so the series needs only ~5 terms
 (a 1e-12 relative tail). Helpers are inlined into run_ticks: the calls cost more than the
-arithmetic of a switch.
+arithmetic of a switch. The piezo rig (no events) runs in a loop of its own with the state in
+registers. Every rearrangement keeps each sum's order, so the bits are those of the kernel
+before it (tests/test_plant_kernel.py against tests/plant_kernel_reference.py).
 
 Everything here is called from :mod:`idmbench.model.plant`, which builds the matrices; this
 module only knows the array layout documented in :func:`run_ticks`.
