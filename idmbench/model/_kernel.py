@@ -11,13 +11,16 @@ the current mode) have zero derivative, so every mode is homogeneous linear, ``z
 only in ``Fc``), so there are two mode classes: 0 = stuck, 1 = sliding.
 
 Event handling is hierarchical: the event function (v1 while sliding, Fnet while stuck) is
-checked at the K coarse sub-points of a tick (one dot product each, precomputed rows); in a
+checked at the K coarse sub-points of a tick (one dot product each, precomputed rows, computed
+side by side with the propagation to the tick's end from one lane table); in a
 flagged coarse interval a bisection over M fine points (again one dot product each) finds the
 fine cell with the sign change; inside that cell (h/M, ~0.2 us at the defaults) a short Taylor
 series of the exact solution gives the event function as a polynomial, whose root is found by
 safeguarded Newton. Fine cells are short so the series needs only ~5 terms
 (a 1e-12 relative tail). Helpers are inlined into run_ticks: the calls cost more than the
-arithmetic of a switch.
+arithmetic of a switch. The piezo rig (no events) runs in a loop of its own with the state in
+registers. Every rearrangement keeps each sum's order, so the bits are those of the kernel
+before it (tests/test_plant_kernel.py against tests/plant_kernel_reference.py).
 
 Everything here is called from :mod:`idmbench.model.plant`, which builds the matrices; this
 module only knows the array layout documented in :func:`run_ticks`.
@@ -76,6 +79,18 @@ def _propagate(phis, cls, j, z, tmp, r0):
         tmp[r] = s
     for r in range(r0, IVA + 1):
         z[r] = tmp[r]
+
+
+@_jit_inline
+def _lanes(mat, cls, j, z, acc, width):
+    """acc[l] = sum_k mat[cls, j, k, l] z[k] for l < width: independent dot products in the
+    lanes of the last axis, each summed as :func:`_dot` sums (0.0, then k = 0..6 in order: the
+    same bits), written so that the compiler's loop vectorizer computes them side by side."""
+    m = mat[cls, j]
+    z0, z1, z2, z3, z4, z5, z6 = z[0], z[1], z[2], z[3], z[4], z[5], z[6]
+    for l in range(width):
+        acc[l] = ((((((0.0 + m[0, l] * z0) + m[1, l] * z1) + m[2, l] * z2) + m[3, l] * z3)
+                   + m[4, l] * z4) + m[5, l] * z5) + m[6, l] * z6
 
 
 @_jit_inline
@@ -333,9 +348,44 @@ def _resolve_coarse(z, istate, fphis, frows, av, bv, frow, fpar, nterms, terms, 
     return nsw
 
 
+@_jit
+def powers(e, out):
+    """out[j] = out[j - 1] @ e for j = 1..len(out) - 1 (out[0] given), each element summed in
+    the order of its inner index from 0.0, as ``np.einsum("ij,jk->ik", ...)`` sums it (the same
+    bits, tests/test_plant_kernel.py; the transition tables' powers, without a Python call each)."""
+    n = e.shape[0]
+    for j in range(1, out.shape[0]):
+        for i in range(n):
+            for k in range(n):
+                s = 0.0
+                for m in range(n):
+                    s += out[j - 1, i, m] * e[m, k]
+                out[j, i, k] = s
+
+
+@_jit_inline
+def _run_clamped(drive, out, z, istate, p):
+    """The piezo rig's ticks (x1 held, stuck for ever, no events): z <- p z on the evolving rows
+    r, v2, Va, with the state in registers. Each row is summed as :func:`_propagate` sums it
+    (from 0.0, k = 0..6 in order), so the bits are those of a _propagate per tick."""
+    x1, v1, r, v2, va, vc, fc = z[0], z[1], z[2], z[3], z[4], z[5], z[6]
+    for i in range(drive.shape[0]):
+        out[i] = x1 + r  # x2 = x1 + r; x1 is exactly 0 on the rig
+        vc = drive[i]
+        nr = ((((((0.0 + p[IR, 0] * x1) + p[IR, 1] * v1) + p[IR, 2] * r) + p[IR, 3] * v2) + p[IR, 4] * va)
+              + p[IR, 5] * vc) + p[IR, 6] * fc
+        nv2 = ((((((0.0 + p[IV2, 0] * x1) + p[IV2, 1] * v1) + p[IV2, 2] * r) + p[IV2, 3] * v2)
+                + p[IV2, 4] * va) + p[IV2, 5] * vc) + p[IV2, 6] * fc
+        nva = ((((((0.0 + p[IVA, 0] * x1) + p[IVA, 1] * v1) + p[IVA, 2] * r) + p[IVA, 3] * v2)
+                + p[IVA, 4] * va) + p[IVA, 5] * vc) + p[IVA, 6] * fc
+        r, v2, va = nr, nv2, nva
+    z[IR], z[IV2], z[IVA], z[IVC] = r, v2, va, vc
+    istate[1] += drive.shape[0]
+
+
 @njit(cache=True, _nrt=False, nogil=True)  # nogil: a writer thread can format meanwhile
-def run_ticks(drive, out, z, istate, counters, phis, rows, fphis, frows, av, bv, frow, fpar,
-              nterms, meas, clamped, tmp, terms, coef):
+def run_ticks(drive, out, z, istate, counters, phis, cmat, fphis, frows, av, bv, frow, fpar,
+              nterms, meas, clamped, tmp, acc, terms, coef):
     """Advance the plant by len(drive) ticks in place.
 
     drive   : (n,) commanded piezo voltage per tick, V
@@ -344,7 +394,10 @@ def run_ticks(drive, out, z, istate, counters, phis, rows, fphis, frows, av, bv,
     istate  : (2,) int64: [mode, tick]
     counters: (4,) int64: [stick, breakaway, reversal, capped ticks]
     phis    : (2, K+1, 7, 7) expm(A_cls j h), j = 0..K, h = tick / K; cls 0 stuck, 1 sliding
-    rows    : (2, K+1, 7) event rows: cls 0 -> frow @ phi (Fnet), cls 1 -> row v1 of phi
+    cmat    : (2, K, 7, W) for a state at sub-point j = 0..K-1 of a tick, one dot product a
+              lane (last axis): lanes 0..4 rows x1..Va of expm(A_cls (K - j) h), lanes
+              5..4+K-j the event rows of the sub-points j+1..K (cls 0: frow @ phi, Fnet;
+              cls 1: row v1 of phi), the rest 0
     fphis   : (2, M+1, 7, 7) expm(A_cls m h / M), m = 0..M (fine points of a coarse interval)
     frows   : (2, M+1, 7) event rows of fphis
     av, bv  : (7,) rows v1' and v2' of the sliding matrix (stuck: v1' = 0, v1 = 0)
@@ -352,18 +405,19 @@ def run_ticks(drive, out, z, istate, counters, phis, rows, fphis, frows, av, bv,
     fpar    : Fs_pos, Fs_neg, Fk_pos, Fk_neg, F0 (N), h (s), tol (s), 1/tau (1/s)
     nterms  : Taylor order used inside a fine cell
     meas    : IX1 -> output x1, IR -> output x2 = x1 + r
-    clamped : piezo rig, x1 held forever (stuck, no events)
-    tmp, terms, coef : scratch, shapes (7,), (nterms + 1, 5), (nterms + 1,)
+    clamped : piezo rig, x1 held forever (stuck, no events; measures x2 whatever meas)
+    tmp, acc, terms, coef : scratch, shapes (7,), (W,), (nterms + 1, 5), (nterms + 1,)
     """
     k_sub = phis.shape[1] - 1
+    width = cmat.shape[3]
+    if clamped:
+        _run_clamped(drive, out, z, istate, phis[0, k_sub])
+        return
     for i in range(drive.shape[0]):
         # meas: 0 -> x1; 2 -> x2 = x1 + r (the piezo rig, where x1 is exactly 0)
         out[i] = z[IX1] + z[IR] if meas == IR else z[IX1]
         z[IVC] = drive[i]
         istate[1] += 1
-        if clamped:
-            _propagate(phis, 0, k_sub, z, tmp, IR)
-            continue
         nsw = 0
         if istate[0] == STUCK:
             # Vc jumps at the tick start and with it ldot, so Fnet can leave the band at s = 0.
@@ -381,14 +435,18 @@ def run_ticks(drive, out, z, istate, counters, phis, rows, fphis, frows, av, bv,
             mode = istate[0]
             cls = 0 if mode == STUCK else 1
             r0 = IR if mode == STUCK else IX1
+            # the state at the tick's end and the event function at every sub-point ahead, at
+            # once (the same dot products as one _dot per sub-point and a _propagate)
+            _lanes(cmat, cls, j, z, acc, width)
             found = 0
             if nsw < MAX_SWITCHES_PER_TICK:
                 for q in range(1, k_sub - j + 1):
-                    if _event_fn(mode, _dot(rows, cls, q, z), fpar):
+                    if _event_fn(mode, acc[4 + q], fpar):
                         found = q
                         break
             if found == 0:
-                _propagate(phis, cls, k_sub - j, z, tmp, r0)
+                for r in range(r0, IVA + 1):
+                    z[r] = acc[r]
                 break
             if found > 1:
                 _propagate(phis, cls, found - 1, z, tmp, r0)
