@@ -2,7 +2,7 @@
 
     python benchmarks/planar_kernel_units.py [--calls 200000] [--repeats 7]
 
-CPU time per call (best of the repeats, in a compiled loop) of the three operations a tick is
+CPU time per call (best of the repeats, in a compiled loop) of the operations a tick is
 made of: the Taylor recursion of a fine cell and of a whole sub-step
 (idmbench.model._planar_kernel._taylor, all its terms), one transition product Phi z on the evolving rows (_prop) and one event check at a
 precomputed point (_event_rows). Classes: 0 all stuck, 1 rotation sliding, 2 translation
@@ -53,6 +53,24 @@ def _loop_event(n, rows, c, z, istate, fstate, fpar):
     return m
 
 
+@njit(_nrt=False)  # as the kernel: no reference counting of the arrays
+def _loop_state_at(n, terms, nterms, z):
+    s = 0.0
+    for i in range(n):
+        k._state_at(terms, nterms, 0.37 + 1e-9 * (i & 7), z)
+        s += z[k.IDD0]
+    return s
+
+
+@njit(_nrt=False)  # as the kernel: no reference counting of the arrays
+def _loop_horner(n, coefs, nterms):
+    s = 0.0
+    for i in range(n):
+        p, dp = k._horner(coefs, k.EQ, nterms, 0.37 + 1e-9 * (i & 7) + 1e-3 * s)
+        s += p * 1e-30
+    return s
+
+
 def _best_ns(fn, calls: int, repeats: int, *args) -> float:
     fn(10, *args)  # compile
     best = float("inf")
@@ -61,6 +79,21 @@ def _best_ns(fn, calls: int, repeats: int, *args) -> float:
         fn(calls, *args)
         best = min(best, time.process_time() - t0)
     return best / calls * 1e9
+
+
+def _unit_terms(plant, c, z):
+    """A sub-step's series in class c from z, scaled to unit length (s in [0, 1])."""
+    terms = np.zeros_like(plant._terms)
+    k._taylor(plant._tc, c, z.copy(), terms, plant._nterms_c, plant._coefs.copy())
+    h = plant._fpar[k.P_H]
+    return terms * (h ** np.arange(terms.shape[0]))[:, None]
+
+
+def _unit_coefs(plant, c, z):
+    coefs = plant._coefs.copy()
+    k._taylor(plant._tc, c, z.copy(), plant._terms.copy(), plant._nterms_c, coefs)
+    h = plant._fpar[k.P_H]
+    return coefs * (h ** np.arange(coefs.shape[1]))[None, :]
 
 
 def main() -> None:
@@ -82,6 +115,10 @@ def main() -> None:
             "taylor_substep_ns": _best_ns(_loop_taylor, args.calls, args.repeats, plant._tc, c,
                                           z.copy(), plant._terms, plant._nterms_c,
                                           plant._coefs),
+            "state_at_substep_ns": _best_ns(_loop_state_at, args.calls, args.repeats,
+                                            _unit_terms(plant, c, z), plant._nterms_c, z.copy()),
+            "horner_substep_ns": _best_ns(_loop_horner, args.calls, args.repeats,
+                                          _unit_coefs(plant, c, z), plant._nterms_c),
             "product_ns": _best_ns(_loop_prop, args.calls, args.repeats, plant._phis, c,
                                    z.copy() * 1e-3, plant._tmp, plant._evo, plant._nevo),
             "event_check_ns": _best_ns(_loop_event, args.calls, args.repeats, plant._rows, c,
@@ -91,11 +128,12 @@ def main() -> None:
     print(f"planar kernel unit costs, CPU ns per call (best of {args.repeats} x {args.calls}); "
           f"Taylor terms {plant._nterms} (fine cell), {plant._nterms_c} (sub-step)\n")
     print("| class | Taylor recursion, fine cell | Taylor recursion, sub-step | transition product "
-          "| event check |")
-    print("|---|---:|---:|---:|---:|")
+          "| event check | state at a point, sub-step series | one event series at a point |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         print(f"| {r['class']} {names[r['class']]} | {r['taylor_ns']:.0f} | "
-              f"{r['taylor_substep_ns']:.0f} | {r['product_ns']:.0f} | {r['event_check_ns']:.0f} |")
+              f"{r['taylor_substep_ns']:.0f} | {r['product_ns']:.0f} | {r['event_check_ns']:.0f} | "
+              f"{r['state_at_substep_ns']:.0f} | {r['horner_substep_ns']:.0f} |")
     load = os.getloadavg()
     print(f"\nload average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} cores")
     print(json.dumps({"benchmark": "planar_kernel_units", "nterms": plant._nterms,

@@ -325,27 +325,32 @@ def test_straight_slide_test_refuses_a_turning_velocity_series():
 
 
 def test_state_at_an_event_matches_the_series_row_by_row():
-    """_state_at (the rows advanced together, order by order) is Horner's rule per evolving
-    row, and leaves the held rows untouched."""
+    """_state_at (fifteen rows in locals, advanced order by order) is Horner's rule per row on
+    a real series of every class: the rows held in that class come out bitwise as they were,
+    the commanded voltages and force slots are not touched."""
     from idmbench.model import _planar_kernel as k
 
     plant = PlanarPlant(P0)
     rng = np.random.default_rng(8)
     n = plant._nterms_c
+    scale = np.array([1e-6] * 3 + [1e-3] * 3 + [1e-6] * 3 + [1e-3] * 3 + [50.0] * 6 + [1.0] * 3)
     for c in range(4):
-        terms = rng.normal(size=(n + 1, k.NZ))
-        z = rng.normal(size=k.NZ)
-        z0 = z.copy()
+        z0 = rng.normal(size=k.NZ) * scale
+        terms = np.zeros((n + 1, k.NZ))
+        k._taylor(plant._tc, c, z0.copy(), terms, n, plant._coefs.copy())
+        z = z0.copy()
         s = 0.7 * plant._fpar[k.P_H]
-        k._state_at(terms, n, s, z, c, plant._evo, plant._nevo)
+        k._state_at(terms, n, s, z)
         ev = plant._evo[c, :plant._nevo[c]]
         held = np.setdiff1d(np.arange(k.NZ), ev)
         assert np.array_equal(z[held], z0[held])
-        for r in ev:
+        assert np.array_equal(z[15:], z0[15:])
+        for r in range(15):
             acc = terms[n, r]
             for m in range(n - 1, -1, -1):
                 acc = acc * s + terms[m, r]
             assert z[r] == acc
+        assert not np.array_equal(z[ev], z0[ev])  # the evolving rows did move
 
 
 def test_straight_slides_are_solved_on_their_series_and_do_not_depend_on_the_grid():

@@ -445,18 +445,37 @@ def _taylor(tc, c, z, terms, nterms, coefs):
 
 
 @_jit
-def _state_at(terms, nterms, s, z, c, evo, nevo):
-    """z <- the series at s on the evolving rows: Horner per row, the rows advanced together
-    order by order (independent chains that overlap, instead of one row's chain after the
-    other's; the same operations per row)."""
-    ne = nevo[c]
-    for a in range(ne):
-        r = evo[c, a]
-        z[r] = terms[nterms, r]
+def _state_at(terms, nterms, s, z):
+    """z <- the series at s (Horner per row) on rows 0-14, every row that evolves in some class
+    (the held ones of the series' class come out as they were, exactly: their terms past the
+    0th are 0.0; commanded voltages and force slots are never touched). The fifteen
+    accumulators are locals, the orders the outer loop: fifteen independent chains in
+    registers, 46-55 ns for 15 terms against 109-227 ns for the rows read and written through
+    z by their index lists (planar_kernel_units.py); the same operations per row."""
+    a0, a1, a2, a3, a4 = (terms[nterms, 0], terms[nterms, 1], terms[nterms, 2], terms[nterms, 3],
+                          terms[nterms, 4])
+    a5, a6, a7, a8, a9 = (terms[nterms, 5], terms[nterms, 6], terms[nterms, 7], terms[nterms, 8],
+                          terms[nterms, 9])
+    a10, a11, a12, a13, a14 = (terms[nterms, 10], terms[nterms, 11], terms[nterms, 12],
+                               terms[nterms, 13], terms[nterms, 14])
     for n in range(nterms - 1, -1, -1):
-        for a in range(ne):
-            r = evo[c, a]
-            z[r] = z[r] * s + terms[n, r]
+        a0 = a0 * s + terms[n, 0]
+        a1 = a1 * s + terms[n, 1]
+        a2 = a2 * s + terms[n, 2]
+        a3 = a3 * s + terms[n, 3]
+        a4 = a4 * s + terms[n, 4]
+        a5 = a5 * s + terms[n, 5]
+        a6 = a6 * s + terms[n, 6]
+        a7 = a7 * s + terms[n, 7]
+        a8 = a8 * s + terms[n, 8]
+        a9 = a9 * s + terms[n, 9]
+        a10 = a10 * s + terms[n, 10]
+        a11 = a11 * s + terms[n, 11]
+        a12 = a12 * s + terms[n, 12]
+        a13 = a13 * s + terms[n, 13]
+        a14 = a14 * s + terms[n, 14]
+    z[0], z[1], z[2], z[3], z[4], z[5], z[6], z[7] = a0, a1, a2, a3, a4, a5, a6, a7
+    z[8], z[9], z[10], z[11], z[12], z[13], z[14] = a8, a9, a10, a11, a12, a13, a14
 
 
 @_jit
@@ -632,16 +651,16 @@ def _to_next_event(z, rem, c, terms, nterms, coefs, tol, istate, fstate, fpar, k
     """Advance z on the series in terms (mode class c) to its earliest switch within `rem` (s) and
     apply it, or to `rem` if there is none (done). Returns (rem left, nsw, done)."""
     if rem <= tol or nsw >= MAX_SWITCHES_PER_TICK:
-        _state_at(terms, nterms, rem, z, c, evo, nevo)
+        _state_at(terms, nterms, rem, z)
         return rem, nsw, True
     if istate[S_TMODE] == 1 or istate[S_RMODE] != 0:
         _velocity_coefs(terms, nterms, coefs)  # only the stop events read the velocities
     best_s, best_k = _earliest_event(coefs, nterms, rem, tol, istate, fstate, fpar, kinds, first)
     if best_k < 0:
-        _state_at(terms, nterms, rem, z, c, evo, nevo)
+        _state_at(terms, nterms, rem, z)
         return rem, nsw, True
     if best_s > 0.0:
-        _state_at(terms, nterms, best_s, z, c, evo, nevo)
+        _state_at(terms, nterms, best_s, z)
     return rem - best_s, nsw + _switch(best_k, z, base, istate, fstate, fpar, counters), False
 
 
