@@ -370,3 +370,47 @@ def test_straight_slides_are_solved_on_their_series_and_do_not_depend_on_the_gri
     fine = PlanarPlant(P0, substeps=32).run(v)
     step = pose[-1] - pose[200]
     assert np.abs(fine[-1] - fine[200] - step).max() < 1e-9 * np.abs(step).max()
+
+
+def test_adaptive_taylor_order_matches_the_full_order():
+    """A series over a shorter interval than its sub-step (after an event) takes fewer terms
+    (_planar_kernel._terms_for, the plant's truncation rule applied to the actual length): the
+    state at the interval's end agrees with the full order's to rounding, the full sub-step and
+    a full fine cell keep their orders, and the order never exceeds the full one."""
+    from idmbench.model import _planar_kernel as k
+
+    plant = PlanarPlant(P0)
+    f = plant._fpar
+    h, nc, nf = f[k.P_H], plant._nterms_c, plant._nterms
+    assert k._terms_for(h, nc, f) == nc
+    assert k._terms_for(h / 16, nf, f) == nf
+    orders = [k._terms_for(x * h, nc, f) for x in np.linspace(0.0, 1.0, 101)]
+    assert orders == sorted(orders) and orders[0] == 4 and max(orders) == nc
+    assert k._terms_for(0.5 * h, nc, f) < nc  # it does cut terms
+    rng = np.random.default_rng(11)
+    scale = np.array([1e-6] * 3 + [1e-3] * 3 + [1e-6] * 3 + [1e-3] * 3 + [50.0] * 6 + [1.0] * 3)
+    for c in range(4):
+        z0 = rng.normal(size=k.NZ) * scale
+        terms = np.zeros((nc + 1, k.NZ))
+        k._taylor(plant._tc, c, z0.copy(), terms, nc, plant._coefs.copy())
+        for x in (0.03, 0.1, 0.3, 0.5, 0.7, 0.95):
+            length = x * h
+            n = k._terms_for(length, nc, f)
+            full, cut = z0.copy(), z0.copy()
+            k._state_at(terms, nc, length, full)
+            k._state_at(terms, n, length, cut)
+            assert np.all(np.abs(cut - full) <= 4e-16 * np.max(np.abs(terms), axis=0) + 1e-300)
+
+
+@pytest.mark.parametrize("drive", ["+y", "rotation"])
+def test_adaptive_taylor_order_leaves_the_motion_as_the_full_order(drive):
+    """The plant with every series at its full order (the term lengths zeroed) moves the same
+    to rounding, with the same switches."""
+    from idmbench.model import _planar_kernel as k
+
+    spec = pair_move("+y", cycles=7) if drive == "+y" else rotation("cw", cycles=7)
+    a, b = PlanarPlant(P0), PlanarPlant(P0)
+    b._fpar[k.P_TLEN:k.P_TLEN + k.MAX_TERMS + 1] = 0.0
+    pa, pb = a.run(volts(spec)), b.run(volts(spec))
+    assert a.switch_count == b.switch_count
+    assert np.max(np.abs(pa - pb)) <= 1e-9 * np.max(np.abs(pb))
