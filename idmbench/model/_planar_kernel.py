@@ -156,16 +156,72 @@ def _bdot(base, e, z):
     return s
 
 
+EVO_ROWS = ((6, 7, 8, 9, 10, 11, 12, 13, 14), (2, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14),
+            (0, 1, 3, 4, 6, 7, 8, 9, 10, 11, 12, 13, 14), tuple(range(15)))
+"""The evolving rows of each class (planar_plant builds evo so and checks it against this):
+the products write exactly these."""
+
+
+@_jit_inline
+def _acc15(phis, c, j, z, lo, hi):
+    """Phi_c(j) z on rows 0-14 over the columns lo:hi, each row's sum as _row_dot orders it
+    (from z[r] for the displacement rows, then the columns in order: bitwise the same), the
+    fifteen sums held in locals with the columns the outer loop (fifteen independent chains
+    instead of one row's chain after the other's through memory)."""
+    a0, a1, a2 = z[0], z[1], z[2]
+    a3 = a4 = a5 = a6 = a7 = a8 = a9 = a10 = a11 = a12 = a13 = a14 = 0.0
+    for k in range(lo, hi):
+        x = z[k]
+        a0 += phis[c, j, 0, k] * x
+        a1 += phis[c, j, 1, k] * x
+        a2 += phis[c, j, 2, k] * x
+        a3 += phis[c, j, 3, k] * x
+        a4 += phis[c, j, 4, k] * x
+        a5 += phis[c, j, 5, k] * x
+        a6 += phis[c, j, 6, k] * x
+        a7 += phis[c, j, 7, k] * x
+        a8 += phis[c, j, 8, k] * x
+        a9 += phis[c, j, 9, k] * x
+        a10 += phis[c, j, 10, k] * x
+        a11 += phis[c, j, 11, k] * x
+        a12 += phis[c, j, 12, k] * x
+        a13 += phis[c, j, 13, k] * x
+        a14 += phis[c, j, 14, k] * x
+    return a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14
+
+
+@_jit_inline
+def _prop_rows(phis, c, j, z, out):
+    """out <- Phi_c(j) z on the evolving rows of class c (EVO_ROWS; the columns as COLS)."""
+    if c == 0:
+        a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14 = _acc15(
+            phis, c, j, z, ACT0, ACT1)
+        out[6], out[7], out[8], out[9], out[10] = a6, a7, a8, a9, a10
+        out[11], out[12], out[13], out[14] = a11, a12, a13, a14
+    elif c == 1:
+        a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14 = _acc15(
+            phis, c, j, z, IW, NZ)
+        out[2], out[5], out[6], out[7], out[8] = a2, a5, a6, a7, a8
+        out[9], out[10], out[11], out[12], out[13] = a9, a10, a11, a12, a13
+        out[14] = a14
+    elif c == 2:
+        a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14 = _acc15(
+            phis, c, j, z, IVX, NZ)
+        out[0], out[1], out[3], out[4], out[6] = a0, a1, a3, a4, a6
+        out[7], out[8], out[9], out[10], out[11] = a7, a8, a9, a10, a11
+        out[12], out[13], out[14] = a12, a13, a14
+    else:
+        a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14 = _acc15(
+            phis, c, j, z, IVX, NZ)
+        out[0], out[1], out[2], out[3], out[4] = a0, a1, a2, a3, a4
+        out[5], out[6], out[7], out[8], out[9] = a5, a6, a7, a8, a9
+        out[10], out[11], out[12], out[13], out[14] = a10, a11, a12, a13, a14
+
+
 @_jit_inline
 def _prop(phis, c, j, z, tmp, evo, nevo):
     """z <- Phi_c(j) z on the evolving rows only (held rows stay bitwise)."""
-    n = nevo[c]
-    for a in range(n):
-        r = evo[c, a]
-        tmp[r] = _row_dot(phis, c, j, r, z, z[r] if r <= ITH else 0.0)
-    for a in range(n):
-        r = evo[c, a]
-        z[r] = tmp[r]
+    _prop_rows(phis, c, j, z, z)
 
 
 @_jit
@@ -173,10 +229,7 @@ def _prop_to(phis, c, j, z, out, evo, nevo):
     """out <- Phi_c(j) z (all rows: held rows copied)."""
     for k in range(NZ):
         out[k] = z[k]
-    n = nevo[c]
-    for a in range(n):
-        r = evo[c, a]
-        out[r] = _row_dot(phis, c, j, r, z, z[r] if r <= ITH else 0.0)
+    _prop_rows(phis, c, j, z, out)
 
 
 @_jit_inline

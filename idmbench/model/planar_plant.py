@@ -302,6 +302,9 @@ class PlanarPlant:
             rows.sort()
             nevo[c] = len(rows)
             evo[c, :len(rows)] = rows
+            if tuple(rows) != _k.EVO_ROWS[c]:  # the kernel's products write these rows
+                raise AssertionError(f"class {c} evolving rows {rows} differ from the kernel's "
+                                     f"{_k.EVO_ROWS[c]}")
 
         rho = max(float(np.max(np.abs(np.linalg.eigvals(amat[c])))) for c in range(4))
         # a coarse sub-step's own series must converge in MAX_TERMS too (rho h <= 3)
