@@ -102,7 +102,12 @@ of four)."""
 # Va_i' = TC_TAU (Vc_i - Va_i).
 (TC_K, TC_C, TC_A, TC_V, TC_AX, TC_AY, TC_MI, TC_AL, TC_ALM, TC_IM, TC_TX, TC_TY, TC_R,
  TC_TAU) = (0, 3, 6, 9, 12, 15, 18, 22, 25, 26, 29, 32, 35, 38)
-N_TC = 39
+TC_B = 39
+"""tc[TC_B + 9 c + 3 i + j]: B_c, the counter-masses' accelerations per piezo force in class c,
+d_i'' = sum_j B_c[i, j] P_j (+ the constant forces): TC_IM[i] on the diagonal, plus
+TC_R[i] TC_AL[j] with the rotation sliding, plus TC_TX[i] TC_AX[j] + TC_TY[i] TC_AY[j] with the
+translation sliding (planar_plant._taylor_coefficients)."""
+N_TC = TC_B + 36
 
 ACT0, ACT1 = ID0, IVC0 + 3
 """The actuator states (d, d', Va, Vc): the base rows (the piezo forces) are nonzero only on
@@ -428,9 +433,11 @@ def _taylor(tc, c, z, terms, nterms, coefs):
 
     Factored through the piezo forces (``tc``, see TC_*): per order the three forces P_i, then
     the plate's accelerations (translation a = sum AX_i P_i + Meff^-1 F, rotation alpha =
-    sum AL_i P_i + Mo / I), then the counter-masses d_i'' = -P_i / m_i - t_i . a + R_i alpha:
-    about half the multiplications of the mode matrix's nonzeros (the same sums, rounded in
-    another order). On the way, coefs[EGX, EGY, EQ, n]: the Taylor coefficients of the forces
+    sum AL_i P_i + Mo / I), and the counter-masses d_i'' = -P_i / m_i - t_i . a + R_i alpha,
+    formed straight from the forces through the class's 3x3 matrix B_c (TC_B: the plate's
+    accelerations are off the chain from one order to the next; the constant forces enter at
+    the first order only): about half the multiplications of the mode matrix's nonzeros (the
+    same sums, rounded in another order; a stuck plate's B_0 is diagonal, its rows as before). On the way, coefs[EGX, EGY, EQ, n]: the Taylor coefficients of the forces
     G x, G y (sum P_i t_i) and the moment Q (-sum R_i P_i) friction must hold.
 
     The coefficients and the previous order are held in locals (loaded once: read through the
@@ -447,11 +454,14 @@ def _taylor(tc, c, z, terms, nterms, coefs):
     ay0, ay1, ay2 = tc[TC_AY], tc[TC_AY + 1], tc[TC_AY + 2]
     mi0, mi1, mi2, mi3 = tc[TC_MI], tc[TC_MI + 1], tc[TC_MI + 2], tc[TC_MI + 3]
     al0, al1, al2, alm = tc[TC_AL], tc[TC_AL + 1], tc[TC_AL + 2], tc[TC_ALM]
-    im0, im1, im2 = tc[TC_IM], tc[TC_IM + 1], tc[TC_IM + 2]
     tx0, tx1, tx2 = tc[TC_TX], tc[TC_TX + 1], tc[TC_TX + 2]
     ty0, ty1, ty2 = tc[TC_TY], tc[TC_TY + 1], tc[TC_TY + 2]
     r0, r1, r2 = tc[TC_R], tc[TC_R + 1], tc[TC_R + 2]
     tau = tc[TC_TAU]
+    o = TC_B + 9 * c
+    b00, b01, b02 = tc[o], tc[o + 1], tc[o + 2]
+    b10, b11, b12 = tc[o + 3], tc[o + 4], tc[o + 5]
+    b20, b21, b22 = tc[o + 6], tc[o + 7], tc[o + 8]
     for k in range(NZ):
         terms[0, k] = z[k]
     d0, d1, d2 = z[ID0], z[ID0 + 1], z[ID0 + 2]
@@ -460,6 +470,13 @@ def _taylor(tc, c, z, terms, nterms, coefs):
     u0, u1, u2 = z[IVC0], z[IVC0 + 1], z[IVC0 + 2]
     fx, fy, mo = z[IFX], z[IFY], z[IMO]
     vx, vy, w = z[IVX], z[IVY], z[IW]
+    # the constant forces' part of the accelerations (first order only)
+    gx = mi0 * fx + mi1 * fy if ts else 0.0
+    gy = mi2 * fx + mi3 * fy if ts else 0.0
+    gm = alm * mo if rs else 0.0
+    g0 = r0 * gm + (tx0 * gx + ty0 * gy)
+    g1 = r1 * gm + (tx1 * gx + ty1 * gy)
+    g2 = r2 * gm + (tx2 * gx + ty2 * gy)
     for n in range(1, nterms + 1):
         inv = _INV[n]
         p0 = (k0 * d0 + ka0 * a0 + kv0 * u0) + c0 * v0
@@ -470,10 +487,9 @@ def _taylor(tc, c, z, terms, nterms, coefs):
         coefs[EGY, n - 1] = -(ty0 * p0 + ty1 * p1 + ty2 * p2)
         coefs[EQ, n - 1] = -(r0 * p0 + r1 * p1 + r2 * p2)
         cur = terms[n]
-        ax = ay = al = 0.0
         if ts:
-            ax = (ax0 * p0 + ax1 * p1) + (ax2 * p2 + (mi0 * fx + mi1 * fy))
-            ay = (ay0 * p0 + ay1 * p1) + (ay2 * p2 + (mi2 * fx + mi3 * fy))
+            ax = (ax0 * p0 + ax1 * p1) + (ax2 * p2 + gx)
+            ay = (ay0 * p0 + ay1 * p1) + (ay2 * p2 + gy)
             cur[IXI] = vx * inv
             cur[IETA] = vy * inv
             vx = ax * inv
@@ -483,7 +499,7 @@ def _taylor(tc, c, z, terms, nterms, coefs):
         else:
             cur[IXI] = cur[IETA] = cur[IVX] = cur[IVY] = 0.0
         if rs:
-            al = (al0 * p0 + al1 * p1) + (al2 * p2 + alm * mo)
+            al = (al0 * p0 + al1 * p1) + (al2 * p2 + gm)
             cur[ITH] = w * inv
             w = al * inv
             cur[IW] = w
@@ -494,13 +510,13 @@ def _taylor(tc, c, z, terms, nterms, coefs):
         cur[IVC0] = cur[IVC0 + 1] = cur[IVC0 + 2] = 0.0
         cur[IFX] = cur[IFY] = cur[IMO] = 0.0
         d0, d1, d2 = v0 * inv, v1 * inv, v2 * inv
-        v0 = ((im0 * p0 + r0 * al) + (tx0 * ax + ty0 * ay)) * inv
-        v1 = ((im1 * p1 + r1 * al) + (tx1 * ax + ty1 * ay)) * inv
-        v2 = ((im2 * p2 + r2 * al) + (tx2 * ax + ty2 * ay)) * inv
+        v0 = ((b00 * p0 + b01 * p1) + (b02 * p2 + g0)) * inv
+        v1 = ((b10 * p0 + b11 * p1) + (b12 * p2 + g1)) * inv
+        v2 = ((b20 * p0 + b21 * p1) + (b22 * p2 + g2)) * inv
         q = tau * inv
         a0, a1, a2 = (u0 - a0) * q, (u1 - a1) * q, (u2 - a2) * q
         u0 = u1 = u2 = 0.0
-        fx = fy = mo = 0.0
+        gx = gy = gm = g0 = g1 = g2 = 0.0
         cur[ID0], cur[ID0 + 1], cur[ID0 + 2] = d0, d1, d2
         cur[IDD0], cur[IDD0 + 1], cur[IDD0 + 2] = v0, v1, v2
         cur[IVA0], cur[IVA0 + 1], cur[IVA0 + 2] = a0, a1, a2

@@ -158,6 +158,16 @@ def _taylor_coefficients(p: PlanarParams, t0: np.ndarray, meff_inv: np.ndarray,
     tc[_k.TC_MI:_k.TC_MI + 4] = meff_inv.ravel()
     tc[_k.TC_ALM] = 1.0 / p.I
     tc[_k.TC_TAU] = 1.0 / tau
+    for c in range(4):
+        ts, rs = c >= 2, c % 2 == 1
+        for i in range(3):
+            for j in range(3):
+                b = tc[_k.TC_IM + i] if i == j else 0.0
+                if rs:
+                    b += tc[_k.TC_R + i] * tc[_k.TC_AL + j]
+                if ts:
+                    b += tc[_k.TC_TX + i] * tc[_k.TC_AX + j] + tc[_k.TC_TY + i] * tc[_k.TC_AY + j]
+                tc[_k.TC_B + 9 * c + 3 * i + j] = b
     return tc
 
 
