@@ -77,9 +77,7 @@ N_COUNTERS = 13
 (P_FS, P_MS, P_REFF, P_H, P_TOL, P_FEXTX, P_FEXTY, P_MEXT, P_VSTOP, P_LAW, P_ISO,
  P_Q00, P_Q01, P_Q10, P_Q11, P_E0, P_E1, P_E2, P_TURN, P_TURN_SPAN, P_MMIN,
  P_TURN_FINE) = range(22)
-P_TLEN = 22
-"""fpar[P_TLEN + N], N = 0..MAX_TERMS: the longest interval (s) whose series N terms truncate
-within the plant's Taylor criterion (see _terms_for and planar_plant._term_lengths)."""
+N_FPAR = 22
 
 LAW_DECOUPLED, LAW_LIMIT = 0, 1
 MAX_SWITCHES_PER_TICK = 64
@@ -87,7 +85,6 @@ SPAN_RHO = 0.1
 """A straight slide is advanced over several sub-steps at once only while friction changes its
 speed by less than this fraction over the span (Fs span h / (m |v|))."""
 MAX_TERMS = 40
-N_FPAR = 22 + MAX_TERMS + 1
 COEF_PAD = 4
 STRAIGHT_TOL = 1e-6
 """A sliding translation whose velocity series leaves the held direction by less than this
@@ -413,20 +410,6 @@ def _switch(kind, z, base, istate, fstate, fpar, counters):
 
 
 # ------------------------------------------------------------------------------ in-cell solution
-@_jit_inline
-def _terms_for(length, nmax, fpar):
-    """Taylor terms for a series over `length` (s): the fewest N >= 4 (at most nmax, the
-    order of the full interval) whose truncation estimate (rho length)^N / (N+1)! is within
-    the plant's tail (the rule taylor_plan applies to the full interval; it grows with the
-    length, so the full interval's order always suffices). A series that starts at an event
-    runs only to the end of its interval: after an event in the middle of a sub-step the rest
-    needs about 12 terms instead of 15."""
-    n = 4
-    while n < nmax and length > fpar[P_TLEN + n]:
-        n += 1
-    return n
-
-
 @_jit
 def _taylor(tc, c, z, terms, nterms, coefs):
     """terms[n] = n-th Taylor coefficient of z(s) about s = 0 in class c (held rows: constant).
@@ -759,10 +742,9 @@ def _resolve_cell(z, length, tc, base, istate, fstate, fpar, nterms, terms, coef
     counters[C_CELL] += 1
     while True:
         c = _mode_class(istate)
-        nt = _terms_for(rem, nterms, fpar)
-        _taylor(tc, c, z, terms, nt, coefs)
-        rem, nsw, done = _to_next_event(z, rem, c, terms, nt, coefs, tol, istate, fstate, fpar,
-                                        kinds, base, evo, nevo, counters, nsw, False)
+        _taylor(tc, c, z, terms, nterms, coefs)
+        rem, nsw, done = _to_next_event(z, rem, c, terms, nterms, coefs, tol, istate, fstate, fpar, kinds,
+                                        base, evo, nevo, counters, nsw, False)
         if done:
             return nsw
 
@@ -1083,16 +1065,14 @@ def _coarse_interval(z, fphis, frows, tc, base, istate, fstate, fpar, nterms, nt
     counters[C_COARSE] += 1
     while True:
         c = _mode_class(istate)
-        nt = nterms_c
         if istate[S_TMODE] == 1:
             straight = False
             if fpar[P_LAW] == LAW_DECOUPLED:
                 _slide_dir_from_velocity(z, fstate, fpar)  # at rest: the breakaway direction
                 _set_slots(z, istate, fstate, fpar)
                 if _straight_start(z, base, tc, fstate, rem):
-                    nt = _terms_for(rem, nterms_c, fpar)
-                    _taylor(tc, c, z, terms, nt, coefs)
-                    straight = _straight(terms, nt, rem, fstate)
+                    _taylor(tc, c, z, terms, nterms_c, coefs)
+                    straight = _straight(terms, nterms_c, rem, fstate)
             if not straight:
                 n_fine = fphis.shape[1] - 1
                 hf = h / n_fine
@@ -1112,10 +1092,9 @@ def _coarse_interval(z, fphis, frows, tc, base, istate, fstate, fpar, nterms, nt
                                          m + 1)
                 return nsw
         else:
-            nt = _terms_for(rem, nterms_c, fpar)
-            _taylor(tc, c, z, terms, nt, coefs)
-        rem, nsw, done = _to_next_event(z, rem, c, terms, nt, coefs, tol, istate, fstate, fpar,
-                                        kinds, base, evo, nevo, counters, nsw, True)
+            _taylor(tc, c, z, terms, nterms_c, coefs)
+        rem, nsw, done = _to_next_event(z, rem, c, terms, nterms_c, coefs, tol, istate, fstate, fpar, kinds,
+                                        base, evo, nevo, counters, nsw, True)
         if done:
             return nsw
 

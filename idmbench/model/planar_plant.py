@@ -121,17 +121,6 @@ def _coarse_terms(rho_h: float) -> int:
     return min(nterms, _k.MAX_TERMS)
 
 
-def _term_lengths(rho: float) -> np.ndarray:
-    """fpar[P_TLEN + N]: the longest interval L (s) over which N Taylor terms meet the rule of
-    taylor_plan and _coarse_terms, (rho L)^N / (N+1)! <= _TAYLOR_TAIL (0 below 4 terms). The
-    estimate grows with L, so an interval shorter than the sub-step needs at most the
-    sub-step's terms (the kernel's _terms_for caps it there)."""
-    out = np.zeros(_k.MAX_TERMS + 1)
-    for n in range(4, _k.MAX_TERMS + 1):
-        out[n] = (_TAYLOR_TAIL * math.factorial(n + 1)) ** (1.0 / n) / rho
-    return out
-
-
 def _expm(a: np.ndarray) -> np.ndarray:
     from scipy.linalg import expm  # only needed at construction
 
@@ -369,7 +358,6 @@ class PlanarPlant:
         fpar[_k.P_TURN] = _TURN_STEP
         fpar[_k.P_TURN_SPAN] = _TURN_SPAN
         fpar[_k.P_TURN_FINE] = _TURN_FINE_SPAN
-        fpar[_k.P_TLEN:_k.P_TLEN + _k.MAX_TERMS + 1] = _term_lengths(rho)
         fpar[_k.P_MMIN] = min(float(e2.min()), p.I / reff ** 2 if p.friction == "limit_surface"
                               else math.inf)
 
