@@ -493,9 +493,12 @@ def _taylor(tc, c, z, terms, nterms, coefs):
         cur[IVC0] = cur[IVC0 + 1] = cur[IVC0 + 2] = 0.0
         cur[IFX] = cur[IFY] = cur[IMO] = 0.0
         d0, d1, d2 = v0 * inv, v1 * inv, v2 * inv
-        v0 = ((b00 * p0 + b01 * p1) + (b02 * p2 + g0)) * inv
-        v1 = ((b10 * p0 + b11 * p1) + (b12 * p2 + g1)) * inv
-        v2 = ((b20 * p0 + b21 * p1) + (b22 * p2 + g2)) * inv
+        if ts or rs:
+            v0 = ((b00 * p0 + b01 * p1) + (b02 * p2 + g0)) * inv
+            v1 = ((b10 * p0 + b11 * p1) + (b12 * p2 + g1)) * inv
+            v2 = ((b20 * p0 + b21 * p1) + (b22 * p2 + g2)) * inv
+        else:  # a stuck plate: B_0 is diagonal (-1 / m_i), the three actuators apart
+            v0, v1, v2 = b00 * p0 * inv, b11 * p1 * inv, b22 * p2 * inv
         q = tau * inv
         a0, a1, a2 = (u0 - a0) * q, (u1 - a1) * q, (u2 - a2) * q
         u0 = u1 = u2 = 0.0
