@@ -99,7 +99,12 @@ of four)."""
 # Va_i' = TC_TAU (Vc_i - Va_i).
 (TC_K, TC_C, TC_A, TC_V, TC_AX, TC_AY, TC_MI, TC_AL, TC_ALM, TC_IM, TC_TX, TC_TY, TC_R,
  TC_TAU) = (0, 3, 6, 9, 12, 15, 18, 22, 25, 26, 29, 32, 35, 38)
-N_TC = 39
+TC_B = 39
+"""tc[TC_B + 9 c + 3 i + j]: B_c, the counter-masses' accelerations per piezo force in class c,
+d_i'' = sum_j B_c[i, j] P_j (+ the constant forces): TC_IM[i] on the diagonal, plus
+TC_R[i] TC_AL[j] with the rotation sliding, plus TC_TX[i] TC_AX[j] + TC_TY[i] TC_AY[j] with the
+translation sliding (planar_plant._taylor_coefficients)."""
+N_TC = TC_B + 36
 
 ACT0, ACT1 = ID0, IVC0 + 3
 """The actuator states (d, d', Va, Vc): the base rows (the piezo forces) are nonzero only on
@@ -153,16 +158,72 @@ def _bdot(base, e, z):
     return s
 
 
+EVO_ROWS = ((6, 7, 8, 9, 10, 11, 12, 13, 14), (2, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14),
+            (0, 1, 3, 4, 6, 7, 8, 9, 10, 11, 12, 13, 14), tuple(range(15)))
+"""The evolving rows of each class (planar_plant builds evo so and checks it against this):
+the products write exactly these."""
+
+
+@_jit_inline
+def _acc15(phis, c, j, z, lo, hi):
+    """Phi_c(j) z on rows 0-14 over the columns lo:hi, each row's sum as _row_dot orders it
+    (from z[r] for the displacement rows, then the columns in order: bitwise the same), the
+    fifteen sums held in locals with the columns the outer loop (fifteen independent chains
+    instead of one row's chain after the other's through memory)."""
+    a0, a1, a2 = z[0], z[1], z[2]
+    a3 = a4 = a5 = a6 = a7 = a8 = a9 = a10 = a11 = a12 = a13 = a14 = 0.0
+    for k in range(lo, hi):
+        x = z[k]
+        a0 += phis[c, j, 0, k] * x
+        a1 += phis[c, j, 1, k] * x
+        a2 += phis[c, j, 2, k] * x
+        a3 += phis[c, j, 3, k] * x
+        a4 += phis[c, j, 4, k] * x
+        a5 += phis[c, j, 5, k] * x
+        a6 += phis[c, j, 6, k] * x
+        a7 += phis[c, j, 7, k] * x
+        a8 += phis[c, j, 8, k] * x
+        a9 += phis[c, j, 9, k] * x
+        a10 += phis[c, j, 10, k] * x
+        a11 += phis[c, j, 11, k] * x
+        a12 += phis[c, j, 12, k] * x
+        a13 += phis[c, j, 13, k] * x
+        a14 += phis[c, j, 14, k] * x
+    return a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14
+
+
+@_jit_inline
+def _prop_rows(phis, c, j, z, out):
+    """out <- Phi_c(j) z on the evolving rows of class c (EVO_ROWS; the columns as COLS)."""
+    if c == 0:
+        a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14 = _acc15(
+            phis, c, j, z, ACT0, ACT1)
+        out[6], out[7], out[8], out[9], out[10] = a6, a7, a8, a9, a10
+        out[11], out[12], out[13], out[14] = a11, a12, a13, a14
+    elif c == 1:
+        a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14 = _acc15(
+            phis, c, j, z, IW, NZ)
+        out[2], out[5], out[6], out[7], out[8] = a2, a5, a6, a7, a8
+        out[9], out[10], out[11], out[12], out[13] = a9, a10, a11, a12, a13
+        out[14] = a14
+    elif c == 2:
+        a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14 = _acc15(
+            phis, c, j, z, IVX, NZ)
+        out[0], out[1], out[3], out[4], out[6] = a0, a1, a3, a4, a6
+        out[7], out[8], out[9], out[10], out[11] = a7, a8, a9, a10, a11
+        out[12], out[13], out[14] = a12, a13, a14
+    else:
+        a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13, a14 = _acc15(
+            phis, c, j, z, IVX, NZ)
+        out[0], out[1], out[2], out[3], out[4] = a0, a1, a2, a3, a4
+        out[5], out[6], out[7], out[8], out[9] = a5, a6, a7, a8, a9
+        out[10], out[11], out[12], out[13], out[14] = a10, a11, a12, a13, a14
+
+
 @_jit_inline
 def _prop(phis, c, j, z, tmp, evo, nevo):
     """z <- Phi_c(j) z on the evolving rows only (held rows stay bitwise)."""
-    n = nevo[c]
-    for a in range(n):
-        r = evo[c, a]
-        tmp[r] = _row_dot(phis, c, j, r, z, z[r] if r <= ITH else 0.0)
-    for a in range(n):
-        r = evo[c, a]
-        z[r] = tmp[r]
+    _prop_rows(phis, c, j, z, z)
 
 
 @_jit
@@ -170,10 +231,7 @@ def _prop_to(phis, c, j, z, out, evo, nevo):
     """out <- Phi_c(j) z (all rows: held rows copied)."""
     for k in range(NZ):
         out[k] = z[k]
-    n = nevo[c]
-    for a in range(n):
-        r = evo[c, a]
-        out[r] = _row_dot(phis, c, j, r, z, z[r] if r <= ITH else 0.0)
+    _prop_rows(phis, c, j, z, out)
 
 
 @_jit_inline
@@ -358,9 +416,11 @@ def _taylor(tc, c, z, terms, nterms, coefs):
 
     Factored through the piezo forces (``tc``, see TC_*): per order the three forces P_i, then
     the plate's accelerations (translation a = sum AX_i P_i + Meff^-1 F, rotation alpha =
-    sum AL_i P_i + Mo / I), then the counter-masses d_i'' = -P_i / m_i - t_i . a + R_i alpha:
-    about half the multiplications of the mode matrix's nonzeros (the same sums, rounded in
-    another order). On the way, coefs[EGX, EGY, EQ, n]: the Taylor coefficients of the forces
+    sum AL_i P_i + Mo / I), and the counter-masses d_i'' = -P_i / m_i - t_i . a + R_i alpha,
+    formed straight from the forces through the class's 3x3 matrix B_c (TC_B: the plate's
+    accelerations are off the chain from one order to the next; the constant forces enter at
+    the first order only): about half the multiplications of the mode matrix's nonzeros (the
+    same sums, rounded in another order; a stuck plate's B_0 is diagonal, its rows as before). On the way, coefs[EGX, EGY, EQ, n]: the Taylor coefficients of the forces
     G x, G y (sum P_i t_i) and the moment Q (-sum R_i P_i) friction must hold.
 
     The coefficients and the previous order are held in locals (loaded once: read through the
@@ -377,11 +437,14 @@ def _taylor(tc, c, z, terms, nterms, coefs):
     ay0, ay1, ay2 = tc[TC_AY], tc[TC_AY + 1], tc[TC_AY + 2]
     mi0, mi1, mi2, mi3 = tc[TC_MI], tc[TC_MI + 1], tc[TC_MI + 2], tc[TC_MI + 3]
     al0, al1, al2, alm = tc[TC_AL], tc[TC_AL + 1], tc[TC_AL + 2], tc[TC_ALM]
-    im0, im1, im2 = tc[TC_IM], tc[TC_IM + 1], tc[TC_IM + 2]
     tx0, tx1, tx2 = tc[TC_TX], tc[TC_TX + 1], tc[TC_TX + 2]
     ty0, ty1, ty2 = tc[TC_TY], tc[TC_TY + 1], tc[TC_TY + 2]
     r0, r1, r2 = tc[TC_R], tc[TC_R + 1], tc[TC_R + 2]
     tau = tc[TC_TAU]
+    o = TC_B + 9 * c
+    b00, b01, b02 = tc[o], tc[o + 1], tc[o + 2]
+    b10, b11, b12 = tc[o + 3], tc[o + 4], tc[o + 5]
+    b20, b21, b22 = tc[o + 6], tc[o + 7], tc[o + 8]
     for k in range(NZ):
         terms[0, k] = z[k]
     d0, d1, d2 = z[ID0], z[ID0 + 1], z[ID0 + 2]
@@ -390,6 +453,13 @@ def _taylor(tc, c, z, terms, nterms, coefs):
     u0, u1, u2 = z[IVC0], z[IVC0 + 1], z[IVC0 + 2]
     fx, fy, mo = z[IFX], z[IFY], z[IMO]
     vx, vy, w = z[IVX], z[IVY], z[IW]
+    # the constant forces' part of the accelerations (first order only)
+    gx = mi0 * fx + mi1 * fy if ts else 0.0
+    gy = mi2 * fx + mi3 * fy if ts else 0.0
+    gm = alm * mo if rs else 0.0
+    g0 = r0 * gm + (tx0 * gx + ty0 * gy)
+    g1 = r1 * gm + (tx1 * gx + ty1 * gy)
+    g2 = r2 * gm + (tx2 * gx + ty2 * gy)
     for n in range(1, nterms + 1):
         inv = _INV[n]
         p0 = (k0 * d0 + ka0 * a0 + kv0 * u0) + c0 * v0
@@ -400,10 +470,9 @@ def _taylor(tc, c, z, terms, nterms, coefs):
         coefs[EGY, n - 1] = -(ty0 * p0 + ty1 * p1 + ty2 * p2)
         coefs[EQ, n - 1] = -(r0 * p0 + r1 * p1 + r2 * p2)
         cur = terms[n]
-        ax = ay = al = 0.0
         if ts:
-            ax = (ax0 * p0 + ax1 * p1) + (ax2 * p2 + (mi0 * fx + mi1 * fy))
-            ay = (ay0 * p0 + ay1 * p1) + (ay2 * p2 + (mi2 * fx + mi3 * fy))
+            ax = (ax0 * p0 + ax1 * p1) + (ax2 * p2 + gx)
+            ay = (ay0 * p0 + ay1 * p1) + (ay2 * p2 + gy)
             cur[IXI] = vx * inv
             cur[IETA] = vy * inv
             vx = ax * inv
@@ -413,7 +482,7 @@ def _taylor(tc, c, z, terms, nterms, coefs):
         else:
             cur[IXI] = cur[IETA] = cur[IVX] = cur[IVY] = 0.0
         if rs:
-            al = (al0 * p0 + al1 * p1) + (al2 * p2 + alm * mo)
+            al = (al0 * p0 + al1 * p1) + (al2 * p2 + gm)
             cur[ITH] = w * inv
             w = al * inv
             cur[IW] = w
@@ -424,13 +493,16 @@ def _taylor(tc, c, z, terms, nterms, coefs):
         cur[IVC0] = cur[IVC0 + 1] = cur[IVC0 + 2] = 0.0
         cur[IFX] = cur[IFY] = cur[IMO] = 0.0
         d0, d1, d2 = v0 * inv, v1 * inv, v2 * inv
-        v0 = ((im0 * p0 + r0 * al) + (tx0 * ax + ty0 * ay)) * inv
-        v1 = ((im1 * p1 + r1 * al) + (tx1 * ax + ty1 * ay)) * inv
-        v2 = ((im2 * p2 + r2 * al) + (tx2 * ax + ty2 * ay)) * inv
+        if ts or rs:
+            v0 = ((b00 * p0 + b01 * p1) + (b02 * p2 + g0)) * inv
+            v1 = ((b10 * p0 + b11 * p1) + (b12 * p2 + g1)) * inv
+            v2 = ((b20 * p0 + b21 * p1) + (b22 * p2 + g2)) * inv
+        else:  # a stuck plate: B_0 is diagonal (-1 / m_i), the three actuators apart
+            v0, v1, v2 = b00 * p0 * inv, b11 * p1 * inv, b22 * p2 * inv
         q = tau * inv
         a0, a1, a2 = (u0 - a0) * q, (u1 - a1) * q, (u2 - a2) * q
         u0 = u1 = u2 = 0.0
-        fx = fy = mo = 0.0
+        gx = gy = gm = g0 = g1 = g2 = 0.0
         cur[ID0], cur[ID0 + 1], cur[ID0 + 2] = d0, d1, d2
         cur[IDD0], cur[IDD0 + 1], cur[IDD0 + 2] = v0, v1, v2
         cur[IVA0], cur[IVA0 + 1], cur[IVA0 + 2] = a0, a1, a2
@@ -445,18 +517,37 @@ def _taylor(tc, c, z, terms, nterms, coefs):
 
 
 @_jit
-def _state_at(terms, nterms, s, z, c, evo, nevo):
-    """z <- the series at s on the evolving rows: Horner per row, the rows advanced together
-    order by order (independent chains that overlap, instead of one row's chain after the
-    other's; the same operations per row)."""
-    ne = nevo[c]
-    for a in range(ne):
-        r = evo[c, a]
-        z[r] = terms[nterms, r]
+def _state_at(terms, nterms, s, z):
+    """z <- the series at s (Horner per row) on rows 0-14, every row that evolves in some class
+    (the held ones of the series' class come out as they were, exactly: their terms past the
+    0th are 0.0; commanded voltages and force slots are never touched). The fifteen
+    accumulators are locals, the orders the outer loop: fifteen independent chains in
+    registers, 46-55 ns for 15 terms against 109-227 ns for the rows read and written through
+    z by their index lists (planar_kernel_units.py); the same operations per row."""
+    a0, a1, a2, a3, a4 = (terms[nterms, 0], terms[nterms, 1], terms[nterms, 2], terms[nterms, 3],
+                          terms[nterms, 4])
+    a5, a6, a7, a8, a9 = (terms[nterms, 5], terms[nterms, 6], terms[nterms, 7], terms[nterms, 8],
+                          terms[nterms, 9])
+    a10, a11, a12, a13, a14 = (terms[nterms, 10], terms[nterms, 11], terms[nterms, 12],
+                               terms[nterms, 13], terms[nterms, 14])
     for n in range(nterms - 1, -1, -1):
-        for a in range(ne):
-            r = evo[c, a]
-            z[r] = z[r] * s + terms[n, r]
+        a0 = a0 * s + terms[n, 0]
+        a1 = a1 * s + terms[n, 1]
+        a2 = a2 * s + terms[n, 2]
+        a3 = a3 * s + terms[n, 3]
+        a4 = a4 * s + terms[n, 4]
+        a5 = a5 * s + terms[n, 5]
+        a6 = a6 * s + terms[n, 6]
+        a7 = a7 * s + terms[n, 7]
+        a8 = a8 * s + terms[n, 8]
+        a9 = a9 * s + terms[n, 9]
+        a10 = a10 * s + terms[n, 10]
+        a11 = a11 * s + terms[n, 11]
+        a12 = a12 * s + terms[n, 12]
+        a13 = a13 * s + terms[n, 13]
+        a14 = a14 * s + terms[n, 14]
+    z[0], z[1], z[2], z[3], z[4], z[5], z[6], z[7] = a0, a1, a2, a3, a4, a5, a6, a7
+    z[8], z[9], z[10], z[11], z[12], z[13], z[14] = a8, a9, a10, a11, a12, a13, a14
 
 
 @_jit
@@ -632,16 +723,16 @@ def _to_next_event(z, rem, c, terms, nterms, coefs, tol, istate, fstate, fpar, k
     """Advance z on the series in terms (mode class c) to its earliest switch within `rem` (s) and
     apply it, or to `rem` if there is none (done). Returns (rem left, nsw, done)."""
     if rem <= tol or nsw >= MAX_SWITCHES_PER_TICK:
-        _state_at(terms, nterms, rem, z, c, evo, nevo)
+        _state_at(terms, nterms, rem, z)
         return rem, nsw, True
     if istate[S_TMODE] == 1 or istate[S_RMODE] != 0:
         _velocity_coefs(terms, nterms, coefs)  # only the stop events read the velocities
     best_s, best_k = _earliest_event(coefs, nterms, rem, tol, istate, fstate, fpar, kinds, first)
     if best_k < 0:
-        _state_at(terms, nterms, rem, z, c, evo, nevo)
+        _state_at(terms, nterms, rem, z)
         return rem, nsw, True
     if best_s > 0.0:
-        _state_at(terms, nterms, best_s, z, c, evo, nevo)
+        _state_at(terms, nterms, best_s, z)
     return rem - best_s, nsw + _switch(best_k, z, base, istate, fstate, fpar, counters), False
 
 

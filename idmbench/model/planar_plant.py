@@ -147,6 +147,16 @@ def _taylor_coefficients(p: PlanarParams, t0: np.ndarray, meff_inv: np.ndarray,
     tc[_k.TC_MI:_k.TC_MI + 4] = meff_inv.ravel()
     tc[_k.TC_ALM] = 1.0 / p.I
     tc[_k.TC_TAU] = 1.0 / tau
+    for c in range(4):
+        ts, rs = c >= 2, c % 2 == 1
+        for i in range(3):
+            for j in range(3):
+                b = tc[_k.TC_IM + i] if i == j else 0.0
+                if rs:
+                    b += tc[_k.TC_R + i] * tc[_k.TC_AL + j]
+                if ts:
+                    b += tc[_k.TC_TX + i] * tc[_k.TC_AX + j] + tc[_k.TC_TY + i] * tc[_k.TC_AY + j]
+                tc[_k.TC_B + 9 * c + 3 * i + j] = b
     return tc
 
 
@@ -291,6 +301,9 @@ class PlanarPlant:
             rows.sort()
             nevo[c] = len(rows)
             evo[c, :len(rows)] = rows
+            if tuple(rows) != _k.EVO_ROWS[c]:  # the kernel's products write these rows
+                raise AssertionError(f"class {c} evolving rows {rows} differ from the kernel's "
+                                     f"{_k.EVO_ROWS[c]}")
 
         rho = max(float(np.max(np.abs(np.linalg.eigvals(amat[c])))) for c in range(4))
         # a coarse sub-step's own series must converge in MAX_TERMS too (rho h <= 3)
