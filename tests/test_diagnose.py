@@ -77,8 +77,10 @@ def test_clean_bench_with_nuisance_changes_gives_no_discrepancy():
     assert j["nominal_fit"]["k"] == pytest.approx(1.07e7, rel=0.01) and j["nominal_fit"]["mu"] == pytest.approx(0.27, rel=0.02)
 
 
-@pytest.mark.long  # the full library on an unexplained case (49 s); the default run keeps the
-# discovery's own case (tests/test_diagnose_discover.py) and benchmarks/diagnose_matrix.py has it
+@pytest.mark.long  # the full library on an unexplained case: every general friction form is fitted
+# when nothing explains (699 s wall, 1,122 s CPU on 2 cores, 2026-12-25, load ~2), past the 300 s
+# default timeout; the default run keeps the discovery's own case (tests/test_diagnose_discover.py)
+@pytest.mark.timeout(2400)
 def test_effect_outside_the_library_is_unexplained_and_located():
     j = run("[plant]\nk = 1.05e7\nmu = 0.31\n[effects.floor_vibration]\namplitude_m = 2e-8\nfreq_hz = 47.0\n")
     assert j["verdict"] == "unexplained" and j["effects"] == []
