@@ -37,9 +37,9 @@ def _loop_taylor(n, tc, c, z, terms, nterms, coefs):
 
 
 @njit(_nrt=False)  # as the kernel: no reference counting of the arrays
-def _loop_prop(n, phis, c, z, tmp, evo, nevo):
+def _loop_prop(n, phis, c, z):
     for _ in range(n):
-        k._prop(phis, c, 3, z, tmp, evo, nevo)
+        k._prop(phis, c, 3, z)
         z[k.ID0] += 1e-12
     return z[k.IDD0]
 
@@ -120,7 +120,7 @@ def main() -> None:
             "horner_substep_ns": _best_ns(_loop_horner, args.calls, args.repeats,
                                           _unit_coefs(plant, c, z), plant._nterms_c),
             "product_ns": _best_ns(_loop_prop, args.calls, args.repeats, plant._phis, c,
-                                   z.copy() * 1e-3, plant._tmp, plant._evo, plant._nevo),
+                                   z.copy() * 1e-3),
             "event_check_ns": _best_ns(_loop_event, args.calls, args.repeats, plant._rows, c,
                                        z.copy() * 1e-3, istate, plant._fstate, plant._fpar),
         })

@@ -263,7 +263,7 @@ def test_transition_products_over_each_class_columns_match_the_dense_product(par
         for phis in (plant._phis, plant._fphis):
             for j in (1, phis.shape[1] - 1):
                 out = np.empty(k.NZ)
-                k._prop_to(phis, c, j, z, out, plant._evo, plant._nevo)
+                k._prop_to(phis, c, j, z, out)
                 dense = phis[c, j] @ z
                 np.testing.assert_allclose(out[ev], dense[ev], rtol=1e-13,
                                            atol=1e-15 * np.abs(dense).max())

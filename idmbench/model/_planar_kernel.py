@@ -221,13 +221,13 @@ def _prop_rows(phis, c, j, z, out):
 
 
 @_jit_inline
-def _prop(phis, c, j, z, tmp, evo, nevo):
+def _prop(phis, c, j, z):
     """z <- Phi_c(j) z on the evolving rows only (held rows stay bitwise)."""
     _prop_rows(phis, c, j, z, z)
 
 
 @_jit
-def _prop_to(phis, c, j, z, out, evo, nevo):
+def _prop_to(phis, c, j, z, out):
     """out <- Phi_c(j) z (all rows: held rows copied)."""
     for k in range(NZ):
         out[k] = z[k]
@@ -870,7 +870,7 @@ def _pc_step(ph, jj, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn_m
         u0, u1, u2 = fstate[F_U0], fstate[F_U1], fstate[F_U2]
         fstate[F_U0] = fstate[F_U1] = fstate[F_U2] = 0.0
         _set_slots(z, istate, fstate, fpar)  # no friction: the end state nu_nf
-        _prop_to(ph, c, jj, z, zp, evo, nevo)
+        _prop_to(ph, c, jj, z, zp)
         sres = _implicit_dir(ph, c, jj, zp, fstate, fpar)
         # a slide that reverses inside the step (the end direction against the start) is an
         # event to locate, not a backward-Euler step
@@ -895,7 +895,7 @@ def _pc_step(ph, jj, hstep, z, zp, base, istate, fstate, fpar, evo, nevo, turn_m
             z[k] = zp[k]
         return 0
     _set_slots(z, istate, fstate, fpar)
-    _prop_to(ph, c, jj, z, zp, evo, nevo)
+    _prop_to(ph, c, jj, z, zp)
     if check and _event_state(base, zp, istate, fstate, fpar):
         return 1
     n0, n1 = zp[IVX], zp[IVY]
@@ -980,7 +980,7 @@ def _slide_advance(ph, rows, nmax, hstep, z, zp, base, istate, fstate, fpar, evo
 
 @_jit
 def _fine_interval(z, fphis, frows, tc, base, istate, fstate, fpar, nterms, terms, coefs,
-                   kinds, evo, nevo, tmp, zp, counters, nsw, m0):
+                   kinds, evo, nevo, zp, counters, nsw, m0):
     """Advance z over one coarse interval at the fine resolution (an event was detected in it,
     or a sliding direction turns fast in it). Sliding translation goes over spans of fine cells
     (predictor-corrector; the first span tried is fstate[F_SPAN] cells); stuck translation scans
@@ -1003,7 +1003,7 @@ def _fine_interval(z, fphis, frows, tc, base, istate, fstate, fpar, nterms, term
         c = _mode_class(istate)
         left = n_fine - m
         if nsw >= MAX_SWITCHES_PER_TICK or not _event_rows(frows, c, left, z, istate, fstate, fpar):
-            _prop(fphis, c, left, z, tmp, evo, nevo)
+            _prop(fphis, c, left, z)
             return nsw
         lo, hi = 0, left
         while hi - lo > 1:
@@ -1013,7 +1013,7 @@ def _fine_interval(z, fphis, frows, tc, base, istate, fstate, fpar, nterms, term
             else:
                 lo = mid
         if lo > 0:
-            _prop(fphis, c, lo, z, tmp, evo, nevo)
+            _prop(fphis, c, lo, z)
             m += lo
         nsw = _resolve_cell(z, hf, tc, base, istate, fstate, fpar, nterms, terms, coefs,
                             kinds, evo, nevo, counters, nsw)
@@ -1054,7 +1054,7 @@ def _straight_start(z, base, tc, fstate, length):
 
 @_jit
 def _coarse_interval(z, fphis, frows, tc, base, istate, fstate, fpar, nterms, nterms_c, terms,
-                     coefs, kinds, evo, nevo, tmp, zp, counters, nsw):
+                     coefs, kinds, evo, nevo, zp, counters, nsw):
     """Advance z over one coarse sub-step in which an event showed, in the exact modes: every
     switch located on the sub-step's own Taylor series (nterms_c terms, no fine cells), the
     state computed only at the events. A sliding translation (decoupled law) is an exact mode
@@ -1082,7 +1082,7 @@ def _coarse_interval(z, fphis, frows, tc, base, istate, fstate, fpar, nterms, nt
                 off = h - rem
                 if off <= tol:
                     return _fine_interval(z, fphis, frows, tc, base, istate, fstate, fpar,
-                                          nterms, terms, coefs, kinds, evo, nevo, tmp, zp,
+                                          nterms, terms, coefs, kinds, evo, nevo, zp,
                                           counters, nsw, 0)
                 m = min(int(off / hf), n_fine - 1)
                 part = (m + 1) * hf - off
@@ -1091,7 +1091,7 @@ def _coarse_interval(z, fphis, frows, tc, base, istate, fstate, fpar, nterms, nt
                                         coefs, kinds, evo, nevo, counters, nsw)
                 if m + 1 < n_fine:
                     nsw = _fine_interval(z, fphis, frows, tc, base, istate, fstate, fpar, nterms,
-                                         terms, coefs, kinds, evo, nevo, tmp, zp, counters, nsw,
+                                         terms, coefs, kinds, evo, nevo, zp, counters, nsw,
                                          m + 1)
                 return nsw
         else:
@@ -1104,7 +1104,7 @@ def _coarse_interval(z, fphis, frows, tc, base, istate, fstate, fpar, nterms, nt
 
 @_jit
 def run_ticks(drive, out, z, istate, fstate, counters, phis, rows, fphis, frows, tc, base,
-              evo, nevo, fpar, nterms, nterms_c, tmp, zp, terms, coefs, kinds):
+              evo, nevo, fpar, nterms, nterms_c, zp, terms, coefs, kinds):
     """Advance the plant by drive.shape[0] ticks in place.
 
     drive : (n, 3) commanded piezo voltages, V; out : (n, 3) pose [x, y, theta] at each tick's
@@ -1167,7 +1167,7 @@ def run_ticks(drive, out, z, istate, fstate, counters, phis, rows, fphis, frows,
                         fstate[F_SPAN] = max(1, int(0.8 * n_fine * fpar[P_TURN_FINE]
                                                     / math.sqrt(t2)))
                     nsw = _coarse_interval(z, fphis, frows, tc, base, istate, fstate, fpar,
-                                           nterms, nterms_c, terms, coefs, kinds, evo, nevo, tmp,
+                                           nterms, nterms_c, terms, coefs, kinds, evo, nevo,
                                            zp, counters, nsw)
                     n = 1
                 j += n
@@ -1180,14 +1180,14 @@ def run_ticks(drive, out, z, istate, fstate, counters, phis, rows, fphis, frows,
                         found = q
                         break
             if found == 0:
-                _prop(phis, c, k_sub - j, z, tmp, evo, nevo)
+                _prop(phis, c, k_sub - j, z)
                 break
             if found > 1:
-                _prop(phis, c, found - 1, z, tmp, evo, nevo)
+                _prop(phis, c, found - 1, z)
             j += found
             fstate[F_SPAN] = fphis.shape[1] - 1
             nsw = _coarse_interval(z, fphis, frows, tc, base, istate, fstate, fpar, nterms,
-                                   nterms_c, terms, coefs, kinds, evo, nevo, tmp, zp, counters,
+                                   nterms_c, terms, coefs, kinds, evo, nevo, zp, counters,
                                    nsw)
         if nsw >= MAX_SWITCHES_PER_TICK:
             counters[C_CAPPED] += 1

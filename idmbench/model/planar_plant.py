@@ -375,7 +375,6 @@ class PlanarPlant:
         self._modes = amat  # the mode matrices (the kernel's Taylor recursion is factored)
         self._tc = _taylor_coefficients(p, t0, meff_inv, tau)
         self._fpar = fpar
-        self._tmp = np.empty(nz)
         self._zp = np.empty(nz)
         self._terms = np.empty((max(nterms, nterms_c) + 1, nz))
         self._coefs = np.zeros((_k.N_EV, max(nterms, nterms_c) + 1 + _k.COEF_PAD))
@@ -409,7 +408,7 @@ class PlanarPlant:
             _k.run_ticks(drive, out, self._z, self._istate, self._fstate, self._counters,
                          self._phis, self._rows, self._fphis, self._frows, self._tc,
                          self._base, self._evo, self._nevo, self._fpar,
-                         self._nterms, self._nterms_c, self._tmp, self._zp, self._terms, self._coefs,
+                         self._nterms, self._nterms_c, self._zp, self._terms, self._coefs,
                          self._kinds)
         return out
 
