@@ -370,3 +370,181 @@ def test_straight_slides_are_solved_on_their_series_and_do_not_depend_on_the_gri
     fine = PlanarPlant(P0, substeps=32).run(v)
     step = pose[-1] - pose[200]
     assert np.abs(fine[-1] - fine[200] - step).max() < 1e-9 * np.abs(step).max()
+
+
+# ------------------------------------------------------------------------------ turning slides
+def _turning_states(params, spec, want, rest):
+    """Real sliding states of a run whose slide direction turns: (plant, z, istate, fstate)
+    at tick starts (the next tick's voltages in z), sliding (rest=False) or just broken away
+    from rest at the tick start (rest=True)."""
+    from idmbench.model import _planar_kernel as k
+
+    v = volts(spec)
+    plant = PlanarPlant(params)
+    out = []
+    for i in range(len(v) - 1):
+        plant.run(v[i:i + 1])
+        z, ist, fst = plant._z.copy(), plant._istate.copy(), plant._fstate.copy()
+        z[k.IVC0:k.IVC0 + 3] = v[i + 1]
+        fpar = plant._fpar
+        if rest:
+            if ist[k.S_TMODE] != 0 or not k._event_state(plant._base, z, ist, fst, fpar):
+                continue
+            lim = fpar[k.P_LAW] == k.LAW_LIMIT
+            k._switch(k.K_LBREAK if lim else k.K_TBREAK, z, plant._base, ist, fst, fpar,
+                      plant._counters.copy())
+            if ist[k.S_TMODE] != 1:
+                continue
+        elif ist[k.S_TMODE] != 1:
+            continue
+        k._slide_dir_from_velocity(z, fst, fpar)
+        k._set_slots(z, ist, fst, fpar)
+        out.append((plant, z, ist, fst))
+        if len(out) == want:
+            break
+    return out
+
+
+def _friction_ode(plant, c, fstate):
+    """dz/dt of the mode matrix of class c with the friction slots set from the velocity at
+    every evaluation (-Fs nu / |nu|): the ODE the nonlinear series solves."""
+    from idmbench.model import _planar_kernel as k
+
+    fpar, a = plant._fpar, plant._modes[c]
+    lim = fpar[k.P_LAW] == k.LAW_LIMIT
+    fs, reff = fpar[k.P_FS], fpar[k.P_REFF]
+
+    def rhs(_t, y):
+        y = y.copy()
+        n0, n1, n2 = y[k.IVX], y[k.IVY], reff * y[k.IW] if lim else 0.0
+        s = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+        y[k.IFX] = fstate[k.F_EXB] - fs * n0 / s
+        y[k.IFY] = fstate[k.F_EYB] - fs * n1 / s
+        if lim:
+            y[k.IMO] = fpar[k.P_MEXT] - fs * reff * n2 / s
+        return a @ y
+    return rhs
+
+
+@pytest.mark.parametrize("law, rest", [("decoupled", False), ("decoupled", True),
+                                       ("limit_surface", False), ("limit_surface", True)])
+def test_nonlinear_series_of_a_turning_slide_matches_a_tight_reference(law, rest):
+    """_taylor_nl (the friction direction's own series) over the step it says it supports
+    agrees with DOP853 at rtol 1e-13 of the same ODE (friction from the velocity at every
+    stage), on real states of slides that turn, moving and just broken away from rest; the
+    slides do turn (a held direction would be off by far more than the tolerance)."""
+    from scipy.integrate import solve_ivp
+
+    from idmbench.model import _planar_kernel as k
+
+    params = P0.with_(friction=law)
+    spec = (pair_move("+y", cycles=2, align_edges=False) if law == "decoupled" else ACT1)
+    states = _turning_states(params, spec, 3 if rest else 6, rest)
+    assert len(states) >= 3
+    max_turn = 0.0
+    for plant, z, ist, fst in states:
+        fpar, n = plant._fpar, plant._nterms_c
+        c = int(k._mode_class(ist))
+        terms = np.zeros((k.MAX_TERMS + 1, k.NZ))
+        coefs = np.zeros((k.N_EV, k.MAX_TERMS + 1 + k.COEF_PAD))
+        nl = np.zeros((7, k.MAX_TERMS + 1))
+        hnl = k._taylor_nl(plant._tc, c, z, terms, n, coefs, nl, fst, fpar)
+        assert hnl > 0.0
+        s = min(hnl, fpar[k.P_H])
+        # up to before a stop (the ODE is singular there; the series' events find it)
+        for x in np.linspace(0.0, s, 65)[1:]:
+            zx = z.copy()
+            k._state_at(terms, n, x, zx)
+            if zx[k.IVX] * fst[k.F_U0] + zx[k.IVY] * fst[k.F_U1] <= 0.0:
+                s = 0.5 * x
+                break
+        t0 = 0.1 * s if rest else 0.0  # from rest: the ODE from off its (stiff) singular point
+        za = z.copy()
+        k._state_at(terms, n, t0, za)
+        ref = solve_ivp(_friction_ode(plant, c, fst), (t0, s), za, method="DOP853",
+                        rtol=1e-13, atol=1e-30).y[:, -1]
+        got = z.copy()
+        k._state_at(terms, n, s, got)
+        vscale = math.hypot(ref[k.IVX], ref[k.IVY])
+        assert math.hypot(*(got[k.IVX:k.IVY + 1] - ref[k.IVX:k.IVY + 1])) < 1e-10 * vscale
+        xscale = math.hypot(ref[k.IXI], ref[k.IETA])
+        assert math.hypot(*(got[:2] - ref[:2])) < 1e-10 * xscale
+        assert abs(got[k.IW] - ref[k.IW]) <= 1e-10 * max(abs(ref[k.IW]), 1e-12)
+        assert np.allclose(got[k.ID0:k.IVA0 + 3], ref[k.ID0:k.IVA0 + 3], rtol=1e-9,
+                           atol=1e-12 * np.abs(ref[k.ID0:k.IVA0 + 3]).max())
+        u1 = ref[k.IVX:k.IVY + 1] / vscale
+        max_turn = max(max_turn, math.hypot(*(u1 - fst[k.F_U0:k.F_U1 + 1])))
+        # its events' force rows are the piezo forces of the same series
+        q, _ = k._horner(coefs, k.EQ, n, s)
+        assert q == pytest.approx(float(plant._base[k.EQ] @ got), rel=1e-9, abs=1e-12)
+    assert max_turn > 1e-2
+
+
+def test_nonlinear_series_of_a_straight_slide_is_the_held_direction_series():
+    """Where the slide is straight (friction along a fixed u), the nonlinear series has no
+    friction terms past the first order and equals the exact held-direction series (_taylor)
+    to rounding: a state moving along u under a net force along u, unequal counter-masses."""
+    from idmbench.model import _planar_kernel as k
+
+    params = P0.with_(m=(0.05, 0.06, 0.04))
+    plant = PlanarPlant(params)
+    n = plant._nterms_c
+    u = np.array([0.6, -0.8])
+    # piezos at rest with no force (Va = Vc = 0, d = 0): only friction and a load along u act
+    z = np.zeros(k.NZ)
+    z[k.IVX], z[k.IVY] = 2e-3 * u
+    fst = np.zeros(k.N_FSTATE)
+    ist = np.zeros(k.N_ISTATE, dtype=np.int64)
+    ist[k.S_TMODE] = 1
+    fpar = plant._fpar.copy()
+    fst[k.F_EXB], fst[k.F_EYB] = 3.0 * params.friction_force_n * u
+    fpar[k.P_FEXTX], fpar[k.P_FEXTY] = fst[k.F_EXB], fst[k.F_EYB]
+    k._slide_dir_from_velocity(z, fst, fpar)
+    k._set_slots(z, ist, fst, fpar)
+    # the mass matrix is not isotropic: a load along u accelerates along Mi u; a straight
+    # slide needs Mi (F_ext - Fs u) along u, so pick u an eigenvector of the mass matrix
+    e, q = np.linalg.eigh(np.linalg.inv(np.array([[plant._tc[k.TC_MI], plant._tc[k.TC_MI + 1]],
+                                                  [plant._tc[k.TC_MI + 2],
+                                                   plant._tc[k.TC_MI + 3]]])))
+    u = q[:, 0]
+    z[k.IVX], z[k.IVY] = 2e-3 * u
+    fst[k.F_EXB], fst[k.F_EYB] = 3.0 * params.friction_force_n * u
+    k._slide_dir_from_velocity(z, fst, fpar)
+    k._set_slots(z, ist, fst, fpar)
+    c = int(k._mode_class(ist))
+    held = np.zeros((k.MAX_TERMS + 1, k.NZ))
+    k._taylor(plant._tc, c, z, held, n, plant._coefs.copy())
+    assert k._straight(held, n, plant._fpar[k.P_H], fst)
+    series = np.zeros((k.MAX_TERMS + 1, k.NZ))
+    nl = np.zeros((7, k.MAX_TERMS + 1))
+    hnl = k._taylor_nl(plant._tc, c, z, series, n, plant._coefs.copy(), nl, fst, fpar)
+    assert hnl > plant._fpar[k.P_H]
+    # the direction turns by < STRAIGHT_TOL over the sub-step: the two series give the same
+    # state to that fraction of the friction impulse, and the same lower orders to rounding
+    h = plant._fpar[k.P_H]
+    za, zb = z.copy(), z.copy()
+    k._state_at(held, n, h, za)
+    k._state_at(series, n, h, zb)
+    dv = math.hypot(za[k.IVX] - z[k.IVX], za[k.IVY] - z[k.IVY])
+    assert dv > 0.0
+    assert math.hypot(za[k.IVX] - zb[k.IVX], za[k.IVY] - zb[k.IVY]) < 1e-6 * dv
+    dx = math.hypot(za[k.IXI], za[k.IETA])
+    assert math.hypot(za[k.IXI] - zb[k.IXI], za[k.IETA] - zb[k.IETA]) < 1e-6 * dx
+    for r in range(15):
+        scale = np.abs(held[:3, r]).max()
+        assert np.abs(series[:3, r] - held[:3, r]).max() <= 1e-13 * max(scale, 1e-300), r
+
+
+def test_turning_slides_run_on_their_own_series():
+    """The lag-0.1 rotation's slides turn: they run on their own series (nl steps), no longer
+    at the fine points, and the per-cycle motion agrees with 32 sub-steps."""
+    v = volts(rotation("cw", 0.1, cycles=15))
+    plant = PlanarPlant(P0)
+    pose = plant.run(v)
+    w = plant.work_counts
+    assert w["nl_steps"] > 1.0 * len(v)
+    assert w["fine_intervals"] < 0.1 * len(v)
+    fine = PlanarPlant(P0, substeps=32).run(v)
+    a, b = per_cycle(pose), per_cycle(fine)
+    assert math.hypot(*(a[:2] - b[:2])) < 1e-3 * math.hypot(*b[:2])
+    assert abs(a[2] - b[2]) < 1e-6 * abs(b[2])

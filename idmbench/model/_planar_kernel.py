@@ -71,13 +71,15 @@ C_FINE, C_CELL, C_SLIDE = 8, 9, 10
 C_STEP = 11
 # coarse sub-steps whose events were located on their own Taylor series (no fine cells)
 C_COARSE = 12
-N_COUNTERS = 13
+# turning-slide steps taken on their own nonlinear series (_taylor_nl)
+C_NL = 13
+N_COUNTERS = 14
 
 # fpar slots
 (P_FS, P_MS, P_REFF, P_H, P_TOL, P_FEXTX, P_FEXTY, P_MEXT, P_VSTOP, P_LAW, P_ISO,
  P_Q00, P_Q01, P_Q10, P_Q11, P_E0, P_E1, P_E2, P_TURN, P_TURN_SPAN, P_MMIN,
- P_TURN_FINE) = range(22)
-N_FPAR = 22
+ P_TURN_FINE, P_NL_EPS, P_NL_MIN) = range(24)
+N_FPAR = 24
 
 LAW_DECOUPLED, LAW_LIMIT = 0, 1
 MAX_SWITCHES_PER_TICK = 64
@@ -89,6 +91,10 @@ COEF_PAD = 4
 STRAIGHT_TOL = 1e-6
 """A sliding translation whose velocity series leaves the held direction by less than this
 (relative) over a sub-step is solved exactly on that series (see _straight)."""
+NL_SAFETY = 0.9
+"""The turning slide's step (_taylor_nl) is this fraction of the one its last two velocity
+terms allow at fpar[P_NL_EPS] (Jorba & Zou 2005); it is used where that step is at least
+fpar[P_NL_MIN] fine cells (or the rest of the sub-step), see planar_plant."""
 """Zeros written past the last Taylor coefficient of each event series (_horner reads blocks
 of four)."""
 
@@ -1052,22 +1058,288 @@ def _straight_start(z, base, tc, fstate, length):
     return perp <= STRAIGHT_TOL * par
 
 
+# ------------------------------------------------------------------------------ turning slides
+@_jit
+def _taylor_nl(tc, c, z, terms, nterms, coefs, nl, fstate, fpar):
+    """_taylor of a sliding translation whose direction turns: the friction force is the
+    series of -Fs nu / |nu| itself (automatic differentiation of the friction law), not held.
+
+    nu = (vx, vy) (decoupled law) or (vx, vy, R_eff omega) (limit surface). Per order m, with
+    the series w[0..m] of a vector along nu known: sigma = |w| from sigma^2 = w . w by Cauchy
+    products (sigma[m] = (q[m] - sum_{k=1}^{m-1} sigma[k] sigma[m-k]) / (2 sigma[0])), the unit
+    direction u = w / sigma from sigma u = w (u[m] = (w[m] - sum_{k=1}^{m} sigma[k] u[m-k]) /
+    sigma[0]); the force -Fs u[m] (moment -Fs R_eff u2[m] on the limit surface) enters the
+    order-(m+1) accelerations through the same factored recursion as the held constant forces
+    do at the first order. Moving, w = nu. From rest (nu(0) = 0, just after a breakaway or a
+    reversal), w = nu / s, nu[m+1] = w[m]: u(0) is the breakaway direction in fstate and each
+    order's w[m] is the solution of a 2x2 (3x3) linear system, (1 + Fs / ((m+1) sigma0) Mi P)
+    w[m] = (the rest of nu[m+1]), P the projection across u(0), Mi the generalised inverse mass:
+    the series is analytic there, where that of |nu| is not.
+    nl[0..3, m] holds sigma, u0, u1, u2, nl[4..6, m] w.
+
+    Returns the step the series supports (Jorba & Zou 2005): w's coefficients of the last two
+    orders j against eps sigma0 (eps = fpar[P_NL_EPS]), h = NL_SAFETY min_j (eps sigma0 /
+    |w_j|)^(1/j); 0.0 where no series is found (at rest under a force that does not move it)."""
+    rs = c % 2 == 1
+    lim = fpar[P_LAW] == LAW_LIMIT
+    fs, reff = fpar[P_FS], fpar[P_REFF]
+    ex, ey, mx = fstate[F_EXB], fstate[F_EYB], fpar[P_MEXT]
+    k0, k1, k2 = tc[TC_K], tc[TC_K + 1], tc[TC_K + 2]
+    c0, c1, c2 = tc[TC_C], tc[TC_C + 1], tc[TC_C + 2]
+    ka0, ka1, ka2 = tc[TC_A], tc[TC_A + 1], tc[TC_A + 2]
+    kv0, kv1, kv2 = tc[TC_V], tc[TC_V + 1], tc[TC_V + 2]
+    ax0, ax1, ax2 = tc[TC_AX], tc[TC_AX + 1], tc[TC_AX + 2]
+    ay0, ay1, ay2 = tc[TC_AY], tc[TC_AY + 1], tc[TC_AY + 2]
+    mi0, mi1, mi2, mi3 = tc[TC_MI], tc[TC_MI + 1], tc[TC_MI + 2], tc[TC_MI + 3]
+    al0, al1, al2, alm = tc[TC_AL], tc[TC_AL + 1], tc[TC_AL + 2], tc[TC_ALM]
+    tx0, tx1, tx2 = tc[TC_TX], tc[TC_TX + 1], tc[TC_TX + 2]
+    ty0, ty1, ty2 = tc[TC_TY], tc[TC_TY + 1], tc[TC_TY + 2]
+    r0, r1, r2 = tc[TC_R], tc[TC_R + 1], tc[TC_R + 2]
+    tau = tc[TC_TAU]
+    mw = reff * reff * alm if lim else 0.0  # R_eff omega's rate per unit of u2 force (/ -Fs)
+    o = TC_B + 9 * c
+    b00, b01, b02 = tc[o], tc[o + 1], tc[o + 2]
+    b10, b11, b12 = tc[o + 3], tc[o + 4], tc[o + 5]
+    b20, b21, b22 = tc[o + 6], tc[o + 7], tc[o + 8]
+    for k in range(NZ):
+        terms[0, k] = z[k]
+    d0, d1, d2 = z[ID0], z[ID0 + 1], z[ID0 + 2]
+    v0, v1, v2 = z[IDD0], z[IDD0 + 1], z[IDD0 + 2]
+    a0, a1, a2 = z[IVA0], z[IVA0 + 1], z[IVA0 + 2]
+    u0, u1, u2 = z[IVC0], z[IVC0 + 1], z[IVC0 + 2]
+    vx, vy, w = z[IVX], z[IVY], z[IW]
+    wr = reff * w if lim else 0.0
+    s0 = math.sqrt(vx * vx + vy * vy + wr * wr)
+    rest = not (s0 > 0.0)
+    f0, f1, f2 = fstate[F_U0], fstate[F_U1], fstate[F_U2] if lim else 0.0
+    inv_s0 = 1.0 / s0 if not rest else 0.0
+    mo_held = z[IMO]  # the decoupled law's rotation friction (constant sign) and load
+    for n in range(1, nterms + 1):
+        m = n - 1
+        inv = _INV[n]
+        p0 = (k0 * d0 + ka0 * a0 + kv0 * u0) + c0 * v0
+        p1 = (k1 * d1 + ka1 * a1 + kv1 * u1) + c1 * v1
+        p2 = (k2 * d2 + ka2 * a2 + kv2 * u2) + c2 * v2
+        # w[m]: the velocity's order-m coefficient (moving), or its order-(m+1) one (rest)
+        if rest:
+            # nu[m+1] without friction's order-m part: cw = (AX p, AY p, R_eff alpha p) / (m+1)
+            cx = (ax0 * p0 + ax1 * p1 + ax2 * p2) * inv
+            cy = (ay0 * p0 + ay1 * p1 + ay2 * p2) * inv
+            cw = reff * (al0 * p0 + al1 * p1 + al2 * p2) * inv if lim else 0.0
+            if m == 0:
+                cx += (mi0 * ex + mi1 * ey) * inv
+                cy += (mi2 * ex + mi3 * ey) * inv
+                if lim:
+                    cw += reff * alm * mx * inv
+                # the breakaway direction makes w0 = cw - Fs Mi u0 parallel to u0
+                wx = cx - fs * (mi0 * f0 + mi1 * f1)
+                wy = cy - fs * (mi2 * f0 + mi3 * f1)
+                ww = cw - fs * mw * f2
+                s0 = math.sqrt(wx * wx + wy * wy + ww * ww)
+                if not (s0 > 0.0):
+                    return 0.0
+                inv_s0 = 1.0 / s0
+        else:
+            wx, wy, ww = vx, vy, wr
+        if m == 0:
+            sm = s0
+            if rest:
+                e0, e1, e2 = f0, f1, f2
+            else:
+                e0, e1, e2 = vx * inv_s0, vy * inv_s0, wr * inv_s0
+        else:
+            # A = sum_{k=1}^{m-1} w[k] . w[m-k] - sigma[k] sigma[m-k] (symmetric: counted once)
+            qm = 0.0
+            ss = 0.0
+            for k in range(1, (m + 1) >> 1):
+                j = m - k
+                qm += nl[4, k] * nl[4, j] + nl[5, k] * nl[5, j] + nl[6, k] * nl[6, j]
+                ss += nl[0, k] * nl[0, j]
+            qm = 2.0 * (qm - ss)
+            if m % 2 == 0:
+                k = m >> 1
+                qm += (nl[4, k] * nl[4, k] + nl[5, k] * nl[5, k] + nl[6, k] * nl[6, k]
+                       - nl[0, k] * nl[0, k])
+            # r = sum_{k=1}^{m-1} sigma[k] u[m-k]
+            t0_ = t1_ = t2_ = 0.0
+            for k in range(1, m):
+                sk = nl[0, k]
+                t0_ -= sk * nl[1, m - k]
+                t1_ -= sk * nl[2, m - k]
+                t2_ -= sk * nl[3, m - k]
+            h0, h1, h2 = nl[1, 0], nl[2, 0], nl[3, 0]  # u[0]
+            hs = 0.5 * qm * inv_s0  # sigma[m] = u[0] . w[m] + hs
+            if rest:
+                # u[m] = (P w[m] - rr) / sigma0, rr = hs u[0] - t; w[m] = cw - beta Mi u[m]
+                rr0, rr1, rr2 = hs * h0 - t0_, hs * h1 - t1_, hs * h2 - t2_
+                bt = fs * inv * inv_s0
+                # (1 + bt Mi P) w = cw + bt Mi rr, P = 1 - u0 u0^T
+                g0_ = mi0 * h0 + mi1 * h1
+                g1_ = mi2 * h0 + mi3 * h1
+                g2_ = mw * h2
+                m00, m01, m02 = 1.0 + bt * (mi0 - g0_ * h0), bt * (mi1 - g0_ * h1), -bt * g0_ * h2
+                m10, m11, m12 = bt * (mi2 - g1_ * h0), 1.0 + bt * (mi3 - g1_ * h1), -bt * g1_ * h2
+                m20, m21, m22 = -bt * g2_ * h0, -bt * g2_ * h1, 1.0 + bt * (mw - g2_ * h2)
+                y0 = cx + bt * (mi0 * rr0 + mi1 * rr1)
+                y1 = cy + bt * (mi2 * rr0 + mi3 * rr1)
+                y2 = cw + bt * mw * rr2
+                q00 = m11 * m22 - m12 * m21
+                q01 = m12 * m20 - m10 * m22
+                q02 = m10 * m21 - m11 * m20
+                det = m00 * q00 + m01 * q01 + m02 * q02
+                if not (abs(det) > 0.0):
+                    return 0.0  # no series (a breakaway at the threshold to rounding)
+                di = 1.0 / det
+                wx = (q00 * y0 + (m02 * m21 - m01 * m22) * y1 + (m01 * m12 - m02 * m11) * y2) * di
+                wy = (q01 * y0 + (m00 * m22 - m02 * m20) * y1 + (m02 * m10 - m00 * m12) * y2) * di
+                ww = (q02 * y0 + (m01 * m20 - m00 * m21) * y1 + (m00 * m11 - m01 * m10) * y2) * di
+            sm = h0 * wx + h1 * wy + h2 * ww + hs
+            e0 = (wx - sm * h0 + t0_) * inv_s0
+            e1 = (wy - sm * h1 + t1_) * inv_s0
+            e2 = (ww - sm * h2 + t2_) * inv_s0
+        nl[0, m] = sm
+        nl[1, m], nl[2, m], nl[3, m] = e0, e1, e2
+        nl[4, m], nl[5, m], nl[6, m] = wx, wy, ww
+        fx = -fs * e0
+        fy = -fs * e1
+        if m == 0:
+            fx += ex
+            fy += ey
+        gx = mi0 * fx + mi1 * fy
+        gy = mi2 * fx + mi3 * fy
+        gm = 0.0
+        if lim:
+            mo = -fs * reff * e2
+            if m == 0:
+                mo += mx
+            gm = alm * mo
+        elif rs and m == 0:
+            gm = alm * mo_held
+        g0 = r0 * gm + (tx0 * gx + ty0 * gy)
+        g1 = r1 * gm + (tx1 * gx + ty1 * gy)
+        g2 = r2 * gm + (tx2 * gx + ty2 * gy)
+        coefs[EGX, m] = -(tx0 * p0 + tx1 * p1 + tx2 * p2)
+        coefs[EGY, m] = -(ty0 * p0 + ty1 * p1 + ty2 * p2)
+        coefs[EQ, m] = -(r0 * p0 + r1 * p1 + r2 * p2)
+        cur = terms[n]
+        ax = (ax0 * p0 + ax1 * p1) + (ax2 * p2 + gx)
+        ay = (ay0 * p0 + ay1 * p1) + (ay2 * p2 + gy)
+        cur[IXI] = vx * inv
+        cur[IETA] = vy * inv
+        vx = ax * inv
+        vy = ay * inv
+        cur[IVX] = vx
+        cur[IVY] = vy
+        if rs:
+            al = (al0 * p0 + al1 * p1) + (al2 * p2 + gm)
+            cur[ITH] = w * inv
+            w = al * inv
+            cur[IW] = w
+        else:
+            cur[ITH] = cur[IW] = 0.0
+        wr = reff * w if lim else 0.0
+        cur[IVC0] = cur[IVC0 + 1] = cur[IVC0 + 2] = 0.0
+        cur[IFX] = cur[IFY] = cur[IMO] = 0.0
+        d0, d1, d2 = v0 * inv, v1 * inv, v2 * inv
+        v0 = ((b00 * p0 + b01 * p1) + (b02 * p2 + g0)) * inv
+        v1 = ((b10 * p0 + b11 * p1) + (b12 * p2 + g1)) * inv
+        v2 = ((b20 * p0 + b21 * p1) + (b22 * p2 + g2)) * inv
+        q = tau * inv
+        a0, a1, a2 = (u0 - a0) * q, (u1 - a1) * q, (u2 - a2) * q
+        u0 = u1 = u2 = 0.0
+        cur[ID0], cur[ID0 + 1], cur[ID0 + 2] = d0, d1, d2
+        cur[IDD0], cur[IDD0 + 1], cur[IDD0 + 2] = v0, v1, v2
+        cur[IVA0], cur[IVA0 + 1], cur[IVA0 + 2] = a0, a1, a2
+    p0 = (k0 * d0 + ka0 * a0 + kv0 * u0) + c0 * v0
+    p1 = (k1 * d1 + ka1 * a1 + kv1 * u1) + c1 * v1
+    p2 = (k2 * d2 + ka2 * a2 + kv2 * u2) + c2 * v2
+    coefs[EGX, nterms] = -(tx0 * p0 + tx1 * p1 + tx2 * p2)
+    coefs[EGY, nterms] = -(ty0 * p0 + ty1 * p1 + ty2 * p2)
+    coefs[EQ, nterms] = -(r0 * p0 + r1 * p1 + r2 * p2)
+    for n in range(nterms + 1, nterms + COEF_PAD + 1):
+        coefs[EGX, n] = coefs[EGY, n] = coefs[EQ, n] = 0.0
+    # the adaptive step from w's last two coefficients (nl rows 4-6, orders up to nterms - 1)
+    hmin = 1e300
+    tol = fpar[P_NL_EPS] * s0
+    for j in range(nterms - 2, nterms):
+        cx, cy, cw = nl[4, j], nl[5, j], nl[6, j]
+        cn = math.sqrt(cx * cx + cy * cy + cw * cw)
+        if not (cn <= 1e300):
+            return 0.0  # overflowed (no usable radius): the fine cells take it
+        if cn > 0.0:
+            hj = (tol / cn) ** (1.0 / j)
+            if hj < hmin:
+                hmin = hj
+    return NL_SAFETY * hmin
+
+
+@_jit
+def _turning_step(z, fphis, frows, tc, base, istate, fstate, fpar, nterms, nterms_c, terms,
+                  coefs, kinds, evo, nevo, zp, counters, nsw, nl, t, g, span):
+    """One step of a sliding translation whose direction turns (or the limit surface's joint
+    slide), at t (s past the sub-step's starting sub-point; the current sub-step ends at g,
+    the tick at span): on its own nonlinear series (_taylor_nl: the friction direction is the
+    velocity's, to the series' order) over the step that series supports, which may run past
+    g up to the tick end, its events located on it as in the exact modes. Where that step is
+    shorter than fpar[P_NL_MIN] fine cells (a slow slide, close to a stop) the rest of the
+    sub-step goes at the fine points (_fine_interval: backward Euler, the stop and reversal
+    events). Returns (nsw, t, sub-steps): sub-steps > 0 when it ended at that sub-point
+    (counted from the start), 0 when it stopped at t inside the tick."""
+    h = fpar[P_H]
+    n_fine = fphis.shape[1] - 1
+    hf = h / n_fine
+    rem = g - t
+    c = _mode_class(istate)
+    hnl = _taylor_nl(tc, c, z, terms, nterms_c, coefs, nl, fstate, fpar)
+    if hnl >= rem or hnl >= fpar[P_NL_MIN] * hf:
+        length = min(hnl, span - t)
+        counters[C_NL] += 1
+        left, nsw, done = _to_next_event(z, length, c, terms, nterms_c, coefs, fpar[P_TOL],
+                                         istate, fstate, fpar, kinds, base, evo, nevo,
+                                         counters, nsw, True)
+        if istate[S_TMODE] == 1:
+            # the next step's friction direction: the velocity's
+            _slide_dir_from_velocity(z, fstate, fpar)
+            _set_slots(z, istate, fstate, fpar)
+        if done and length == span - t:
+            return nsw, t + length, int(span / h + 0.5)  # the tick end
+        return nsw, t + (length if done else length - left), 0
+    ksub = int(g / h + 0.5)
+    off = h - rem
+    if off <= fpar[P_TOL]:
+        return _fine_interval(z, fphis, frows, tc, base, istate, fstate, fpar, nterms, terms,
+                              coefs, kinds, evo, nevo, zp, counters, nsw, 0), g, ksub
+    m = min(int(off / hf), n_fine - 1)
+    part = (m + 1) * hf - off
+    if part > 0.0:
+        nsw = _resolve_cell(z, part, tc, base, istate, fstate, fpar, nterms, terms, coefs,
+                            kinds, evo, nevo, counters, nsw)
+    if m + 1 < n_fine:
+        nsw = _fine_interval(z, fphis, frows, tc, base, istate, fstate, fpar, nterms, terms,
+                             coefs, kinds, evo, nevo, zp, counters, nsw, m + 1)
+    return nsw, g, ksub
+
+
 @_jit
 def _coarse_interval(z, fphis, frows, tc, base, istate, fstate, fpar, nterms, nterms_c, terms,
-                     coefs, kinds, evo, nevo, zp, counters, nsw):
-    """Advance z over one coarse sub-step in which an event showed, in the exact modes: every
-    switch located on the sub-step's own Taylor series (nterms_c terms, no fine cells), the
-    state computed only at the events. A sliding translation (decoupled law) is an exact mode
-    while it is straight (_straight: its velocity series along the held direction); one
-    whose direction turns (or the limit surface's joint slide) needs the fine cells: the rest
-    of its fine cell is solved there and the sub-step goes on at the fine points
-    (_fine_interval)."""
+                     coefs, kinds, evo, nevo, zp, counters, nsw, nl, nsub):
+    """Advance z from a sub-point (nsub sub-steps left in the tick) over the sub-step in which
+    an event showed, or a sliding direction turns. Returns (nsw, sub-steps advanced: 1 unless
+    a turning slide ran on past the sub-point).
+
+    In the exact modes every switch is located on the sub-step's own Taylor series (nterms_c
+    terms, no fine cells), the state computed only at the events. A sliding translation
+    (decoupled law) is an exact mode while it is straight (_straight: its velocity series along
+    the held direction); one whose direction turns, or the limit surface's joint slide, goes
+    by _turning_step."""
     h = fpar[P_H]
     tol = fpar[P_TOL]
-    rem = h
+    t = 0.0  # advanced from the starting sub-point
+    g = h  # the sub-point the current sub-step ends at
     counters[C_COARSE] += 1
     while True:
         c = _mode_class(istate)
+        rem = g - t
         if istate[S_TMODE] == 1:
             straight = False
             if fpar[P_LAW] == LAW_DECOUPLED:
@@ -1077,34 +1349,26 @@ def _coarse_interval(z, fphis, frows, tc, base, istate, fstate, fpar, nterms, nt
                     _taylor(tc, c, z, terms, nterms_c, coefs)
                     straight = _straight(terms, nterms_c, rem, fstate)
             if not straight:
-                n_fine = fphis.shape[1] - 1
-                hf = h / n_fine
-                off = h - rem
-                if off <= tol:
-                    return _fine_interval(z, fphis, frows, tc, base, istate, fstate, fpar,
-                                          nterms, terms, coefs, kinds, evo, nevo, zp,
-                                          counters, nsw, 0)
-                m = min(int(off / hf), n_fine - 1)
-                part = (m + 1) * hf - off
-                if part > 0.0:
-                    nsw = _resolve_cell(z, part, tc, base, istate, fstate, fpar, nterms, terms,
-                                        coefs, kinds, evo, nevo, counters, nsw)
-                if m + 1 < n_fine:
-                    nsw = _fine_interval(z, fphis, frows, tc, base, istate, fstate, fpar, nterms,
-                                         terms, coefs, kinds, evo, nevo, zp, counters, nsw,
-                                         m + 1)
-                return nsw
+                nsw, t, ksub = _turning_step(z, fphis, frows, tc, base, istate, fstate, fpar,
+                                             nterms, nterms_c, terms, coefs, kinds, evo, nevo,
+                                             zp, counters, nsw, nl, t, g, nsub * h)
+                if ksub > 0:
+                    return nsw, ksub
+                while g <= t:
+                    g += h
+                continue
         else:
             _taylor(tc, c, z, terms, nterms_c, coefs)
-        rem, nsw, done = _to_next_event(z, rem, c, terms, nterms_c, coefs, tol, istate, fstate, fpar, kinds,
-                                        base, evo, nevo, counters, nsw, True)
+        left, nsw, done = _to_next_event(z, rem, c, terms, nterms_c, coefs, tol, istate, fstate,
+                                         fpar, kinds, base, evo, nevo, counters, nsw, True)
         if done:
-            return nsw
+            return nsw, int(g / h + 0.5)
+        t += rem - left
 
 
 @_jit
 def run_ticks(drive, out, z, istate, fstate, counters, phis, rows, fphis, frows, tc, base,
-              evo, nevo, fpar, nterms, nterms_c, zp, terms, coefs, kinds):
+              evo, nevo, fpar, nterms, nterms_c, zp, terms, coefs, kinds, nl):
     """Advance the plant by drive.shape[0] ticks in place.
 
     drive : (n, 3) commanded piezo voltages, V; out : (n, 3) pose [x, y, theta] at each tick's
@@ -1166,10 +1430,9 @@ def run_ticks(drive, out, z, istate, fstate, counters, phis, rows, fphis, frows,
                     if t2 > fpar[P_TURN] * fpar[P_TURN]:
                         fstate[F_SPAN] = max(1, int(0.8 * n_fine * fpar[P_TURN_FINE]
                                                     / math.sqrt(t2)))
-                    nsw = _coarse_interval(z, fphis, frows, tc, base, istate, fstate, fpar,
-                                           nterms, nterms_c, terms, coefs, kinds, evo, nevo,
-                                           zp, counters, nsw)
-                    n = 1
+                    nsw, n = _coarse_interval(z, fphis, frows, tc, base, istate, fstate,
+                                              fpar, nterms, nterms_c, terms, coefs, kinds, evo,
+                                              nevo, zp, counters, nsw, nl, k_sub - j)
                 j += n
                 continue
             c = _mode_class(istate)
@@ -1184,11 +1447,12 @@ def run_ticks(drive, out, z, istate, fstate, counters, phis, rows, fphis, frows,
                 break
             if found > 1:
                 _prop(phis, c, found - 1, z)
-            j += found
+            j += found - 1
             fstate[F_SPAN] = fphis.shape[1] - 1
-            nsw = _coarse_interval(z, fphis, frows, tc, base, istate, fstate, fpar, nterms,
-                                   nterms_c, terms, coefs, kinds, evo, nevo, zp, counters,
-                                   nsw)
+            nsw, n = _coarse_interval(z, fphis, frows, tc, base, istate, fstate, fpar, nterms,
+                                      nterms_c, terms, coefs, kinds, evo, nevo, zp, counters,
+                                      nsw, nl, k_sub - j)
+            j += n
         if nsw >= MAX_SWITCHES_PER_TICK:
             counters[C_CAPPED] += 1
         # Fold the tick's body-frame motion into the world pose; keep the world velocity

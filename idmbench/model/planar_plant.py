@@ -109,6 +109,13 @@ Per unit time the midpoint rule's error (~ turn^2 / 24 of the friction impulse) 
 that of a coarse sub-step accepted at _TURN_STEP; 1e-3 (the coarse span's value) moved the
 per-cycle motion by < 0.003 % against this and took 1.5-2x the time in the turning cases."""
 
+_NL_EPS = 1e-12
+"""A turning slide's own series (_planar_kernel._taylor_nl) is used over the step where its last
+two velocity terms stay below this fraction of the speed (Jorba & Zou 2005's step rule)."""
+_NL_MIN_CELLS = 1.0
+"""... and only where that step is at least this many fine cells (or the rest of the
+sub-step): shorter, close to a stop, the fine cells' slow-slide handling (backward Euler, the
+stop and reversal events) takes it."""
 
 
 def _coarse_terms(rho_h: float) -> int:
@@ -358,6 +365,8 @@ class PlanarPlant:
         fpar[_k.P_TURN] = _TURN_STEP
         fpar[_k.P_TURN_SPAN] = _TURN_SPAN
         fpar[_k.P_TURN_FINE] = _TURN_FINE_SPAN
+        fpar[_k.P_NL_EPS] = _NL_EPS
+        fpar[_k.P_NL_MIN] = _NL_MIN_CELLS
         fpar[_k.P_MMIN] = min(float(e2.min()), p.I / reff ** 2 if p.friction == "limit_surface"
                               else math.inf)
 
@@ -379,6 +388,7 @@ class PlanarPlant:
         self._terms = np.empty((max(nterms, nterms_c) + 1, nz))
         self._coefs = np.zeros((_k.N_EV, max(nterms, nterms_c) + 1 + _k.COEF_PAD))
         self._kinds = np.zeros(2, dtype=np.int64)
+        self._nl = np.zeros((7, _k.MAX_TERMS + 1))
 
     # -- public API ---------------------------------------------------------------------
     def reset(self) -> None:
@@ -409,7 +419,7 @@ class PlanarPlant:
                          self._phis, self._rows, self._fphis, self._frows, self._tc,
                          self._base, self._evo, self._nevo, self._fpar,
                          self._nterms, self._nterms_c, self._zp, self._terms, self._coefs,
-                         self._kinds)
+                         self._kinds, self._nl)
         return out
 
     @property
@@ -454,7 +464,7 @@ class PlanarPlant:
         each, at either level; rejected ones included)."""
         c = self._counters
         return {"fine_intervals": int(c[_k.C_FINE]), "cells": int(c[_k.C_CELL]),
-                "coarse_cells": int(c[_k.C_COARSE]),
+                "coarse_cells": int(c[_k.C_COARSE]), "nl_steps": int(c[_k.C_NL]),
                 "slide_advances": int(c[_k.C_SLIDE]), "slide_steps": int(c[_k.C_STEP])}
 
     @property
