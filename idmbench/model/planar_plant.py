@@ -112,7 +112,7 @@ per-cycle motion by < 0.003 % against this and took 1.5-2x the time in the turni
 _NL_EPS = 1e-12
 """A turning slide's own series (_planar_kernel._taylor_nl) is used over the step where its last
 two velocity terms stay below this fraction of the speed (Jorba & Zou 2005's step rule)."""
-_NL_MIN_CELLS = 1.0
+_NL_MIN_CELLS = 4.0
 """... and only where that step is at least this many fine cells (or the rest of the
 sub-step): shorter, close to a stop, the fine cells' slow-slide handling (backward Euler, the
 stop and reversal events) takes it."""
