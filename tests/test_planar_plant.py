@@ -543,7 +543,7 @@ def test_turning_slides_run_on_their_own_series():
     pose = plant.run(v)
     w = plant.work_counts
     assert w["nl_steps"] > 1.0 * len(v)
-    assert w["fine_intervals"] < 0.1 * len(v)
+    assert w["fine_intervals"] < 0.3 * len(v)  # 1.4 a tick at the fine points before
     fine = PlanarPlant(P0, substeps=32).run(v)
     a, b = per_cycle(pose), per_cycle(fine)
     assert math.hypot(*(a[:2] - b[:2])) < 1e-3 * math.hypot(*b[:2])

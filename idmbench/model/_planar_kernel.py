@@ -30,7 +30,10 @@ Events (each a function that becomes > 0):
 * K_LSTOP   limit surface, sliding: -(nu . u), nu = (vx, vy, R_eff omega)
 
 checked at coarse sub-points, bisected over fine points, located in the fine cell on the
-Taylor series of the exact solution (as the 1-D kernel :mod:`idmbench.model._kernel`).
+Taylor series of the exact solution (as the 1-D kernel :mod:`idmbench.model._kernel`). A
+sliding translation whose direction turns is not held but advanced on its own nonlinear
+Taylor series (:func:`_taylor_nl`: the friction direction expanded with the state), its events
+located on that series the same way (:func:`_turning_step`).
 """
 
 from __future__ import annotations

@@ -57,19 +57,26 @@ rotation slides are exact. A sliding translation is advanced sub-step by sub-ste
   No positive solution means friction stops the slide inside the step, and an end direction
   against the start means a reversal inside the step: both are events.
 
-A sub-step whose direction turns by more than 0.1 is redone at the 16 fine points: there the
-slide goes over spans of fine cells while it turns by less than 0.03 over the span (tried
-first at the span the last measured turn says fits: the turn grows about linearly with the
-span), else cell by cell.
+A sub-step whose direction turns by more than 0.1 (or in which an event shows while the slide
+is not straight) goes on the slide's own nonlinear Taylor series (``_planar_kernel._taylor_nl``):
+the friction direction u = nu / |nu| is not held but expanded with the state, order by order
+(|nu| and u by Cauchy products, fed into the same factored recursion as the exact modes; from
+rest, just after a breakaway or reversal, the series of nu / s, which is analytic there). The
+step is the one its last two velocity coefficients allow at 1e-12 of the speed (Jorba & Zou
+2005), up to the tick end, and its events are located on it as in the exact modes. Where that
+step is shorter than 4 fine cells (close to a stop, or a slow start) the rest of the sub-step
+goes at the 16 fine points as before: spans of fine cells while the slide turns by less than
+0.03 over the span (tried first at the span the last measured turn says fits: the turn grows
+about linearly with the span), else cell by cell.
 
 Events (breakaway, stop, reversal) are checked at the sub-step points. In the exact modes (the
 translation stuck, or sliding straight: its velocity series stays along the held direction to
 1e-6 over the sub-step, see _planar_kernel._straight) the flagged sub-step's own Taylor series
 (rho h <= 3, 15 terms at the default 8 sub-steps) locates every switch in it, the state
-computed only at the events and at the sub-step's end. Otherwise (a slide whose direction
-turns, the limit surface's joint slide) the sub-step is bisected over its 16 fine points and
-the events located inside the fine cell on the Taylor series of the exact solution (as the 1-D
-plant). A stop in 2-D is where the velocity component along the held
+computed only at the events and at the sub-step's end; a slide whose direction turns (the
+limit surface's joint slide too) on its own nonlinear series likewise (above). At the fine
+points the sub-step is bisected and the events located inside the fine cell on the Taylor
+series of the exact solution (as the 1-D plant). A stop in 2-D is where the velocity component along the held
 direction reaches zero; if the velocity there is not (nearly) zero (friction would not take it
 away within one fine cell) the direction turned inside the step, and the slide goes on along
 the new direction (counted as ``turn``). Convergence in ``substeps`` is shown by
@@ -460,8 +467,9 @@ class PlanarPlant:
     @property
     def work_counts(self) -> dict:
         """Where the time goes: coarse intervals resolved at the fine points, in-cell (Taylor)
-        solutions, sliding advances at the coarse level, and slide steps tried (one product
-        each, at either level; rejected ones included)."""
+        solutions, sub-steps solved on their own series, turning-slide steps on their own
+        nonlinear series (nl_steps), sliding advances at the coarse level, and slide steps
+        tried (one product each, at either level; rejected ones included)."""
         c = self._counters
         return {"fine_intervals": int(c[_k.C_FINE]), "cells": int(c[_k.C_CELL]),
                 "coarse_cells": int(c[_k.C_COARSE]), "nl_steps": int(c[_k.C_NL]),
