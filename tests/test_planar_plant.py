@@ -426,8 +426,9 @@ def _friction_ode(plant, c, fstate):
     return rhs
 
 
-@pytest.mark.parametrize("law, rest", [("decoupled", False), ("decoupled", True),
-                                       ("limit_surface", False), ("limit_surface", True)])
+@pytest.mark.parametrize("law, rest", [("decoupled", False), ("decoupled", True), ("limit_surface", False),
+                                       # DOP853 needs ~600,000 steps on this stiff ODE (~100 s): a long case
+                                       pytest.param("limit_surface", True, marks=pytest.mark.long)])
 def test_nonlinear_series_of_a_turning_slide_matches_a_tight_reference(law, rest):
     """_taylor_nl (the friction direction's own series) over the step it says it supports
     agrees with DOP853 at rtol 1e-13 of the same ODE (friction from the velocity at every
