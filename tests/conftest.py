@@ -32,7 +32,9 @@ def pytest_collection_modifyitems(config, items):
 @pytest.fixture(scope="session", autouse=True)
 def compiled_kernels():
     """Compile (or load from numba's cache) every kernel once, before a test spawns an emulator:
-    on a fresh clone the first emulator would otherwise spend its start-up deadline compiling."""
+    on a fresh clone the first emulator would otherwise spend its start-up deadline compiling.
+    Under pytest-xdist each worker does this once; on a cold cache they compile side by side
+    (numba writes its cache files atomically), each on its own core."""
     import numpy as np
 
     from idmbench.model.camera import CameraConfig, render_frame
