@@ -74,15 +74,21 @@ from idmbench.diagnose import fitting
 from idmbench.diagnose.engine import diagnose
 count = {"simulations": 0, "ticks": 0}
 one, many = fitting.Problem.simulate, fitting.Problem.simulate_many
+inside = [0]  # simulate_many falls back on simulate (the general plant): counted once
 def simulate(self, j, params, effects):
     n = self.simulations
     x = one(self, j, params, effects)
-    count["simulations"] += self.simulations - n
-    count["ticks"] += (self.simulations - n) * len(x)
+    if not inside[0]:
+        count["simulations"] += self.simulations - n
+        count["ticks"] += (self.simulations - n) * len(x)
     return x
 def simulate_many(self, j, models):
     n = self.simulations
-    xs = many(self, j, models)
+    inside[0] += 1
+    try:
+        xs = many(self, j, models)
+    finally:
+        inside[0] -= 1
     count["simulations"] += self.simulations - n
     count["ticks"] += (self.simulations - n) * (len(xs[0]) if xs else 0)
     return xs

@@ -89,6 +89,11 @@ def test_effect_outside_the_library_is_unexplained_and_located():
     disc = j["discovered"]  # the term itself, found outside the library (diagnose/discover.py)
     assert disc["found"] and [t["side"] for t in disc["terms"]] == ["sensor"]
     assert disc["terms"][0]["scale"] == pytest.approx(47.0, rel=1e-3)
+    # the rig (slider clamped) moves at rest as much as the IDM's slider: no evidence of a yielding
+    # contact, and the rig alone leaves more than any slider effect may: the pre-sliding forms
+    # (minutes of stiff RK4 fits) are not fitted (engine._held_ratios, engine._rig_bound)
+    assert any("vibration of the sensor or the frame" in p for p in j["patterns"])
+    assert not {"friction_dahl", "friction_lugre"} & {c["name"] for c in j["candidates"]}
 
 
 def test_characterize_then_diagnose_through_the_emulator_and_cli(tmp_path):

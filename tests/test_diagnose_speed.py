@@ -245,3 +245,37 @@ def test_a_neutral_zero_in_log_space_starts_the_fit_at_the_neutral_cost(problem)
     assert search.cost(pr, P0, EffectSet((at_start,)), weights) == pytest.approx(c0, rel=1e-3)
     f = fit(pr, P0, (neutral,), ["mu"], weights=weights, max_nfev=10, stderr=False)
     assert sum(float(np.sum(r ** 2)) for r in f.resid) <= c0
+
+
+VIBRATION = "[effects.floor_vibration]\namplitude_m = 2e-8\nfreq_hz = 47.0\n"
+
+
+@pytest.mark.parametrize("vibration", [True, False], ids=["sensor-vibration", "clean"])
+def test_the_clamped_rig_tells_a_sensor_vibration_from_a_yielding_contact_and_bounds_slider_effects(vibration):
+    """engine._held_ratios and engine._rig_bound, which keep the pre-sliding fits (the slowest of
+    all) out when the data show they cannot help: a vibration of the sensor moves the rig (slider
+    clamped) at rest as much as the IDM's slider, and leaves on the rig an rms that no slider
+    effect can remove (the bound holds for a slider effect fitted with k, c, d, mu); a clean
+    bench's rig is still at rest and bounds nothing."""
+    from idmbench.diagnose import engine
+
+    keep = {"piezo-step-hold", "piezo-small-steps", "idm-fwd-45V-300Hz", "idm-fwd-60V-200Hz-d80"}
+    plan = tuple(dataclasses.replace(e, spec=dataclasses.replace(e.spec, cycles=min(e.spec.cycles, 4)))
+                 for e in PLAN if e.name in keep)
+    recs = record_on_model(parse_profile("[plant]\nk = 1.05e7\nmu = 0.31\n" + (VIBRATION if vibration else "")), plan)
+    pr = Problem(prepare_all(recs))
+    params = P0.with_(k=1.05e7, mu=0.31)
+    nominal = fitting.Fit(params, EffectSet(), [], [pr.residual(j, params, EffectSet()) for j in range(len(pr.preps))])
+    floor = engine._floor(pr.preps)
+    held, rig_held = engine._held_ratios(pr, nominal, floor)
+    bound = engine._rig_bound(pr, params)
+    weights = [1e9] * len(pr.preps)
+    tilted = fit(pr, params, (LIBRARY["tilt"](angle_deg=0.1),), ["k", "c", "d", "mu"], weights=weights, stderr=False)
+    assert tilted.rms >= bound * (1 - 1e-6)  # a lower bound for any slider effect
+    assert nominal.rms >= bound * (1 - 1e-6)
+    assert engine._rig_bound(pr, params, [("tilt", tilted), ("none", nominal)]) <= bound  # a fit's own rig share
+    if vibration:
+        assert rig_held > engine.SIGNIFICANT_RATIO and rig_held >= held, (held, rig_held)
+        assert bound > engine.EXPLAINED_RATIO * floor, (bound, floor)
+    else:
+        assert rig_held < 1.3 and bound < 1.3 * floor, (rig_held, bound, floor)

@@ -17,6 +17,7 @@ import os
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
+from itertools import product
 from typing import TYPE_CHECKING, Callable, Protocol
 
 import numpy as np
@@ -57,10 +58,13 @@ PRE_SLIDING = ("friction_dahl", "friction_lugre")
 """The pre-sliding friction forms (no stuck mode, a stiff bristle state: 32 to hundreds of RK4
 steps per tick) are fitted only when the data ask for them: along the other general-plant
 forms when the recorded slider moves where the refitted model holds it at rest
-(:func:`locate.held_motion`), else last, when the exact and the general forms would all leave
-the data unexplained (more than EXPLAINED_RATIO noise floors and EXPLAINED_CUT of the nominal
-rms: a stiff contact yields by less than the noise; its imprint is then only in how far each
-slip goes)."""
+(:func:`locate.held_motion`) and the piezo rig, its slider clamped, does not move as much there
+(motion at rest on both is the sensor's or the frame's: :func:`_held_ratios`), else last, when
+the exact and the general forms would all leave the data unexplained (more than
+EXPLAINED_RATIO noise floors and EXPLAINED_CUT of the nominal rms: a stiff contact yields by
+less than the noise; its imprint is then only in how far each slip goes) and a slider effect
+could still explain them (:func:`_rig_bound`: the rig's recordings, which no slider force
+changes, leave less than that)."""
 
 SLIDER_EFFECTS = {"tilt", "asymmetric_friction", "stribeck", "viscous_friction", "cable_spring",
                   "stribeck_exponential", "stribeck_gaussian", "friction_dahl", "friction_lugre", "cable_saturating"}
@@ -225,7 +229,15 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
         fits.append((name, f))
     general = [n for n in names if n not in exact and n not in PRE_SLIDING]
     pre_sliding = [n for n in names if n in PRE_SLIDING]
-    held = _held_ratio(problem, nominal, floor) if pre_sliding else 0.0
+    held, rig_held = _held_ratios(problem, nominal, floor) if pre_sliding else (0.0, 0.0)
+    if held > SIGNIFICANT_RATIO and rig_held > SIGNIFICANT_RATIO and rig_held >= held:
+        # the rig's slider is clamped: no contact yields there, so motion at rest it shows as
+        # much as the IDM is the sensor's or the frame's, no evidence of pre-sliding
+        patterns.append(f"at rest: the recorded slider moves by {held * floor * 1e9:.3g} nm rms ({held:.1f} noise "
+                        f"floors) where the refitted model holds it still, and the piezo rig (its slider clamped) "
+                        f"by {rig_held * floor * 1e9:.3g} nm rms ({rig_held:.1f} noise floors): a vibration of the "
+                        "sensor or the frame, not a contact that yields")
+        held = 0.0
     if held > SIGNIFICANT_RATIO:
         patterns.append(f"at rest: the recorded slider moves by {held * floor * 1e9:.3g} nm rms ({held:.1f} noise "
                         "floors) where the refitted model holds it still: a contact that yields before it slips "
@@ -267,8 +279,12 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
         tick(f"candidate {name}", 1 + len(exact) + i)
         fits.append((name, f))
     # last, when no single effect so far would explain: a contact too stiff to show its yield at
-    # rest (a near miss, or a second effect, is left to the forward selection: no stiff fits there)
-    if pre_sliding and unexplained_so_far(EXPLAINED_CUT):
+    # rest (a near miss, or a second effect, is left to the forward selection: no stiff fits there);
+    # not when the rig recordings, which no force on the slider changes, leave more than an
+    # explanation may under every model so far (then no slider effect can explain, alone or
+    # added to those: _rig_bound)
+    if pre_sliding and unexplained_so_far(EXPLAINED_CUT) and \
+            _rig_bound(problem, nominal.params, fits) <= max(EXPLAINED_RATIO * floor, EXPLAINED_CUT * nominal.rms):
         for i, (name, f) in enumerate(_map_candidates(job, pre_sliding)):
             tick(f"candidate {name}", 1 + len(exact) + len(general) + i)
             fits.append((name, f))
@@ -326,15 +342,47 @@ def _best_fit(fits: list[tuple[str, Fit]], weights) -> Fit | None:
     return min((f for _, f in fits), key=lambda f: _wsse(f, weights)) if fits else None
 
 
-def _held_ratio(problem: Problem, nominal: Fit, floor: float) -> float:
-    """The recorded slider's motion where the refitted nominal model holds it at rest, rms over
-    the IDM recordings' held stretches, in noise floors (locate.held_motion); 0 without any."""
-    sse, n = 0.0, 0
+def _held_ratios(problem: Problem, nominal: Fit, floor: float) -> tuple[float, float]:
+    """How much the recordings move where the refitted nominal model holds them at rest
+    (locate.held_motion), rms over the held stretches in noise floors: (the IDM recordings'
+    slider, the piezo rig's); 0 for a setup without any. The rig's slider is clamped, so its
+    motion at rest is the sensor's or the frame's, never a contact's."""
+    sse, n = {"idm": 0.0, "piezo": 0.0}, {"idm": 0, "piezo": 0}
     for j, p in enumerate(problem.preps):
-        if p.setup == "idm":
+        if p.setup in sse:
             s, k = locate.held_motion(p.x, problem.simulate(j, nominal.params, EffectSet()))
-            sse, n = sse + s, n + k
-    return math.sqrt(sse / n) / floor if n else 0.0
+            sse[p.setup], n[p.setup] = sse[p.setup] + s, n[p.setup] + k
+    ratio = {s: math.sqrt(sse[s] / n[s]) / floor if n[s] else 0.0 for s in sse}
+    return ratio["idm"], ratio["piezo"]
+
+
+def _rig_bound(problem: Problem, params: PlantParams, fits: list[tuple[str, Fit]] = ()) -> float:
+    """The least rms over all recordings (m) that a slider effect, alone or added to one of
+    ``fits``, can reach: what the piezo rig's recordings (their slider clamped: no force on it
+    moves them) leave, the IDM recordings counted as fitted exactly. Alone: the rig at its best
+    k, c, d (fitted on the rig alone, unweighted, d solved: fitting.fit's project_d) from
+    ``params``, each recording from whichever start (Problem.starts) suits it, a strict bound
+    to the fit's convergence; added to a fit (name, Fit) on every recording: what that fit's
+    own model leaves on the rig (a slider effect fitted with it changes the rig's share only
+    through the trade of k, c, d and a drive effect between the rig and the IDM recordings).
+    0 without rig recordings."""
+    rig, _ = _rig_and_idm(problem)
+    if not rig:
+        return 0.0
+    choices = [j for j in rig if problem.preps[j].v[0] != 0]  # those with a start to choose
+    best = math.inf
+    for flags in product((False, True), repeat=len(choices)):
+        starts = list(problem.starts)
+        for j, s in zip(choices, flags):
+            starts[j] = s
+        with _starts(problem, tuple(starts)):
+            # uniform weights in 1/nm: the unweighted least squares, scaled as the fits' costs are
+            f = fit(problem, params, (), ["k", "c", "d"], recs=rig, weights=[1e9] * len(problem.preps),
+                    stderr=False, project_d=True)
+        best = min(best, sum(float(r @ r) for r in f.resid))
+    for _, f in fits:
+        best = min(best, sum(float(f.resid[j] @ f.resid[j]) for j in rig))
+    return math.sqrt(best / sum(len(p.x) for p in problem.preps))
 
 
 REFINED_FAMILIES = 3
