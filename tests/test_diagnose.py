@@ -77,10 +77,9 @@ def test_clean_bench_with_nuisance_changes_gives_no_discrepancy():
     assert j["nominal_fit"]["k"] == pytest.approx(1.07e7, rel=0.01) and j["nominal_fit"]["mu"] == pytest.approx(0.27, rel=0.02)
 
 
-@pytest.mark.long  # the full library on an unexplained case: every general friction form is fitted
-# when nothing explains (699 s wall, 1,122 s CPU on 2 cores, 2026-12-25, load ~2), past the 300 s
-# default timeout; the default run keeps the discovery's own case (tests/test_diagnose_discover.py)
-@pytest.mark.timeout(2400)
+@pytest.mark.long  # the full library on an unexplained case, then the discovery: ~40 s CPU (it was
+# 1,122 s CPU, 699 s wall before the pre-sliding forms were kept out where the rig shows they cannot
+# help: docs/speed.md); the default run keeps the discovery's own case (tests/test_diagnose_discover.py)
 def test_effect_outside_the_library_is_unexplained_and_located():
     j = run("[plant]\nk = 1.05e7\nmu = 0.31\n[effects.floor_vibration]\namplitude_m = 2e-8\nfreq_hz = 47.0\n")
     assert j["verdict"] == "unexplained" and j["effects"] == []
@@ -91,7 +90,7 @@ def test_effect_outside_the_library_is_unexplained_and_located():
     assert disc["terms"][0]["scale"] == pytest.approx(47.0, rel=1e-3)
     # the rig (slider clamped) moves at rest as much as the IDM's slider: no evidence of a yielding
     # contact, and the rig alone leaves more than any slider effect may: the pre-sliding forms
-    # (minutes of stiff RK4 fits) are not fitted (engine._held_ratios, engine._rig_bound)
+    # (minutes of stiff RK4 fits) are not fitted (engine._held_ratio, engine._rig_bound)
     assert any("vibration of the sensor or the frame" in p for p in j["patterns"])
     assert not {"friction_dahl", "friction_lugre"} & {c["name"] for c in j["candidates"]}
 

@@ -252,7 +252,7 @@ VIBRATION = "[effects.floor_vibration]\namplitude_m = 2e-8\nfreq_hz = 47.0\n"
 
 @pytest.mark.parametrize("vibration", [True, False], ids=["sensor-vibration", "clean"])
 def test_the_clamped_rig_tells_a_sensor_vibration_from_a_yielding_contact_and_bounds_slider_effects(vibration):
-    """engine._held_ratios and engine._rig_bound, which keep the pre-sliding fits (the slowest of
+    """engine._held_ratio and engine._rig_bound, which keep the pre-sliding fits (the slowest of
     all) out when the data show they cannot help: a vibration of the sensor moves the rig (slider
     clamped) at rest as much as the IDM's slider, and leaves on the rig an rms that no slider
     effect can remove (the bound holds for a slider effect fitted with k, c, d, mu); a clean
@@ -267,7 +267,7 @@ def test_the_clamped_rig_tells_a_sensor_vibration_from_a_yielding_contact_and_bo
     params = P0.with_(k=1.05e7, mu=0.31)
     nominal = fitting.Fit(params, EffectSet(), [], [pr.residual(j, params, EffectSet()) for j in range(len(pr.preps))])
     floor = engine._floor(pr.preps)
-    held, rig_held = engine._held_ratios(pr, nominal, floor)
+    held, rig_held = engine._held_ratio(pr, nominal, floor), engine._held_ratio(pr, nominal, floor, "piezo")
     bound = engine._rig_bound(pr, params)
     weights = [1e9] * len(pr.preps)
     tilted = fit(pr, params, (LIBRARY["tilt"](angle_deg=0.1),), ["k", "c", "d", "mu"], weights=weights, stderr=False)

@@ -59,7 +59,7 @@ PRE_SLIDING = ("friction_dahl", "friction_lugre")
 steps per tick) are fitted only when the data ask for them: along the other general-plant
 forms when the recorded slider moves where the refitted model holds it at rest
 (:func:`locate.held_motion`) and the piezo rig, its slider clamped, does not move as much there
-(motion at rest on both is the sensor's or the frame's: :func:`_held_ratios`), else last, when
+(motion at rest on both is the sensor's or the frame's: :func:`_held_ratio`), else last, when
 the exact and the general forms would all leave the data unexplained (more than
 EXPLAINED_RATIO noise floors and EXPLAINED_CUT of the nominal rms: a stiff contact yields by
 less than the noise; its imprint is then only in how far each slip goes) and a slider effect
@@ -229,14 +229,15 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
         fits.append((name, f))
     general = [n for n in names if n not in exact and n not in PRE_SLIDING]
     pre_sliding = [n for n in names if n in PRE_SLIDING]
-    held, rig_held = _held_ratios(problem, nominal, floor) if pre_sliding else (0.0, 0.0)
-    if held > SIGNIFICANT_RATIO and rig_held > SIGNIFICANT_RATIO and rig_held >= held:
+    held = _held_ratio(problem, nominal, floor) if pre_sliding else 0.0
+    if held > SIGNIFICANT_RATIO and (rig_held := _held_ratio(problem, nominal, floor, "piezo")) > SIGNIFICANT_RATIO \
+            and rig_held >= held:
         # the rig's slider is clamped: no contact yields there, so motion at rest it shows as
         # much as the IDM is the sensor's or the frame's, no evidence of pre-sliding
         patterns.append(f"at rest: the recorded slider moves by {held * floor * 1e9:.3g} nm rms ({held:.1f} noise "
                         f"floors) where the refitted model holds it still, and the piezo rig (its slider clamped) "
                         f"by {rig_held * floor * 1e9:.3g} nm rms ({rig_held:.1f} noise floors): a vibration of the "
-                        "sensor or the frame, not a contact that yields")
+                        "sensor or the frame (or a drift of the drive), not a contact that yields")
         held = 0.0
     if held > SIGNIFICANT_RATIO:
         patterns.append(f"at rest: the recorded slider moves by {held * floor * 1e9:.3g} nm rms ({held:.1f} noise "
@@ -342,18 +343,17 @@ def _best_fit(fits: list[tuple[str, Fit]], weights) -> Fit | None:
     return min((f for _, f in fits), key=lambda f: _wsse(f, weights)) if fits else None
 
 
-def _held_ratios(problem: Problem, nominal: Fit, floor: float) -> tuple[float, float]:
-    """How much the recordings move where the refitted nominal model holds them at rest
-    (locate.held_motion), rms over the held stretches in noise floors: (the IDM recordings'
-    slider, the piezo rig's); 0 for a setup without any. The rig's slider is clamped, so its
-    motion at rest is the sensor's or the frame's, never a contact's."""
-    sse, n = {"idm": 0.0, "piezo": 0.0}, {"idm": 0, "piezo": 0}
+def _held_ratio(problem: Problem, nominal: Fit, floor: float, setup: str = "idm") -> float:
+    """How much the recordings of ``setup`` move where the refitted nominal model holds them at
+    rest (locate.held_motion), rms over their held stretches, in noise floors; 0 without any.
+    "idm": the recorded slider; "piezo": the rig, whose slider is clamped, so its motion at
+    rest is the sensor's or the frame's (or the drive's), never a contact's."""
+    sse, n = 0.0, 0
     for j, p in enumerate(problem.preps):
-        if p.setup in sse:
+        if p.setup == setup:
             s, k = locate.held_motion(p.x, problem.simulate(j, nominal.params, EffectSet()))
-            sse[p.setup], n[p.setup] = sse[p.setup] + s, n[p.setup] + k
-    ratio = {s: math.sqrt(sse[s] / n[s]) / floor if n[s] else 0.0 for s in sse}
-    return ratio["idm"], ratio["piezo"]
+            sse, n = sse + s, n + k
+    return math.sqrt(sse / n) / floor if n else 0.0
 
 
 def _rig_bound(problem: Problem, params: PlantParams, fits: list[tuple[str, Fit]] = ()) -> float:
