@@ -279,3 +279,21 @@ def test_the_clamped_rig_tells_a_sensor_vibration_from_a_yielding_contact_and_bo
         assert bound > engine.EXPLAINED_RATIO * floor, (bound, floor)
     else:
         assert rig_held < 1.3 and bound < 1.3 * floor, (rig_held, bound, floor)
+
+
+def test_the_rig_bound_gives_up_rather_than_fit_every_start_of_many_rig_recordings():
+    """engine._rig_bound fits the rig from every combination of the starts (2^n fits): with more
+    rig recordings whose drive starts above 0 V than RIG_BOUND_CHOICES it shows no bound (0.0,
+    the pre-sliding fits then run) without a single simulation, instead of 2^n fits."""
+    from idmbench.diagnose import engine
+
+    step = next(e for e in PLAN if e.name == "piezo-step-hold")
+    plan = tuple(dataclasses.replace(step, name=f"piezo-step-{i}", spec=dataclasses.replace(step.spec, amp_v=60.0 + 5 * i))
+                 for i in range(engine.RIG_BOUND_CHOICES + 1))
+    pr = Problem(prepare_all(record_on_model(parse_profile("[plant]\nk = 1.05e7\n"), plan)))
+    assert all(p.setup == "piezo" and p.v[0] != 0 for p in pr.preps)
+    before = pr.simulations
+    assert engine._rig_bound(pr, P0) == 0.0 and pr.simulations == before
+    # one fewer: the bound is fitted (every combination of the starts)
+    pr_few = Problem(pr.preps[:engine.RIG_BOUND_CHOICES])
+    assert engine._rig_bound(pr_few, P0) > 0.0 and pr_few.simulations > 0

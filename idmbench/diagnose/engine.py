@@ -356,6 +356,12 @@ def _held_ratio(problem: Problem, nominal: Fit, floor: float, setup: str = "idm"
     return math.sqrt(sse / n) / floor if n else 0.0
 
 
+RIG_BOUND_CHOICES = 4
+"""_rig_bound fits the rig from every combination of the starts its recordings have to choose
+(2^n fits): above this many such recordings (the characterisation plan has 4) it shows no
+bound (0) and the pre-sliding fits run as they would without it."""
+
+
 def _rig_bound(problem: Problem, params: PlantParams, fits: list[tuple[str, Fit]] = ()) -> float:
     """The least rms over all recordings (m) that a slider effect, alone or added to one of
     ``fits``, can reach: what the piezo rig's recordings (their slider clamped: no force on it
@@ -365,11 +371,11 @@ def _rig_bound(problem: Problem, params: PlantParams, fits: list[tuple[str, Fit]
     to the fit's convergence; added to a fit (name, Fit) on every recording: what that fit's
     own model leaves on the rig (a slider effect fitted with it changes the rig's share only
     through the trade of k, c, d and a drive effect between the rig and the IDM recordings).
-    0 without rig recordings."""
+    0 without rig recordings, or with more than RIG_BOUND_CHOICES of them whose start is to choose."""
     rig, _ = _rig_and_idm(problem)
-    if not rig:
-        return 0.0
     choices = [j for j in rig if problem.preps[j].v[0] != 0]  # those with a start to choose
+    if not rig or len(choices) > RIG_BOUND_CHOICES:
+        return 0.0
     best = math.inf
     for flags in product((False, True), repeat=len(choices)):
         starts = list(problem.starts)
