@@ -230,19 +230,19 @@ def _diagnose(recordings, model, progress, library, discover_terms=True) -> Diag
     general = [n for n in names if n not in exact and n not in PRE_SLIDING]
     pre_sliding = [n for n in names if n in PRE_SLIDING]
     held = _held_ratio(problem, nominal, floor) if pre_sliding else 0.0
-    if held > SIGNIFICANT_RATIO and (rig_held := _held_ratio(problem, nominal, floor, "piezo")) > SIGNIFICANT_RATIO \
-            and rig_held >= held:
-        # the rig's slider is clamped: no contact yields there, so motion at rest it shows as
-        # much as the IDM is the sensor's or the frame's, no evidence of pre-sliding
-        patterns.append(f"at rest: the recorded slider moves by {held * floor * 1e9:.3g} nm rms ({held:.1f} noise "
-                        f"floors) where the refitted model holds it still, and the piezo rig (its slider clamped) "
-                        f"by {rig_held * floor * 1e9:.3g} nm rms ({rig_held:.1f} noise floors): a vibration of the "
-                        "sensor or the frame (or a drift of the drive), not a contact that yields")
-        held = 0.0
     if held > SIGNIFICANT_RATIO:
-        patterns.append(f"at rest: the recorded slider moves by {held * floor * 1e9:.3g} nm rms ({held:.1f} noise "
-                        "floors) where the refitted model holds it still: a contact that yields before it slips "
-                        "(pre-sliding), or a vibration of the slider or the sensor")
+        moving = (f"at rest: the recorded slider moves by {held * floor * 1e9:.3g} nm rms ({held:.1f} noise "
+                  "floors) where the refitted model holds it still")
+        if (rig_held := _held_ratio(problem, nominal, floor, "piezo")) > SIGNIFICANT_RATIO and rig_held >= held:
+            # the rig's slider is clamped: no contact yields there, so motion at rest it shows as
+            # much as the IDM is the sensor's or the frame's, no evidence of pre-sliding
+            patterns.append(f"{moving}, and the piezo rig (its slider clamped) by {rig_held * floor * 1e9:.3g} nm "
+                            f"rms ({rig_held:.1f} noise floors): a vibration of the sensor or the frame (or a drift "
+                            "of the drive), not a contact that yields")
+            held = 0.0
+        else:
+            patterns.append(f"{moving}: a contact that yields before it slips (pre-sliding), or a vibration of the "
+                            "slider or the sensor")
     polished: dict[int, Fit] = {}  # a candidate's fit (by identity) -> its settled form, done once
     settled_fits: set[int] = set()  # ids of fits with their creep already continuous
 
